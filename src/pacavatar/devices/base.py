@@ -1,0 +1,55 @@
+"""What every device has in common: a lifecycle, an event queue, and counters of what was lost."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from pacavatar.msgs import Event
+
+__all__ = ["Device", "DeviceError", "DeviceTimeout"]
+
+
+class DeviceError(RuntimeError):
+    """A device could not be used (not answering, wrong identity, port gone)."""
+
+
+class DeviceTimeout(DeviceError):
+    """A device did not answer within its timeout."""
+
+
+class Device(ABC):
+    """Lifecycle shared by every device kind.
+
+    ``connect()`` opens and initialises the device (constructors never open ports);
+    ``disconnect()`` leaves it safe (motors off) and is idempotent; ``events()`` drains what the
+    device reported since the last call; ``stats()`` returns counters (frames decoded, dropped,
+    lost, reconnects...) that only ever grow.
+    """
+
+    name: str = "device"
+
+    def __init__(self) -> None:
+        self._events: list[Event] = []
+
+    @abstractmethod
+    def connect(self) -> None: ...
+
+    @abstractmethod
+    def disconnect(self) -> None: ...
+
+    def events(self) -> list[Event]:
+        ev, self._events = self._events, []
+        return ev
+
+    def _emit(self, t_s: float, kind: str, detail: str = "", **data) -> None:
+        self._events.append(Event(t_s=t_s, kind=kind, detail=detail, source=self.name, data=data))
+
+    def stats(self) -> dict[str, int]:
+        return {}
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.disconnect()

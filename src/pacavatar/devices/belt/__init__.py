@@ -1,0 +1,1 @@
+"""The vibrotactile belt: the VIB8 board."""

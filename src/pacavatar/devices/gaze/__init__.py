@@ -1,0 +1,1 @@
+"""Gaze sources: Tobii trackers, network gaze streams, the simulated patient, the mouse."""

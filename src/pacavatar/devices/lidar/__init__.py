@@ -1,0 +1,1 @@
+"""2-D laser scanner: the YDLIDAR G4."""

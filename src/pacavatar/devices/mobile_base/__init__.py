@@ -1,0 +1,1 @@
+"""Mobile base: the iRobot Create 2."""

@@ -1,0 +1,1 @@
+"""The operator's pressure mattress: the FSR16 board."""
