@@ -1,0 +1,876 @@
+"""iRobot Create 2 Open Interface codec: opcode tables, command encoders, sensor packets, stream frames.
+
+Pure: no I/O, no clocks. Facts are from the Create 2 OI specification (Aug 2016) as collected in
+``shared/protocols/create2.md``; section numbers below (§n) refer to that file, page numbers
+(p.n) to the iRobot PDF.
+
+* :class:`Opcode` and :data:`COMMAND_DATA_BYTES`: every Create 2 opcode and its data-byte count (§3).
+* ``encode_*``: one function per command, returning the exact bytes to send (two-byte values are
+  int16 big-endian, §3/§4).
+* :data:`PACKETS` / :data:`GROUPS`: every sensor packet 7-58 with size, signedness and units, and
+  the groups 0-6, 100, 101, 106, 107 (§4).
+* :class:`Create2Sensors`: the typed record one stream frame decodes into (``None`` for a packet
+  that was not requested).
+* :class:`StreamDecoder`: takes arbitrary byte chunks and yields the frames
+  ``[19][N][id data...][checksum]`` (§5), resynchronising after corruption or stray ASCII text.
+* :class:`EncoderOdometry`: dead reckoning from the int16 encoder counts of packets 43/44 (§6).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
+
+from pacavatar.msgs import Odometry
+
+__all__ = [
+    "BAUD_CODES",
+    "COMMAND_DATA_BYTES",
+    "Create2Sensors",
+    "EncoderOdometry",
+    "FRAME_HEADER",
+    "GROUPS",
+    "MM_PER_COUNT",
+    "MAX_PWM",
+    "MAX_RADIUS_MM",
+    "MAX_VELOCITY_MMPS",
+    "Opcode",
+    "PACKETS",
+    "PacketSpec",
+    "RADIUS_STRAIGHT",
+    "RADIUS_TURN_CCW",
+    "RADIUS_TURN_CW",
+    "SENSOR_FIELDS",
+    "StreamDecoder",
+    "WHEEL_BASE_MM",
+    "checksum",
+    "clamp_pwm",
+    "clamp_radius",
+    "clamp_velocity",
+    "command_length",
+    "decode_data",
+    "encode_baud",
+    "encode_buttons",
+    "encode_digit_leds_ascii",
+    "encode_digit_leds_raw",
+    "encode_drive",
+    "encode_drive_direct",
+    "encode_drive_pwm",
+    "encode_frame",
+    "encode_leds",
+    "encode_motors",
+    "encode_pause_resume",
+    "encode_play",
+    "encode_pwm_motors",
+    "encode_query_list",
+    "encode_schedule",
+    "encode_scheduling_leds",
+    "encode_sensors",
+    "encode_set_day_time",
+    "encode_song",
+    "encode_stream",
+    "encode_values",
+    "expand_ids",
+    "frame_length",
+    "packet_size",
+    "stream_fits",
+    "wrap_int16",
+]
+
+
+# ---------------------------------------------------------------------------------------------
+# Opcodes (§3, Spec p.8-22 and the quick reference on p.33)
+# ---------------------------------------------------------------------------------------------
+
+
+class Opcode(IntEnum):
+    """Create 2 OI opcodes (§3)."""
+
+    RESET = 7
+    START = 128
+    BAUD = 129
+    CONTROL = 130
+    SAFE = 131
+    FULL = 132
+    POWER = 133
+    SPOT = 134
+    CLEAN = 135
+    MAX = 136
+    DRIVE = 137
+    MOTORS = 138
+    LEDS = 139
+    SONG = 140
+    PLAY = 141
+    SENSORS = 142
+    SEEK_DOCK = 143
+    PWM_MOTORS = 144
+    DRIVE_DIRECT = 145
+    DRIVE_PWM = 146
+    STREAM = 148
+    QUERY_LIST = 149
+    PAUSE_RESUME_STREAM = 150
+    SCHEDULING_LEDS = 162
+    DIGIT_LEDS_RAW = 163
+    DIGIT_LEDS_ASCII = 164
+    BUTTONS = 165
+    SCHEDULE = 167
+    SET_DAY_TIME = 168
+    STOP = 173
+
+
+COMMAND_DATA_BYTES: dict[int, int | None] = {
+    Opcode.RESET: 0,
+    Opcode.START: 0,
+    Opcode.BAUD: 1,
+    Opcode.CONTROL: 0,
+    Opcode.SAFE: 0,
+    Opcode.FULL: 0,
+    Opcode.POWER: 0,
+    Opcode.SPOT: 0,
+    Opcode.CLEAN: 0,
+    Opcode.MAX: 0,
+    Opcode.DRIVE: 4,
+    Opcode.MOTORS: 1,
+    Opcode.LEDS: 3,
+    Opcode.SONG: None,  # 2N + 2: [song][N][note, duration] x N
+    Opcode.PLAY: 1,
+    Opcode.SENSORS: 1,
+    Opcode.SEEK_DOCK: 0,
+    Opcode.PWM_MOTORS: 3,
+    Opcode.DRIVE_DIRECT: 4,
+    Opcode.DRIVE_PWM: 4,
+    Opcode.STREAM: None,  # N + 1: [N][ids]
+    Opcode.QUERY_LIST: None,  # N + 1: [N][ids]
+    Opcode.PAUSE_RESUME_STREAM: 1,
+    Opcode.SCHEDULING_LEDS: 2,
+    Opcode.DIGIT_LEDS_RAW: 4,
+    Opcode.DIGIT_LEDS_ASCII: 4,
+    Opcode.BUTTONS: 1,
+    Opcode.SCHEDULE: 15,
+    Opcode.SET_DAY_TIME: 3,
+    Opcode.STOP: 0,
+}
+"""Data bytes after each opcode; ``None`` where the count depends on a length byte (§3)."""
+
+
+def command_length(buf: bytes | bytearray, start: int = 0) -> int | None:
+    """Total length (opcode included) of the command at ``buf[start]``, or ``None`` if unknown yet.
+
+    Returns ``None`` when the variable-length commands (Song, Stream, Query List) have not yet
+    delivered their length byte. Raises ``KeyError`` for a byte that is not an opcode.
+    """
+    op = buf[start]
+    n = COMMAND_DATA_BYTES[op]
+    if n is not None:
+        return 1 + n
+    if len(buf) - start < 3 and op == Opcode.SONG:
+        return None
+    if len(buf) - start < 2:
+        return None
+    if op == Opcode.SONG:
+        return 3 + 2 * buf[start + 2]  # [140][song][N] + N (note, duration) pairs
+    return 2 + buf[start + 1]  # [148|149][N] + N ids
+
+
+BAUD_CODES: dict[int, int] = {
+    0: 300,
+    1: 600,
+    2: 1200,
+    3: 2400,
+    4: 4800,
+    5: 9600,
+    6: 14400,
+    7: 19200,
+    8: 28800,
+    9: 38400,
+    10: 57600,
+    11: 115200,
+}
+"""Baud command codes (§1): ``[129][code]``."""
+
+MAX_PWM = 255
+MAX_VELOCITY_MMPS = 500
+MAX_RADIUS_MM = 2000
+RADIUS_STRAIGHT = 32767  # 0x7FFF (0x8000 = -32768 also means straight)
+RADIUS_TURN_CW = -1
+RADIUS_TURN_CCW = 1
+
+WHEEL_BASE_MM = 235.0  # §6 (libcreate, pycreate2)
+WHEEL_DIAMETER_MM = 72.0  # §6, Spec p.31
+COUNTS_PER_REV = 508.8  # §6, Spec p.31
+MM_PER_COUNT = math.pi * WHEEL_DIAMETER_MM / COUNTS_PER_REV  # = 0.44456 mm per count (§6)
+
+
+def _i16(v: int) -> bytes:
+    return struct.pack(">h", v)
+
+
+def _clamp(v: float, lo: int, hi: int) -> int:
+    return int(max(lo, min(hi, round(v))))
+
+
+def clamp_pwm(pwm: float) -> int:
+    """Clamp a wheel PWM to -255..255 (Drive PWM, §3)."""
+    return _clamp(pwm, -MAX_PWM, MAX_PWM)
+
+
+def clamp_velocity(v_mmps: float) -> int:
+    """Clamp a velocity to -500..500 mm/s (Drive, Drive Direct, §3)."""
+    return _clamp(v_mmps, -MAX_VELOCITY_MMPS, MAX_VELOCITY_MMPS)
+
+
+def clamp_radius(radius_mm: int) -> int:
+    """Clamp a Drive radius to -2000..2000 mm, keeping the special radii (§3).
+
+    32767 and -32768 mean straight, -1 / +1 turn in place clockwise / counter-clockwise.
+    """
+    if radius_mm in (RADIUS_STRAIGHT, -32768, RADIUS_TURN_CW, RADIUS_TURN_CCW):
+        return radius_mm
+    if radius_mm == 0:
+        return RADIUS_STRAIGHT  # radius 0 is not defined by the spec; treat as straight
+    return _clamp(radius_mm, -MAX_RADIUS_MM, MAX_RADIUS_MM)
+
+
+def encode_drive(velocity_mmps: int, radius_mm: int) -> bytes:
+    """Drive (137): ``[137][vel hi][vel lo][rad hi][rad lo]``, values clamped (§3).
+
+    Spec example: -200 mm/s at radius 500 mm -> ``[137][255][56][1][244]``.
+    """
+    return bytes([Opcode.DRIVE]) + _i16(clamp_velocity(velocity_mmps)) + _i16(clamp_radius(radius_mm))
+
+
+def encode_drive_direct(right_mmps: int, left_mmps: int) -> bytes:
+    """Drive Direct (145): RIGHT wheel first, then left, int16 BE, -500..500 mm/s (§3)."""
+    return bytes([Opcode.DRIVE_DIRECT]) + _i16(clamp_velocity(right_mmps)) + _i16(clamp_velocity(left_mmps))
+
+
+def encode_drive_pwm(right_pwm: int, left_pwm: int) -> bytes:
+    """Drive PWM (146): RIGHT wheel first, then left, int16 BE, -255..255 (§3, §6)."""
+    return bytes([Opcode.DRIVE_PWM]) + _i16(clamp_pwm(right_pwm)) + _i16(clamp_pwm(left_pwm))
+
+
+def encode_motors(
+    side_brush: bool = False,
+    vacuum: bool = False,
+    main_brush: bool = False,
+    side_brush_clockwise: bool = False,
+    main_brush_outward: bool = False,
+) -> bytes:
+    """Motors (138): bit0 side brush, bit1 vacuum, bit2 main brush, bit3 side CW, bit4 main out."""
+    bits = (
+        int(side_brush)
+        | int(vacuum) << 1
+        | int(main_brush) << 2
+        | int(side_brush_clockwise) << 3
+        | int(main_brush_outward) << 4
+    )
+    return bytes([Opcode.MOTORS, bits])
+
+
+def encode_pwm_motors(main_brush: int, side_brush: int, vacuum: int) -> bytes:
+    """PWM Motors (144): main and side brush -127..127 (signed byte), vacuum 0..127."""
+    return bytes([Opcode.PWM_MOTORS]) + struct.pack(
+        ">bbB", _clamp(main_brush, -127, 127), _clamp(side_brush, -127, 127), _clamp(vacuum, 0, 127)
+    )
+
+
+def encode_leds(
+    debris: bool = False,
+    spot: bool = False,
+    dock: bool = False,
+    check_robot: bool = False,
+    power_color: int = 0,
+    power_intensity: int = 0,
+) -> bytes:
+    """LEDs (139): bits 0 Debris, 1 Spot, 2 Dock, 3 Check Robot; power colour 0 green..255 red.
+
+    Spec example: ``[139][4][0][128]`` (Dock LED on, power LED green at half intensity).
+    """
+    bits = int(debris) | int(spot) << 1 | int(dock) << 2 | int(check_robot) << 3
+    return bytes([Opcode.LEDS, bits, _clamp(power_color, 0, 255), _clamp(power_intensity, 0, 255)])
+
+
+def encode_scheduling_leds(weekday_bits: int, scheduling_bits: int) -> bytes:
+    """Scheduling LEDs (162): weekday bits (bit0 Sunday), scheduling bits."""
+    return bytes([Opcode.SCHEDULING_LEDS, weekday_bits & 0x7F, scheduling_bits & 0x1F])
+
+
+def encode_digit_leds_raw(d3: int, d2: int, d1: int, d0: int) -> bytes:
+    """Digit LEDs Raw (163); the spec says it does not work in current Create 2 firmware."""
+    return bytes([Opcode.DIGIT_LEDS_RAW, d3 & 0x7F, d2 & 0x7F, d1 & 0x7F, d0 & 0x7F])
+
+
+def encode_digit_leds_ascii(text: str) -> bytes:
+    """Digit LEDs ASCII (164): four characters, ASCII 32-126, digit 3 (left) first."""
+    chars = (text + "    ")[:4]
+    codes = [ord(c) if 32 <= ord(c) <= 126 else 32 for c in chars]
+    return bytes([Opcode.DIGIT_LEDS_ASCII, *codes])
+
+
+def encode_buttons(bits: int) -> bytes:
+    """Buttons (165): push the buttons whose bits are set for 1/6 s (bit layout of packet 18)."""
+    return bytes([Opcode.BUTTONS, bits & 0xFF])
+
+
+def encode_song(song: int, notes: Sequence[tuple[int, int]]) -> bytes:
+    """Song (140): ``[140][song 0-4][N 1-16][note][duration 1/64 s] x N`` (§3).
+
+    Notes outside 31-127 are rests. Raises ``ValueError`` for a bad song number or note count.
+    """
+    if not 0 <= song <= 4:
+        raise ValueError(f"song number must be 0..4, got {song}")
+    if not 1 <= len(notes) <= 16:
+        raise ValueError(f"a song has 1..16 notes, got {len(notes)}")
+    out = bytearray([Opcode.SONG, song, len(notes)])
+    for note, duration_64ths in notes:
+        out += bytes([note & 0xFF, _clamp(duration_64ths, 0, 255)])
+    return bytes(out)
+
+
+def encode_play(song: int) -> bytes:
+    """Play (141): play song 0-4."""
+    if not 0 <= song <= 4:
+        raise ValueError(f"song number must be 0..4, got {song}")
+    return bytes([Opcode.PLAY, song])
+
+
+def encode_sensors(packet_id: int) -> bytes:
+    """Sensors (142): ``[142][id]``; the reply is the raw data bytes only."""
+    packet_size(packet_id)  # raises for an unknown id
+    return bytes([Opcode.SENSORS, packet_id])
+
+
+def encode_query_list(ids: Sequence[int]) -> bytes:
+    """Query List (149): ``[149][N][id1..idN]``."""
+    for i in ids:
+        packet_size(i)
+    return bytes([Opcode.QUERY_LIST, len(ids), *ids])
+
+
+def encode_stream(ids: Sequence[int]) -> bytes:
+    """Stream (148): ``[148][N][ids]``; one frame every 15 ms (§5)."""
+    for i in ids:
+        packet_size(i)
+    return bytes([Opcode.STREAM, len(ids), *ids])
+
+
+def encode_pause_resume(resume: bool) -> bytes:
+    """Pause/Resume Stream (150): 0 = pause, 1 = resume with the last list."""
+    return bytes([Opcode.PAUSE_RESUME_STREAM, 1 if resume else 0])
+
+
+def encode_baud(baud: int) -> bytes:
+    """Baud (129): ``[129][code]``; wait 100 ms before sending at the new rate (§1)."""
+    for code, rate in BAUD_CODES.items():
+        if rate == baud:
+            return bytes([Opcode.BAUD, code])
+    raise ValueError(f"unsupported baud {baud}; supported: {sorted(BAUD_CODES.values())}")
+
+
+def encode_schedule(days_bits: int, times: Sequence[tuple[int, int]]) -> bytes:
+    """Schedule (167): days bitmask (bit0 Sunday) + 7 x (hour, minute), Sunday first."""
+    if len(times) != 7:
+        raise ValueError("a schedule has 7 (hour, minute) pairs, Sunday first")
+    out = bytearray([Opcode.SCHEDULE, days_bits & 0x7F])
+    for hour, minute in times:
+        out += bytes([_clamp(hour, 0, 23), _clamp(minute, 0, 59)])
+    return bytes(out)
+
+
+def encode_set_day_time(day: int, hour: int, minute: int) -> bytes:
+    """Set Day/Time (168): day 0-6 (Sunday = 0), hour 0-23, minute 0-59."""
+    return bytes([Opcode.SET_DAY_TIME, _clamp(day, 0, 6), _clamp(hour, 0, 23), _clamp(minute, 0, 59)])
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensor packets (§4, Spec p.23-32 and the table on p.39)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class PacketSpec:
+    """One sensor packet: id, record field name, size in bytes, signedness and units (§4)."""
+
+    id: int
+    field: str
+    size: int
+    signed: bool
+    units: str = ""
+
+    @property
+    def struct_code(self) -> str:
+        return {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h"}[(self.size, self.signed)]
+
+
+_P = PacketSpec
+PACKETS: dict[int, PacketSpec] = {
+    p.id: p
+    for p in (
+        _P(7, "bumps_wheel_drops", 1, False, "bits: 0 bump R, 1 bump L, 2 drop R, 3 drop L"),
+        _P(8, "wall", 1, False, "0-1"),
+        _P(9, "cliff_left", 1, False, "0-1"),
+        _P(10, "cliff_front_left", 1, False, "0-1"),
+        _P(11, "cliff_front_right", 1, False, "0-1"),
+        _P(12, "cliff_right", 1, False, "0-1"),
+        _P(13, "virtual_wall", 1, False, "0-1"),
+        _P(14, "wheel_overcurrents", 1, False, "bits: 0 side brush, 2 main brush, 3 R wheel, 4 L wheel"),
+        _P(15, "dirt_detect", 1, False, "0-255"),
+        _P(16, "unused_16", 1, False, "always 0"),
+        _P(17, "ir_omni", 1, False, "IR character 0-255"),
+        _P(18, "buttons", 1, False, "bits: 0 Clean .. 7 Clock"),
+        _P(19, "distance_mm", 2, True, "mm since last request"),
+        _P(20, "angle_deg", 2, True, "degrees since last request, CCW positive"),
+        _P(21, "charging_state", 1, False, "0-5"),
+        _P(22, "voltage_mv", 2, False, "mV"),
+        _P(23, "current_ma", 2, True, "mA, negative when discharging"),
+        _P(24, "temperature_c", 1, True, "deg C"),
+        _P(25, "battery_charge_mah", 2, False, "mAh"),
+        _P(26, "battery_capacity_mah", 2, False, "mAh"),
+        _P(27, "wall_signal", 2, False, "0-1023"),
+        _P(28, "cliff_left_signal", 2, False, "0-4095"),
+        _P(29, "cliff_front_left_signal", 2, False, "0-4095"),
+        _P(30, "cliff_front_right_signal", 2, False, "0-4095"),
+        _P(31, "cliff_right_signal", 2, False, "0-4095"),
+        _P(32, "unused_32", 1, False, ""),
+        _P(33, "unused_33", 2, False, ""),
+        _P(34, "charging_sources", 1, False, "bits: 0 internal charger, 1 home base"),
+        _P(35, "oi_mode", 1, False, "0 Off, 1 Passive, 2 Safe, 3 Full"),
+        _P(36, "song_number", 1, False, "0-15"),
+        _P(37, "song_playing", 1, False, "0-1"),
+        _P(38, "stream_packets", 1, False, "0-108"),
+        _P(39, "requested_velocity_mmps", 2, True, "mm/s"),
+        _P(40, "requested_radius_mm", 2, True, "mm"),
+        _P(41, "requested_right_velocity_mmps", 2, True, "mm/s"),
+        _P(42, "requested_left_velocity_mmps", 2, True, "mm/s"),
+        _P(43, "left_encoder_counts", 2, True, "counts, wraps (int16)"),
+        _P(44, "right_encoder_counts", 2, True, "counts, wraps (int16)"),
+        _P(45, "light_bumper", 1, False, "bits: 0 L, 1 FL, 2 CL, 3 CR, 4 FR, 5 R"),
+        _P(46, "light_bump_left_signal", 2, False, "0-4095"),
+        _P(47, "light_bump_front_left_signal", 2, False, "0-4095"),
+        _P(48, "light_bump_center_left_signal", 2, False, "0-4095"),
+        _P(49, "light_bump_center_right_signal", 2, False, "0-4095"),
+        _P(50, "light_bump_front_right_signal", 2, False, "0-4095"),
+        _P(51, "light_bump_right_signal", 2, False, "0-4095"),
+        _P(52, "ir_left", 1, False, "IR character 0-255"),
+        _P(53, "ir_right", 1, False, "IR character 0-255"),
+        _P(54, "left_motor_current_ma", 2, True, "mA"),
+        _P(55, "right_motor_current_ma", 2, True, "mA"),
+        _P(56, "main_brush_current_ma", 2, True, "mA"),
+        _P(57, "side_brush_current_ma", 2, True, "mA"),
+        _P(58, "stasis", 1, False, "bits: 0 toggling, 1 disabled"),
+    )
+}
+"""Every Create 2 sensor packet, 7..58 (§4)."""
+del _P
+
+GROUPS: dict[int, tuple[int, ...]] = {
+    0: tuple(range(7, 27)),
+    1: tuple(range(7, 17)),
+    2: tuple(range(17, 21)),
+    3: tuple(range(21, 27)),
+    4: tuple(range(27, 35)),
+    5: tuple(range(35, 43)),
+    6: tuple(range(7, 43)),
+    100: tuple(range(7, 59)),
+    101: tuple(range(43, 59)),
+    106: tuple(range(46, 52)),
+    107: tuple(range(54, 59)),
+}
+"""Group packets: the plain concatenation of their members' data (§4)."""
+
+SENSOR_FIELDS: tuple[str, ...] = tuple(PACKETS[i].field for i in range(7, 59))
+FRAME_HEADER = 19
+
+
+def packet_size(packet_id: int) -> int:
+    """Data bytes of a packet or group id (raises ``KeyError`` for an unknown id)."""
+    if packet_id in PACKETS:
+        return PACKETS[packet_id].size
+    if packet_id in GROUPS:
+        return sum(PACKETS[i].size for i in GROUPS[packet_id])
+    raise KeyError(f"unknown Create 2 sensor packet id {packet_id}")
+
+
+def expand_ids(ids: Iterable[int]) -> list[int]:
+    """Requested ids with groups replaced by their member packets, in order."""
+    out: list[int] = []
+    for i in ids:
+        if i in GROUPS:
+            out.extend(GROUPS[i])
+        elif i in PACKETS:
+            out.append(i)
+        else:
+            raise KeyError(f"unknown Create 2 sensor packet id {i}")
+    return out
+
+
+def frame_length(ids: Sequence[int]) -> int:
+    """Bytes of one stream frame for ``ids``: header + N byte + Σ(1 + size) + checksum (§5)."""
+    return 3 + sum(1 + packet_size(i) for i in ids)
+
+
+def stream_fits(ids: Sequence[int], baud: int, period_ms: float = 15.0) -> bool:
+    """Whether a stream frame of ``ids`` fits in one 15 ms period at ``baud`` (8N1 = 10 bits/byte)."""
+    return frame_length(ids) * 10.0 <= baud * period_ms / 1000.0
+
+
+def wrap_int16(v: int) -> int:
+    """Wrap any integer to int16, as the OI reports the cumulative encoder counts (§4)."""
+    return ((v + 32768) & 0xFFFF) - 32768
+
+
+class Create2Sensors(NamedTuple):
+    """One decoded set of sensor packets, raw OI values in the units of ``PACKETS`` (§4).
+
+    A field is ``None`` when its packet was not requested. Field ``k`` is packet ``7 + k``.
+    Bit fields are kept raw; the properties below spell out the Create 2 bits (packet 7:
+    bit0 bump right, bit1 bump left, bit2 wheel drop right, bit3 wheel drop left).
+    """
+
+    bumps_wheel_drops: int | None = None
+    wall: int | None = None
+    cliff_left: int | None = None
+    cliff_front_left: int | None = None
+    cliff_front_right: int | None = None
+    cliff_right: int | None = None
+    virtual_wall: int | None = None
+    wheel_overcurrents: int | None = None
+    dirt_detect: int | None = None
+    unused_16: int | None = None
+    ir_omni: int | None = None
+    buttons: int | None = None
+    distance_mm: int | None = None
+    angle_deg: int | None = None
+    charging_state: int | None = None
+    voltage_mv: int | None = None
+    current_ma: int | None = None
+    temperature_c: int | None = None
+    battery_charge_mah: int | None = None
+    battery_capacity_mah: int | None = None
+    wall_signal: int | None = None
+    cliff_left_signal: int | None = None
+    cliff_front_left_signal: int | None = None
+    cliff_front_right_signal: int | None = None
+    cliff_right_signal: int | None = None
+    unused_32: int | None = None
+    unused_33: int | None = None
+    charging_sources: int | None = None
+    oi_mode: int | None = None
+    song_number: int | None = None
+    song_playing: int | None = None
+    stream_packets: int | None = None
+    requested_velocity_mmps: int | None = None
+    requested_radius_mm: int | None = None
+    requested_right_velocity_mmps: int | None = None
+    requested_left_velocity_mmps: int | None = None
+    left_encoder_counts: int | None = None
+    right_encoder_counts: int | None = None
+    light_bumper: int | None = None
+    light_bump_left_signal: int | None = None
+    light_bump_front_left_signal: int | None = None
+    light_bump_center_left_signal: int | None = None
+    light_bump_center_right_signal: int | None = None
+    light_bump_front_right_signal: int | None = None
+    light_bump_right_signal: int | None = None
+    ir_left: int | None = None
+    ir_right: int | None = None
+    left_motor_current_ma: int | None = None
+    right_motor_current_ma: int | None = None
+    main_brush_current_ma: int | None = None
+    side_brush_current_ma: int | None = None
+    stasis: int | None = None
+
+    def packet(self, packet_id: int) -> int | None:
+        """The value of packet ``packet_id`` (7..58)."""
+        return self[packet_id - 7]
+
+    @property
+    def bump_right(self) -> bool:
+        return bool((self.bumps_wheel_drops or 0) & 0x01)
+
+    @property
+    def bump_left(self) -> bool:
+        return bool((self.bumps_wheel_drops or 0) & 0x02)
+
+    @property
+    def wheel_drop_right(self) -> bool:
+        return bool((self.bumps_wheel_drops or 0) & 0x04)
+
+    @property
+    def wheel_drop_left(self) -> bool:
+        return bool((self.bumps_wheel_drops or 0) & 0x08)
+
+    @property
+    def cliffs(self) -> tuple[bool, bool, bool, bool]:
+        """(left, front-left, front-right, right), False where not requested."""
+        return (
+            bool(self.cliff_left),
+            bool(self.cliff_front_left),
+            bool(self.cliff_front_right),
+            bool(self.cliff_right),
+        )
+
+
+assert len(Create2Sensors._fields) == 52 and Create2Sensors._fields == SENSOR_FIELDS
+
+
+def _data_struct(ids: Sequence[int], with_ids: bool) -> tuple[struct.Struct, list[int]]:
+    """A Struct for the data of ``ids`` (id bytes skipped with ``x`` when ``with_ids``) and the
+    packet id of every value it unpacks, in order."""
+    fmt = [">"]
+    order: list[int] = []
+    for i in ids:
+        if with_ids:
+            fmt.append("x")
+        for member in expand_ids([i]):
+            fmt.append(PACKETS[member].struct_code)
+            order.append(member)
+    return struct.Struct("".join(fmt)), order
+
+
+def decode_data(ids: Sequence[int], data: bytes) -> Create2Sensors:
+    """Decode the raw reply of Sensors (142) or Query List (149) for ``ids`` (no id bytes).
+
+    Raises ``ValueError`` if ``data`` is not exactly as long as the ids need.
+    """
+    st, order = _data_struct(ids, with_ids=False)
+    if len(data) != st.size:
+        raise ValueError(f"expected {st.size} data bytes for packets {list(ids)}, got {len(data)}")
+    values: list[int | None] = [None] * 52
+    for pid, v in zip(order, st.unpack(data), strict=True):
+        values[pid - 7] = v
+    return Create2Sensors(*values)
+
+
+def encode_values(ids: Sequence[int], values: Create2Sensors) -> bytes:
+    """The raw data bytes of ``ids`` for a record (what Sensors/Query List return); ``None`` -> 0."""
+    st, order = _data_struct(ids, with_ids=False)
+    return st.pack(*[values[pid - 7] or 0 for pid in order])
+
+
+def checksum(body: bytes | bytearray) -> int:
+    """Checksum byte that makes the low byte of the sum of all frame bytes zero (§5)."""
+    return (-sum(body)) & 0xFF
+
+
+def encode_frame(ids: Sequence[int], values: Create2Sensors) -> bytes:
+    """A stream frame ``[19][N][id1][data1..]..[checksum]`` for ``values`` (§5)."""
+    body = bytearray([FRAME_HEADER, 0])
+    for i in ids:
+        body.append(i)
+        body += encode_values([i], values)
+    body[1] = len(body) - 2
+    body.append(checksum(body))
+    return bytes(body)
+
+
+class StreamDecoder:
+    """Frames and decodes a Create 2 sensor stream from arbitrary byte chunks (§5).
+
+    A frame is ``[19][N][id1][data1...]...[checksum]``. ``feed()`` looks for the 19 header, checks
+    that N equals the length of the requested list, that every id byte is the requested id, and
+    that the low byte of the sum of the frame is 0; only then is the frame decoded. On any
+    mismatch it skips one byte and looks again, so stray ASCII (the reset banner
+    ``r3-robot/tags/release-stm32-3.7.7``), truncated frames and flipped bits cost only the frames
+    they touch. A frame that passes is still given up in favour of a later header inside it that
+    also passes (a truncated frame followed by an intact one must not swallow the intact one).
+
+    Counters (only grow): ``frames_ok``, ``frames_dropped`` (candidate frames with the right
+    header and length that failed the id or checksum check, or were superseded), ``bytes_skipped``
+    (bytes that were not part of a decoded frame).
+    """
+
+    def __init__(self, ids: Sequence[int], max_buffer_bytes: int = 4096) -> None:
+        if not ids:
+            raise ValueError("a stream needs at least one packet id")
+        self.ids = tuple(ids)
+        for i in self.ids:
+            packet_size(i)
+        self.frame_len = frame_length(self.ids)
+        self.n_byte = self.frame_len - 3
+        if self.n_byte > 255:
+            raise ValueError(f"stream list too long: N = {self.n_byte} > 255")
+        self._struct, order = _data_struct(self.ids, with_ids=True)
+        self._identity = order == list(range(7, 59))  # group 100 (or 7..58 in order): no reordering
+        self._slots = [pid - 7 for pid in order]
+        # id byte offsets inside the frame (for the id check)
+        self._id_checks: list[tuple[int, int]] = []
+        off = 2
+        for i in self.ids:
+            self._id_checks.append((off, i))
+            off += 1 + packet_size(i)
+        self._prefix = bytes([FRAME_HEADER, self.n_byte, self.ids[0]])
+        self._buf = bytearray()
+        self.max_buffer_bytes = max(max_buffer_bytes, 2 * self.frame_len)
+        self.frames_ok = 0
+        self.frames_dropped = 0
+        self.bytes_skipped = 0
+
+    def reset(self) -> None:
+        """Forget buffered bytes (after a reconnect); counters are kept."""
+        self.bytes_skipped += len(self._buf)
+        self._buf.clear()
+
+    @property
+    def buffered(self) -> int:
+        return len(self._buf)
+
+    def stats(self) -> dict[str, int]:
+        return {
+            "frames_ok": self.frames_ok,
+            "frames_dropped": self.frames_dropped,
+            "bytes_skipped": self.bytes_skipped,
+        }
+
+    def _valid_at(self, buf: bytearray, p: int) -> bool:
+        """Whether a complete frame starting at ``p`` passes the N, id and checksum checks."""
+        if buf[p + 1] != self.n_byte:
+            return False
+        for off, pid in self._id_checks:
+            if buf[p + off] != pid:
+                return False
+        return sum(buf[p : p + self.frame_len]) & 0xFF == 0
+
+    def _decode_at(self, buf: bytearray, p: int) -> Create2Sensors:
+        values = self._struct.unpack_from(buf, p + 2)
+        if self._identity:
+            return tuple.__new__(Create2Sensors, values)
+        slots: list[int | None] = [None] * 52
+        for k, v in zip(self._slots, values):
+            slots[k] = v
+        return tuple.__new__(Create2Sensors, slots)
+
+    def feed(self, chunk: bytes | bytearray) -> list[Create2Sensors]:
+        """Add bytes and return every complete, valid frame decoded so far, oldest first."""
+        buf = self._buf
+        buf += chunk
+        out: list[Create2Sensors] = []
+        L = self.frame_len
+        n = len(buf)
+        p = 0
+        prefix = self._prefix
+        while True:
+            h = buf.find(FRAME_HEADER, p)
+            if h < 0:
+                self.bytes_skipped += n - p
+                p = n
+                break
+            if h > p:
+                self.bytes_skipped += h - p
+                p = h
+            if n - p < 2:
+                break  # wait for the N byte
+            if buf[p + 1] != self.n_byte:
+                self.bytes_skipped += 1
+                p += 1
+                continue
+            if n - p < L:
+                break  # wait for the whole frame
+            if not self._valid_at(buf, p):
+                self.frames_dropped += 1
+                self.bytes_skipped += 1
+                p += 1
+                continue
+            # A later header inside this frame that is itself a valid frame wins (the frame at
+            # p is then a truncated frame whose tail happens to pass the checksum).
+            q = buf.find(prefix, p + 1, p + L)
+            superseded = False
+            waiting = False
+            while q >= 0:
+                if n - q < L:
+                    waiting = True
+                    break
+                if self._valid_at(buf, q):
+                    superseded = True
+                    break
+                q = buf.find(prefix, q + 1, p + L)
+            if waiting:
+                break
+            if superseded:
+                self.frames_dropped += 1
+                self.bytes_skipped += q - p
+                p = q
+                continue
+            out.append(self._decode_at(buf, p))
+            self.frames_ok += 1
+            p += L
+        del buf[:p]
+        if len(buf) > self.max_buffer_bytes:  # never reached by a sane stream; bounds memory
+            drop = len(buf) - self.frame_len
+            self.bytes_skipped += drop
+            del buf[:drop]
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Odometry from the encoders (§6)
+# ---------------------------------------------------------------------------------------------
+
+
+class EncoderOdometry:
+    """Dead reckoning from the cumulative int16 encoder counts of packets 43 (left) / 44 (right).
+
+    Per update (§6):
+
+    * Δcounts = wrap_int16(counts − previous counts), so a roll-over is handled both forwards
+      (32767 → −32768) and backwards (−32768 → 32767), unlike libcreate #71;
+    * d_wheel_mm = Δcounts · π · 72 / 508.8;
+    * d_mm = (d_right + d_left) / 2, dθ_rad = (d_right − d_left) / 235 mm (CCW positive);
+    * x += d cos(θ + dθ/2), y += d sin(θ + dθ/2), θ += dθ (midpoint rule).
+
+    The first update only records the counts.
+    """
+
+    def __init__(self, wheel_base_mm: float = WHEEL_BASE_MM, mm_per_count: float = MM_PER_COUNT) -> None:
+        self.wheel_base_mm = wheel_base_mm
+        self.mm_per_count = mm_per_count
+        self.x_m = 0.0
+        self.y_m = 0.0
+        self.theta_rad = 0.0
+        self.v_mps = 0.0
+        self.omega_radps = 0.0
+        self.t_s: float | None = None
+        self._left: int | None = None
+        self._right: int | None = None
+
+    def reset(self) -> None:
+        """Back to the origin; the next update re-seeds the counts."""
+        self.__init__(self.wheel_base_mm, self.mm_per_count)  # type: ignore[misc]
+
+    def reseed(self) -> None:
+        """Keep the pose but forget the counts (after a reconnect or robot reset)."""
+        self._left = self._right = None
+
+    def update(self, left_counts: int, right_counts: int, t_s: float) -> Odometry:
+        """Integrate one encoder reading taken at ``t_s`` seconds; returns the pose after it."""
+        if self._left is None or self._right is None or self.t_s is None:
+            self._left, self._right, self.t_s = left_counts, right_counts, t_s
+            return self.odometry()
+        d_left_mm = wrap_int16(left_counts - self._left) * self.mm_per_count
+        d_right_mm = wrap_int16(right_counts - self._right) * self.mm_per_count
+        d_m = 0.5 * (d_right_mm + d_left_mm) / 1000.0
+        d_theta = (d_right_mm - d_left_mm) / self.wheel_base_mm
+        mid = self.theta_rad + 0.5 * d_theta
+        self.x_m += d_m * math.cos(mid)
+        self.y_m += d_m * math.sin(mid)
+        self.theta_rad = math.atan2(math.sin(self.theta_rad + d_theta), math.cos(self.theta_rad + d_theta))
+        dt = t_s - self.t_s
+        if dt > 0:
+            self.v_mps = d_m / dt
+            self.omega_radps = d_theta / dt
+        self._left, self._right, self.t_s = left_counts, right_counts, t_s
+        return self.odometry()
+
+    def odometry(self) -> Odometry:
+        return Odometry(
+            t_s=self.t_s if self.t_s is not None else 0.0,
+            x_m=self.x_m,
+            y_m=self.y_m,
+            theta_rad=self.theta_rad,
+            v_mps=self.v_mps,
+            omega_radps=self.omega_radps,
+        )
