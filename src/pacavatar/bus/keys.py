@@ -1,0 +1,64 @@
+"""Every topic (bus key expression) in one place.
+
+Topics are relative; a live bus puts them under ``pacavatar/<avatar-id>/`` (``key_expr``), the
+recorder writes them with a leading ``/`` (``mcap_topic``) as Foxglove users expect.
+"""
+
+from __future__ import annotations
+
+__all__ = ["TOPICS", "key_expr", "mcap_topic"]
+
+MAT_PRESSURE = "mat/pressure"
+OPERATOR_COG = "operator/cog"
+OPERATOR_SENSITIVITY = "operator/sensitivity"
+OPERATOR_CALIBRATION = "operator/calibration"
+OPERATOR_GAZE = "operator/gaze"
+BASE_CMD = "base/cmd"  # what the operator asked for
+BASE_CMD_SENT = "base/cmd_sent"  # what the safety layer let through to the wheels
+BASE_STATE = "base/state"
+BASE_ODOM = "base/odom"
+WORLD_POSE = "world/pose"  # ground truth (simulation only)
+LIDAR_SCAN = "lidar/scan"
+CAMERA_IMAGE = "camera/image"
+BELT_PATTERN = "belt/pattern"
+LINE_OBSERVATION = "line/observation"
+SLAM_POSE = "slam/pose"
+SLAM_MAP = "slam/map"
+COGNITION = "cognition/state"
+EVENTS = "events"
+TF = "tf"
+CONTROL = "control"  # arm / disarm requests
+
+TOPICS = (
+    MAT_PRESSURE,
+    OPERATOR_COG,
+    OPERATOR_SENSITIVITY,
+    OPERATOR_CALIBRATION,
+    OPERATOR_GAZE,
+    BASE_CMD,
+    BASE_CMD_SENT,
+    BASE_STATE,
+    BASE_ODOM,
+    WORLD_POSE,
+    LIDAR_SCAN,
+    CAMERA_IMAGE,
+    BELT_PATTERN,
+    LINE_OBSERVATION,
+    SLAM_POSE,
+    SLAM_MAP,
+    COGNITION,
+    EVENTS,
+    TF,
+    CONTROL,
+)
+
+
+def key_expr(avatar_id: str, topic: str) -> str:
+    """The Zenoh key expression of a topic for one avatar."""
+    if "/" in avatar_id or "*" in avatar_id or not avatar_id:
+        raise ValueError(f"avatar id {avatar_id!r} must be a non-empty name without '/' or '*'")
+    return f"pacavatar/{avatar_id}/{topic}"
+
+
+def mcap_topic(topic: str) -> str:
+    return "/" + topic

@@ -1,0 +1,179 @@
+"""Sessions to MCAP, in Foxglove schemas, so a recording opens in Foxglove as it is.
+
+Streams with a Foxglove schema use it (protobuf): scans as ``foxglove.LaserScan``, camera frames
+as ``foxglove.CompressedImage`` (JPEG), poses as ``foxglove.PoseInFrame``, transforms as
+``foxglove.FrameTransforms``, events also as ``foxglove.Log``. Streams with no Foxglove schema
+(pressure frames, centre of gravity, wheel commands, belt patterns...) are JSON with a JSON
+schema (``record/schemas.py``), which Foxglove plots directly. Log time is the session clock
+(seconds since the session started, as nanoseconds): a recording is the same bytes for the same
+seed. The effective configuration is written as MCAP metadata and as an attachment.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pacavatar.bus import keys
+from pacavatar.msgs import (
+    BaseState,
+    BeltPattern,
+    CameraFrame,
+    CenterOfGravity,
+    Event,
+    LaserScan,
+    Odometry,
+    Pose2D,
+    PressureFrame,
+    WheelCommand,
+)
+from pacavatar.record import schemas
+
+__all__ = ["McapRecorder", "NullRecorder", "to_json"]
+
+
+def _ns(t_s: float) -> int:
+    return int(round(t_s * 1e9))
+
+
+def to_json(msg: Any) -> dict:
+    """A JSON-able dict of a message (arrays as lists) — the bus codec's JSON form too."""
+    return schemas.encode(msg)
+
+
+class NullRecorder:
+    """No recording (a null object)."""
+
+    path: Path | None = None
+
+    def on_message(self, topic: str, msg: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class McapRecorder:
+    """Subscribe ``on_message`` to a bus; ``close()`` finishes the file."""
+
+    def __init__(self, path: str | Path, config: dict | None = None, config_toml: str | None = None) -> None:
+        import foxglove
+        from foxglove import channels as fch
+
+        self.path = Path(path)
+        self._fox = foxglove
+        self._msgs = __import__("foxglove.messages", fromlist=["LaserScan"])
+        self._ctx = foxglove.Context()
+        self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self._ctx)
+        ctx = self._ctx
+        t = keys.mcap_topic
+        self._scan = fch.LaserScanChannel(t(keys.LIDAR_SCAN), context=ctx)
+        self._image = fch.CompressedImageChannel(t(keys.CAMERA_IMAGE), context=ctx)
+        self._odom = fch.PoseInFrameChannel(t(keys.BASE_ODOM), context=ctx)
+        self._truth = fch.PoseInFrameChannel(t(keys.WORLD_POSE), context=ctx)
+        self._slam_pose = fch.PoseInFrameChannel(t(keys.SLAM_POSE), context=ctx)
+        self._tf = fch.FrameTransformsChannel(t(keys.TF), context=ctx)
+        self._log = fch.LogChannel("/log", context=ctx)
+        self._json: dict[str, Any] = {}
+        for topic, schema in schemas.JSON_SCHEMAS.items():
+            self._json[topic] = foxglove.Channel(
+                t(topic),
+                schema=foxglove.Schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()),
+                message_encoding="json",
+                context=ctx,
+            )
+        self.counts: dict[str, int] = {}
+        if config is not None:
+            self._writer.write_metadata("config", {k: json.dumps(v) for k, v in config.items()})
+        if config_toml is not None:
+            self._writer.attach(log_time=0, create_time=0, name="config.toml", media_type="application/toml", data=config_toml.encode())
+
+    # -- helpers --------------------------------------------------------------------------------
+    def _stamp(self, t_s: float):
+        sec = math.floor(t_s)
+        return self._msgs.Timestamp(sec=int(sec), nsec=int(round((t_s - sec) * 1e9)) % 1_000_000_000)
+
+    def _pose(self, t_s: float, frame: str, x: float, y: float, th: float):
+        m = self._msgs
+        return m.PoseInFrame(
+            timestamp=self._stamp(t_s),
+            frame_id=frame,
+            pose=m.Pose(
+                position=m.Vector3(x=x, y=y, z=0.0),
+                orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2)),
+            ),
+        )
+
+    # -- the sink -------------------------------------------------------------------------------
+    def on_message(self, topic: str, msg: Any) -> None:
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        ns = _ns(msg.t_s) if hasattr(msg, "t_s") else 0
+        m = self._msgs
+        if topic == keys.LIDAR_SCAN and isinstance(msg, LaserScan):
+            n = len(msg.ranges_m)
+            self._scan.log(
+                m.LaserScan(
+                    timestamp=self._stamp(msg.t_s),
+                    frame_id="lidar",
+                    start_angle=msg.angle_min_rad,
+                    end_angle=msg.angle_min_rad + msg.angle_increment_rad * max(0, n - 1),
+                    ranges=np.asarray(msg.ranges_m, dtype=np.float64).tolist(),
+                    intensities=[] if msg.intensities is None else np.asarray(msg.intensities, dtype=np.float64).tolist(),
+                ),
+                log_time=ns,
+            )
+        elif topic == keys.CAMERA_IMAGE and isinstance(msg, CameraFrame):
+            if msg.jpeg is not None:
+                self._image.log(
+                    m.CompressedImage(timestamp=self._stamp(msg.t_s), frame_id="camera", data=msg.jpeg, format="jpeg"),
+                    log_time=ns,
+                )
+        elif topic == keys.BASE_ODOM and isinstance(msg, Odometry):
+            self._odom.log(self._pose(msg.t_s, "odom", msg.x_m, msg.y_m, msg.theta_rad), log_time=ns)
+        elif topic in (keys.WORLD_POSE, keys.SLAM_POSE) and isinstance(msg, Pose2D):
+            ch = self._truth if topic == keys.WORLD_POSE else self._slam_pose
+            ch.log(self._pose(msg.t_s, "world" if topic == keys.WORLD_POSE else "map", msg.x_m, msg.y_m, msg.theta_rad), log_time=ns)
+            if topic == keys.WORLD_POSE:
+                th = msg.theta_rad
+                self._tf.log(
+                    m.FrameTransforms(
+                        transforms=[
+                            m.FrameTransform(
+                                timestamp=self._stamp(msg.t_s),
+                                parent_frame_id="world",
+                                child_frame_id="base_link",
+                                translation=m.Vector3(x=msg.x_m, y=msg.y_m, z=0.0),
+                                rotation=m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2)),
+                            ),
+                            m.FrameTransform(
+                                timestamp=self._stamp(msg.t_s),
+                                parent_frame_id="base_link",
+                                child_frame_id="lidar",
+                                translation=m.Vector3(x=0.0, y=0.0, z=0.2),
+                                rotation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+                            ),
+                        ]
+                    ),
+                    log_time=ns,
+                )
+        elif topic in self._json:
+            if isinstance(msg, Event):
+                level = m.LogLevel.Warning if msg.kind.startswith(("safety.", "world.collision", "base.mode")) else m.LogLevel.Info
+                self._log.log(
+                    m.Log(timestamp=self._stamp(msg.t_s), level=level, message=f"{msg.kind}: {msg.detail}".rstrip(": "), name=msg.source or "session"),
+                    log_time=ns,
+                )
+            self._json[topic].log(json.dumps(schemas.encode(msg), separators=(",", ":")).encode(), log_time=ns)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+# Keep the set of message types recorded as JSON discoverable for tests.
+JSON_TYPES = (PressureFrame, CenterOfGravity, WheelCommand, BaseState, BeltPattern, Event)
