@@ -1,0 +1,448 @@
+"""Gaze -> fixations -> attentional points: the Tobii I-VT fixation filter, pure.
+
+The steps and their defaults are those of the Tobii I-VT "Fixation" filter (Olsen 2012, "The Tobii
+I-VT Fixation Filter"; defaults as listed in ``shared/protocols/gaze.md``):
+
+1. gap fill-in: invalid runs whose hole is at most ``gap_fill_max_ms`` (75 ms) are linearly
+   interpolated between the valid samples on either side;
+2. eye selection: "average" -- done by the gaze source, a ``GazeSample`` already is one point;
+3. noise reduction: moving median over ``noise_window_samples`` (3) samples, per axis;
+4. velocity calculator: angular velocity (deg/s) between the first and last sample of a window of
+   ``velocity_window_ms`` (20 ms) centred on each sample;
+5. I-VT classifier: velocity below ``velocity_threshold_degps`` (30 deg/s) -> fixation sample,
+   otherwise saccade sample; samples with no velocity (invalid) are "unknown";
+6. merge adjacent fixations: consecutive fixations separated by at most ``merge_max_gap_ms``
+   (75 ms) whose centroids lie within ``merge_max_angle_deg`` (0.5 deg) become one;
+7. discard short fixations: fixations shorter than ``discard_min_duration_ms`` (60 ms) are dropped.
+
+Gaze points are normalised to the display ((0, 0) top-left, (1, 1) bottom-right); angles need the
+display's size and the viewing distance (``DisplayGeometry``): the eye is taken to sit on the normal
+through the display centre at ``viewing_distance_mm`` (600 mm when the eye's z is unknown, as in
+``tobii-ivt-filter``).
+
+Outputs: ``Fixation`` (start, end, centroid); attentional points (fixation centroids weighted by
+their duration); a dwell heat map over the display on a grid.
+
+``ivt_fixations(samples, config)`` is the batch filter; ``IVTFilter`` is the incremental one for
+live use (feed samples as they come, get fixations once no later sample can change them). Both run
+the same code, so they give the same fixations for the same samples.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pacavatar.msgs import GazeSample
+
+__all__ = [
+    "AttentionalPoint",
+    "DisplayGeometry",
+    "Fixation",
+    "IVTConfig",
+    "IVTFilter",
+    "SampleClass",
+    "angle_between_deg",
+    "attention_centroid",
+    "attentional_points",
+    "classify_samples",
+    "dwell_heatmap",
+    "ivt_fixations",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class DisplayGeometry:
+    """The display the gaze is normalised to, and where the eye is.
+
+    Default: a 24-inch 16:9 monitor (531 x 299 mm) seen from 600 mm, the size the 4C is made for.
+    """
+
+    width_mm: float = 531.0
+    height_mm: float = 299.0
+    viewing_distance_mm: float = 600.0
+
+    def to_mm(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised display coordinates -> mm from the display centre (x right, y down)."""
+        return (np.asarray(x) - 0.5) * self.width_mm, (np.asarray(y) - 0.5) * self.height_mm
+
+
+@dataclass(frozen=True, slots=True)
+class IVTConfig:
+    """Tobii I-VT "Fixation" defaults (``gaze.md``)."""
+
+    geometry: DisplayGeometry = field(default_factory=DisplayGeometry)
+    gap_fill_max_ms: float = 75.0
+    noise_window_samples: int = 3  # moving median; 1 turns noise reduction off
+    velocity_window_ms: float = 20.0
+    velocity_threshold_degps: float = 30.0
+    merge_max_gap_ms: float = 75.0
+    merge_max_angle_deg: float = 0.5
+    discard_min_duration_ms: float = 60.0
+    sample_rate_hz: float = 90.0  # the tracker's nominal rate (4C: 90 Hz); sets samples per window
+
+    def __post_init__(self) -> None:
+        if self.noise_window_samples < 1 or self.noise_window_samples % 2 == 0:
+            raise ValueError("noise_window_samples must be a positive odd number")
+        if self.sample_rate_hz <= 0:
+            raise ValueError("sample_rate_hz must be positive")
+
+    @property
+    def velocity_half_window_samples(self) -> int:
+        """Samples each side of the centre sample spanned by the velocity window (at least 1:
+        on a 90 Hz tracker a 20 ms window holds only 2-3 samples)."""
+        return max(1, round(self.velocity_window_ms * 1e-3 * self.sample_rate_hz / 2.0))
+
+    @property
+    def settle_s(self) -> float:
+        """How far behind the newest sample a sample's class is final: a gap may still be filled
+        up to ``gap_fill_max_ms`` later, and the median and velocity windows look ahead."""
+        ahead = self.noise_window_samples // 2 + self.velocity_half_window_samples + 1
+        return self.gap_fill_max_ms * 1e-3 + ahead / self.sample_rate_hz
+
+
+class SampleClass:
+    """Per-sample labels of step 5."""
+
+    UNKNOWN = 0
+    FIXATION = 1
+    SACCADE = 2
+
+
+@dataclass(frozen=True, slots=True)
+class Fixation:
+    """A fixation: first and last sample times (session clock, s) and its centroid (normalised)."""
+
+    start_s: float
+    end_s: float
+    x: float
+    y: float
+    n_samples: int
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+
+@dataclass(frozen=True, slots=True)
+class AttentionalPoint:
+    """A fixation centroid with its weight: the fixation's duration (``weight_s``, seconds) and
+    that duration's share of all fixation time (``share``, 0..1)."""
+
+    t_s: float
+    x: float
+    y: float
+    weight_s: float
+    share: float
+
+
+def angle_between_deg(
+    x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray, geometry: DisplayGeometry
+) -> np.ndarray:
+    """Visual angle (deg) between gaze points (x0, y0) and (x1, y1) on the display, seen from the
+    eye at ``viewing_distance_mm`` in front of the display centre."""
+    ax, ay = geometry.to_mm(x0, y0)
+    bx, by = geometry.to_mm(x1, y1)
+    d = geometry.viewing_distance_mm
+    # gaze direction vectors a = (ax, ay, d), b = (bx, by, d); angle = atan2(|a x b|, a . b)
+    cx = ay * d - d * by
+    cy = d * bx - ax * d
+    cz = ax * by - ay * bx
+    cross = np.sqrt(cx * cx + cy * cy + cz * cz)
+    dot = ax * bx + ay * by + d * d
+    return np.degrees(np.arctan2(cross, dot))
+
+
+def _as_arrays(samples: Sequence[GazeSample]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    n = len(samples)
+    t = np.fromiter((s.t_s for s in samples), dtype=np.float64, count=n)
+    x = np.fromiter((s.x for s in samples), dtype=np.float64, count=n)
+    y = np.fromiter((s.y for s in samples), dtype=np.float64, count=n)
+    valid = np.fromiter((s.valid for s in samples), dtype=bool, count=n)
+    valid &= np.isfinite(x) & np.isfinite(y) & np.isfinite(t)
+    x = np.where(valid, x, np.nan)
+    y = np.where(valid, y, np.nan)
+    return t, x, y, valid
+
+
+def _gap_fill(t: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray, max_gap_s: float):
+    """Step 1: linear interpolation across holes of at most ``max_gap_s`` (time from the last
+    valid sample before the hole to the first valid one after it)."""
+    x = x.copy()
+    y = y.copy()
+    filled = valid.copy()
+    idx = np.flatnonzero(valid)
+    if len(idx) < 2:
+        return x, y, filled
+    for a, b in zip(idx[:-1], idx[1:]):
+        if b - a < 2 or not (0.0 < t[b] - t[a] <= max_gap_s + 1e-9):
+            continue
+        w = (t[a + 1 : b] - t[a]) / (t[b] - t[a])
+        x[a + 1 : b] = x[a] + w * (x[b] - x[a])
+        y[a + 1 : b] = y[a] + w * (y[b] - y[a])
+        filled[a + 1 : b] = True
+    return x, y, filled
+
+
+def _moving_median(v: np.ndarray, window: int) -> np.ndarray:
+    """Step 3: centred moving median over the valid samples of the window (edges use what there
+    is); invalid samples stay invalid."""
+    if window == 1 or len(v) == 0:
+        return v.copy()
+    h = window // 2
+    padded = np.concatenate([np.full(h, np.nan), v, np.full(h, np.nan)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, window)
+    out = np.full_like(v, np.nan)
+    ok = np.isfinite(v)
+    if ok.any():
+        out[ok] = np.nanmedian(windows[ok], axis=1)
+    return out
+
+
+def _velocity_degps(t: np.ndarray, x: np.ndarray, y: np.ndarray, h: int, geometry: DisplayGeometry):
+    """Step 4: angular velocity between the first and last valid samples of the window
+    ``[i - h, i + h]`` (clipped at the ends) divided by their time difference; nan when the
+    window holds fewer than two valid samples or the centre sample is invalid."""
+    n = len(t)
+    vel = np.full(n, np.nan)
+    if n < 2:
+        return vel
+    ok = np.isfinite(x)
+    pos = np.arange(n)
+    # first valid index at or after k, and last valid index at or before k
+    nxt = np.where(ok, pos, n)
+    nxt = np.minimum.accumulate(nxt[::-1])[::-1]
+    prv = np.where(ok, pos, -1)
+    prv = np.maximum.accumulate(prv)
+    lo = nxt[np.clip(pos - h, 0, n - 1)]
+    hi = prv[np.clip(pos + h, 0, n - 1)]
+    use = ok & (lo < n) & (hi >= 0) & (hi > lo)
+    a = lo[use]
+    b = hi[use]
+    dt = t[b] - t[a]
+    ang = angle_between_deg(x[a], y[a], x[b], y[b], geometry)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vel[use] = np.where(dt > 0, ang / dt, np.nan)
+    return vel
+
+
+def classify_samples(
+    t: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray, config: IVTConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 1-5 over arrays of sample times (s), normalised positions and validity.
+
+    Returns ``(labels, x_filled, y_filled, velocity_degps)``: ``labels`` holds ``SampleClass``
+    values; the gap-filled (not median-filtered) positions are what fixation centroids average.
+    """
+    x = np.where(valid, x, np.nan)
+    y = np.where(valid, y, np.nan)
+    xf, yf, filled = _gap_fill(t, x, y, valid, config.gap_fill_max_ms * 1e-3)  # step 1
+    xs = _moving_median(xf, config.noise_window_samples)  # step 3
+    ys = _moving_median(yf, config.noise_window_samples)
+    vel = _velocity_degps(t, xs, ys, config.velocity_half_window_samples, config.geometry)  # 4
+    labels = np.full(len(t), SampleClass.UNKNOWN, dtype=np.int8)  # step 5
+    known = np.isfinite(vel) & filled
+    labels[known & (vel < config.velocity_threshold_degps)] = SampleClass.FIXATION
+    labels[known & (vel >= config.velocity_threshold_degps)] = SampleClass.SACCADE
+    return labels, xf, yf, vel
+
+
+@dataclass(slots=True)
+class _Run:
+    """A fixation being built: sums for the centroid."""
+
+    start_s: float
+    end_s: float
+    sum_x: float
+    sum_y: float
+    n: int
+
+    @property
+    def cx(self) -> float:
+        return self.sum_x / self.n
+
+    @property
+    def cy(self) -> float:
+        return self.sum_y / self.n
+
+    def absorb(self, other: "_Run") -> None:
+        self.end_s = other.end_s
+        self.sum_x += other.sum_x
+        self.sum_y += other.sum_y
+        self.n += other.n
+
+    def to_fixation(self) -> Fixation:
+        return Fixation(self.start_s, self.end_s, self.cx, self.cy, self.n)
+
+
+class _Grouper:
+    """Steps 6 and 7 as a left-to-right state machine over labelled samples, so the batch and the
+    incremental filter share it. Feed settled samples with ``feed``; ``flush`` at the end."""
+
+    def __init__(self, config: IVTConfig) -> None:
+        self.config = config
+        self._open: _Run | None = None  # the fixation run the current samples extend
+        self._pending: _Run | None = None  # the last closed run, waiting for a merge decision
+        self._last_known_s: float = -math.inf  # newest settled sample time
+
+    def feed(self, t: np.ndarray, x: np.ndarray, y: np.ndarray, labels: np.ndarray) -> list[Fixation]:
+        out: list[Fixation] = []
+        for ti, xi, yi, li in zip(t.tolist(), x.tolist(), y.tolist(), labels.tolist()):
+            if li == SampleClass.FIXATION:
+                if self._open is None:
+                    self._open = _Run(ti, ti, xi, yi, 1)
+                else:
+                    self._open.end_s = ti
+                    self._open.sum_x += xi
+                    self._open.sum_y += yi
+                    self._open.n += 1
+            elif self._open is not None:
+                self._close_open(out)
+            self._last_known_s = ti
+            # no fixation can start within the merge gap any more: the pending one is final
+            if (
+                self._pending is not None
+                and self._open is None
+                and ti - self._pending.end_s > self.config.merge_max_gap_ms * 1e-3
+            ):
+                self._emit(self._pending, out)
+                self._pending = None
+        return out
+
+    def _close_open(self, out: list[Fixation]) -> None:
+        run, self._open = self._open, None
+        assert run is not None
+        p = self._pending
+        if p is not None:
+            gap_s = run.start_s - p.end_s
+            angle = float(
+                angle_between_deg(
+                    np.float64(p.cx), np.float64(p.cy), np.float64(run.cx), np.float64(run.cy),
+                    self.config.geometry,
+                )
+            )
+            if gap_s <= self.config.merge_max_gap_ms * 1e-3 + 1e-9 and angle <= self.config.merge_max_angle_deg:
+                p.absorb(run)  # step 6: merge
+                return
+            self._emit(p, out)
+        self._pending = run
+
+    def _emit(self, run: _Run, out: list[Fixation]) -> None:
+        if run.end_s - run.start_s + 1e-9 >= self.config.discard_min_duration_ms * 1e-3:  # step 7
+            out.append(run.to_fixation())
+
+    def flush(self) -> list[Fixation]:
+        out: list[Fixation] = []
+        if self._open is not None:
+            self._close_open(out)
+        if self._pending is not None:
+            self._emit(self._pending, out)
+            self._pending = None
+        return out
+
+
+def ivt_fixations(samples: Sequence[GazeSample], config: IVTConfig | None = None) -> list[Fixation]:
+    """The Tobii I-VT fixation filter over a recording (samples oldest first)."""
+    config = config or IVTConfig()
+    if not samples:
+        return []
+    t, x, y, valid = _as_arrays(samples)
+    labels, xf, yf, _ = classify_samples(t, x, y, valid, config)
+    grouper = _Grouper(config)
+    return grouper.feed(t, xf, yf, labels) + grouper.flush()
+
+
+class IVTFilter:
+    """The I-VT filter for live use: ``push(samples)`` returns the fixations that became final.
+
+    A sample's class is final ``config.settle_s`` after it (gap fill and the look-ahead of the
+    median and velocity windows); a fixation is final once no later fixation can merge with it.
+    ``flush()`` ends the stream. The fixations so far are in ``fixations``.
+    """
+
+    def __init__(self, config: IVTConfig | None = None) -> None:
+        self.config = config or IVTConfig()
+        self._grouper = _Grouper(self.config)
+        self._buf: list[GazeSample] = []
+        self._n_settled = 0  # samples at the head of _buf already fed to the grouper
+        self.fixations: list[Fixation] = []
+        self.samples_seen = 0
+
+    def push(self, samples: Iterable[GazeSample]) -> list[Fixation]:
+        new = list(samples)
+        self.samples_seen += len(new)
+        self._buf.extend(new)
+        if not self._buf:
+            return []
+        t_last = self._buf[-1].t_s
+        out = self._settle(lambda ti: ti <= t_last - self.config.settle_s)
+        self.fixations.extend(out)
+        return out
+
+    def flush(self) -> list[Fixation]:
+        out = self._settle(lambda ti: True) if self._buf else []
+        out += self._grouper.flush()
+        self.fixations.extend(out)
+        return out
+
+    def _settle(self, is_settled) -> list[Fixation]:
+        t, x, y, valid = _as_arrays(self._buf)
+        labels, xf, yf, _ = classify_samples(t, x, y, valid, self.config)
+        end = self._n_settled
+        while end < len(t) and is_settled(t[end]):
+            end += 1
+        out = self._grouper.feed(
+            t[self._n_settled : end], xf[self._n_settled : end], yf[self._n_settled : end],
+            labels[self._n_settled : end],
+        )
+        self._n_settled = end
+        # keep enough settled history for the windows of the samples still to settle
+        keep_s = 2.0 * self.config.settle_s
+        drop = 0
+        while drop < self._n_settled and t[drop] < t[self._n_settled - 1] - keep_s:
+            drop += 1
+        if drop:
+            del self._buf[:drop]
+            self._n_settled -= drop
+        return out
+
+    def heatmap(self, rows: int = 9, cols: int = 16) -> np.ndarray:
+        """Dwell heat map of the fixations so far (``dwell_heatmap``)."""
+        return dwell_heatmap(self.fixations, rows, cols)
+
+
+def attentional_points(fixations: Sequence[Fixation]) -> list[AttentionalPoint]:
+    """Attentional points: fixation centroids weighted by fixation duration."""
+    total_s = sum(f.duration_s for f in fixations)
+    return [
+        AttentionalPoint(
+            t_s=f.start_s, x=f.x, y=f.y, weight_s=f.duration_s,
+            share=(f.duration_s / total_s) if total_s > 0 else 0.0,
+        )
+        for f in fixations
+    ]
+
+
+def attention_centroid(fixations: Sequence[Fixation]) -> tuple[float, float] | None:
+    """The duration-weighted mean of the fixation centroids, or None without fixation time."""
+    w = np.array([f.duration_s for f in fixations], dtype=np.float64)
+    if len(w) == 0 or w.sum() <= 0:
+        return None
+    x = np.array([f.x for f in fixations])
+    y = np.array([f.y for f in fixations])
+    return float((w * x).sum() / w.sum()), float((w * y).sum() / w.sum())
+
+
+def dwell_heatmap(fixations: Sequence[Fixation], rows: int = 9, cols: int = 16) -> np.ndarray:
+    """Seconds of fixation whose centroid falls in each cell of a ``rows`` x ``cols`` grid over
+    the display (row 0 at the top, column 0 at the left). Centroids off the display are left out.
+    """
+    grid = np.zeros((rows, cols), dtype=np.float64)
+    for f in fixations:
+        if not (0.0 <= f.x < 1.0 and 0.0 <= f.y < 1.0):
+            continue
+        grid[int(f.y * rows), int(f.x * cols)] += f.duration_s
+    return grid
