@@ -1,0 +1,414 @@
+"""Numba kernels of the SLAM front end and back end (all ``cache=True``).
+
+Grid convention shared by every kernel: a grid is a 2-D array indexed ``[iy, ix]``; cell
+``(ix, iy)`` covers world ``[ox + ix * res, ox + (ix + 1) * res) x [oy + iy * res, ...)`` and its
+value is sampled at the cell centre. Kernels take points already expressed in *cell units*
+(``(x - ox) / res``), so a point at ``u`` lies in cell ``floor(u)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = [
+    "ray_update",
+    "correlative_search",
+    "gauss_newton_refine",
+    "max_pool_levels",
+    "branch_and_bound",
+    "score_pose",
+]
+
+
+@numba.njit(cache=True)
+def _clamp(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@numba.njit(cache=True)
+def _update_cell(logodds, prob, stamp, ix, iy, delta, l_min, l_max, scan_id):
+    l = _clamp(logodds[iy, ix] + delta, l_min, l_max)
+    logodds[iy, ix] = l
+    prob[iy, ix] = 1.0 / (1.0 + math.exp(-l))
+    stamp[iy, ix] = scan_id
+
+
+@numba.njit(cache=True)
+def ray_update(logodds, prob, stamp, scan_id, ox_c, oy_c, ends_c, is_hit, l_free, l_occ, l_min, l_max):
+    """Inverse sensor model update of a log-odds grid for one scan (Thrun et al., ch. 9.2).
+
+    ``ox_c, oy_c``: sensor origin in cell units; ``ends_c``: (n, 2) ray end points in cell units;
+    ``is_hit``: the end cell is an obstacle (False: a no-return ray, only its cells are free).
+    Each cell is updated at most once per scan (``stamp``): hit cells first, so a neighbouring
+    ray passing through an obstacle cell does not erase it in the same scan.
+    """
+    h, w = logodds.shape
+    n = ends_c.shape[0]
+    # Pass 1: l(m_hit) += l_occ.
+    for k in range(n):
+        if not is_hit[k]:
+            continue
+        ix = int(math.floor(ends_c[k, 0]))
+        iy = int(math.floor(ends_c[k, 1]))
+        if 0 <= ix < w and 0 <= iy < h and stamp[iy, ix] != scan_id:
+            _update_cell(logodds, prob, stamp, ix, iy, l_occ, l_min, l_max, scan_id)
+    # Pass 2: l(m_free) += l_free along each ray (Amanatides & Woo voxel traversal), end excluded.
+    x0i = int(math.floor(ox_c))
+    y0i = int(math.floor(oy_c))
+    for k in range(n):
+        ex = ends_c[k, 0]
+        ey = ends_c[k, 1]
+        x1i = int(math.floor(ex))
+        y1i = int(math.floor(ey))
+        dx = ex - ox_c
+        dy = ey - oy_c
+        ix = x0i
+        iy = y0i
+        step_x = 1 if dx > 0 else -1
+        step_y = 1 if dy > 0 else -1
+        inv_dx = 1.0 / abs(dx) if dx != 0.0 else 1e30
+        inv_dy = 1.0 / abs(dy) if dy != 0.0 else 1e30
+        t_max_x = ((ix + 1 - ox_c) if dx > 0 else (ox_c - ix)) * inv_dx
+        t_max_y = ((iy + 1 - oy_c) if dy > 0 else (oy_c - iy)) * inv_dy
+        n_steps = abs(x1i - x0i) + abs(y1i - y0i)
+        for _ in range(n_steps):
+            if 0 <= ix < w and 0 <= iy < h and stamp[iy, ix] != scan_id:
+                _update_cell(logodds, prob, stamp, ix, iy, l_free, l_min, l_max, scan_id)
+            if t_max_x < t_max_y:
+                t_max_x += inv_dx
+                ix += step_x
+            else:
+                t_max_y += inv_dy
+                iy += step_y
+        if not is_hit[k]:
+            if 0 <= ix < w and 0 <= iy < h and stamp[iy, ix] != scan_id:
+                _update_cell(logodds, prob, stamp, ix, iy, l_free, l_min, l_max, scan_id)
+
+
+@numba.njit(cache=True)
+def _lookup(grid, u, v):
+    h, w = grid.shape
+    ix = int(math.floor(u))
+    iy = int(math.floor(v))
+    if ix < 0 or iy < 0 or ix >= w or iy >= h:
+        return 0.0
+    return grid[iy, ix]
+
+
+@numba.njit(cache=True)
+def score_pose(prob, pts, x_c, y_c, theta):
+    """Mean grid probability at the scan points ``pts`` (m, sensor frame; already divided by the
+    resolution, i.e. cell units) placed at pose (``x_c``, ``y_c`` in cells, ``theta`` rad)."""
+    c = math.cos(theta)
+    s = math.sin(theta)
+    acc = 0.0
+    for k in range(pts.shape[0]):
+        u = x_c + c * pts[k, 0] - s * pts[k, 1]
+        v = y_c + s * pts[k, 0] + c * pts[k, 1]
+        acc += _lookup(prob, u, v)
+    return acc / max(pts.shape[0], 1)
+
+
+@numba.njit(cache=True)
+def correlative_search(prob, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, w_lin, w_ang):
+    """Exhaustive correlative scan matching (Olson 2009, sec. III) at the grid resolution.
+
+    Scores every integer cell offset in ``[-lin_cells, lin_cells]^2`` and every angle
+    ``theta + j * ang_step`` for ``j`` in ``[-n_ang, n_ang]``; the score is the mean probability
+    at the points times ``exp(-(w_lin * d_m^2 + w_ang * d_theta^2))``, a prior that keeps the
+    estimate near the prediction in self-similar corridors. ``pts`` in cell units.
+    Returns ``(dx_cells, dy_cells, dtheta_rad, score)``.
+    """
+    n = pts.shape[0]
+    best = -1.0
+    best_dx = 0
+    best_dy = 0
+    best_da = 0.0
+    side = 2 * lin_cells + 1
+    acc = np.zeros((side, side))
+    h, w = prob.shape
+    for j in range(-n_ang, n_ang + 1):
+        a = theta + j * ang_step
+        c = math.cos(a)
+        s = math.sin(a)
+        acc[:, :] = 0.0
+        for k in range(n):
+            u = x_c + c * pts[k, 0] - s * pts[k, 1]
+            v = y_c + s * pts[k, 0] + c * pts[k, 1]
+            iu = int(math.floor(u))
+            iv = int(math.floor(v))
+            for dy in range(-lin_cells, lin_cells + 1):
+                yy = iv + dy
+                if yy < 0 or yy >= h:
+                    continue
+                for dx in range(-lin_cells, lin_cells + 1):
+                    xx = iu + dx
+                    if xx < 0 or xx >= w:
+                        continue
+                    acc[dy + lin_cells, dx + lin_cells] += prob[yy, xx]
+        da = j * ang_step
+        for dy in range(-lin_cells, lin_cells + 1):
+            for dx in range(-lin_cells, lin_cells + 1):
+                sc = acc[dy + lin_cells, dx + lin_cells] / max(n, 1)
+                sc *= math.exp(-(w_lin * (dx * dx + dy * dy) + w_ang * da * da))
+                if sc > best:
+                    best = sc
+                    best_dx = dx
+                    best_dy = dy
+                    best_da = da
+    return best_dx, best_dy, best_da, best
+
+
+@numba.njit(cache=True)
+def _bilinear(grid, u, v):
+    """Bilinear interpolation of cell-centre samples and its gradient (d/du, d/dv)
+    (Kohlbrecher et al. 2011, Hector SLAM, eq. 4-6)."""
+    h, w = grid.shape
+    x = u - 0.5
+    y = v - 0.5
+    x0 = int(math.floor(x))
+    y0 = int(math.floor(y))
+    if x0 < 0 or y0 < 0 or x0 + 1 >= w or y0 + 1 >= h:
+        return 0.0, 0.0, 0.0
+    fx = x - x0
+    fy = y - y0
+    m00 = grid[y0, x0]
+    m10 = grid[y0, x0 + 1]
+    m01 = grid[y0 + 1, x0]
+    m11 = grid[y0 + 1, x0 + 1]
+    val = (1 - fy) * ((1 - fx) * m00 + fx * m10) + fy * ((1 - fx) * m01 + fx * m11)
+    du = (1 - fy) * (m10 - m00) + fy * (m11 - m01)
+    dv = (1 - fx) * (m01 - m00) + fx * (m11 - m10)
+    return val, du, dv
+
+
+@numba.njit(cache=True)
+def gauss_newton_refine(prob, pts, x_c, y_c, theta, iters, w_prior_lin, w_prior_ang):
+    """Gauss-Newton refinement of a pose on the bilinearly interpolated probability grid.
+
+    Minimises ``sum_i (1 - M(S_i(xi)))^2`` (Hector SLAM, eq. 7-13) plus
+    ``w_prior_lin * |t - t0|^2 + w_prior_ang * (theta - theta0)^2`` (t in cells) that ties the
+    solution to the correlative estimate ``xi0``. Returns ``(x_c, y_c, theta, mean_M)``.
+    """
+    x0 = x_c
+    y0 = y_c
+    t0 = theta
+    n = pts.shape[0]
+    H = np.zeros((3, 3))
+    g = np.zeros(3)
+    mean_m = 0.0
+    for _ in range(iters):
+        H[:, :] = 0.0
+        g[:] = 0.0
+        c = math.cos(theta)
+        s = math.sin(theta)
+        mean_m = 0.0
+        for k in range(n):
+            px = pts[k, 0]
+            py = pts[k, 1]
+            u = x_c + c * px - s * py
+            v = y_c + s * px + c * py
+            m, du, dv = _bilinear(prob, u, v)
+            mean_m += m
+            # dS/dtheta = (-s px - c py, c px - s py)
+            dth = du * (-s * px - c * py) + dv * (c * px - s * py)
+            r = 1.0 - m
+            J0 = du
+            J1 = dv
+            J2 = dth
+            H[0, 0] += J0 * J0
+            H[0, 1] += J0 * J1
+            H[0, 2] += J0 * J2
+            H[1, 1] += J1 * J1
+            H[1, 2] += J1 * J2
+            H[2, 2] += J2 * J2
+            g[0] += J0 * r
+            g[1] += J1 * r
+            g[2] += J2 * r
+        mean_m /= max(n, 1)
+        H[1, 0] = H[0, 1]
+        H[2, 0] = H[0, 2]
+        H[2, 1] = H[1, 2]
+        # Prior terms (residuals t - t0 with weight w), pulling toward the correlative estimate.
+        H[0, 0] += w_prior_lin
+        H[1, 1] += w_prior_lin
+        H[2, 2] += w_prior_ang
+        g[0] -= w_prior_lin * (x_c - x0)
+        g[1] -= w_prior_lin * (y_c - y0)
+        g[2] -= w_prior_ang * (theta - t0)
+        # Levenberg damping keeps the step inside the basin of the interpolation.
+        for d in range(3):
+            H[d, d] *= 1.0 + 1e-3
+            H[d, d] += 1e-9
+        step = np.linalg.solve(H, g)
+        x_c += step[0]
+        y_c += step[1]
+        theta += step[2]
+        if abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) < 1e-5:
+            break
+    return x_c, y_c, theta, mean_m
+
+
+@numba.njit(cache=True)
+def max_pool_levels(prob_u8, n_levels):
+    """Precomputation grids of branch-and-bound scan matching (Hess et al. 2016, sec. V-B):
+    level ``L`` holds at ``[iy, ix]`` the maximum of the ``2^L x 2^L`` window of the finest grid
+    whose lower-left cell is ``(ix, iy)``; cells past the edge count as 0."""
+    h, w = prob_u8.shape
+    out = np.zeros((n_levels, h, w), dtype=np.uint8)
+    out[0] = prob_u8
+    for L in range(1, n_levels):
+        half = 1 << (L - 1)
+        prev = out[L - 1]
+        cur = out[L]
+        for iy in range(h):
+            for ix in range(w):
+                m = prev[iy, ix]
+                if ix + half < w and prev[iy, ix + half] > m:
+                    m = prev[iy, ix + half]
+                if iy + half < h:
+                    if prev[iy + half, ix] > m:
+                        m = prev[iy + half, ix]
+                    if ix + half < w and prev[iy + half, ix + half] > m:
+                        m = prev[iy + half, ix + half]
+                cur[iy, ix] = m
+    return out
+
+
+@numba.njit(cache=True)
+def _level_score(levels, L, cells, a, ox, oy):
+    lvl = levels[L]
+    h, w = lvl.shape
+    acc = 0
+    n = cells.shape[1]
+    for k in range(n):
+        ix = cells[a, k, 0] + ox
+        iy = cells[a, k, 1] + oy
+        if 0 <= ix < w and 0 <= iy < h:
+            acc += lvl[iy, ix]
+    return acc
+
+
+@numba.njit(cache=True)
+def branch_and_bound(levels, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, min_score_u8):
+    """Branch-and-bound correlative scan matching (Hess et al. 2016, Algorithm 3, DFS).
+
+    ``levels`` from :func:`max_pool_levels` (uint8 probabilities); ``pts`` in cell units;
+    search window: offsets ``[-lin_cells, lin_cells]^2`` cells around ``(x_c, y_c)`` and angles
+    ``theta + j * ang_step``, ``|j| <= n_ang``. A candidate's bound at level ``L`` is the sum of
+    the level-``L`` maxima (eq. 15), an upper bound of every leaf below it. Returns
+    ``(dx_cells, dy_cells, dtheta_rad, mean score 0..1)``; score -1 when nothing beats
+    ``min_score_u8`` (mean, 0..255).
+    """
+    n_levels = levels.shape[0]
+    n = pts.shape[0]
+    n_a = 2 * n_ang + 1
+    # Discretised scans, one per angle (eq. 14): cells relative to the window's lower-left corner.
+    cells = np.empty((n_a, n, 2), dtype=np.int64)
+    for j in range(n_a):
+        a = theta + (j - n_ang) * ang_step
+        c = math.cos(a)
+        s = math.sin(a)
+        for k in range(n):
+            u = x_c + c * pts[k, 0] - s * pts[k, 1]
+            v = y_c + s * pts[k, 0] + c * pts[k, 1]
+            cells[j, k, 0] = int(math.floor(u)) - lin_cells
+            cells[j, k, 1] = int(math.floor(v)) - lin_cells
+    side = 2 * lin_cells + 1
+    top = n_levels - 1
+    step_top = 1 << top
+    n_top = (side + step_top - 1) // step_top
+    # Stack of candidates (level, angle index, ox, oy, bound); DFS pops the best child first.
+    cap = n_a * n_top * n_top + 4 * n_levels * 64 + 16
+    st_l = np.empty(cap, dtype=np.int64)
+    st_a = np.empty(cap, dtype=np.int64)
+    st_x = np.empty(cap, dtype=np.int64)
+    st_y = np.empty(cap, dtype=np.int64)
+    st_s = np.empty(cap, dtype=np.int64)
+    # Top-level candidates, sorted ascending so the best is on top of the stack.
+    m = n_a * n_top * n_top
+    sc = np.empty(m, dtype=np.int64)
+    ca = np.empty(m, dtype=np.int64)
+    cx = np.empty(m, dtype=np.int64)
+    cy = np.empty(m, dtype=np.int64)
+    q = 0
+    for j in range(n_a):
+        for by in range(n_top):
+            for bx in range(n_top):
+                sc[q] = _level_score(levels, top, cells, j, bx * step_top, by * step_top)
+                ca[q] = j
+                cx[q] = bx * step_top
+                cy[q] = by * step_top
+                q += 1
+    order = np.argsort(sc)
+    sp = 0
+    for i in range(m):
+        o = order[i]
+        st_l[sp] = top
+        st_a[sp] = ca[o]
+        st_x[sp] = cx[o]
+        st_y[sp] = cy[o]
+        st_s[sp] = sc[o]
+        sp += 1
+    best = min_score_u8 * n
+    best_a = -1
+    best_x = 0
+    best_y = 0
+    csc = np.empty(4, dtype=np.int64)
+    cxx = np.empty(4, dtype=np.int64)
+    cyy = np.empty(4, dtype=np.int64)
+    while sp > 0:
+        sp -= 1
+        L = st_l[sp]
+        j = st_a[sp]
+        bx = st_x[sp]
+        by = st_y[sp]
+        s0 = st_s[sp]
+        if s0 <= best:
+            continue
+        if L == 0:
+            best = s0
+            best_a = j
+            best_x = bx
+            best_y = by
+            continue
+        half = 1 << (L - 1)
+        nc = 0
+        for oy in range(2):
+            for ox in range(2):
+                xx = bx + ox * half
+                yy = by + oy * half
+                if xx >= side or yy >= side:
+                    continue
+                csc[nc] = _level_score(levels, L - 1, cells, j, xx, yy)
+                cxx[nc] = xx
+                cyy[nc] = yy
+                nc += 1
+        # push ascending (insertion sort of <= 4 children)
+        for i1 in range(1, nc):
+            k1 = i1
+            while k1 > 0 and csc[k1 - 1] > csc[k1]:
+                t = csc[k1 - 1]
+                csc[k1 - 1] = csc[k1]
+                csc[k1] = t
+                t = cxx[k1 - 1]
+                cxx[k1 - 1] = cxx[k1]
+                cxx[k1] = t
+                t = cyy[k1 - 1]
+                cyy[k1 - 1] = cyy[k1]
+                cyy[k1] = t
+                k1 -= 1
+        for i1 in range(nc):
+            if csc[i1] > best:
+                st_l[sp] = L - 1
+                st_a[sp] = j
+                st_x[sp] = cxx[i1]
+                st_y[sp] = cyy[i1]
+                st_s[sp] = csc[i1]
+                sp += 1
+    if best_a < 0:
+        return 0, 0, 0.0, -1.0
+    return best_x - lin_cells, best_y - lin_cells, (best_a - n_ang) * ang_step, best / (255.0 * n)
