@@ -1,0 +1,754 @@
+"""YDLIDAR G4 protocol codec: pure bytes <-> values, no I/O.
+
+Section numbers (§) refer to ``shared/protocols/g4.md`` (from the G4 development manual and the
+YDLidar-SDK communication protocol).
+
+* Commands (§2) are two bytes ``A5 <cmd>``: :func:`command`.
+* Answers (§3) start with ``A5 5A`` + a 32-bit LE word (low 30 bits = content length, top 2 bits =
+  mode: 0 single, 1 continuous) + a type byte: :func:`encode_header`, :class:`AnswerParser`,
+  :func:`decode_device_info`, :func:`decode_health`, :func:`decode_frequency`.
+* Scan packets (§4): :func:`encode_packets` (vectorised, for the emulator and tests),
+  :class:`G4PacketFramer` (arbitrary chunks -> validated packets, vectorised with numpy),
+  :func:`packet_angles` (first- and second-level angle correction) and :class:`G4ScanDecoder`
+  (packets -> revolutions split at the zero packet).
+* :func:`revolution_to_ranges` turns a revolution into the uniform counter-clockwise angle grid of
+  ``msgs.LaserScan`` (:func:`scan_grid`), with the REP 117 invalid-value convention.
+
+Angle grid and binning (shared by the real driver and ``sim.py``)
+-----------------------------------------------------------------
+``n_bins`` bins cover one turn counter-clockwise from ``angle_min_rad = -pi`` (behind the scanner)
+with ``angle_increment_rad = 2 pi / n_bins``; bin ``i`` is centred on ``-pi + i * 2 pi / n_bins``.
+The default of 720 bins (0.5 deg) is chosen coarser than the G4's sample spacing at every allowed
+scan frequency at 9 kHz (360 deg * f / 9000 = 0.20 deg at 5 Hz .. 0.48 deg at 12 Hz), so no bin is
+left empty by the sampling itself (only by lost packets or large second-level corrections at depth
+edges). When two or more samples fall into one bin, **the nearest return wins**, in this order:
+``-inf`` (a detection closer than ``range_min_m``), then the smallest finite range, then ``+inf``
+(beyond ``range_max_m``), then ``nan`` (invalid, distance 0 on the G4). A bin no sample fell into
+is ``nan``. The nearest-return rule is conservative for obstacle avoidance and is what a ray caster
+reports for a bin.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "ANSWER_SYNC",
+    "CMD",
+    "FREQ_STEP_CMDS",
+    "HEADER_LEN",
+    "MAX_SAMPLES_PER_PACKET",
+    "PACKET_HEADER_LEN",
+    "PH_WORD",
+    "RANGING_CODES_HZ",
+    "SCAN_START_HEADER",
+    "TYPE_HEALTH",
+    "TYPE_INFO",
+    "TYPE_MEASUREMENT",
+    "AnswerHeader",
+    "AnswerParser",
+    "DeviceInfo",
+    "G4PacketFramer",
+    "G4Revolution",
+    "G4ScanDecoder",
+    "Health",
+    "PacketBatch",
+    "command",
+    "decode_device_info",
+    "decode_frequency",
+    "decode_health",
+    "encode_angle",
+    "encode_answer",
+    "encode_device_info",
+    "encode_frequency",
+    "encode_header",
+    "encode_health",
+    "encode_packets",
+    "packet_angles",
+    "bin_ranges",
+    "classify_ranges",
+    "revolution_to_ranges",
+    "scan_grid",
+    "second_level_correction_deg",
+]
+
+# --------------------------------------------------------------------------------------------
+# §2 commands
+# --------------------------------------------------------------------------------------------
+SYNC = 0xA5
+"""First byte of every command and of every answer header."""
+
+CMD: dict[str, int] = {
+    "start_scan": 0x60,
+    "force_scan": 0x61,  # SDK
+    "stop": 0x65,
+    "force_stop": 0x00,  # SDK sends A5 00 then A5 65
+    "device_info": 0x90,
+    "health": 0x91,  # Manual; PyLidar3
+    "health_sdk": 0x92,  # YDLidar-SDK LIDAR_CMD_GET_DEVICE_HEALTH
+    "low_power_on": 0x01,
+    "low_power_off": 0x02,
+    "low_power_state": 0x05,
+    "freq_up_0_1": 0x09,
+    "freq_down_0_1": 0x0A,
+    "freq_up_1": 0x0B,
+    "freq_down_1": 0x0C,
+    "get_freq": 0x0D,
+    "const_freq_on": 0x0E,
+    "const_freq_off": 0x0F,
+    "set_ranging_freq": 0xD0,
+    "get_ranging_freq": 0xD1,
+    "soft_restart": 0x40,
+    "reset": 0x80,
+}
+"""§2 command codes by name."""
+
+FREQ_STEP_CMDS: dict[int, int] = {0x09: +10, 0x0A: -10, 0x0B: +100, 0x0C: -100}
+"""Scan-frequency step commands -> step in 0.01 Hz (§2: +0.1 / -0.1 / +1 / -1 Hz)."""
+
+RANGING_CODES_HZ: dict[int, int] = {0: 4000, 1: 8000, 2: 9000}
+"""§2 D0/D1 ranging-frequency code -> sample rate in Hz."""
+
+
+def command(cmd: int | str) -> bytes:
+    """The two bytes ``A5 <cmd>`` of a §2 command (by code or by name in :data:`CMD`)."""
+    code = CMD[cmd] if isinstance(cmd, str) else int(cmd)
+    if not 0 <= code <= 0xFF:
+        raise ValueError(f"G4 command code out of range: {code}")
+    return bytes((SYNC, code))
+
+
+# --------------------------------------------------------------------------------------------
+# §3 answer header and answers
+# --------------------------------------------------------------------------------------------
+ANSWER_SYNC = b"\xa5\x5a"
+HEADER_LEN = 7
+TYPE_MEASUREMENT = 0x81
+TYPE_INFO = 0x04  # device info and single values (frequency, low power...)
+TYPE_HEALTH = 0x06
+MODE_SINGLE = 0
+MODE_CONTINUOUS = 1
+MAX_ANSWER_LEN = 64
+"""No §2 answer is longer than 20 bytes; a header claiming more is taken as line noise."""
+
+
+@dataclass(frozen=True, slots=True)
+class AnswerHeader:
+    """§3: content length (30 bits), mode (2 bits: 0 single, 1 continuous), type byte."""
+
+    length: int
+    mode: int
+    type: int
+
+
+def encode_header(length: int, mode: int, type_: int) -> bytes:
+    """``A5 5A`` + LE uint32 (length | mode << 30) + type (§3)."""
+    if not 0 <= length < (1 << 30) or mode not in (0, 1, 2, 3):
+        raise ValueError(f"bad G4 answer header length={length} mode={mode}")
+    return ANSWER_SYNC + struct.pack("<IB", length | (mode << 30), type_)
+
+
+SCAN_START_HEADER = encode_header(5, MODE_CONTINUOUS, TYPE_MEASUREMENT)
+"""The answer to A5 60: ``A5 5A 05 00 00 40 81`` (§2)."""
+
+
+def encode_answer(type_: int, payload: bytes) -> bytes:
+    """A single-mode answer: header + payload."""
+    return encode_header(len(payload), MODE_SINGLE, type_) + payload
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceInfo:
+    """Answer to A5 90 (§2): model code (G4 = 5), firmware major.minor, hardware, serial."""
+
+    model: int
+    firmware_major: int
+    firmware_minor: int
+    hardware: int
+    serial: str
+
+    @property
+    def firmware(self) -> str:
+        return f"{self.firmware_major}.{self.firmware_minor}"
+
+
+def encode_device_info(info: DeviceInfo) -> bytes:
+    """Header ``A5 5A 14 00 00 00 04`` + model(1) + firmware(2: low = major, high = minor) +
+    hardware(1) + serial(16, one digit 0..9 per byte as the SDK prints it)."""
+    digits = info.serial.rjust(16, "0")[:16]
+    if not digits.isdigit():
+        raise ValueError(f"G4 serial must be 16 decimal digits, got {info.serial!r}")
+    payload = bytes((info.model, info.firmware_major, info.firmware_minor, info.hardware))
+    payload += bytes(int(c) for c in digits)
+    return encode_answer(TYPE_INFO, payload)
+
+
+def decode_device_info(payload: bytes) -> DeviceInfo:
+    """Decode the 20 content bytes of the A5 90 answer."""
+    if len(payload) != 20:
+        raise ValueError(f"G4 device info has 20 bytes, got {len(payload)}")
+    serial_bytes = payload[4:20]
+    if all(b <= 9 for b in serial_bytes):
+        serial = "".join(str(b) for b in serial_bytes)
+    else:  # not the digit-per-byte form: show it as hex rather than guess
+        serial = serial_bytes.hex()
+    return DeviceInfo(
+        model=payload[0],
+        firmware_major=payload[1],
+        firmware_minor=payload[2],
+        hardware=payload[3],
+        serial=serial,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Health:
+    """Answer to A5 91 / A5 92 (§2): status 0 ok, 1 warning, 2 error, and a 16-bit error code."""
+
+    status: int
+    error_code: int
+
+    @property
+    def status_name(self) -> str:
+        return {0: "ok", 1: "warning", 2: "error"}.get(self.status, f"unknown({self.status})")
+
+
+def encode_health(health: Health) -> bytes:
+    """Header ``A5 5A 03 00 00 00 06`` + status(1) + error code(2, LE)."""
+    return encode_answer(TYPE_HEALTH, struct.pack("<BH", health.status, health.error_code))
+
+
+def decode_health(payload: bytes) -> Health:
+    if len(payload) != 3:
+        raise ValueError(f"G4 health has 3 bytes, got {len(payload)}")
+    status, code = struct.unpack("<BH", payload)
+    return Health(status=status, error_code=code)
+
+
+def encode_frequency(freq_centihz: int) -> bytes:
+    """Header ``A5 5A 04 00 00 00 04`` + uint32 LE = frequency x 100 (§2, answers to 09..0D)."""
+    return encode_answer(TYPE_INFO, struct.pack("<I", freq_centihz))
+
+
+def decode_frequency(payload: bytes) -> float:
+    """Scan frequency in Hz from the 4 content bytes of a 09..0D answer."""
+    if len(payload) != 4:
+        raise ValueError(f"G4 frequency answer has 4 bytes, got {len(payload)}")
+    return struct.unpack("<I", payload)[0] / 100.0
+
+
+class AnswerParser:
+    """Incremental parser of §3 answers in a byte stream with possible leftover scan data.
+
+    Hunts ``A5 5A``; a header claiming more than :data:`MAX_ANSWER_LEN` content bytes in single
+    mode is taken as noise and one byte is skipped. A continuous-mode header (the scan start) is
+    returned with an empty payload and everything after it is left in :attr:`rest` for the scan
+    decoder.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self.bytes_skipped = 0
+
+    def feed(self, data: bytes) -> None:
+        self._buf += data
+
+    @property
+    def rest(self) -> bytes:
+        """Bytes not consumed yet."""
+        return bytes(self._buf)
+
+    def clear(self) -> None:
+        self._buf.clear()
+
+    def next_answer(self) -> tuple[AnswerHeader, bytes] | None:
+        """The next complete answer, or None if more bytes are needed."""
+        buf = self._buf
+        while True:
+            i = buf.find(ANSWER_SYNC)
+            if i < 0:
+                keep = 1 if buf[-1:] == b"\xa5" else 0
+                self.bytes_skipped += len(buf) - keep
+                del buf[: len(buf) - keep]
+                return None
+            if i:
+                self.bytes_skipped += i
+                del buf[:i]
+            if len(buf) < HEADER_LEN:
+                return None
+            (word,) = struct.unpack_from("<I", buf, 2)
+            header = AnswerHeader(length=word & 0x3FFFFFFF, mode=word >> 30, type=buf[6])
+            if header.mode == MODE_CONTINUOUS:
+                del buf[:HEADER_LEN]
+                return header, b""
+            if header.length > MAX_ANSWER_LEN:
+                self.bytes_skipped += 1
+                del buf[:1]
+                continue
+            end = HEADER_LEN + header.length
+            if len(buf) < end:
+                return None
+            payload = bytes(buf[HEADER_LEN:end])
+            del buf[:end]
+            return header, payload
+
+
+# --------------------------------------------------------------------------------------------
+# §4 scan packets
+# --------------------------------------------------------------------------------------------
+PH_WORD = 0x55AA
+"""Packet header as a LE word (wire bytes ``AA 55``)."""
+PACKET_HEADER_LEN = 10
+"""PH(2) + CT(1) + LSN(1) + FSA(2) + LSA(2) + CS(2)."""
+MAX_SAMPLES_PER_PACKET = 80
+"""§1: G4 sends up to 80 samples per packet (SDK ``TRI_PACKMAXNODES``)."""
+
+_EMPTY_U8 = np.zeros(0, np.uint8)
+_EMPTY_U16 = np.zeros(0, np.uint16)
+
+
+@dataclass(frozen=True, slots=True)
+class PacketBatch:
+    """Validated packets of one :meth:`G4PacketFramer.feed` call, as parallel arrays.
+
+    Packet ``j`` has header fields ``ct[j]``, ``lsn[j]``, ``fsa[j]``, ``lsa[j]`` (raw words) and
+    samples ``samples[offsets[j]:offsets[j + 1]]`` (raw: distance = S / 4 mm).
+    """
+
+    ct: np.ndarray  # (m,) uint8
+    lsn: np.ndarray  # (m,) uint8
+    fsa: np.ndarray  # (m,) uint16
+    lsa: np.ndarray  # (m,) uint16
+    samples: np.ndarray  # (sum lsn,) uint16
+    offsets: np.ndarray  # (m + 1,) int64
+
+    def __len__(self) -> int:
+        return len(self.ct)
+
+    @staticmethod
+    def empty() -> "PacketBatch":
+        return PacketBatch(_EMPTY_U8, _EMPTY_U8, _EMPTY_U16, _EMPTY_U16, _EMPTY_U16, np.zeros(1, np.int64))
+
+    def packet(self, j: int) -> tuple[int, int, int, tuple[int, ...]]:
+        """``(ct, fsa, lsa, samples)`` of packet ``j`` (for tests and logs)."""
+        s = self.samples[self.offsets[j] : self.offsets[j + 1]]
+        return int(self.ct[j]), int(self.fsa[j]), int(self.lsa[j]), tuple(int(v) for v in s)
+
+
+def encode_angle(angle_deg: np.ndarray | float) -> np.ndarray:
+    """§4 FSA/LSA word: bits 15:1 = angle x 64 (angle in [0, 360) deg), bit 0 = check bit 1."""
+    q = np.round(np.asarray(angle_deg, np.float64) * 64.0).astype(np.int64) % (360 * 64)
+    return ((q << 1) | 1).astype(np.uint16)
+
+
+def encode_packets(
+    ct: np.ndarray,
+    fsa: np.ndarray,
+    lsa: np.ndarray,
+    samples: np.ndarray,
+    lsn: np.ndarray,
+) -> bytes:
+    """Encode packets to wire bytes, all at once (vectorised).
+
+    ``ct`` (m,) CT bytes, ``fsa``/``lsa`` (m,) raw angle words (see :func:`encode_angle`),
+    ``lsn`` (m,) sample counts (1..80), ``samples`` (sum lsn,) raw uint16 sample words. The checksum
+    is computed per §4 as the XOR of PH, FSA, S1..Sn, (LSN << 8 | CT) and LSA.
+    """
+    ct = np.asarray(ct, np.uint16)
+    lsn = np.asarray(lsn, np.int64)
+    fsa = np.asarray(fsa, np.uint16)
+    lsa = np.asarray(lsa, np.uint16)
+    samples = np.asarray(samples, np.uint16)
+    m = len(lsn)
+    if m == 0:
+        return b""
+    if lsn.min() < 1 or lsn.max() > MAX_SAMPLES_PER_PACKET or int(lsn.sum()) != len(samples):
+        raise ValueError("G4 packets need 1..80 samples each and sum(lsn) == len(samples)")
+    ctlsn = ct | (lsn.astype(np.uint16) << 8)
+    sample_off = np.zeros(m + 1, np.int64)
+    np.cumsum(lsn, out=sample_off[1:])
+    # XOR of each packet's samples: reduceat over the (non-empty) runs.
+    s_xor = np.bitwise_xor.reduceat(samples, sample_off[:-1])
+    cs = np.uint16(PH_WORD) ^ fsa ^ lsa ^ ctlsn ^ s_xor
+    # Word layout: 5 header words then lsn sample words per packet.
+    word_off = sample_off[:-1] + 5 * np.arange(m)
+    words = np.empty(int(sample_off[-1]) + 5 * m, np.uint16)
+    words[word_off] = PH_WORD
+    words[word_off + 1] = ctlsn
+    words[word_off + 2] = fsa
+    words[word_off + 3] = lsa
+    words[word_off + 4] = cs
+    pkt_of_sample = np.repeat(np.arange(m), lsn)
+    words[np.arange(len(samples)) + 5 * (pkt_of_sample + 1)] = samples
+    return words.astype("<u2").tobytes()
+
+
+class G4PacketFramer:
+    """Frame §4 scan packets out of arbitrary byte chunks, vectorised with numpy.
+
+    Equivalent to the byte-by-byte reference decoder of §5 with the one change the checklist asks
+    for: hunt ``AA 55``; reject the header if LSN > 80 (or 0) or a check bit of FSA/LSA is 0; wait
+    for 10 + 2 LSN bytes; verify the XOR; **on any failure skip one byte** (so a false header, e.g.
+    a sample equal to 0x55AA, never costs the real packet behind it).
+
+    Per call, all candidate headers in the buffer are found at once, every complete candidate's
+    checksum is computed with prefix XORs over the 16-bit words at even and at odd byte offsets,
+    and the left-to-right acceptance (a candidate inside an accepted packet is data, not a header)
+    is resolved without a Python loop unless two valid packets overlap (only possible in crafted
+    data). Counters only grow: ``packets_ok``, ``packets_dropped`` (checksum failures),
+    ``headers_rejected`` (LSN/check-bit failures), ``bytes_skipped`` (bytes outside any packet),
+    ``bytes_in``.
+    """
+
+    def __init__(self) -> None:
+        self._buf = b""
+        self.packets_ok = 0
+        self.packets_dropped = 0
+        self.headers_rejected = 0
+        self.bytes_skipped = 0
+        self.bytes_in = 0
+
+    def stats(self) -> dict[str, int]:
+        return {
+            "packets_ok": self.packets_ok,
+            "packets_dropped": self.packets_dropped,
+            "headers_rejected": self.headers_rejected,
+            "bytes_skipped": self.bytes_skipped,
+            "bytes_in": self.bytes_in,
+        }
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes kept for the next call (an incomplete packet or header)."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        """Forget buffered bytes (counters are kept)."""
+        self._buf = b""
+
+    def feed(self, data: bytes, final: bool = False) -> PacketBatch:
+        """Frame the packets completed by ``data``. ``final=True`` marks the end of the stream:
+        incomplete candidates are then rejected so the intact packets behind them come out."""
+        self.bytes_in += len(data)
+        buf = self._buf + bytes(data) if self._buf else bytes(data)
+        batch, consumed = self._frame(buf, final)
+        buf = buf[consumed:]
+        if final:
+            self.bytes_skipped += len(buf)
+            buf = b""
+        self._buf = buf
+        return batch
+
+    def _frame(self, buf: bytes, final: bool) -> tuple[PacketBatch, int]:
+        """One vectorised pass over the buffer. Returns (packets, bytes consumed)."""
+        n = len(buf)
+        if n < 2:
+            return PacketBatch.empty(), 0
+        b = np.frombuffer(buf, np.uint8)
+        # Step 1: every candidate header AA 55.
+        cand = np.flatnonzero((b[:-1] == 0xAA) & (b[1:] == 0x55))
+        if len(cand) == 0:
+            keep = 1 if b[-1] == 0xAA else 0  # a header may start with the last byte
+            self.bytes_skipped += n - keep
+            return PacketBatch.empty(), n - keep
+        # 16-bit LE word starting at every byte offset i: w[i] = b[i] | b[i+1] << 8.
+        w = b[:-1].astype(np.uint16) | (b[1:].astype(np.uint16) << 8)
+        # Step 2: header checks (§5) on candidates whose 10 header bytes are all here.
+        has_hdr = cand + PACKET_HEADER_LEN <= n
+        ch = cand[has_hdr]
+        ct = b[ch + 2]
+        lsn = b[ch + 3].astype(np.int64)
+        fsa = w[ch + 4]
+        lsa = w[ch + 6]
+        cs = w[ch + 8]
+        hdr_ok = (lsn >= 1) & (lsn <= MAX_SAMPLES_PER_PACKET) & ((fsa & lsa & 1) == 1)
+        end = ch + PACKET_HEADER_LEN + 2 * lsn
+        complete = hdr_ok & (end <= n)
+        # Step 3: §4 checksum of every complete candidate via prefix XORs per byte parity:
+        # XOR(S1..Sn) = P[k + n] ^ P[k], P = exclusive prefix XOR of the words at that parity.
+        w_even, w_odd = w[0::2], w[1::2]
+        prefix = np.zeros(len(w_even) + len(w_odd) + 2, np.uint16)
+        prefix[1 : len(w_even) + 1] = np.bitwise_xor.accumulate(w_even)
+        prefix[len(w_even) + 2 :] = np.bitwise_xor.accumulate(w_odd)
+        cs_ok = np.zeros(len(ch), bool)
+        idx = np.flatnonzero(complete)
+        if len(idx):
+            c = ch[idx]
+            k = (c + PACKET_HEADER_LEN) >> 1  # index of S1 among the words of its parity
+            base = np.where(c & 1, len(w_even) + 1, 0)
+            s_xor = prefix[base + k + lsn[idx]] ^ prefix[base + k]
+            calc = np.uint16(PH_WORD) ^ w[c + 2] ^ fsa[idx] ^ lsa[idx] ^ s_xor  # PH ^ CT|LSN ^ FSA ^ LSA ^ S
+            cs_ok[idx] = calc == cs[idx]
+        # Step 4: status of every candidate, in stream order.
+        status = np.full(len(cand), _INCOMPLETE, np.int8)
+        st = np.where(~hdr_ok, _BAD_HEADER, np.where(~complete, _INCOMPLETE, np.where(cs_ok, _OK, _BAD_CS)))
+        status[has_hdr] = st
+        cand_end = np.zeros(len(cand), np.int64)
+        cand_end[has_hdr] = end
+        if final:
+            status[status == _INCOMPLETE] = _BAD_HEADER  # end of stream: nothing more will come
+        # Step 5: left-to-right acceptance of the valid candidates.
+        ok_i = np.flatnonzero(status == _OK)
+        acc = ok_i
+        if len(ok_i) > 1 and np.any(cand[ok_i[1:]] < cand_end[ok_i[:-1]]):
+            acc = _greedy(cand[ok_i], cand_end[ok_i], ok_i)
+        acc_start = cand[acc]
+        acc_end = cand_end[acc]
+        # A candidate is data (not examined) if it lies inside an accepted packet.
+        if len(acc):
+            j = np.maximum(np.searchsorted(acc_start, cand, side="right") - 1, 0)
+            covered = (cand > acc_start[j]) & (cand < acc_end[j])
+        else:
+            covered = np.zeros(len(cand), bool)
+        # Step 6: the first uncovered incomplete candidate blocks: wait there for more bytes.
+        blocking = np.flatnonzero((status == _INCOMPLETE) & ~covered)
+        if len(blocking):
+            q = int(cand[blocking[0]])
+            before = acc_start < q
+            acc, acc_start, acc_end = acc[before], acc_start[before], acc_end[before]
+            examined = (cand < q) & ~covered
+            consumed = q
+        else:
+            examined = ~covered
+            consumed = n - 1 if b[-1] == 0xAA else n
+            if len(acc_end):
+                consumed = max(consumed, int(acc_end[-1]))
+        self.packets_dropped += int(np.count_nonzero(examined & (status == _BAD_CS)))
+        self.headers_rejected += int(np.count_nonzero(examined & (status == _BAD_HEADER)))
+        self.packets_ok += len(acc)
+        self.bytes_skipped += consumed - int((acc_end - acc_start).sum())
+        if len(acc) == 0:
+            return PacketBatch.empty(), consumed
+        # Step 7: gather the accepted packets' fields and samples.
+        sel = np.flatnonzero(has_hdr)  # map candidate index -> index in the header arrays
+        pos_in_hdr = np.searchsorted(sel, acc)
+        a_lsn = lsn[pos_in_hdr]
+        offsets = np.zeros(len(acc) + 1, np.int64)
+        np.cumsum(a_lsn, out=offsets[1:])
+        total = int(offsets[-1])
+        within = np.arange(total) - np.repeat(offsets[:-1], a_lsn)
+        sample_pos = np.repeat(acc_start + PACKET_HEADER_LEN, a_lsn) + 2 * within
+        batch = PacketBatch(
+            ct=ct[pos_in_hdr],
+            lsn=a_lsn.astype(np.uint8),
+            fsa=fsa[pos_in_hdr],
+            lsa=lsa[pos_in_hdr],
+            samples=w[sample_pos],
+            offsets=offsets,
+        )
+        return batch, consumed
+
+
+_OK, _BAD_CS, _BAD_HEADER, _INCOMPLETE = 0, 1, 2, 3
+
+
+def _greedy(starts: np.ndarray, ends: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Left-to-right acceptance of overlapping valid packets (rare: crafted data only)."""
+    keep = []
+    pos = -1
+    for s, e, i in zip(starts.tolist(), ends.tolist(), ids.tolist()):
+        if s >= pos:
+            keep.append(i)
+            pos = e
+    return np.asarray(keep, np.int64)
+
+
+# --------------------------------------------------------------------------------------------
+# §4 angles
+# --------------------------------------------------------------------------------------------
+TRI_K_MM = 21.8
+"""§4 second-level correction constant (triangulation baseline term), mm."""
+TRI_D0_MM = 155.3
+"""§4 second-level correction: distance of zero correction, mm."""
+
+
+def second_level_correction_deg(distance_mm: np.ndarray | float) -> np.ndarray:
+    """§4 second level: atan(21.8 (155.3 - D) / (155.3 D)) in degrees for D > 0, else 0."""
+    d = np.asarray(distance_mm, np.float64)
+    valid = d > 0
+    d_safe = np.where(valid, d, TRI_D0_MM)
+    corr = np.degrees(np.arctan(TRI_K_MM * (TRI_D0_MM - d_safe) / (TRI_D0_MM * d_safe)))
+    return np.where(valid, corr, 0.0)
+
+
+def packet_angles(batch: PacketBatch) -> tuple[np.ndarray, np.ndarray]:
+    """Angles (deg, clockwise, [0, 360)) and distances (mm) of every sample in ``batch``.
+
+    First level (§4): A_FSA = (FSA >> 1) / 64, A_LSA likewise, diff = A_LSA - A_FSA (+360 if
+    negative), A_i = A_FSA + diff * i / (LSN - 1). Second level (§4, triangulation): A_i +=
+    atan(21.8 (155.3 - D_i) / (155.3 D_i)) for D_i > 0. Then wrap into [0, 360).
+    """
+    lsn = batch.lsn.astype(np.int64)
+    a_fsa = (batch.fsa >> 1).astype(np.float64) / 64.0  # §4 first level
+    a_lsa = (batch.lsa >> 1).astype(np.float64) / 64.0
+    diff = a_lsa - a_fsa
+    diff = np.where(diff < 0, diff + 360.0, diff)
+    step = diff / np.maximum(lsn - 1, 1)  # LSN = 1 (zero packet): the single sample is at FSA
+    i = np.arange(len(batch.samples)) - np.repeat(batch.offsets[:-1], lsn)
+    angles = np.repeat(a_fsa, lsn) + np.repeat(step, lsn) * i  # A_i = A_FSA + diff * i / (LSN-1)
+    distance_mm = batch.samples.astype(np.float64) / 4.0  # triangulation: D = S / 4 mm
+    angles = angles + second_level_correction_deg(distance_mm)  # §4 second level
+    angles = np.mod(angles, 360.0)
+    return angles, distance_mm
+
+
+@dataclass(frozen=True, slots=True)
+class G4Revolution:
+    """One revolution: samples from one zero packet up to (not including) the next.
+
+    ``angles_deg`` are the device's clockwise angles after both corrections, ``distances_mm`` the
+    raw distances (0 = invalid). ``scan_frequency_hz`` is CT bits 7:1 / 10 of the zero packet that
+    closed the revolution (§4: the real-time frequency of the previous frame), 0 if unknown.
+    ``end_byte`` is the stream offset (bytes fed to the decoder) just past the closing zero packet.
+    """
+
+    angles_deg: np.ndarray  # (n,) float64
+    distances_mm: np.ndarray  # (n,) float64
+    scan_frequency_hz: float
+    n_packets: int
+    end_byte: int = 0
+
+
+class G4ScanDecoder:
+    """Bytes -> revolutions: :class:`G4PacketFramer` + :func:`packet_angles` + splitting at the
+    zero packet (CT bit 0).
+
+    Samples before the first zero packet belong to no complete revolution and are discarded
+    (``partial_revolutions``); an open revolution that reaches ``max_revolution_samples`` without a
+    zero packet is dropped (§5: the SDK drops data after 2 s without a zero packet; 18 000 samples
+    is 2 s at 9 kHz), counted in ``revolutions_dropped``.
+    """
+
+    def __init__(self, max_revolution_samples: int = 18_000) -> None:
+        self.framer = G4PacketFramer()
+        self.max_revolution_samples = max_revolution_samples
+        self._open = False
+        self._angles: list[np.ndarray] = []
+        self._dist: list[np.ndarray] = []
+        self._n_open = 0
+        self._packets_open = 0
+        self.revolutions = 0
+        self.revolutions_dropped = 0
+        self.partial_revolutions = 0
+        self.samples_ok = 0
+
+    def stats(self) -> dict[str, int]:
+        s = self.framer.stats()
+        s.update(
+            revolutions=self.revolutions,
+            revolutions_dropped=self.revolutions_dropped,
+            partial_revolutions=self.partial_revolutions,
+            samples_ok=self.samples_ok,
+        )
+        return s
+
+    def reset(self) -> None:
+        """Forget buffered bytes and the open revolution (after a reconnect); counters stay."""
+        self.framer.reset()
+        self._clear_open(False)
+
+    def _clear_open(self, still_open: bool) -> None:
+        self._open = still_open
+        self._angles, self._dist = [], []
+        self._n_open = 0
+        self._packets_open = 0
+
+    def feed(self, data: bytes) -> list[G4Revolution]:
+        """Decode ``data``; return the revolutions it completed, oldest first."""
+        batch = self.framer.feed(data)
+        if len(batch) == 0:
+            return []
+        angles, dist = packet_angles(batch)
+        self.samples_ok += len(dist)
+        zero = np.flatnonzero(batch.ct & 1)
+        out: list[G4Revolution] = []
+        start_pkt = 0
+        for z in zero.tolist():
+            self._append(angles, dist, batch, start_pkt, z)
+            if self._open:
+                freq = float(batch.ct[z] >> 1) / 10.0  # §4: SF = (CT >> 1) / 10
+                out.append(
+                    G4Revolution(
+                        angles_deg=np.concatenate(self._angles) if self._angles else np.zeros(0),
+                        distances_mm=np.concatenate(self._dist) if self._dist else np.zeros(0),
+                        scan_frequency_hz=freq,
+                        n_packets=self._packets_open,
+                        end_byte=self.framer.bytes_in - self.framer.pending_bytes,
+                    )
+                )
+                self.revolutions += 1
+            elif self._n_open:
+                self.partial_revolutions += 1
+            self._clear_open(True)  # the zero packet starts the next revolution
+            start_pkt = z
+        self._append(angles, dist, batch, start_pkt, len(batch))
+        return out
+
+    def _append(self, angles: np.ndarray, dist: np.ndarray, batch: PacketBatch, p0: int, p1: int) -> None:
+        if p1 <= p0:
+            return
+        s0, s1 = int(batch.offsets[p0]), int(batch.offsets[p1])
+        self._angles.append(angles[s0:s1])
+        self._dist.append(dist[s0:s1])
+        self._n_open += s1 - s0
+        self._packets_open += p1 - p0
+        if self._n_open > self.max_revolution_samples:
+            if self._open:
+                self.revolutions_dropped += 1
+            self._clear_open(False)
+
+
+# --------------------------------------------------------------------------------------------
+# Revolution -> LaserScan ranges on the uniform CCW grid (see the module docstring)
+# --------------------------------------------------------------------------------------------
+def scan_grid(n_bins: int) -> tuple[float, float]:
+    """``(angle_min_rad, angle_increment_rad)`` of the uniform counter-clockwise grid."""
+    if n_bins < 4:
+        raise ValueError(f"need at least 4 angle bins, got {n_bins}")
+    return -math.pi, 2.0 * math.pi / n_bins
+
+
+def classify_ranges(ranges_m: np.ndarray, range_min_m: float, range_max_m: float) -> np.ndarray:
+    """REP 117: keep ``nan`` (invalid), ``+inf`` beyond ``range_max_m``, ``-inf`` below
+    ``range_min_m`` (a detection too close to be measured); others unchanged (metres)."""
+    r = np.asarray(ranges_m, np.float64)
+    with np.errstate(invalid="ignore"):
+        out = np.where(r > range_max_m, np.inf, r)
+        out = np.where(out < range_min_m, -np.inf, out)
+    return out
+
+
+_KEY_POS_INF = 1e30
+_KEY_NAN = 2e30
+_KEY_EMPTY = 3e30
+
+
+def bin_ranges(angles_ccw_rad: np.ndarray, ranges_m: np.ndarray, n_bins: int) -> np.ndarray:
+    """Bin classified ranges onto the :func:`scan_grid` (nearest return wins; empty bin = nan)."""
+    angle_min, inc = scan_grid(n_bins)
+    bins = np.rint((np.asarray(angles_ccw_rad, np.float64) - angle_min) / inc).astype(np.int64) % n_bins
+    r = np.asarray(ranges_m, np.float64)
+    # Preference key: -inf < finite (ascending) < +inf < nan < empty.
+    key = np.where(np.isnan(r), _KEY_NAN, np.where(r == np.inf, _KEY_POS_INF, np.where(r == -np.inf, -1.0, r)))
+    out = np.full(n_bins, _KEY_EMPTY)
+    np.minimum.at(out, bins, key)
+    ranges = np.where(out >= _KEY_NAN, np.nan, np.where(out == _KEY_POS_INF, np.inf, np.where(out == -1.0, -np.inf, out)))
+    return ranges.astype(np.float32)
+
+
+def revolution_to_ranges(
+    rev: G4Revolution, n_bins: int, range_min_m: float, range_max_m: float
+) -> np.ndarray:
+    """Ranges (float32, metres, REP 117) of ``rev`` on the counter-clockwise grid.
+
+    The G4 is clockwise positive (§1): the counter-clockwise bearing is the negated angle.
+    Distance 0 (invalid) becomes ``nan``.
+    """
+    angles_ccw_rad = -np.radians(rev.angles_deg)
+    with np.errstate(invalid="ignore"):
+        r_m = np.where(rev.distances_mm > 0, rev.distances_mm / 1000.0, np.nan)
+    return bin_ranges(angles_ccw_rad, classify_ranges(r_m, range_min_m, range_max_m), n_bins)
