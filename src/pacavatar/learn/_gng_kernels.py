@@ -1,0 +1,422 @@
+"""Numba kernels of the growing neural gas (see ``gng.py`` for the algorithm and its options).
+
+The whole state of a network lives in three flat buffers so that one call crosses the
+Python/numba boundary with four arguments only (the per-sample path is dominated by that
+crossing: ~0.35 us for 4 array arguments against ~0.9 us for 13, measured with numba 0.68):
+
+``F`` (float64)
+    ``[F_HEADER]`` scalars and parameters, then ``posT`` (d x M, reference vectors stored
+    dimension-major so the distance loop runs over contiguous memory), ``err`` (M), ``util`` (M),
+    ``dist`` (M, scratch).
+``G`` (int32)
+    ``age`` (M x M, -1 = no edge; symmetric), ``nbr`` (M x M, the first ``deg[i]`` entries of row
+    ``i`` are the neighbours of unit ``i``), ``deg`` (M).
+``I`` (int64)
+    ``[I_HEADER]`` counters and integer parameters, then ``ids`` (M, stable node id of the unit in
+    each slot, -1 = free slot) and ``events`` (EVENT_CAP x 2: kind, node id).
+
+M is ``max_nodes``. Free slots keep +inf reference vectors, so the winner search needs no test
+for liveness: their distance is +inf.
+
+Edges are kept both as the dense age matrix (O(1) "is there an edge", O(1) age update) and as
+adjacency lists (the neighbour loops of steps 5-7 visit ``deg`` entries instead of a row of M).
+
+Errors and utilities are stored divided by a global scale factor that carries the decay of
+equation (14): decaying every unit each step is then a single multiplication of the scale
+(exact up to rounding), instead of an O(M) loop per sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# --- F header -------------------------------------------------------------------------------
+F_ERR_SCALE = 0  # true error = stored error * F[F_ERR_SCALE]
+F_UTIL_SCALE = 1  # true utility = stored utility * F[F_UTIL_SCALE]
+F_ETA1 = 2  # eq. (7) learning rate of the winner
+F_ETA2 = 3  # eq. (8) learning rate of the winner's neighbours
+F_ALPHA = 4  # eqs. (11)-(12) error decrease on insertion (the paper's gamma)
+F_BETA = 5  # eq. (14) global error decay per step
+F_ERR_THRESHOLD = 6  # step 8 insertion threshold on the winner's error (+inf = off)
+F_UTILITY_K = 7  # GNG-U removal ratio E_max / U_min > k (+inf = off)
+F_HEADER = 8
+
+# --- I header -------------------------------------------------------------------------------
+I_DIM = 0
+I_MAX_NODES = 1
+I_STEP = 2  # samples processed so far
+I_NEXT_ID = 3
+I_N_ALIVE = 4
+I_HI = 5  # 1 + highest used slot
+I_N_EVENTS = 6
+I_EVENT_CAP = 7
+I_A_MAX = 8
+I_LAMBDA = 9  # insertion every LAMBDA samples (0 = off)
+I_FLAGS = 10
+I_STOP = 11  # why the last call stopped early: 0 none, 1 event buffer full, 2 non-finite sample
+I_HEADER = 12
+
+FLAG_SQUARED_ERROR = 1  # error variable accumulates d^2 (Fritzke) instead of d (paper eq. 6)
+FLAG_PAPER_ORDER = 2  # steps in the paper's order (connect before ageing) instead of Fritzke's
+FLAG_PRINTED_NEIGHBOUR_RULE = 4  # eq. (8) as printed: eta2 * (v - r_s1)
+FLAG_NEW_ERROR_MEAN = 8  # eq. (13): E_n = (E_l + E_m) / 2 instead of Fritzke's E_n = E_l
+FLAG_UTILITY = 16  # GNG-U (Fritzke 1997)
+
+EVENT_INSERT = 0
+EVENT_REMOVE = 1
+
+STOP_NONE = 0
+STOP_EVENTS_FULL = 1
+STOP_NONFINITE = 2
+
+_RESCALE_BELOW = 1e-100  # renormalise stored errors before the scale factor underflows
+
+
+def layout(dim: int, max_nodes: int) -> tuple[int, int, int]:
+    """Sizes of the F, G and I buffers for ``dim``-dimensional units and ``max_nodes`` slots."""
+    m = max_nodes
+    n_f = F_HEADER + dim * m + 3 * m
+    n_g = 2 * m * m + m
+    n_i = I_HEADER + m + 2 * event_capacity(max_nodes)
+    return n_f, n_g, n_i
+
+
+def event_capacity(max_nodes: int) -> int:
+    """Events the kernel may buffer before handing back to Python."""
+    return 4 * max_nodes + 64
+
+
+@njit(cache=True, inline="always")
+def _views(F, G, I):  # noqa: E741 - the buffer names of the module docstring
+    d = I[I_DIM]
+    m = I[I_MAX_NODES]
+    o = F_HEADER
+    posT = F[o : o + d * m].reshape((d, m))
+    o += d * m
+    err = F[o : o + m]
+    o += m
+    util = F[o : o + m]
+    o += m
+    dist = F[o : o + m]
+    age = G[0 : m * m].reshape((m, m))
+    nbr = G[m * m : 2 * m * m].reshape((m, m))
+    deg = G[2 * m * m : 2 * m * m + m]
+    ids = I[I_HEADER : I_HEADER + m]
+    cap = I[I_EVENT_CAP]
+    events = I[I_HEADER + m : I_HEADER + m + 2 * cap].reshape((cap, 2))
+    return posT, err, util, dist, age, nbr, deg, ids, events
+
+
+@njit(cache=True)
+def _log_event(I, events, kind, node_id):  # noqa: E741
+    n = I[I_N_EVENTS]
+    events[n, 0] = kind
+    events[n, 1] = node_id
+    I[I_N_EVENTS] = n + 1
+
+
+@njit(cache=True)
+def _add_edge(age, nbr, deg, a, b):
+    """Step 3 / eq. (5): create the edge a-b if absent; its age becomes zero."""
+    if age[a, b] < 0:
+        nbr[a, deg[a]] = b
+        deg[a] += 1
+        nbr[b, deg[b]] = a
+        deg[b] += 1
+    age[a, b] = 0
+    age[b, a] = 0
+
+
+@njit(cache=True)
+def _drop_from_list(nbr, deg, a, b):
+    for k in range(deg[a]):
+        if nbr[a, k] == b:
+            deg[a] -= 1
+            nbr[a, k] = nbr[a, deg[a]]
+            return
+
+
+@njit(cache=True)
+def _remove_edge(age, nbr, deg, a, b):
+    if age[a, b] >= 0:
+        _drop_from_list(nbr, deg, a, b)
+        _drop_from_list(nbr, deg, b, a)
+        age[a, b] = -1
+        age[b, a] = -1
+
+
+@njit(cache=True)
+def _free_slot(I, posT, err, util, ids, events, u):  # noqa: E741
+    """Remove unit ``u`` (which has no edges left) and log the event."""
+    _log_event(I, events, EVENT_REMOVE, ids[u])
+    ids[u] = -1
+    for k in range(posT.shape[0]):
+        posT[k, u] = np.inf
+    err[u] = 0.0
+    util[u] = 0.0
+    I[I_N_ALIVE] -= 1
+    hi = I[I_HI]
+    while hi > 0 and ids[hi - 1] < 0:
+        hi -= 1
+    I[I_HI] = hi
+
+
+@njit(cache=True)
+def _remove_unit(I, posT, err, util, age, nbr, deg, ids, events, u):  # noqa: E741
+    """GNG-U: remove unit ``u`` with its edges, then the units this leaves isolated (step 7)."""
+    while deg[u] > 0:
+        v = nbr[u, deg[u] - 1]
+        _remove_edge(age, nbr, deg, u, v)
+        if deg[v] == 0 and I[I_N_ALIVE] > 2:
+            _free_slot(I, posT, err, util, ids, events, v)
+    _free_slot(I, posT, err, util, ids, events, u)
+
+
+@njit(cache=True)
+def _insert(F, I, posT, err, util, age, nbr, deg, ids, events, l):  # noqa: E741
+    """Step 8: insert a unit between ``l`` and its neighbour of largest error (eqs. 10-13)."""
+    m = I[I_MAX_NODES]
+    if I[I_N_ALIVE] >= m or deg[l] == 0:
+        return
+    # 8.i: the neighbour m_ of l with the maximum accumulated error
+    m_ = nbr[l, 0]
+    for k in range(1, deg[l]):
+        j = nbr[l, k]
+        if err[j] > err[m_]:
+            m_ = j
+    # 8.ii: a new unit n in the first free slot, r_n = (r_l + r_m) / 2 (eq. 10)
+    n = 0
+    while ids[n] >= 0:
+        n += 1
+    for k in range(posT.shape[0]):
+        posT[k, n] = 0.5 * (posT[k, l] + posT[k, m_])
+    ids[n] = I[I_NEXT_ID]
+    I[I_NEXT_ID] += 1
+    I[I_N_ALIVE] += 1
+    if n + 1 > I[I_HI]:
+        I[I_HI] = n + 1
+    # 8.iii: edges n-l and n-m replace the edge l-m
+    _remove_edge(age, nbr, deg, l, m_)
+    _add_edge(age, nbr, deg, n, l)
+    _add_edge(age, nbr, deg, n, m_)
+    # 8.iv: E_l <- alpha E_l, E_m <- alpha E_m (eqs. 11-12); the stored scale cancels out
+    alpha = F[F_ALPHA]
+    err[l] *= alpha
+    err[m_] *= alpha
+    # 8.v: E_n = (E_l + E_m) / 2 (eq. 13), or Fritzke's E_n = E_l
+    if I[I_FLAGS] & FLAG_NEW_ERROR_MEAN:
+        err[n] = 0.5 * (err[l] + err[m_])
+    else:
+        err[n] = err[l]
+    # GNG-U: the new unit's utility is interpolated like its position
+    util[n] = 0.5 * (util[l] + util[m_])
+    _log_event(I, events, EVENT_INSERT, ids[n])
+
+
+@njit(cache=True)
+def _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events):  # noqa: E741
+    """GNG-U (Fritzke 1997): remove the unit of least utility if E_max / U_min > k."""
+    if I[I_N_ALIVE] <= 2:
+        return
+    hi = I[I_HI]
+    q = -1
+    u_min = -1
+    for i in range(hi):
+        if ids[i] < 0:
+            continue
+        if q < 0 or err[i] > err[q]:
+            q = i
+        if u_min < 0 or util[i] < util[u_min]:
+            u_min = i
+    e_max = err[q] * F[F_ERR_SCALE]
+    u_val = util[u_min] * F[F_UTIL_SCALE]
+    if e_max > F[F_UTILITY_K] * u_val:
+        _remove_unit(I, posT, err, util, age, nbr, deg, ids, events, u_min)
+
+
+@njit(cache=True)
+def _one_step(F, I, posT, err, util, dist, age, nbr, deg, ids, events, x):  # noqa: E741
+    """Steps 1-9 for one input ``x``. Returns False if ``x`` is not finite (state untouched)."""
+    d = posT.shape[0]
+    hi = I[I_HI]
+    flags = I[I_FLAGS]
+    # Step 2: squared distances d_i^2 = ||v - r_i||^2 (eq. 4); free slots give +inf
+    for k in range(d):
+        if not np.isfinite(x[k]):
+            return False
+    for i in range(hi):
+        dist[i] = 0.0
+    for k in range(d):
+        xk = x[k]
+        row = posT[k]
+        for i in range(hi):
+            t = row[i] - xk
+            dist[i] += t * t
+    # eqs. (2)-(3): winner s1 and second winner s2
+    s1 = -1
+    s2 = -1
+    b1 = np.inf
+    b2 = np.inf
+    for i in range(hi):
+        di = dist[i]
+        if di < b2:
+            if di < b1:
+                b2 = b1
+                s2 = s1
+                b1 = di
+                s1 = i
+            else:
+                b2 = di
+                s2 = i
+    if flags & FLAG_SQUARED_ERROR:
+        e1 = b1
+        e2 = b2
+    else:
+        e1 = np.sqrt(b1)
+        e2 = np.sqrt(b2)
+    paper_order = (flags & FLAG_PAPER_ORDER) != 0
+    if paper_order:
+        # Paper step 3: connect s1-s2 with age zero (eq. 5) before adapting
+        _add_edge(age, nbr, deg, s1, s2)
+    else:
+        # Fritzke step 3: increment the age of all edges emanating from s1 (paper eq. 9)
+        for k in range(deg[s1]):
+            j = nbr[s1, k]
+            age[s1, j] += 1
+            age[j, s1] += 1
+    # Step 4: E_s1 <- E_s1 + d_s1 (eq. 6), squared or plain distance
+    err[s1] += e1 / F[F_ERR_SCALE]
+    if flags & FLAG_UTILITY:
+        # GNG-U: U_s1 <- U_s1 + (E(s2) - E(s1)), the error saved by having s1
+        util[s1] += (e2 - e1) / F[F_UTIL_SCALE]
+    # Step 5: move s1 by eta1 (eq. 7) and its neighbours by eta2 (eq. 8)
+    eta1 = F[F_ETA1]
+    eta2 = F[F_ETA2]
+    printed = (flags & FLAG_PRINTED_NEIGHBOUR_RULE) != 0
+    for k in range(d):
+        delta_s1 = x[k] - posT[k, s1]
+        posT[k, s1] += eta1 * delta_s1
+        for kk in range(deg[s1]):
+            j = nbr[s1, kk]
+            if printed:
+                # eq. (8) as printed, eta2 * (v - r_s1): kept only to reproduce the paper's text
+                posT[k, j] += eta2 * delta_s1
+            else:
+                # Fritzke's rule eta2 * (v - r_j); the paper's (v - r_s1) is a typo
+                posT[k, j] += eta2 * (x[k] - posT[k, j])
+    if paper_order:
+        # Paper step 6: increment the age of all edges emanating from s1 (eq. 9)
+        for k in range(deg[s1]):
+            j = nbr[s1, k]
+            age[s1, j] += 1
+            age[j, s1] += 1
+    else:
+        # Fritzke step 6: connect s1-s2 with age zero (eq. 5)
+        _add_edge(age, nbr, deg, s1, s2)
+    # Step 7: remove edges of s1 older than a_max, and the units this leaves isolated
+    a_max = I[I_A_MAX]
+    for k in range(deg[s1] - 1, -1, -1):
+        j = nbr[s1, k]
+        if age[s1, j] > a_max:
+            _remove_edge(age, nbr, deg, s1, j)
+            if deg[j] == 0 and I[I_N_ALIVE] > 2:
+                _free_slot(I, posT, err, util, ids, events, j)
+    # Step 8: insertion, every lambda samples (at the unit q of largest error, Fritzke) or when
+    # the winner's error passes the threshold (at l = s1, the paper's step 8)
+    I[I_STEP] += 1
+    lam = I[I_LAMBDA]
+    if lam > 0 and I[I_STEP] % lam == 0:
+        if flags & FLAG_UTILITY:
+            _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
+        q = -1
+        for i in range(I[I_HI]):
+            if ids[i] >= 0 and (q < 0 or err[i] > err[q]):
+                q = i
+        _insert(F, I, posT, err, util, age, nbr, deg, ids, events, q)
+    elif ids[s1] >= 0 and err[s1] * F[F_ERR_SCALE] > F[F_ERR_THRESHOLD]:
+        if flags & FLAG_UTILITY:
+            _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
+        if ids[s1] >= 0:
+            _insert(F, I, posT, err, util, age, nbr, deg, ids, events, s1)
+    # Step 9: E_i <- E_i - beta E_i for all units (eq. 14), carried by the scale factor
+    F[F_ERR_SCALE] *= 1.0 - F[F_BETA]
+    F[F_UTIL_SCALE] *= 1.0 - F[F_BETA]
+    if F[F_ERR_SCALE] < _RESCALE_BELOW:
+        _rescale(F, err, util)
+    return True
+
+
+@njit(cache=True)
+def _rescale(F, err, util):
+    for i in range(err.shape[0]):
+        err[i] *= F[F_ERR_SCALE]
+        util[i] *= F[F_UTIL_SCALE]
+    F[F_ERR_SCALE] = 1.0
+    F[F_UTIL_SCALE] = 1.0
+
+
+@njit(cache=True)
+def fit_batch(X, F, G, I):  # noqa: E741
+    """Process the rows of ``X`` (n x d) in order. Returns how many were processed.
+
+    Stops early (``I[I_STOP]`` says why) when the event buffer could overflow on the next
+    sample, or at a non-finite sample (which is not processed).
+    """
+    posT, err, util, dist, age, nbr, deg, ids, events = _views(F, G, I)
+    cap = I[I_EVENT_CAP]
+    reserve = 2 * I[I_MAX_NODES] + 4  # most events one sample can cause
+    I[I_STOP] = STOP_NONE
+    for s in range(X.shape[0]):
+        if I[I_N_EVENTS] + reserve > cap:
+            I[I_STOP] = STOP_EVENTS_FULL
+            return s
+        if not _one_step(F, I, posT, err, util, dist, age, nbr, deg, ids, events, X[s]):
+            I[I_STOP] = STOP_NONFINITE
+            return s
+    return X.shape[0]
+
+
+@njit(cache=True)
+def fit_one(x, F, G, I):  # noqa: E741
+    """Process one sample ``x`` (d,). Returns 1 if processed, 0 if not (see ``I[I_STOP]``)."""
+    posT, err, util, dist, age, nbr, deg, ids, events = _views(F, G, I)
+    I[I_STOP] = STOP_NONE
+    if I[I_N_EVENTS] + 2 * I[I_MAX_NODES] + 4 > I[I_EVENT_CAP]:
+        I[I_STOP] = STOP_EVENTS_FULL
+        return 0
+    if not _one_step(F, I, posT, err, util, dist, age, nbr, deg, ids, events, x):
+        I[I_STOP] = STOP_NONFINITE
+        return 0
+    return 1
+
+
+@njit(cache=True)
+def nearest_two(X, F, G, I, out_idx, out_d2):  # noqa: E741
+    """Slots of the two nearest units to each row of X, with squared distances."""
+    posT, err, util, dist, age, nbr, deg, ids, events = _views(F, G, I)
+    hi = I[I_HI]
+    d = posT.shape[0]
+    for s in range(X.shape[0]):
+        b1 = np.inf
+        b2 = np.inf
+        s1 = -1
+        s2 = -1
+        for i in range(hi):
+            di = 0.0
+            for k in range(d):
+                t = posT[k, i] - X[s, k]
+                di += t * t
+            if di < b2:
+                if di < b1:
+                    b2 = b1
+                    s2 = s1
+                    b1 = di
+                    s1 = i
+                else:
+                    b2 = di
+                    s2 = i
+        out_idx[s, 0] = s1
+        out_idx[s, 1] = s2
+        out_d2[s, 0] = b1
+        out_d2[s, 1] = b2
