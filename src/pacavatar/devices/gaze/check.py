@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from pacavatar.devices._conformance import check_events, check_stats_grow, require
 from pacavatar.devices.gaze.base import GazeSource
-from pacavatar.msgs import Event, GazeSample
+from pacavatar.msgs import GazeSample
 
 __all__ = ["GazeCheckError", "check_gaze"]
 
@@ -23,15 +24,7 @@ class GazeCheckError(AssertionError):
 
 
 def _require(cond: bool, what: str) -> None:
-    if not cond:
-        raise GazeCheckError(what)
-
-
-def _check_stats(before: dict, after: dict) -> None:
-    _require(isinstance(after, dict), "stats() must return a dict")
-    for k, v in after.items():
-        _require(isinstance(k, str) and isinstance(v, int), f"stats() entry {k!r}={v!r} is not str -> int")
-        _require(v >= before.get(k, 0), f"stats() counter {k!r} went down ({before.get(k)} -> {v})")
+    require(cond, what, GazeCheckError)
 
 
 def check_gaze(
@@ -50,8 +43,7 @@ def check_gaze(
     try:
         last_t = -math.inf
         n = n_valid = reads = n_events = 0
-        stats = src.stats()
-        _check_stats({}, stats)
+        stats = check_stats_grow({}, src.stats(), GazeCheckError)
         t_spent = 0.0
         while t_spent < duration_s - 1e-12:
             advance(step_s)
@@ -73,13 +65,8 @@ def check_gaze(
                              f"valid sample ({s.x}, {s.y}) is not normalised to the display")
                     n_valid += 1
                 n += 1
-            ev = src.events()
-            _require(isinstance(ev, list) and all(isinstance(e, Event) for e in ev),
-                     "events() must return a list of Event")
-            n_events += len(ev)
-            new_stats = src.stats()
-            _check_stats(stats, new_stats)
-            stats = new_stats
+            n_events += check_events(src, GazeCheckError)
+            stats = check_stats_grow(stats, src.stats(), GazeCheckError)
         _require(n >= min_samples, f"only {n} samples in {duration_s} s (wanted at least {min_samples})")
         _require(n_valid > 0, "no valid sample at all")
     finally:

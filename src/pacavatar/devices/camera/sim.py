@@ -1,0 +1,97 @@
+"""The simulated camera: renders the simulated world at the camera rate and JPEG-encodes it.
+
+``render()`` returns the world as the avatar's webcam would see it now, an (h, w, 3) uint8 RGB
+image. ``read()`` renders at most once per frame period (15 Hz by default) on the session clock and
+returns that frame, or None when no new frame is due. When reads are further apart than a frame
+period the frames in between are never rendered; they are counted in ``stats()["skipped"]``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import simplejpeg
+
+from pacavatar.clock import Clock
+from pacavatar.devices.camera.base import Camera
+from pacavatar.msgs import CameraFrame
+
+__all__ = ["SimCamera", "SimCameraConfig", "encode_rgb_jpeg"]
+
+
+@dataclass(frozen=True, slots=True)
+class SimCameraConfig:
+    rate_hz: float = 15.0
+    jpeg_quality: int = 80  # 1..100
+    include_rgb: bool = False  # also hand out the raw image (for in-process perception)
+
+
+def encode_rgb_jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    """JPEG bytes of an (h, w, 3) uint8 RGB image."""
+    return simplejpeg.encode_jpeg(np.ascontiguousarray(rgb), quality=quality, colorspace="RGB")
+
+
+class SimCamera(Camera):
+    name = "camera.sim"
+
+    def __init__(
+        self,
+        render: Callable[[], np.ndarray],
+        clock: Clock,
+        config: SimCameraConfig | None = None,
+    ) -> None:
+        super().__init__()
+        self.config = config or SimCameraConfig()
+        if not 1 <= self.config.jpeg_quality <= 100:
+            raise ValueError("jpeg_quality must be in 1..100")
+        if self.config.rate_hz <= 0:
+            raise ValueError("rate_hz must be positive")
+        self._render = render
+        self._clock = clock
+        self._connected = False
+        self._seq = 0
+        self._next_slot = 0  # index of the next frame period to deliver
+        self._t0 = 0.0
+        self._stats = {"frames": 0, "skipped": 0}
+
+    def connect(self) -> None:
+        self._t0 = self._clock.now()
+        self._next_slot = 0
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    def stats(self) -> dict[str, int]:
+        return dict(self._stats)
+
+    def read(self) -> CameraFrame | None:
+        if not self._connected:
+            return None
+        now = self._clock.now()
+        period = 1.0 / self.config.rate_hz
+        slot = math.floor((now - self._t0) / period + 1e-9)  # the newest frame period begun by now
+        if slot < self._next_slot:
+            return None
+        self._stats["skipped"] += slot - self._next_slot
+        self._next_slot = slot + 1
+        rgb = self._render()
+        if not (isinstance(rgb, np.ndarray) and rgb.ndim == 3 and rgb.shape[2] == 3 and rgb.dtype == np.uint8):
+            raise ValueError(
+                f"render() must return an (h, w, 3) uint8 RGB image, got "
+                f"{getattr(rgb, 'shape', None)} {getattr(rgb, 'dtype', type(rgb).__name__)}"
+            )
+        h, w = rgb.shape[:2]
+        self._seq += 1
+        self._stats["frames"] += 1
+        return CameraFrame(
+            t_s=now,
+            width=w,
+            height=h,
+            jpeg=encode_rgb_jpeg(rgb, self.config.jpeg_quality),
+            rgb=rgb.copy() if self.config.include_rgb else None,
+            seq=self._seq,
+        )
