@@ -111,7 +111,7 @@ class McapRecorder:
     # -- the sink -------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
         self.counts[topic] = self.counts.get(topic, 0) + 1
-        ns = _ns(msg.t_s) if hasattr(msg, "t_s") else 0
+        ns = _ns(msg["t_s"] if isinstance(msg, dict) else msg.t_s) if isinstance(msg, dict) and "t_s" in msg or hasattr(msg, "t_s") else 0
         m = self._msgs
         if topic == keys.LIDAR_SCAN and isinstance(msg, LaserScan):
             n = len(msg.ranges_m)

@@ -1,0 +1,202 @@
+"""Configuration as data: frozen dataclasses with units in their field names.
+
+``SystemConfig()`` with no arguments is the full one-machine simulation. A TOML file overrides any
+field by section (``[drive] alpha_pwm = 80``); an unknown section or field, a wrong type or a bad
+value is a ``ConfigError`` whose one-line message names the field. The effective config is written
+into every recording (``to_dict`` / ``to_toml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pacavatar.act.belt import BeltConfig
+from pacavatar.act.drive import DriveConfig
+from pacavatar.act.safety import SafetyConfig
+from pacavatar.perceive.line import LineDetectorConfig
+
+__all__ = ["ConfigError", "SessionConfig", "SystemConfig", "load_config", "from_dict", "to_dict", "to_toml"]
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message names the field."""
+
+
+@dataclass(frozen=True, slots=True)
+class SessionConfig:
+    duration_s: float = 180.0
+    seed: int = 0
+    profile: str = "healthy"
+    scenario: str = ""  # a TOML file; empty = the packaged default course
+    mat_rate_hz: float = 100.0
+    control_rate_hz: float = 50.0
+    camera_rate_hz: float = 15.0
+    pose_rate_hz: float = 50.0
+    devices: str = "emulated"  # "emulated": real drivers over byte-exact emulators; "sim": direct
+    record_camera: bool = True
+    jpeg_quality: int = 80
+    # The calibration the operator goes through before driving (seconds per phase).
+    calib_empty_s: float = 1.0
+    calib_neutral_s: float = 4.0
+    calib_lean_s: float = 2.5
+    calib_settle_fraction: float = 0.45  # the first part of each lean phase is movement, not reach
+
+    def __post_init__(self) -> None:
+        if not self.duration_s > 0:
+            raise ConfigError(f"session.duration_s must be > 0, got {self.duration_s}")
+        for name in ("mat_rate_hz", "control_rate_hz", "camera_rate_hz", "pose_rate_hz"):
+            v = getattr(self, name)
+            if not 0 < v <= 1000:
+                raise ConfigError(f"session.{name} = {v} is out of range (0, 1000]")
+        if not 10 <= self.mat_rate_hz <= 200:
+            raise ConfigError(f"session.mat_rate_hz = {self.mat_rate_hz} is out of range 10..200 (FSR16 board)")
+        if self.devices not in ("emulated", "sim"):
+            raise ConfigError(f"session.devices = {self.devices!r} must be 'emulated' or 'sim'")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"session.jpeg_quality = {self.jpeg_quality} is out of range 1..100")
+        if self.seed < 0:
+            raise ConfigError(f"session.seed = {self.seed} must be >= 0")
+
+    @property
+    def calibration_s(self) -> float:
+        return self.calib_empty_s + self.calib_neutral_s + 4 * self.calib_lean_s + 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class SystemConfig:
+    session: SessionConfig = field(default_factory=SessionConfig)
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    belt: BeltConfig = field(default_factory=BeltConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    line: LineDetectorConfig = field(default_factory=LineDetectorConfig)
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    import sys
+
+    mod = sys.modules[cls.__module__]
+    return typing.get_type_hints(cls, vars(mod))
+
+
+def _coerce(value: Any, tp: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a table, got {value!r}")
+        return from_dict(tp, value, where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        args = typing.get_args(tp)
+        inner = args[0] if args else float
+        return tuple(_coerce(v, inner, f"{where}[{i}]") for i, v in enumerate(value))
+    if origin in (types.UnionType, typing.Union):
+        for a in typing.get_args(tp):
+            if a is type(None) and value is None:
+                return None
+            try:
+                return _coerce(value, a, where)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{where} has the wrong type: {value!r}")
+    return value
+
+
+def from_dict(cls: type, data: dict, where: str = "") -> Any:
+    """Build the dataclass ``cls`` from ``data``, over its defaults; errors name the field."""
+    hints = _hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            path = f"{where}.{key}" if where else key
+            raise ConfigError(f"unknown config field {path!r}")
+    kw = {}
+    for key, value in data.items():
+        path = f"{where}.{key}" if where else key
+        kw[key] = _coerce(value, hints[key], path)
+    try:
+        return cls(**kw)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{where or cls.__name__}: {exc}") from None
+
+
+def to_dict(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+def to_toml(obj: Any) -> str:
+    """A TOML text of a config (tables per nested dataclass) that ``load_config`` reads back."""
+    d = to_dict(obj)
+    lines: list[str] = []
+
+    def val(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, float):
+            return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf") if not math.isnan(v) else "nan"
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        return str(v)
+
+    def table(prefix: str, tbl: dict) -> None:
+        scalars = {k: v for k, v in tbl.items() if not isinstance(v, dict)}
+        if prefix:
+            lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {val(v)}")
+        if prefix or scalars:
+            lines.append("")
+        for k, v in tbl.items():
+            if isinstance(v, dict):
+                table(f"{prefix}.{k}" if prefix else k, v)
+
+    table("", d)
+    return "\n".join(lines)
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> SystemConfig:
+    """``SystemConfig`` from an optional TOML file, then ``overrides`` (nested dict) on top."""
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ConfigError(f"{p}: cannot read config ({exc.strerror or exc})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    if overrides:
+        for sect, vals in overrides.items():
+            data.setdefault(sect, {}).update(vals)
+    return from_dict(SystemConfig, data)

@@ -1,0 +1,188 @@
+"""The operator node: the patient's side (mattress, belt, calibration, equation (1), cognition).
+
+It publishes pressure frames, centres of gravity, wheel commands and belt patterns, and takes the
+robot's odometry (for the belt) and camera frames (for the display) from the bus. Cognition and
+sensitivity control plug in as objects with a ``step`` method; the null objects here make the
+interface behave as plain equation (1).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from pacavatar.act.belt import BeltConfig, BeltController
+from pacavatar.act.drive import DriveConfig, DriveMapper
+from pacavatar.bus import keys
+from pacavatar.devices.belt.base import Belt
+from pacavatar.devices.pressure_mat.base import PressureMat
+from pacavatar.msgs import CenterOfGravity, Event, Odometry
+from pacavatar.perceive.pressure import CalibrationRecorder, CogEstimator, OperatorCalibration
+
+__all__ = ["OperatorNode", "NullCognition", "IdentitySensitivity"]
+
+Publish = Callable[[str, Any], None]
+
+CALIBRATION_PHASES = ("empty", "neutral", "forward", "back", "left", "right")
+
+
+class NullCognition:
+    """No cognitive platform: nothing learned, nothing predicted."""
+
+    def step(self, t_s: float, robot_xy: np.ndarray | None, cog_nxy: np.ndarray) -> Any:
+        return None
+
+    def prediction(self, state: Any) -> Any:
+        return None
+
+
+class _Out:
+    __slots__ = ("nx", "ny", "gain", "dead_zone", "smoothing")
+
+    def __init__(self, nx: float, ny: float) -> None:
+        self.nx, self.ny, self.gain, self.dead_zone, self.smoothing = nx, ny, 1.0, 0.0, 0.0
+
+
+class IdentitySensitivity:
+    """Sensitivity control off: the lean passes unchanged, gain 1."""
+
+    mode = "off"
+
+    def step(self, t_s: float, nx: float, ny: float, prediction: Any = None) -> _Out:
+        return _Out(nx, ny)
+
+
+class OperatorNode:
+    def __init__(
+        self,
+        mat: PressureMat,
+        belt: Belt,
+        publish: Publish,
+        clock: Callable[[], float],
+        drive: DriveConfig = DriveConfig(),
+        belt_cfg: BeltConfig = BeltConfig(),
+        cognition: Any = None,
+        sensitivity: Any = None,
+        settle_fraction: float = 0.45,
+    ) -> None:
+        self.mat = mat
+        self.belt = belt
+        self.publish = publish
+        self.clock = clock
+        self.cog = CogEstimator()
+        self.mapper = DriveMapper(drive)
+        self.belt_ctl = BeltController(belt_cfg)
+        self.cognition = cognition if cognition is not None else NullCognition()
+        self.sensitivity = sensitivity if sensitivity is not None else IdentitySensitivity()
+        self.settle_fraction = settle_fraction
+        self.phase = "empty"
+        self._phase_t0 = 0.0
+        self._phase_len = 0.0
+        self._calib = CalibrationRecorder()
+        self.calibration: OperatorCalibration | None = None
+        self.last_cog: CenterOfGravity | None = None
+        self.last_odom: Odometry | None = None
+        self._odom_prev: Odometry | None = None
+        self._v = 0.0
+        self._w = 0.0
+        self.robot_xy: np.ndarray | None = None
+
+    def connect(self) -> None:
+        self.mat.connect()
+        self.belt.connect()
+
+    def disconnect(self) -> None:
+        self.belt.disconnect()
+        self.mat.disconnect()
+
+    # -- calibration ------------------------------------------------------------------------------
+    def begin_phase(self, phase: str, duration_s: float) -> None:
+        """Start a calibration phase (or ``drive``), as the display would instruct the operator."""
+        t = self.clock()
+        if phase == "drive" and self.calibration is None:
+            self._finish_calibration(t)
+        if phase == "neutral" and self.phase == "empty":
+            # Leaving the empty phase: the zero offsets are known now.
+            self.cog.set_mat_calibration(self._calib.mat_calibration())
+        self.phase = phase
+        self._phase_t0 = t
+        self._phase_len = duration_s
+        self.publish(keys.EVENTS, Event(t_s=t, kind="operator.phase", detail=phase, source="operator"))
+
+    def _finish_calibration(self, t: float) -> None:
+        self.calibration = self._calib.finish()
+        self.cog.operator = self.calibration
+        c = self.calibration
+        self.publish(
+            keys.EVENTS,
+            Event(
+                t_s=t,
+                kind="operator.calibrated",
+                detail=(
+                    f"neutral ({c.neutral_x_m * 100:.1f}, {c.neutral_y_m * 100:.1f}) cm; range R/L/F/B "
+                    f"{c.range_right_m * 100:.1f}/{c.range_left_m * 100:.1f}/{c.range_forward_m * 100:.1f}/{c.range_back_m * 100:.1f} cm; "
+                    f"dead zone {c.dead_zone:.2f}"
+                ),
+                source="operator",
+                data={k: float(v) for k, v in c.__dict__.items()} if hasattr(c, "__dict__") else {},
+            ),
+        )
+
+    # -- bus inputs -------------------------------------------------------------------------------
+    def on_message(self, topic: str, msg: Any) -> None:
+        if topic == keys.BASE_ODOM and isinstance(msg, Odometry):
+            prev = self.last_odom
+            self.last_odom = msg
+            if prev is not None and msg.t_s > prev.t_s:
+                dt = msg.t_s - prev.t_s
+                dth = math.atan2(math.sin(msg.theta_rad - prev.theta_rad), math.cos(msg.theta_rad - prev.theta_rad))
+                v = math.hypot(msg.x_m - prev.x_m, msg.y_m - prev.y_m) / dt
+                # sign of v: along the heading or against it
+                if (msg.x_m - prev.x_m) * math.cos(prev.theta_rad) + (msg.y_m - prev.y_m) * math.sin(prev.theta_rad) < 0:
+                    v = -v
+                a = 0.3  # smooth the finite differences a little
+                self._v += a * (v - self._v)
+                self._w += a * (dth / dt - self._w)
+
+    # -- ticks ------------------------------------------------------------------------------------
+    def tick_mat(self) -> None:
+        t = self.clock()
+        for frame in self.mat.read():
+            self.publish(keys.MAT_PRESSURE, frame)
+            if self.phase == "empty":
+                self._calib.add_empty(frame.counts)
+                continue
+            cog = self.cog.estimate(frame)
+            self.last_cog = cog
+            self.publish(keys.OPERATOR_COG, cog)
+            if self.phase in CALIBRATION_PHASES and cog.valid:
+                if (t - self._phase_t0) >= self.settle_fraction * self._phase_len:
+                    self._calib.add(self.phase, cog.x_m, cog.y_m)
+        for ev in self.mat.events():
+            self.publish(keys.EVENTS, ev)
+
+    def tick_control(self) -> None:
+        """Equation (1) through sensitivity control -> a WheelCommand; the belt (50 Hz)."""
+        t = self.clock()
+        cog = self.last_cog
+        if self.phase == "drive":
+            if cog is None or not cog.valid:
+                cmd = self.mapper.stop(t)  # nobody on the mattress: ask for a stop
+            else:
+                state = self.cognition.step(t, self.robot_xy, np.array([cog.nx, cog.ny]))
+                out = self.sensitivity.step(t, cog.nx, cog.ny, self.cognition.prediction(state))
+                self.publish(
+                    keys.OPERATOR_SENSITIVITY,
+                    {"t_s": t, "gain": out.gain, "dead_zone": out.dead_zone, "smoothing": out.smoothing, "mode": getattr(self.sensitivity, "mode", "")},
+                )
+                cmd = self.mapper.command(t, out.nx, out.ny, out.gain)
+            self.publish(keys.BASE_CMD, cmd)
+        pattern = self.belt_ctl.update(t, self._v, self._w)
+        if pattern is not None:
+            sent = self.belt.send(pattern)
+            self.publish(keys.BELT_PATTERN, sent)
+        for ev in self.belt.events():
+            self.publish(keys.EVENTS, ev)

@@ -1,0 +1,177 @@
+"""What happened in a session, as numbers: the line-tracing score and the streams behind the report.
+
+``SessionMetrics`` is a bus subscriber (``on_message``), so it works the same in a live session, in
+the lockstep runner, and fed from a recording. Lateral deviation is the signed distance of the
+robot's centre (ground truth) from the red line, left of the direction of travel positive, scored
+only while driving.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pacavatar.bus import keys
+from pacavatar.msgs import BaseState, BeltPattern, CenterOfGravity, Event, Pose2D, WheelCommand
+
+__all__ = ["SessionMetrics", "LineScore", "cog_spectrum"]
+
+
+@dataclass
+class LineScore:
+    mean_abs_m: float
+    rms_m: float
+    p95_m: float
+    max_m: float
+    within_5cm_pct: float
+    within_10cm_pct: float
+    departures: int
+    completion_time_s: float | None  # time from the start of driving to one full lap
+    progress_pct: float  # of one lap, at the end of the session
+    collisions: int
+    distance_m: float
+    samples: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def cog_spectrum(t: np.ndarray, x: np.ndarray, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Welch power spectral density of a centre-of-gravity trace (detrended), (f, psd)."""
+    from scipy.signal import welch
+
+    if len(x) < 64:
+        return np.zeros(0), np.zeros(0)
+    nper = int(min(len(x), max(256, 2 ** int(math.log2(fs_hz * 8)))))
+    f, p = welch(x - np.mean(x), fs=fs_hz, nperseg=nper, detrend="linear")
+    return f, p
+
+
+class SessionMetrics:
+    def __init__(self, scenario: Any, line: Any, departure_m: float = 0.10, rejoin_m: float = 0.07) -> None:
+        self.scenario = scenario
+        self.line = line
+        self.departure_m = departure_m
+        self.rejoin_m = rejoin_m
+        self.drive_t0: float | None = None
+        self.pose: list[tuple[float, float, float, float, float, float]] = []  # t, x, y, th, lat, s
+        self.cog: list[tuple[float, float, float, float, float, bool]] = []
+        self.cmd: list[tuple[float, int, int]] = []
+        self.cmd_sent: list[tuple[float, int, int]] = []
+        self.belt: list[tuple[float, np.ndarray]] = []
+        self.sensitivity: list[tuple[float, float, float, float]] = []
+        self.events: list[Event] = []
+        self.base_modes: list[tuple[float, int]] = []
+        self.counts: dict[str, int] = {}
+        self.line_seen: list[tuple[float, bool]] = []
+        self.collisions = 0
+        self.score: LineScore | None = None
+        self.extra: dict[str, Any] = {}
+
+    def drive_started(self, t_s: float) -> None:
+        self.drive_t0 = t_s
+
+    def on_message(self, topic: str, msg: Any) -> None:
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        if topic == keys.WORLD_POSE and isinstance(msg, Pose2D):
+            s, lat, _ = self.line.project(msg.x_m, msg.y_m)
+            self.pose.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad, lat, s))
+        elif topic == keys.OPERATOR_COG and isinstance(msg, CenterOfGravity):
+            self.cog.append((msg.t_s, msg.x_m, msg.y_m, msg.nx, msg.ny, msg.valid))
+        elif topic == keys.BASE_CMD and isinstance(msg, WheelCommand):
+            self.cmd.append((msg.t_s, msg.right_pwm, msg.left_pwm))
+        elif topic == keys.BASE_CMD_SENT and isinstance(msg, WheelCommand):
+            self.cmd_sent.append((msg.t_s, msg.right_pwm, msg.left_pwm))
+        elif topic == keys.BELT_PATTERN and isinstance(msg, BeltPattern):
+            self.belt.append((msg.t_s, np.asarray(msg.intensities)))
+        elif topic == keys.OPERATOR_SENSITIVITY and isinstance(msg, dict):
+            self.sensitivity.append((msg["t_s"], msg.get("gain", 1.0), msg.get("dead_zone", 0.0), msg.get("smoothing", 0.0)))
+        elif topic == keys.EVENTS and isinstance(msg, Event):
+            self.events.append(msg)
+            if msg.kind == "world.collision":
+                self.collisions += 1
+        elif topic == keys.BASE_STATE and isinstance(msg, BaseState):
+            if not self.base_modes or self.base_modes[-1][1] != msg.mode:
+                self.base_modes.append((msg.t_s, msg.mode))
+        elif topic == keys.LINE_OBSERVATION and isinstance(msg, dict):
+            self.line_seen.append((msg["t_s"], bool(msg["visible"])))
+
+    # -- arrays -----------------------------------------------------------------------------------
+    def pose_array(self) -> np.ndarray:
+        return np.asarray(self.pose, dtype=np.float64).reshape(-1, 6)
+
+    def cog_array(self) -> np.ndarray:
+        return np.asarray(self.cog, dtype=np.float64).reshape(-1, 6)
+
+    def driving_mask(self, t: np.ndarray) -> np.ndarray:
+        t0 = self.drive_t0 if self.drive_t0 is not None else np.inf
+        return t >= t0
+
+    def finish(self, t_end: float, world: Any = None) -> LineScore:
+        if world is not None:
+            self.collisions = max(self.collisions, int(getattr(world, "collisions", 0)))
+        P = self.pose_array()
+        drive = self.driving_mask(P[:, 0]) if len(P) else np.zeros(0, bool)
+        D = P[drive]
+        if len(D) == 0:
+            self.score = LineScore(*(math.nan,) * 5, 0.0, 0, None, 0.0, self.collisions, 0.0, 0)
+            return self.score
+        lat = np.abs(D[:, 4])
+        # Departures: leaving beyond departure_m, counted again only after rejoining within rejoin_m.
+        departures = 0
+        out = False
+        for v in lat:
+            if not out and v > self.departure_m:
+                departures += 1
+                out = True
+            elif out and v < self.rejoin_m:
+                out = False
+        # Progress along the closed line, unwrapped, from where driving started.
+        L = float(self.line.length_m)
+        ds = np.diff(D[:, 5])
+        ds = (ds + L / 2) % L - L / 2
+        prog = np.concatenate([[0.0], np.cumsum(ds)])
+        done = np.nonzero(prog >= L)[0]
+        completion = float(D[done[0], 0] - D[0, 0]) if len(done) else None
+        dist = float(np.sum(np.hypot(np.diff(D[:, 1]), np.diff(D[:, 2]))))
+        self.score = LineScore(
+            mean_abs_m=float(lat.mean()),
+            rms_m=float(np.sqrt(np.mean(lat**2))),
+            p95_m=float(np.percentile(lat, 95)),
+            max_m=float(lat.max()),
+            within_5cm_pct=float(100.0 * np.mean(lat <= 0.05)),
+            within_10cm_pct=float(100.0 * np.mean(lat <= 0.10)),
+            departures=departures,
+            completion_time_s=completion,
+            progress_pct=float(100.0 * prog[-1] / L),
+            collisions=self.collisions,
+            distance_m=dist,
+            samples=int(len(D)),
+        )
+        return self.score
+
+    def cog_spectrum(self, axis: int = 0, mat_rate_hz: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+        C = self.cog_array()
+        if len(C) == 0:
+            return np.zeros(0), np.zeros(0)
+        m = self.driving_mask(C[:, 0]) & (C[:, 5] > 0)
+        return cog_spectrum(C[m, 0], C[m, 1 + axis], mat_rate_hz)
+
+    def tremor_peak_hz(self, band: tuple[float, float] = (2.5, 12.0), mat_rate_hz: float = 100.0) -> tuple[float, float]:
+        """(frequency of the largest spectral peak in ``band``, its power ratio to the band median)."""
+        best = (math.nan, 0.0)
+        for axis in (0, 1):
+            f, p = self.cog_spectrum(axis, mat_rate_hz)
+            if len(f) == 0:
+                continue
+            sel = (f >= band[0]) & (f <= band[1])
+            if not sel.any():
+                continue
+            i = int(np.argmax(p[sel]))
+            ratio = float(p[sel][i] / max(np.median(p[sel]), 1e-30))
+            if ratio > best[1]:
+                best = (float(f[sel][i]), ratio)
+        return best

@@ -1,0 +1,416 @@
+"""The simulated patient: a person on the 16-FSR mattress who watches the display and leans.
+
+What it does, at each step, the way a person would:
+
+* **Sees** the camera frame the display shows (the JPEG, decoded), finds the red line in it with
+  ``perceive/line.py`` — never the world's ground truth — and **decides** where to go: a pursuit
+  point on the line ``lookahead_m`` ahead, the curvature that reaches it, a speed that drops in
+  sharp curves, and a search turn toward where the line was last seen if it is lost.
+* Turns that wish into a **lean** through what they have learned of the interface (equation (1)
+  inverted, with a personal ``steering_gain_error``), clipped to their own, possibly asymmetric,
+  **range of motion**, which shrinks with **fatigue**.
+* **Acts** after a **reaction delay**; the body follows the intended lean with a **posture lag**
+  (first order), plus **postural sway** (an Ornstein-Uhlenbeck process) and, for tremor profiles,
+  **tremor** in its frequency band (a narrow-band oscillation: random-walk phase, fluctuating
+  amplitude; a rest tremor fades during voluntary movement, an action tremor grows with it).
+* **Presses** on the 16 sensors: the seat's pressure (two ischial tuberosities and the thighs, as
+  Gaussians) integrated over each sensor, through each FSR's divider curve (``c = 4095 F/(F+F½)``,
+  ``F½`` varying from sensor to sensor), a zero offset and ADC noise -> raw 12-bit counts.
+
+Profiles (``world/profiles/*.toml``, or any TOML file with the same fields) give each parameter
+as a value or a ``[low, high]`` range with its source; ``Patient(profile, seed)`` draws one person.
+Everything random comes from one seeded ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections import deque
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pacavatar.msgs import N_FSR
+from pacavatar.perceive.line import LineObservation
+from pacavatar.perceive.pressure import MatGeometry, sensor_positions
+
+__all__ = ["PatientProfile", "PatientParams", "Patient", "ProfileError", "load_profile", "profile_names"]
+
+G = 9.81
+
+
+class ProfileError(ValueError):
+    """A malformed or out-of-range patient profile; the message names the field."""
+
+
+Range = tuple[float, float]
+
+# field name -> (low bound, high bound) for validation; every field may be a value or a range.
+_NUMERIC_BOUNDS: dict[str, tuple[float, float]] = {
+    "weight_kg": (20.0, 200.0),
+    "reaction_delay_s": (0.05, 2.0),
+    "posture_time_constant_s": (0.02, 3.0),
+    "rom_forward_m": (0.005, 0.25),
+    "rom_back_m": (0.005, 0.25),
+    "rom_left_m": (0.005, 0.25),
+    "rom_right_m": (0.005, 0.25),
+    "tremor_freq_hz": (0.0, 15.0),
+    "tremor_amp_m": (0.0, 0.05),
+    "tremor_bandwidth_hz": (0.0, 3.0),
+    "sway_rms_m": (0.0, 0.03),
+    "sway_time_constant_s": (0.05, 20.0),
+    "fatigue_rom_loss_per_min": (0.0, 0.5),
+    "fatigue_tremor_gain_per_min": (0.0, 1.0),
+    "steering_gain_error": (-0.6, 0.6),
+    "cruise_speed_mps": (0.02, 0.5),
+    "lookahead_m": (0.15, 1.5),
+    "weak_side_factor": (0.05, 1.0),
+    "neutral_shift_m": (0.0, 0.08),
+}
+
+
+@dataclass(frozen=True)
+class PatientProfile:
+    """A named kind of operator, each field a value or a (low, high) range."""
+
+    name: str
+    description: str = ""
+    weight_kg: Range = (70.0, 70.0)
+    reaction_delay_s: Range = (0.25, 0.25)
+    posture_time_constant_s: Range = (0.25, 0.25)
+    rom_forward_m: Range = (0.1, 0.1)
+    rom_back_m: Range = (0.07, 0.07)
+    rom_left_m: Range = (0.085, 0.085)
+    rom_right_m: Range = (0.085, 0.085)
+    tremor_freq_hz: Range = (0.0, 0.0)
+    tremor_amp_m: Range = (0.0, 0.0)
+    tremor_bandwidth_hz: Range = (0.3, 0.3)
+    tremor_type: str = "none"  # none | rest | action
+    sway_rms_m: Range = (0.002, 0.002)
+    sway_time_constant_s: Range = (1.5, 1.5)
+    fatigue_rom_loss_per_min: Range = (0.0, 0.0)
+    fatigue_tremor_gain_per_min: Range = (0.0, 0.0)
+    steering_gain_error: Range = (0.0, 0.0)
+    cruise_speed_mps: Range = (0.13, 0.13)
+    lookahead_m: Range = (0.45, 0.45)
+    weak_side: str = "none"  # none | left | right
+    weak_side_factor: Range = (1.0, 1.0)
+    neutral_shift_m: Range = (0.0, 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def _parse_profile(data: dict, source: str) -> PatientProfile:
+    known = {f.name for f in dataclasses.fields(PatientProfile)}
+    for key in data:
+        if key not in known:
+            raise ProfileError(f"{source}: unknown field {key!r}")
+    if "name" not in data or not isinstance(data["name"], str) or not data["name"]:
+        raise ProfileError(f"{source}: name must be a non-empty string")
+    kw: dict[str, Any] = {"name": data["name"]}
+    for key, value in data.items():
+        if key == "name":
+            continue
+        if key == "description":
+            if not isinstance(value, str):
+                raise ProfileError(f"{source}: description must be a string")
+            kw[key] = value
+        elif key == "tremor_type":
+            if value not in ("none", "rest", "action"):
+                raise ProfileError(f"{source}: tremor_type = {value!r} must be one of none, rest, action")
+            kw[key] = value
+        elif key == "weak_side":
+            if value not in ("none", "left", "right"):
+                raise ProfileError(f"{source}: weak_side = {value!r} must be one of none, left, right")
+            kw[key] = value
+        else:
+            lo_b, hi_b = _NUMERIC_BOUNDS[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float, list)):
+                raise ProfileError(f"{source}: {key} must be a number or a [low, high] range, got {value!r}")
+            if isinstance(value, list):
+                if len(value) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                    raise ProfileError(f"{source}: {key} must be a [low, high] pair of numbers, got {value!r}")
+                lo, hi = float(value[0]), float(value[1])
+                if lo > hi:
+                    raise ProfileError(f"{source}: {key} = {value!r} has low > high")
+            else:
+                lo = hi = float(value)
+            if not (lo_b <= lo and hi <= hi_b) or not (math.isfinite(lo) and math.isfinite(hi)):
+                raise ProfileError(f"{source}: {key} = {value!r} is out of range {lo_b:g}..{hi_b:g}")
+            kw[key] = (lo, hi)
+    return PatientProfile(**kw)
+
+
+def profile_names() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("pacavatar.world").joinpath("profiles").iterdir() if p.name.endswith(".toml"))
+
+
+def load_profile(name_or_path: str | Path) -> PatientProfile:
+    """A packaged profile by name (``healthy``, ``essential_tremor``...) or a TOML file path."""
+    s = str(name_or_path)
+    if s.endswith(".toml") or "/" in s or Path(s).exists():
+        path = Path(s)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ProfileError(f"{path}: cannot read profile ({exc.strerror or exc})") from None
+        source = str(path)
+    else:
+        names = profile_names()
+        if s not in names:
+            raise ProfileError(f"unknown profile {s!r} (known: {', '.join(names)})")
+        text = resources.files("pacavatar.world").joinpath("profiles", f"{s}.toml").read_text(encoding="utf-8")
+        source = f"{s}.toml"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"{source}: not valid TOML ({exc})") from None
+    return _parse_profile(data, source)
+
+
+@dataclass(frozen=True)
+class PatientParams:
+    """One person drawn from a profile."""
+
+    weight_kg: float
+    reaction_delay_s: float
+    posture_time_constant_s: float
+    rom_forward_m: float
+    rom_back_m: float
+    rom_left_m: float
+    rom_right_m: float
+    tremor_freq_hz: float
+    tremor_amp_m: float
+    tremor_bandwidth_hz: float
+    tremor_type: str
+    tremor_direction_rad: float
+    sway_rms_m: float
+    sway_time_constant_s: float
+    fatigue_rom_loss_per_min: float
+    fatigue_tremor_gain_per_min: float
+    steering_gain_error: float
+    cruise_speed_mps: float
+    lookahead_m: float
+    weak_side: str
+    weak_side_factor: float
+    neutral_shift_m: float
+
+
+@dataclass(frozen=True)
+class MattressPhysics:
+    """The FSRs and the seat's pressure shape."""
+
+    sensor_area_m2: float = 0.038 * 0.038
+    f_half_n: float = 12.0  # force at which an FSR divider reads half scale
+    f_half_spread: float = 0.15  # sensor-to-sensor variation (fraction)
+    offset_counts: tuple[float, float] = (6.0, 30.0)  # zero reading range
+    adc_noise_counts: float = 2.5
+    seat_fraction: float = 0.75  # of body weight on the seat (feet carry the rest)
+    ischial_half_spacing_m: float = 0.055
+    ischial_sigma_m: float = 0.065
+    thigh_offset_m: float = 0.13
+    thigh_sigma_x_m: float = 0.11
+    thigh_sigma_y_m: float = 0.07
+    thigh_weight: float = 0.3
+
+
+class Patient:
+    """The simulated operator. Implements ``PressureSource`` (``counts(t_s)``) for the mattress.
+
+    ``see(obs)`` gives it what it just saw on the display (a ``LineObservation``);
+    ``instruct(phase)`` tells it what the session asks of it (``empty`` — not yet seated,
+    ``neutral``, ``forward``, ``back``, ``left``, ``right`` — the calibration's leans — or
+    ``drive``).
+    """
+
+    def __init__(
+        self,
+        profile: PatientProfile,
+        seed: int = 0,
+        *,
+        speed_per_lean_mps: float = 0.176,
+        turn_per_lean_radps: float = 1.2,
+        geom: MatGeometry = MatGeometry(),
+        physics: MattressPhysics = MattressPhysics(),
+        step_s: float = 0.005,
+    ) -> None:
+        self.profile = profile
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5A71E]))
+        self.params = self._draw(profile)
+        self.physics = physics
+        self._pos = sensor_positions(geom)
+        ph = physics
+        self._f_half = ph.f_half_n * (1.0 + ph.f_half_spread * self.rng.uniform(-1, 1, N_FSR))
+        self._offset = self.rng.uniform(*ph.offset_counts, N_FSR)
+        # What the person has learned of the interface (equation (1) as they feel it).
+        err = 1.0 + self.params.steering_gain_error
+        self._k_v = speed_per_lean_mps * err
+        self._k_w = turn_per_lean_radps * err
+        self._dt = step_s
+        self.t_s = 0.0
+        self.phase = "empty"
+        # Body state: intended lean (normalised), posture (metres from neutral).
+        self._intent = np.zeros(2)
+        self._posture = np.zeros(2)
+        self._sway = np.zeros(2)
+        self._tremor_phase = self.rng.uniform(0, 2 * math.pi)
+        self._tremor_amp_mod = 0.0
+        self._decisions: deque[tuple[float, np.ndarray]] = deque()
+        self._last_side = 1.0
+        self._lost_since: float | None = None
+        self.last_observation: LineObservation | None = None
+        self.neutral = np.array([self.params.neutral_shift_m * (1 if self.params.weak_side == "left" else -1 if self.params.weak_side == "right" else 0), 0.0])
+
+    # -- drawing a person --------------------------------------------------------------------------
+    def _draw(self, p: PatientProfile) -> PatientParams:
+        u = lambda r: float(self.rng.uniform(r[0], r[1])) if r[1] > r[0] else float(r[0])  # noqa: E731
+        return PatientParams(
+            weight_kg=u(p.weight_kg),
+            reaction_delay_s=u(p.reaction_delay_s),
+            posture_time_constant_s=u(p.posture_time_constant_s),
+            rom_forward_m=u(p.rom_forward_m),
+            rom_back_m=u(p.rom_back_m),
+            rom_left_m=u(p.rom_left_m),
+            rom_right_m=u(p.rom_right_m),
+            tremor_freq_hz=u(p.tremor_freq_hz),
+            tremor_amp_m=u(p.tremor_amp_m),
+            tremor_bandwidth_hz=u(p.tremor_bandwidth_hz),
+            tremor_type=p.tremor_type,
+            tremor_direction_rad=float(self.rng.uniform(0, math.pi)),
+            sway_rms_m=u(p.sway_rms_m),
+            sway_time_constant_s=u(p.sway_time_constant_s),
+            fatigue_rom_loss_per_min=u(p.fatigue_rom_loss_per_min),
+            fatigue_tremor_gain_per_min=u(p.fatigue_tremor_gain_per_min),
+            steering_gain_error=u(p.steering_gain_error),
+            cruise_speed_mps=u(p.cruise_speed_mps),
+            lookahead_m=u(p.lookahead_m),
+            weak_side=p.weak_side,
+            weak_side_factor=u(p.weak_side_factor),
+            neutral_shift_m=u(p.neutral_shift_m),
+        )
+
+    # -- what the session tells it --------------------------------------------------------------
+    def instruct(self, phase: str) -> None:
+        if phase not in ("empty", "neutral", "forward", "back", "left", "right", "drive"):
+            raise ValueError(f"unknown instruction {phase!r}")
+        self.phase = phase
+        target = {"forward": (0.0, 1.0), "back": (0.0, -1.0), "left": (-1.0, 0.0), "right": (1.0, 0.0)}.get(phase, (0.0, 0.0))
+        # A calibration instruction is heard and acted on after the reaction delay, like a decision.
+        self._decisions.append((self.t_s + self.params.reaction_delay_s, np.asarray(target, dtype=float)))
+
+    def see(self, obs: LineObservation) -> None:
+        """A frame seen on the display: decide, and act on it after the reaction delay."""
+        self.last_observation = obs
+        if self.phase != "drive":
+            return
+        v, w = self._decide(obs)
+        lean = np.array([-w / self._k_w, v / self._k_v])
+        np.clip(lean, -1.0, 1.0, out=lean)
+        self._decisions.append((obs.t_s + self.params.reaction_delay_s, lean))
+
+    def _decide(self, obs: LineObservation) -> tuple[float, float]:
+        p = self.params
+        if not obs.visible:
+            # Line lost: stop and turn toward the side it was last seen on.
+            if self._lost_since is None:
+                self._lost_since = obs.t_s
+            return 0.0, 0.5 * self._last_side
+        self._lost_since = None
+        target = obs.point_at_distance(p.lookahead_m)
+        assert target is not None
+        x, y = target
+        d2 = max(1e-4, x * x + y * y)
+        kappa = 2.0 * y / d2  # pure pursuit curvature to the look-ahead point
+        self._last_side = 1.0 if y >= 0 else -1.0
+        # Slow down in sharp curves and when the line runs steeply across the view.
+        slow = 1.0 / (1.0 + 0.9 * abs(kappa))
+        v = p.cruise_speed_mps * max(0.25, slow)
+        if x < 0.15:  # the line is right under the camera's lower edge: creep
+            v *= 0.5
+        return v, v * kappa
+
+    # -- body dynamics ----------------------------------------------------------------------------
+    def _rom(self, t_s: float) -> tuple[float, float, float, float]:
+        p = self.params
+        f = math.exp(-p.fatigue_rom_loss_per_min * t_s / 60.0)
+        r, l = p.rom_right_m * f, p.rom_left_m * f
+        if p.weak_side == "left":
+            l *= p.weak_side_factor
+        elif p.weak_side == "right":
+            r *= p.weak_side_factor
+        return p.rom_forward_m * f, p.rom_back_m * f, l, r
+
+    def _step(self) -> None:
+        p = self.params
+        dt = self._dt
+        self.t_s += dt
+        while self._decisions and self._decisions[0][0] <= self.t_s:
+            self._intent = self._decisions.popleft()[1]
+        fwd, back, left, right = self._rom(self.t_s)
+        nx, ny = self._intent
+        target = np.array([nx * (right if nx >= 0 else left), ny * (fwd if ny >= 0 else back)])
+        # Posture lag (first order); toward the weak side it is slower too.
+        tau = p.posture_time_constant_s
+        if (p.weak_side == "left" and target[0] < self._posture[0]) or (p.weak_side == "right" and target[0] > self._posture[0]):
+            tau /= max(0.2, p.weak_side_factor)
+        prev = self._posture.copy()
+        self._posture += (target - self._posture) * (1.0 - math.exp(-dt / tau))
+        # Postural sway: Ornstein-Uhlenbeck with stationary RMS sway_rms_m per axis.
+        ts = p.sway_time_constant_s
+        a = math.exp(-dt / ts)
+        self._sway = a * self._sway + p.sway_rms_m * math.sqrt(1 - a * a) * self.rng.standard_normal(2)
+        # Tremor: narrow-band oscillation in its frequency band.
+        self._tremor_offset = np.zeros(2)
+        if p.tremor_amp_m > 0 and p.tremor_freq_hz > 0:
+            self._tremor_phase += 2 * math.pi * p.tremor_freq_hz * dt + math.sqrt(2 * math.pi * p.tremor_bandwidth_hz * dt) * self.rng.standard_normal()
+            am = math.exp(-dt / 2.0)
+            self._tremor_amp_mod = am * self._tremor_amp_mod + 0.3 * math.sqrt(1 - am * am) * self.rng.standard_normal()
+            speed = float(np.hypot(*(self._posture - prev))) / dt  # voluntary movement, m/s
+            move = min(1.0, speed / 0.05)
+            if p.tremor_type == "rest":
+                mod = 1.0 - 0.6 * move
+            else:  # action tremor grows with posture holding and movement
+                lean_frac = min(1.0, float(np.hypot(nx, ny)))
+                mod = 0.6 + 0.4 * max(move, lean_frac)
+            amp = p.tremor_amp_m * (1 + p.fatigue_tremor_gain_per_min * self.t_s / 60.0) * max(0.0, 1 + self._tremor_amp_mod) * mod
+            s = amp * math.sin(self._tremor_phase)
+            th = p.tremor_direction_rad
+            self._tremor_offset = np.array([s * math.cos(th), s * math.sin(th)])
+
+    def advance_to(self, t_s: float) -> None:
+        while self.t_s + 1e-12 < t_s:
+            self._step()
+
+    def centre_of_pressure(self) -> np.ndarray:
+        """Where the seat's pressure is centred now (metres, mattress frame)."""
+        return self.neutral + self._posture + self._sway + getattr(self, "_tremor_offset", np.zeros(2))
+
+    # -- the mattress -----------------------------------------------------------------------------
+    def counts(self, t_s: float) -> np.ndarray:
+        """PressureSource: the 16 raw counts the FSRs read at ``t_s``."""
+        self.advance_to(t_s)
+        ph = self.physics
+        noise = self.rng.normal(0.0, ph.adc_noise_counts, N_FSR)
+        if self.phase == "empty":
+            c = self._offset + noise
+            return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
+        cx, cy = self.centre_of_pressure()
+        x = self._pos[:, 0]
+        y = self._pos[:, 1]
+        s = ph.ischial_sigma_m
+        isch = np.zeros(N_FSR)
+        for side in (-1.0, 1.0):
+            isch += np.exp(-((x - cx - side * ph.ischial_half_spacing_m) ** 2 + (y - cy) ** 2) / (2 * s * s)) / (2 * math.pi * s * s)
+        sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
+        thigh = np.exp(-((x - cx) ** 2) / (2 * sx * sx) - ((y - cy - ph.thigh_offset_m) ** 2) / (2 * sy * sy)) / (2 * math.pi * sx * sy)
+        density = (1 - ph.thigh_weight) * 0.5 * isch + ph.thigh_weight * thigh
+        force = self.params.weight_kg * G * ph.seat_fraction * density * ph.sensor_area_m2
+        c = 4095.0 * force / (force + self._f_half) + self._offset + noise
+        return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
