@@ -145,6 +145,11 @@ class Slam:
         t = self._updates[-1][0] if self._updates else 0.0
         return msgs.Pose2D(t_s=t, x_m=float(self._pose[0]), y_m=float(self._pose[1]), theta_rad=float(self._pose[2]))
 
+    @property
+    def skipped_scans(self) -> int:
+        """Scans dropped because no return was valid and within range."""
+        return self._n_skipped
+
     def update(self, scan: msgs.LaserScan, odom: msgs.Odometry) -> msgs.Pose2D:
         """Process one scan with the odometry at its time; returns the corrected map-frame pose."""
         t0 = time.perf_counter()

@@ -1,0 +1,73 @@
+"""Free space: where the Create 2 can be, from an occupancy grid.
+
+A cell is traversable when it is known free and every occupied or unknown cell is farther than
+the robot's radius plus a safety margin (configuration-space erosion of the free area by the
+footprint disc, Lozano-Perez 1983), measured with the Euclidean distance transform
+(``scipy.ndimage.distance_transform_edt``). Unknown is never free. :func:`sample_free` draws
+seeded points from that area for the perceptual growing neural gas.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from pacavatar.perceive.slam.grid import OccupancyGrid
+
+__all__ = ["FreeSpaceConfig", "free_space", "sample_free"]
+
+
+@dataclass(frozen=True)
+class FreeSpaceConfig:
+    """Footprint and thresholds. Defaults: the iRobot Create 2 (radius 0.17 m) with 5 cm margin."""
+
+    robot_radius_m: float = 0.17
+    safety_margin_m: float = 0.05
+    free_max_percent: int = 25  # a cell with occupancy <= this (and >= 0) counts as free
+
+    @property
+    def clearance_m(self) -> float:
+        return self.robot_radius_m + self.safety_margin_m
+
+
+def free_space(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np.ndarray:
+    """Boolean (h, w) mask, ``[iy, ix]`` as ``grid.data``: the robot's centre may be in the cell.
+
+    Steps: (1) known-free cells ``0 <= data <= free_max_percent``; (2) distance (m) from every
+    cell centre to the nearest non-free cell (occupied or unknown; outside the grid counts as
+    unknown); (3) keep free cells whose distance exceeds the clearance.
+    """
+    cfg = config or FreeSpaceConfig()
+    d = grid.data
+    free = (d >= 0) & (d <= cfg.free_max_percent)
+    # (2) pad by one non-free cell so the grid border counts as unknown.
+    padded = np.pad(free, 1, constant_values=False)
+    dist_cells = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
+    # distance_transform_edt measures to the nearest non-free cell *centre*; the obstacle's
+    # edge is half a cell closer.
+    dist_m = (dist_cells - 0.5) * grid.resolution_m
+    return free & (dist_m > cfg.clearance_m)
+
+
+def sample_free(
+    grid: OccupancyGrid,
+    n: int,
+    rng: np.random.Generator,
+    config: FreeSpaceConfig | None = None,
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
+    """``n`` points (n, 2) in world metres drawn uniformly from the traversable area: a random
+    traversable cell, then a uniform position inside it. ``mask`` defaults to
+    :func:`free_space`; raises ``ValueError`` if no cell is traversable."""
+    m = free_space(grid, config) if mask is None else mask
+    iy, ix = np.nonzero(m)
+    if len(ix) == 0:
+        raise ValueError("no traversable cell in the grid")
+    k = rng.integers(0, len(ix), size=n)
+    u = rng.random((n, 2))
+    res = grid.resolution_m
+    x = grid.origin_xy[0] + (ix[k] + u[:, 0]) * res
+    y = grid.origin_xy[1] + (iy[k] + u[:, 1]) * res
+    return np.stack([x, y], axis=1)
