@@ -18,8 +18,11 @@ Pure: no I/O, no clocks. Facts are from the Create 2 OI specification (Aug 2016)
 
 from __future__ import annotations
 
+import functools
 import math
+import re
 import struct
+from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -33,6 +36,7 @@ __all__ = [
     "Create2Sensors",
     "EncoderOdometry",
     "FRAME_HEADER",
+    "FrameEncoder",
     "GROUPS",
     "MM_PER_COUNT",
     "MAX_PWM",
@@ -210,7 +214,9 @@ def _i16(v: int) -> bytes:
 
 
 def _clamp(v: float, lo: int, hi: int) -> int:
-    return int(max(lo, min(hi, round(v))))
+    if type(v) is not int:
+        v = round(v)
+    return lo if v < lo else (hi if v > hi else v)
 
 
 def clamp_pwm(pwm: float) -> int:
@@ -618,9 +624,20 @@ class Create2Sensors(NamedTuple):
 assert len(Create2Sensors._fields) == 52 and Create2Sensors._fields == SENSOR_FIELDS
 
 
+@functools.lru_cache(maxsize=64)
+def _data_struct_cached(ids: tuple[int, ...], with_ids: bool) -> tuple[struct.Struct, tuple[int, ...]]:
+    st, order = _build_data_struct(ids, with_ids)
+    return st, tuple(order)
+
+
 def _data_struct(ids: Sequence[int], with_ids: bool) -> tuple[struct.Struct, list[int]]:
     """A Struct for the data of ``ids`` (id bytes skipped with ``x`` when ``with_ids``) and the
-    packet id of every value it unpacks, in order."""
+    packet id of every value it unpacks, in order (cached per list)."""
+    st, order = _data_struct_cached(tuple(ids), with_ids)
+    return st, list(order)
+
+
+def _build_data_struct(ids: Sequence[int], with_ids: bool) -> tuple[struct.Struct, list[int]]:
     fmt = [">"]
     order: list[int] = []
     for i in ids:
@@ -668,6 +685,69 @@ def encode_frame(ids: Sequence[int], values: Create2Sensors) -> bytes:
     return bytes(body)
 
 
+_TEXT_RUN = re.compile(rb"[\x20-\x7e]{6,}")
+
+
+class FrameEncoder:
+    """Builds stream frames for one fixed list of ids quickly (the emulator's side of §5).
+
+    ``encode(values)`` packs ``[19][N][id1][data1..]..`` with one precompiled ``struct.Struct``
+    and appends the checksum. Values outside a packet's range are saturated to it.
+    """
+
+    def __init__(self, ids: Sequence[int]) -> None:
+        self.ids = tuple(ids)
+        fmt = [">BB"]
+        self._layout: list[int | None] = []  # None = a constant (header, N, id byte)
+        consts: list[int] = []
+        for i in self.ids:
+            fmt.append("B")
+            self._layout.append(None)
+            consts.append(i)
+            for member in expand_ids([i]):
+                fmt.append(PACKETS[member].struct_code)
+                self._layout.append(member - 7)
+        self._struct = struct.Struct("".join(fmt))
+        self.n_byte = self._struct.size - 2
+        if self.n_byte > 255:
+            raise ValueError(f"stream list too long: N = {self.n_byte} > 255")
+        self._consts = consts
+        self._slots = [k for k in self._layout if k is not None]
+        self._template: list[int] = [FRAME_HEADER, self.n_byte]
+        self._positions: list[tuple[int, int]] = []  # (position in args, record slot)
+        ci = 0
+        for pos, k in enumerate(self._layout):
+            if k is None:
+                self._template.append(consts[ci])
+                ci += 1
+            else:
+                self._template.append(0)
+                self._positions.append((pos + 2, k))
+        self._ranges = [_range(PACKETS[k + 7]) for _, k in self._positions]
+
+    @property
+    def frame_len(self) -> int:
+        return self._struct.size + 1
+
+    def encode(self, values: Sequence[int | None]) -> bytes:
+        """The frame for ``values`` (a :class:`Create2Sensors` or any 52-long sequence)."""
+        args = self._template[:]
+        for pos, k in self._positions:
+            args[pos] = values[k] or 0
+        try:
+            body = self._struct.pack(*args)
+        except struct.error:
+            for (pos, _), (lo, hi) in zip(self._positions, self._ranges):
+                args[pos] = max(lo, min(hi, int(args[pos])))
+            body = self._struct.pack(*args)
+        return body + bytes([(-sum(body)) & 0xFF])
+
+
+def _range(p: PacketSpec) -> tuple[int, int]:
+    bits = 8 * p.size
+    return (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if p.signed else (0, (1 << bits) - 1)
+
+
 class StreamDecoder:
     """Frames and decodes a Create 2 sensor stream from arbitrary byte chunks (§5).
 
@@ -709,6 +789,26 @@ class StreamDecoder:
         self.frames_ok = 0
         self.frames_dropped = 0
         self.bytes_skipped = 0
+        self.text_lines: deque[str] = deque(maxlen=16)
+        self._text_carry = b""
+
+    @property
+    def firmware(self) -> str | None:
+        """The firmware line of a Reset banner seen among skipped bytes (``r3-robot/...``), if any."""
+        for line in reversed(self.text_lines):
+            if "r3-robot" in line or "release" in line:
+                return line
+        return None
+
+    def _collect_text(self, skipped: bytes | bytearray) -> None:
+        """Keep printable runs of skipped bytes (stray firmware text) as lines, for diagnostics."""
+        data = self._text_carry + bytes(skipped)
+        self._text_carry = b""
+        for m in _TEXT_RUN.finditer(data):
+            if m.end() == len(data):
+                self._text_carry = m.group()[-256:]  # may continue in the next chunk
+            else:
+                self.text_lines.append(m.group().decode("ascii"))
 
     def reset(self) -> None:
         """Forget buffered bytes (after a reconnect); counters are kept."""
@@ -757,10 +857,12 @@ class StreamDecoder:
             h = buf.find(FRAME_HEADER, p)
             if h < 0:
                 self.bytes_skipped += n - p
+                self._collect_text(buf[p:n])
                 p = n
                 break
             if h > p:
                 self.bytes_skipped += h - p
+                self._collect_text(buf[p:h])
                 p = h
             if n - p < 2:
                 break  # wait for the N byte
@@ -822,12 +924,20 @@ class EncoderOdometry:
     * d_mm = (d_right + d_left) / 2, dθ_rad = (d_right − d_left) / 235 mm (CCW positive);
     * x += d cos(θ + dθ/2), y += d sin(θ + dθ/2), θ += dθ (midpoint rule).
 
-    The first update only records the counts.
+    ``v_mps`` / ``omega_radps`` are differences over the last ``velocity_window_s`` seconds (one
+    count per 15 ms frame is already 30 mm/s, so a single-frame difference is mostly
+    quantisation). The first update only records the counts.
     """
 
-    def __init__(self, wheel_base_mm: float = WHEEL_BASE_MM, mm_per_count: float = MM_PER_COUNT) -> None:
+    def __init__(
+        self,
+        wheel_base_mm: float = WHEEL_BASE_MM,
+        mm_per_count: float = MM_PER_COUNT,
+        velocity_window_s: float = 0.1,
+    ) -> None:
         self.wheel_base_mm = wheel_base_mm
         self.mm_per_count = mm_per_count
+        self.velocity_window_s = velocity_window_s
         self.x_m = 0.0
         self.y_m = 0.0
         self.theta_rad = 0.0
@@ -836,10 +946,13 @@ class EncoderOdometry:
         self.t_s: float | None = None
         self._left: int | None = None
         self._right: int | None = None
+        self._path_m = 0.0  # signed path length and unwrapped heading, for the velocity window
+        self._heading_rad = 0.0
+        self._history: deque[tuple[float, float, float]] = deque()
 
     def reset(self) -> None:
         """Back to the origin; the next update re-seeds the counts."""
-        self.__init__(self.wheel_base_mm, self.mm_per_count)  # type: ignore[misc]
+        self.__init__(self.wheel_base_mm, self.mm_per_count, self.velocity_window_s)  # type: ignore[misc]
 
     def reseed(self) -> None:
         """Keep the pose but forget the counts (after a reconnect or robot reset)."""
@@ -847,8 +960,10 @@ class EncoderOdometry:
 
     def update(self, left_counts: int, right_counts: int, t_s: float) -> Odometry:
         """Integrate one encoder reading taken at ``t_s`` seconds; returns the pose after it."""
-        if self._left is None or self._right is None or self.t_s is None:
+        if self._left is None or self._right is None:
             self._left, self._right, self.t_s = left_counts, right_counts, t_s
+            self._history.clear()
+            self._history.append((t_s, self._path_m, self._heading_rad))
             return self.odometry()
         d_left_mm = wrap_int16(left_counts - self._left) * self.mm_per_count
         d_right_mm = wrap_int16(right_counts - self._right) * self.mm_per_count
@@ -857,12 +972,23 @@ class EncoderOdometry:
         mid = self.theta_rad + 0.5 * d_theta
         self.x_m += d_m * math.cos(mid)
         self.y_m += d_m * math.sin(mid)
-        self.theta_rad = math.atan2(math.sin(self.theta_rad + d_theta), math.cos(self.theta_rad + d_theta))
-        dt = t_s - self.t_s
-        if dt > 0:
-            self.v_mps = d_m / dt
-            self.omega_radps = d_theta / dt
+        theta = self.theta_rad + d_theta
+        if theta > math.pi:  # keep θ in (-π, π]
+            theta -= 2.0 * math.pi
+        elif theta <= -math.pi:
+            theta += 2.0 * math.pi
+        self.theta_rad = theta
+        self._path_m += d_m
+        self._heading_rad += d_theta
         self._left, self._right, self.t_s = left_counts, right_counts, t_s
+        hist = self._history
+        hist.append((t_s, self._path_m, self._heading_rad))
+        while len(hist) > 2 and hist[1][0] <= t_s - self.velocity_window_s:
+            hist.popleft()
+        t0, s0, h0 = hist[0]
+        if t_s > t0:
+            self.v_mps = (self._path_m - s0) / (t_s - t0)
+            self.omega_radps = (self._heading_rad - h0) / (t_s - t0)
         return self.odometry()
 
     def odometry(self) -> Odometry:
