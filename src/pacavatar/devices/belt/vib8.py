@@ -1,0 +1,268 @@
+"""Host driver of the VIB8 belt board (boards.md): 8 vibration motors with a board-side time-to-live.
+
+    belt = VIB8Belt("/dev/ttyACM1")                    # or any pyserial URL, or a MemoryPort
+    belt.connect()                                     # GET_INFO, checks board == "vib8"
+    sent = belt.send(BeltPattern(t_s, levels, ttl_ms=250))   # SET_VIBRATION, never blocks
+    belt.disconnect()                                  # all motors 0, then STOP
+
+``send()`` returns the pattern actually sent (intensities clipped to 0..255, ttl to 1..65535 ms).
+It does not wait for the ACK: answers are matched to their seq when the next ``send()`` reads the
+port, and ACKs not seen within ``ack_timeout_ms`` are counted as missing (``stats()``), so a slow or
+silent board never stalls the control loop. When the port vanishes ``send()`` keeps returning
+(``belt.port_lost``), retries with backoff and emits ``belt.reconnected``; meanwhile the board's
+own time-to-live stops the motors.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+from pacavatar.clock import Clock, WallClock
+from pacavatar.devices.base import DeviceError
+from pacavatar.devices.belt.base import Belt
+from pacavatar.devices.belt.sim import clip_pattern
+from pacavatar.devices.boards_codec import N_BELT_MOTORS, Ack, ErrorFrame, GetInfo, Info, SetVibration, Start, Stop
+from pacavatar.devices.boards_link import Backoff, BoardLink
+from pacavatar.devices.transport import SerialLike
+from pacavatar.msgs import BeltPattern
+
+__all__ = ["VIB8Belt", "VIB8Config"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class VIB8Config:
+    """Settings of the VIB8 belt driver (``port``: see :class:`FSR16Config`)."""
+
+    port: str = ""
+    baudrate: int = 115200
+    answer_timeout_ms: int = 300
+    answer_retries: int = 1
+    ack_timeout_ms: int = 200
+    silence_timeout_ms: int = 1000
+    reconnect_backoff_ms: int = 100
+    reconnect_backoff_max_ms: int = 2000
+
+    def __post_init__(self) -> None:
+        for name in (
+            "answer_timeout_ms",
+            "ack_timeout_ms",
+            "silence_timeout_ms",
+            "reconnect_backoff_ms",
+            "reconnect_backoff_max_ms",
+        ):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"VIB8Config.{name} must be > 0, got {getattr(self, name)}")
+        if self.answer_retries < 0:
+            raise ValueError("VIB8Config.answer_retries must be >= 0")
+        if self.reconnect_backoff_max_ms < self.reconnect_backoff_ms:
+            raise ValueError("VIB8Config.reconnect_backoff_max_ms must be >= reconnect_backoff_ms")
+
+
+_CLOSED, _READY, _LOST, _HANDSHAKE = "closed", "ready", "lost", "handshake"
+
+
+class VIB8Belt(Belt):
+    """The VIB8 board over a serial port (path, pyserial URL or serial-like object)."""
+
+    def __init__(self, port: str | SerialLike, config: VIB8Config = VIB8Config(), clock: Clock | None = None) -> None:
+        super().__init__()
+        self.config = config
+        self.clock: Clock = clock if clock is not None else WallClock()
+        self._link = BoardLink(
+            port,
+            baudrate=config.baudrate,
+            what="belt (VIB8)",
+            answer_timeout_ms=config.answer_timeout_ms,
+            answer_retries=config.answer_retries,
+        )
+        self._backoff = Backoff(config.reconnect_backoff_ms, config.reconnect_backoff_max_ms)
+        self._state = _CLOSED
+        self._info: dict = {}
+        self._pending: dict[int, float] = {}  # seq of SET_VIBRATION -> host time sent
+        self._retry_at_s = 0.0
+        self._handshake_deadline_s = 0.0
+        self._last_rx_s = 0.0
+        self._missing_run = False
+        # counters (only grow)
+        self._sent = 0
+        self._unsent = 0
+        self._acks = 0
+        self._acks_missing = 0
+        self._board_errors = 0
+        self._port_lost = 0
+        self._reconnect_attempts = 0
+        self._reconnects = 0
+
+    # --- lifecycle -----------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Open the port and check the board is a VIB8 (:class:`DeviceTimeout`/:class:`DeviceError`)."""
+        if self._state != _CLOSED:
+            return
+        link = self._link
+        try:
+            link.open()
+        except OSError as exc:
+            raise DeviceError(f"belt (VIB8): cannot open {link.port_name}: {exc}") from exc
+        try:
+            info = link.request(GetInfo, name="GET_INFO")
+            assert isinstance(info, Info)
+            self._info = link.check_info(info, "vib8")
+        except DeviceError:
+            link.close()
+            raise
+        self._state = _READY
+        self._last_rx_s = self.clock.now()
+        log.info("belt connected on %s: %s", link.port_name, self._info)
+
+    def disconnect(self) -> None:
+        """All motors off, then STOP, then release the port. Idempotent; never raises."""
+        if self._state == _CLOSED:
+            return
+        link = self._link
+        if link.is_open:
+            try:
+                link.send(SetVibration, (0,) * N_BELT_MOTORS, 1)
+                link.request(Stop, name="STOP")
+            except (OSError, DeviceError) as exc:
+                log.warning("belt: %s", exc)
+        link.close()
+        self._pending.clear()
+        self._state = _CLOSED
+
+    # --- commands ------------------------------------------------------------------------------
+
+    def send(self, pattern: BeltPattern) -> BeltPattern:
+        """Send ``pattern`` as SET_VIBRATION; returns it as sent (clipped). Never blocks or raises."""
+        sent = clip_pattern(pattern)
+        if self._state == _CLOSED:
+            self._unsent += 1
+            return sent
+        now = self.clock.now()
+        if self._state == _LOST and now >= self._retry_at_s:
+            self._try_reconnect(now)
+        if self._state == _LOST:
+            self._unsent += 1
+            return sent
+        try:
+            seq = self._link.send(SetVibration, tuple(sent.intensities.tolist()), sent.ttl_ms)
+        except OSError as exc:
+            self._lose(now, f"write failed: {exc}")
+            self._unsent += 1
+            return sent
+        self._pending[seq] = now
+        self._sent += 1
+        self._service(now)
+        return sent
+
+    def ping(self) -> bool:
+        """Probe the board with START (no effect on the motors): True if it ACKs within the timeout."""
+        if self._state not in (_READY, _HANDSHAKE) or not self._link.is_open:
+            return False
+        try:
+            self._link.request(Start, name="START (ping)")
+        except DeviceError as exc:
+            log.info("belt ping failed: %s", exc)
+            return False
+        return True
+
+    # --- answers -------------------------------------------------------------------------------
+
+    def _service(self, now: float) -> None:
+        try:
+            frames = self._link.read_frames()
+        except OSError as exc:
+            self._lose(now, f"read failed: {exc}")
+            return
+        if frames:
+            self._last_rx_s = now
+        for f in frames:
+            if isinstance(f, Ack):
+                if self._pending.pop(f.acked_seq, None) is not None:
+                    self._acks += 1
+                    self._missing_run = False
+            elif isinstance(f, ErrorFrame):
+                self._pending.pop(f.offending_seq, None)
+                self._board_errors += 1
+                self._emit(now, "belt.board_error", f"board answered ERROR {f.code} to seq {f.offending_seq}", code=f.code)
+            elif isinstance(f, Info) and self._state == _HANDSHAKE:
+                try:
+                    self._info = self._link.check_info(f, "vib8")
+                except DeviceError as exc:
+                    self._lose(now, str(exc))
+                    return
+                self._state = _READY
+                self._reconnects += 1
+                self._backoff.reset()
+                self._emit(now, "belt.reconnected", f"belt answering again on {self._link.port_name}")
+                log.info("belt reconnected on %s", self._link.port_name)
+        # ACKs not seen in time are missing (counted, never waited for)
+        limit_s = self.config.ack_timeout_ms / 1000.0
+        late = [seq for seq, t in self._pending.items() if now - t > limit_s]
+        for seq in late:
+            del self._pending[seq]
+        if late:
+            self._acks_missing += len(late)
+            if not self._missing_run:
+                self._missing_run = True
+                self._emit(now, "belt.ack_missing", f"{len(late)} SET_VIBRATION without ACK in {self.config.ack_timeout_ms} ms")
+        if self._state == _HANDSHAKE and now > self._handshake_deadline_s:
+            self._lose(now, "no INFO after reconnecting")
+        elif late and (now - self._last_rx_s) * 1000.0 > self.config.silence_timeout_ms:
+            self._lose(now, f"no answer for {self.config.silence_timeout_ms} ms")
+
+    def _lose(self, now: float, detail: str) -> None:
+        was = self._state
+        self._link.close()
+        self._pending.clear()
+        self._state = _LOST
+        self._retry_at_s = now + self._backoff.next_delay_s()
+        if was == _READY:
+            self._port_lost += 1
+            self._emit(now, "belt.port_lost", detail)
+            log.warning("belt on %s lost: %s", self._link.port_name, detail)
+
+    def _try_reconnect(self, now: float) -> None:
+        self._reconnect_attempts += 1
+        try:
+            self._link.open()
+            self._link.send(GetInfo)
+        except OSError as exc:
+            self._link.close()
+            self._retry_at_s = now + self._backoff.next_delay_s()
+            log.debug("belt reopen failed: %s", exc)
+            return
+        self._state = _HANDSHAKE
+        self._handshake_deadline_s = now + self.config.answer_timeout_ms / 1000.0
+        self._last_rx_s = now
+
+    # --- what the belt is ----------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        return self._state == _READY
+
+    def identity(self) -> dict:
+        """The board's INFO (``board``, ``fw``, ``channels``) and the port."""
+        return {**self._info, "port": self._link.port_name}
+
+    def stats(self) -> dict[str, int]:
+        """Counters that only grow: patterns sent/unsent, ACKs seen/missing, board errors, ..."""
+        c = self._link.counts()
+        return {
+            "sent": self._sent,
+            "unsent": self._unsent,
+            "acks": self._acks,
+            "acks_missing": self._acks_missing,
+            "board_errors": self._board_errors,
+            "frames_ok": c["ok"],
+            "dropped": c["dropped"],
+            **{k: v for k, v in c.items() if k.startswith("dropped_")},
+            "lost": c["lost"],
+            "port_lost": self._port_lost,
+            "reconnect_attempts": self._reconnect_attempts,
+            "reconnects": self._reconnects,
+        }

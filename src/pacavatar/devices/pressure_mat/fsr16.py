@@ -1,0 +1,309 @@
+"""Host driver of the FSR16 mattress board (boards.md): 16 FSRs streamed as SAMPLE frames.
+
+    mat = FSR16Mat("/dev/ttyACM0")                      # or any pyserial URL, or a MemoryPort
+    mat.connect()                                       # GET_INFO, SET_RATE, START (each answered)
+    frames = mat.read()                                 # non-blocking: PressureFrames since last call
+    mat.disconnect()                                    # STOP
+
+``read()`` never raises: when the port vanishes it emits ``mat.port_lost``, retries with an
+exponential backoff on the driver's clock, re-runs the handshake (pipelined, without blocking) and
+emits ``mat.reconnected`` when the board streams again.
+
+Time: each frame's ``t_s`` is its board time mapped onto the driver's clock. The board time (u32 µs)
+is unwrapped; the offset host − board is the smallest seen (the frame that waited least in
+transit), let rise by at most 100 ppm of elapsed board time so a slow board clock is followed.
+So ``t_s`` never exceeds the time the frame was read and is non-decreasing.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+from pacavatar.clock import Clock, WallClock
+from pacavatar.devices.base import DeviceError
+from pacavatar.devices.boards_codec import (
+    BOARD_TIME_MOD,
+    RATE_MAX_HZ,
+    RATE_MIN_HZ,
+    SEQ_MOD,
+    Ack,
+    ErrorFrame,
+    GetInfo,
+    Info,
+    Sample,
+    SetRate,
+    Start,
+    Stop,
+)
+from pacavatar.devices.boards_link import Backoff, BoardLink
+from pacavatar.devices.pressure_mat.base import PressureMat
+from pacavatar.devices.transport import SerialLike
+from pacavatar.msgs import PressureFrame
+
+__all__ = ["FSR16Config", "FSR16Mat"]
+
+log = logging.getLogger(__name__)
+
+DRIFT_FOLLOW_PPM = 100.0
+
+
+@dataclass(frozen=True, slots=True)
+class FSR16Config:
+    """Settings of the FSR16 mattress driver.
+
+    ``port`` is for configs and factories (``FSR16Mat(cfg.port, cfg)``); the constructor's
+    ``port`` argument is the one used. Empty means the session wires an emulator in memory.
+    """
+
+    port: str = ""
+    baudrate: int = 115200
+    rate_hz: int = 100
+    answer_timeout_ms: int = 300
+    answer_retries: int = 1
+    silence_timeout_ms: int = 500
+    reconnect_backoff_ms: int = 100
+    reconnect_backoff_max_ms: int = 2000
+
+    def __post_init__(self) -> None:
+        if not RATE_MIN_HZ <= self.rate_hz <= RATE_MAX_HZ:
+            raise ValueError(f"FSR16 rate_hz must be {RATE_MIN_HZ}..{RATE_MAX_HZ}, got {self.rate_hz}")
+        for name in ("answer_timeout_ms", "silence_timeout_ms", "reconnect_backoff_ms", "reconnect_backoff_max_ms"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"FSR16Config.{name} must be > 0, got {getattr(self, name)}")
+        if self.answer_retries < 0:
+            raise ValueError("FSR16Config.answer_retries must be >= 0")
+        if self.reconnect_backoff_max_ms < self.reconnect_backoff_ms:
+            raise ValueError("FSR16Config.reconnect_backoff_max_ms must be >= reconnect_backoff_ms")
+
+
+_CLOSED, _STREAMING, _LOST, _HANDSHAKE = "closed", "streaming", "lost", "handshake"
+
+
+class FSR16Mat(PressureMat):
+    """The FSR16 board over a serial port (path, pyserial URL or serial-like object)."""
+
+    def __init__(self, port: str | SerialLike, config: FSR16Config = FSR16Config(), clock: Clock | None = None) -> None:
+        super().__init__()
+        self.config = config
+        self.clock: Clock = clock if clock is not None else WallClock()
+        self._link = BoardLink(
+            port,
+            baudrate=config.baudrate,
+            what="mattress (FSR16)",
+            answer_timeout_ms=config.answer_timeout_ms,
+            answer_retries=config.answer_retries,
+        )
+        self._backoff = Backoff(config.reconnect_backoff_ms, config.reconnect_backoff_max_ms)
+        self._state = _CLOSED
+        self._info: dict = {}
+        self._retry_at_s = 0.0
+        self._handshake_deadline_s = 0.0
+        self._start_seq = -1
+        self._last_rx_s = 0.0
+        # counters (only grow)
+        self._samples = 0
+        self._reconnects = 0
+        self._reconnect_attempts = 0
+        self._port_lost = 0
+        self._board_errors = 0
+        # time and seq unwrapping
+        self._raw_board_us: int | None = None
+        self._board_us = 0  # unwrapped board time of the last frame
+        self._board_epoch_us = 0  # added after a reconnect so board time stays increasing
+        self._offset_s: float | None = None
+        self._last_t_s = float("-inf")
+        self._raw_seq: int | None = None
+        self._seq = -1
+
+    # --- lifecycle -----------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Open the port, check the board is an FSR16, set the rate and start streaming.
+
+        Raises :class:`DeviceTimeout` / :class:`DeviceError` (naming the mattress) when the board
+        does not answer, answers with ERROR, or is not an FSR16.
+        """
+        if self._state != _CLOSED:
+            return
+        link = self._link
+        try:
+            link.open()
+        except OSError as exc:
+            raise DeviceError(f"mattress (FSR16): cannot open {link.port_name}: {exc}") from exc
+        try:
+            info = link.request(GetInfo, name="GET_INFO")
+            assert isinstance(info, Info)
+            self._info = link.check_info(info, "fsr16")
+            link.request(SetRate, self.config.rate_hz, name=f"SET_RATE {self.config.rate_hz} Hz")
+            link.request(Start, name="START")
+        except DeviceError:
+            link.close()
+            raise
+        link.backlog = [f for f in link.backlog if isinstance(f, Sample)]
+        self._state = _STREAMING
+        self._last_rx_s = self.clock.now()
+        log.info("mattress connected on %s: %s", link.port_name, self._info)
+
+    def disconnect(self) -> None:
+        """STOP the stream and release the port. Idempotent; never raises."""
+        if self._state == _CLOSED:
+            return
+        link = self._link
+        if link.is_open and self._state in (_STREAMING, _HANDSHAKE):
+            try:
+                link.request(Stop, name="STOP")
+            except DeviceError as exc:
+                log.warning("%s", exc)
+        link.close()
+        self._state = _CLOSED
+
+    # --- reading -------------------------------------------------------------------------------
+
+    def read(self) -> list[PressureFrame]:
+        """PressureFrames received since the last call, oldest first. Non-blocking; never raises."""
+        state = self._state
+        if state == _CLOSED:
+            return []
+        now = self.clock.now()
+        if state == _LOST:
+            if now >= self._retry_at_s:
+                self._try_reconnect(now)
+            return []
+        try:
+            frames = self._link.read_frames()
+        except OSError as exc:
+            self._lose(now, f"read failed: {exc}")
+            return []
+        if frames:
+            self._last_rx_s = now
+        samples: list[Sample] = []
+        for f in frames:
+            if type(f) is Sample:
+                samples.append(f)
+            else:
+                self._control_frame(f, now)
+        out = self._to_pressure_frames(samples, now) if samples else []
+        if self._state == _HANDSHAKE and now > self._handshake_deadline_s:
+            self._lose(now, "no answer to the reconnect handshake")
+        elif self._state == _STREAMING and (now - self._last_rx_s) * 1000.0 > self.config.silence_timeout_ms:
+            self._lose(now, f"no data for {self.config.silence_timeout_ms} ms")
+        return out
+
+    def _control_frame(self, f, now: float) -> None:
+        if isinstance(f, ErrorFrame):
+            self._board_errors += 1
+            self._emit(now, "mat.board_error", f"board answered ERROR {f.code} to seq {f.offending_seq}", code=f.code)
+            if self._state == _HANDSHAKE:
+                self._lose(now, f"board refused the reconnect handshake (ERROR {f.code})")
+        elif isinstance(f, Info) and self._state == _HANDSHAKE:
+            try:
+                self._info = self._link.check_info(f, "fsr16")
+            except DeviceError as exc:
+                self._lose(now, str(exc))
+        elif isinstance(f, Ack) and self._state == _HANDSHAKE and f.acked_seq == self._start_seq:
+            self._state = _STREAMING
+            self._reconnects += 1
+            self._backoff.reset()
+            self._emit(now, "mat.reconnected", f"mattress streaming again on {self._link.port_name}")
+            log.info("mattress reconnected on %s", self._link.port_name)
+
+    def _to_pressure_frames(self, samples: list[Sample], now: float) -> list[PressureFrame]:
+        # unwrap the u32 board time and the u8 seq
+        unwrapped: list[int] = []
+        seqs: list[int] = []
+        for s in samples:
+            if self._raw_board_us is None:  # first frame of this connection
+                self._board_us = max(self._board_us + 1, self._board_epoch_us) if self._samples else s.board_time_us
+                self._seq += 1
+            else:
+                self._board_us += (s.board_time_us - self._raw_board_us) % BOARD_TIME_MOD
+                self._seq += (s.seq - self._raw_seq) % SEQ_MOD  # type: ignore[operator]
+            self._raw_board_us = s.board_time_us
+            self._raw_seq = s.seq
+            unwrapped.append(self._board_us)
+            seqs.append(self._seq)
+        # offset host - board: the smallest seen, allowed to rise by DRIFT_FOLLOW_PPM
+        last_board_s = unwrapped[-1] * 1e-6
+        candidate = now - last_board_s
+        if self._offset_s is None or candidate < self._offset_s:
+            self._offset_s = candidate
+        out: list[PressureFrame] = []
+        offset = self._offset_s
+        last_t = self._last_t_s
+        for s, b_us, seq in zip(samples, unwrapped, seqs):
+            t_s = b_us * 1e-6 + offset
+            if t_s < last_t:
+                t_s = last_t
+            last_t = t_s
+            out.append(PressureFrame(t_s=t_s, seq=seq, counts=s.counts, board_time_us=b_us))
+        if len(samples) and self._samples:
+            span_s = (unwrapped[-1] - unwrapped[0]) * 1e-6 + 1.0 / self.config.rate_hz
+            self._offset_s = offset + span_s * DRIFT_FOLLOW_PPM * 1e-6
+        self._last_t_s = last_t
+        self._samples += len(samples)
+        return out
+
+    # --- losing and finding the board again ----------------------------------------------------
+
+    def _lose(self, now: float, detail: str) -> None:
+        was = self._state
+        self._link.close()
+        self._state = _LOST
+        self._retry_at_s = now + self._backoff.next_delay_s()
+        if was == _STREAMING:
+            self._port_lost += 1
+            self._emit(now, "mat.port_lost", detail)
+            log.warning("mattress on %s lost: %s", self._link.port_name, detail)
+        else:
+            log.debug("mattress reconnect failed: %s", detail)
+
+    def _try_reconnect(self, now: float) -> None:
+        self._reconnect_attempts += 1
+        link = self._link
+        try:
+            link.open()
+            # pipelined handshake: the answers are checked by read() as they arrive
+            link.send(GetInfo)
+            link.send(SetRate, self.config.rate_hz)
+            self._start_seq = link.send(Start)
+        except OSError as exc:
+            link.close()
+            self._retry_at_s = now + self._backoff.next_delay_s()
+            log.debug("mattress reopen failed: %s", exc)
+            return
+        self._state = _HANDSHAKE
+        self._handshake_deadline_s = now + self.config.answer_timeout_ms / 1000.0
+        self._last_rx_s = now
+        # a new connection: the board may have rebooted, so re-base board time and the offset
+        if self._raw_board_us is not None:
+            gap_us = round((now - self._last_t_s) * 1e6) if self._samples else 0
+            self._board_epoch_us = self._board_us + max(gap_us, 1)
+        self._raw_board_us = None
+        self._raw_seq = None
+        self._offset_s = None
+
+    # --- what the mattress is ------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        return self._state == _STREAMING
+
+    def identity(self) -> dict:
+        """The board's INFO (``board``, ``fw``, ``channels``, ``adc_bits``, ``rate_hz``) and the port."""
+        return {**self._info, "port": self._link.port_name}
+
+    def stats(self) -> dict[str, int]:
+        """Counters that only grow: frames decoded/dropped/lost, samples, reconnects, ..."""
+        c = self._link.counts()
+        return {
+            "frames_ok": c["ok"],
+            "samples": self._samples,
+            "dropped": c["dropped"],
+            **{k: v for k, v in c.items() if k.startswith("dropped_")},
+            "lost": c["lost"],
+            "board_errors": self._board_errors,
+            "port_lost": self._port_lost,
+            "reconnect_attempts": self._reconnect_attempts,
+            "reconnects": self._reconnects,
+        }
