@@ -31,7 +31,7 @@ from pacavatar.devices.mobile_base.base import MobileBase
 from pacavatar.devices.transport import SerialLike, open_port
 from pacavatar.msgs import BaseMode, BaseState, Odometry, WheelCommand
 
-__all__ = ["Create2Base", "Create2Config", "default_stream_packets"]
+__all__ = ["Create2Base", "Create2Config", "default_stream_packets", "state_events"]
 
 log = logging.getLogger(__name__)
 
@@ -281,36 +281,12 @@ class Create2Base(MobileBase):
     def _observe(self, st: BaseState, rec: oi.Create2Sensors) -> None:
         """Events on rising edges and mode changes; odometry from the encoders."""
         prev = self._last
-        t = st.t_s
         if prev is not None:
-            if st.any_bump and not prev.any_bump:
-                self._emit(t, "base.bump", _sides("bump", st.bump_left, st.bump_right), left=st.bump_left, right=st.bump_right)
-            if st.any_cliff and not prev.any_cliff:
-                self._emit(t, "base.cliff", "cliff sensors (L, FL, FR, R) = %s" % (st.cliffs,), cliffs=st.cliffs)
-            if st.any_wheel_drop and not prev.any_wheel_drop:
-                self._emit(
-                    t,
-                    "base.wheel_drop",
-                    _sides("wheel drop", st.wheel_drop_left, st.wheel_drop_right),
-                    left=st.wheel_drop_left,
-                    right=st.wheel_drop_right,
-                )
-            if st.mode != prev.mode and not self._initialising:
-                if prev.mode in (BaseMode.SAFE, BaseMode.FULL) and st.mode == BaseMode.PASSIVE:
-                    why = [w for w, on in (("cliff", st.any_cliff), ("wheel drop", st.any_wheel_drop)) if on]
-                    if rec.charging_sources:
-                        why.append("charger")
-                    detail = "OI mode fell from %s to Passive%s: motion commands are now ignored" % (
-                        BaseMode(prev.mode).name,
-                        f" ({', '.join(why)})" if why else "",
-                    )
+            for kind, detail, data in state_events(prev, st, rec.charging_sources or 0, self._initialising):
+                if kind == "base.mode_fell_to_passive":
                     log.warning("%s: %s", self.name, detail)
-                    self._emit(t, "base.mode_fell_to_passive", detail, previous=int(prev.mode), reasons=why)
-                else:
-                    self._emit(
-                        t, "base.mode_changed", f"OI mode {_mode_name(prev.mode)} -> {_mode_name(st.mode)}",
-                        previous=int(prev.mode), mode=int(st.mode),
-                    )
+                self._emit(st.t_s, kind, detail, **data)
+        t = st.t_s
         if rec.left_encoder_counts is not None and rec.right_encoder_counts is not None:
             self._odo.update(rec.left_encoder_counts, rec.right_encoder_counts, t)
         self._last = st
@@ -548,6 +524,42 @@ class Create2Base(MobileBase):
         log.info("%s: Create 2 on %s reconnected", self.name, self._port_desc())
         self._backoff_ms = float(self.config.reconnect_backoff_initial_ms)
         return True
+
+
+def state_events(
+    prev: BaseState, st: BaseState, charging_sources: int = 0, ignore_mode: bool = False
+) -> list[tuple[str, str, dict]]:
+    """(kind, detail, data) of the events between two consecutive BaseStates.
+
+    ``base.bump``, ``base.cliff``, ``base.wheel_drop`` on rising edges;
+    ``base.mode_fell_to_passive`` when packet 35 goes from Safe/Full to Passive (§2: motion
+    commands are ignored from then on); ``base.mode_changed`` for any other mode change.
+    """
+    out: list[tuple[str, str, dict]] = []
+    if st.any_bump and not prev.any_bump:
+        out.append(("base.bump", _sides("bump", st.bump_left, st.bump_right), {"left": st.bump_left, "right": st.bump_right}))
+    if st.any_cliff and not prev.any_cliff:
+        out.append(("base.cliff", f"cliff sensors (L, FL, FR, R) = {st.cliffs}", {"cliffs": st.cliffs}))
+    if st.any_wheel_drop and not prev.any_wheel_drop:
+        out.append(
+            (
+                "base.wheel_drop",
+                _sides("wheel drop", st.wheel_drop_left, st.wheel_drop_right),
+                {"left": st.wheel_drop_left, "right": st.wheel_drop_right},
+            )
+        )
+    if st.mode != prev.mode and not ignore_mode:
+        if prev.mode in (BaseMode.SAFE, BaseMode.FULL) and st.mode == BaseMode.PASSIVE:
+            why = [w for w, on in (("cliff", st.any_cliff), ("wheel drop", st.any_wheel_drop)) if on]
+            if charging_sources:
+                why.append("charger")
+            reasons = f" ({', '.join(why)})" if why else ""
+            detail = f"OI mode fell from {_mode_name(prev.mode)} to passive{reasons}: motion commands are now ignored"
+            out.append(("base.mode_fell_to_passive", detail, {"previous": int(prev.mode), "reasons": why}))
+        else:
+            detail = f"OI mode {_mode_name(prev.mode)} -> {_mode_name(st.mode)}"
+            out.append(("base.mode_changed", detail, {"previous": int(prev.mode), "mode": int(st.mode)}))
+    return out
 
 
 def _mode_name(mode: int) -> str:
