@@ -65,7 +65,7 @@ class BeltController:
     def update(self, t_s: float, v_mps: float, omega_radps: float) -> BeltPattern | None:
         inten = belt_intensities(v_mps, omega_radps, self.config)
         changed = self._last is None or not np.array_equal(inten, self._last)
-        due = (t_s - self._last_sent_t) * 1000.0 >= self.config.resend_period_ms
+        due = (t_s - self._last_sent_t) * 1000.0 >= self.config.resend_period_ms - 1e-6  # float tick jitter
         if not (changed or due):
             return None
         self._last = inten

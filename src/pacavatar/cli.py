@@ -1,0 +1,152 @@
+"""The ``pacavatar`` command.
+
+    pacavatar demo [--duration S] [--seed N] [--profile NAME|FILE] [--scenario FILE] [--out DIR]
+    pacavatar profiles
+    pacavatar devices probe --base create2:URL --lidar g4:URL --mat fsr16:URL --belt vib8:URL
+    pacavatar slam LOG --out DIR
+    pacavatar experiment ...
+
+Bad input (a malformed scenario or profile, an out-of-range parameter, an unknown profile name)
+gives one line on stderr naming the field, exit code 2, and nothing half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import shutil
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["main"]
+
+EXIT_BAD_INPUT = 2
+
+
+def _bad(msg: str) -> int:
+    print(f"pacavatar: error: {msg}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _demo_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 180)")
+    p.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (default 0)")
+    p.add_argument("--profile", default=None, metavar="NAME", help="patient profile name or TOML file (default healthy)")
+    p.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML file (default: the packaged course)")
+    p.add_argument("--config", default=None, metavar="FILE", help="a TOML file overriding any config field")
+    p.add_argument("--devices", choices=("emulated", "sim"), default=None, help="real drivers over emulators (default) or direct simulation")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: a new folder under ./runs/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _session_overrides(args: argparse.Namespace) -> dict:
+    o: dict = {}
+    for name, key in (("duration", "duration_s"), ("seed", "seed"), ("profile", "profile"), ("scenario", "scenario"), ("devices", "devices")):
+        v = getattr(args, name, None)
+        if v is not None:
+            o[key] = v
+    return {"session": o} if o else {}
+
+
+def _prepare(args: argparse.Namespace):
+    """Validate everything before anything is written; returns (config, errors-as-exit-code)."""
+    from pacavatar.config import ConfigError, load_config
+    from pacavatar.world.patient import ProfileError, load_profile
+    from pacavatar.world.scenario import ScenarioError, load_scenario
+
+    try:
+        cfg = load_config(args.config, _session_overrides(args))
+        load_profile(cfg.session.profile)
+        load_scenario(cfg.session.scenario or None)
+    except (ConfigError, ProfileError, ScenarioError) as exc:
+        return None, _bad(str(exc))
+    return cfg, 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    cfg, rc = _prepare(args)
+    if cfg is None:
+        return rc
+    from pacavatar.config import to_toml
+    from pacavatar.nodes.session import Session
+    from pacavatar.record.report import write_report
+
+    s = cfg.session
+    if args.out:
+        out = Path(args.out)
+    else:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"{stamp}-{Path(s.profile).stem}-seed{s.seed}"
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    mcap = out / "session.mcap"
+    report = out / "report.html"
+    part = out / "session.mcap.part"
+    try:
+        session = Session(cfg, mcap_path=part)
+        result = session.run(progress=not args.no_progress)
+        part.replace(mcap)
+        result.mcap_path = mcap
+        (out / "config.toml").write_text(to_toml(cfg), encoding="utf-8")
+        write_report(report, result)
+    except BaseException:
+        part.unlink(missing_ok=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    sc = result.metrics.score
+    print(f"recording: {mcap}")
+    print(f"report:    {report}")
+    if sc is not None:
+        comp = f"{sc.completion_time_s:.0f} s" if sc.completion_time_s else f"not completed ({sc.progress_pct:.0f} % of a lap)"
+        print(
+            f"line: RMS {sc.rms_m * 100:.1f} cm, p95 {sc.p95_m * 100:.1f} cm, {sc.within_10cm_pct:.0f} % within 10 cm, "
+            f"{sc.departures} departures, {sc.collisions} collisions, lap {comp}; {result.real_time_factor:.0f}x real time"
+        )
+    return 0
+
+
+def cmd_profiles(args: argparse.Namespace) -> int:
+    from pacavatar.world.patient import load_profile, profile_names
+
+    for name in profile_names():
+        print(f"{name:18s} {load_profile(name).description}")
+    return 0
+
+
+def _forward(module: str, argv: list[str]) -> int:
+    import importlib
+
+    return int(importlib.import_module(module).main(argv) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    # Sub-commands owned by their own modules get the rest of the line as it is.
+    if len(argv) >= 2 and argv[0] == "devices" and argv[1] == "probe":
+        return _forward("pacavatar.devices.probe", argv[2:])
+    if argv and argv[0] == "slam":
+        return _forward("pacavatar.perceive.slam.cli", argv[1:])
+    if argv and argv[0] == "experiment":
+        return _forward("pacavatar.experiment", argv[1:])
+    parser = argparse.ArgumentParser(prog="pacavatar", description="Robotic avatar tele-operated from a pressure mattress.")
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    _demo_parser(sub.add_parser("demo", help="run a complete simulated session of the paper's experiment"))
+    sub.add_parser("profiles", help="list the simulated patient profiles")
+    dev = sub.add_parser("devices", help="real devices")
+    dev.add_subparsers(dest="devcmd", required=True).add_parser("probe", help="probe named devices")
+    sub.add_parser("slam", help="offline SLAM on a log: pacavatar slam LOG --out DIR")
+    sub.add_parser("experiment", help="the sensitivity-control experiment over profiles and seeds")
+    args = parser.parse_args(argv)
+    if args.cmd == "demo":
+        return cmd_demo(args)
+    if args.cmd == "profiles":
+        return cmd_profiles(args)
+    parser.error(f"{args.cmd}: missing arguments")
+    return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,216 @@
+"""The session report: one self-contained HTML file (figures inlined as PNG, no network).
+
+For the team running the session: how well the line was traced (lateral deviation statistics,
+departures, completion, collisions), the trajectory over the room, the operator's centre of
+gravity and its spectrum (tremor shows as a peak), the belt's intensities, the wheel commands,
+the calibration, the events, and — when the cognitive platform and SLAM ran — their figures.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["write_report", "Figure"]
+
+Figure = Callable[[Any], None]  # draws into a matplotlib Figure
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def _room(ax, scenario) -> None:
+    from matplotlib.patches import Circle, Polygon
+
+    w = np.asarray(scenario.walls)
+    ax.add_patch(Polygon(w, closed=True, fill=False, lw=2, ec="#444"))
+    for ob in scenario.obstacles:
+        if hasattr(ob, "radius_m"):
+            ax.add_patch(Circle(ob.center, ob.radius_m, fc="#bbb", ec="#666"))
+        else:
+            ax.add_patch(Polygon(np.asarray(ob.points), closed=True, fc="#bbb", ec="#666"))
+    for sp in getattr(scenario, "spots", ()):
+        ax.add_patch(Circle((sp.x_m, sp.y_m), sp.radius_m, fc="#222", alpha=0.5))
+        ax.annotate(sp.kind, (sp.x_m, sp.y_m), fontsize=7, ha="center", va="bottom")
+    pts = np.asarray(scenario.line.points)
+    ax.plot(np.r_[pts[:, 0], pts[0, 0]], np.r_[pts[:, 1], pts[0, 1]], color="#e02020", lw=3, alpha=0.6, label="red line")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def _fmt(v: Any, unit: str = "", scale: float = 1.0, nd: int = 1) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    return f"{v * scale:.{nd}f}{unit}"
+
+
+def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, str]] | None = None) -> Path:
+    """Write the HTML report of a ``SessionResult``; returns the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = result.metrics
+    sc = m.scenario
+    cfg = result.config
+    score = m.score
+    P = m.pose_array()
+    C = m.cog_array()
+    t0 = m.drive_t0 if m.drive_t0 is not None else 0.0
+    figs: list[tuple[str, str]] = []
+
+    # 1. Trajectory over the room and the line.
+    fig, ax = plt.subplots(figsize=(7, 6))
+    _room(ax, sc)
+    if len(P):
+        drive = P[:, 0] >= t0
+        sca = ax.scatter(P[drive, 1], P[drive, 2], c=P[drive, 0], s=2, cmap="viridis", label="robot (ground truth)")
+        fig.colorbar(sca, ax=ax, label="time [s]")
+        ax.plot(P[0, 1], P[0, 2], "bo", ms=8, label="start")
+    for ev in m.events:
+        if ev.kind == "world.collision" and "x_m" in ev.data:
+            ax.plot(ev.data["x_m"], ev.data["y_m"], "kx", ms=9)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("Trajectory over the line")
+    figs.append(("Trajectory", _png(fig)))
+
+    # 2. Lateral deviation over time.
+    if len(P):
+        fig, ax = plt.subplots(figsize=(9, 3))
+        drive = P[:, 0] >= t0
+        ax.plot(P[drive, 0], P[drive, 4] * 100, lw=0.8)
+        for y in (-10, -5, 5, 10):
+            ax.axhline(y, color="#e02020" if abs(y) == 10 else "#f0a0a0", lw=0.6, ls="--")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("lateral deviation [cm]\n(left of travel +)")
+        ax.set_title("Lateral deviation from the line")
+        figs.append(("Lateral deviation", _png(fig)))
+
+    # 3. Centre of gravity trace and 2-D, and its spectrum.
+    if len(C):
+        valid = C[:, 5] > 0
+        fig, axs = plt.subplots(1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [2.2, 1]})
+        axs[0].plot(C[valid, 0], C[valid, 1] * 100, lw=0.5, label="x (right +)")
+        axs[0].plot(C[valid, 0], C[valid, 2] * 100, lw=0.5, label="y (forward +)")
+        axs[0].axvline(t0, color="k", ls=":", lw=0.8)
+        axs[0].set_xlabel("time [s]")
+        axs[0].set_ylabel("centre of gravity [cm]")
+        axs[0].legend(fontsize=8)
+        axs[0].set_title("Centre of gravity (calibration, then driving)")
+        axs[1].plot(C[valid, 1] * 100, C[valid, 2] * 100, lw=0.3)
+        axs[1].set_aspect("equal")
+        axs[1].set_xlabel("x [cm]")
+        axs[1].set_ylabel("y [cm]")
+        figs.append(("Centre of gravity", _png(fig)))
+        fig, ax = plt.subplots(figsize=(9, 3))
+        for axis, name in ((0, "x"), (1, "y")):
+            f, p = m.cog_spectrum(axis, cfg.session.mat_rate_hz)
+            if len(f):
+                ax.semilogy(f, p, lw=0.9, label=name)
+        ax.set_xlim(0, 15)
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel("PSD [m²/Hz]")
+        ax.legend(fontsize=8)
+        ax.set_title("Spectrum of the centre of gravity while driving")
+        figs.append(("CoG spectrum", _png(fig)))
+
+    # 4. Belt intensities.
+    if m.belt:
+        T = np.array([b[0] for b in m.belt])
+        I = np.stack([b[1] for b in m.belt]).astype(float)
+        fig, ax = plt.subplots(figsize=(9, 2.8))
+        ax.imshow(I.T, aspect="auto", origin="lower", extent=(T[0], T[-1], -0.5, 7.5), cmap="magma", vmin=0, vmax=255, interpolation="nearest")
+        ax.set_yticks(range(8), ["0 front", "1 FR", "2 right", "3 BR", "4 back", "5 BL", "6 left", "7 FL"], fontsize=7)
+        ax.set_xlabel("time [s]")
+        ax.set_title("Belt intensities (0-255)")
+        figs.append(("Belt", _png(fig)))
+
+    # 5. Wheel commands: asked vs sent through the safety layer.
+    if m.cmd_sent:
+        S = np.asarray(m.cmd_sent, dtype=float)
+        fig, ax = plt.subplots(figsize=(9, 2.8))
+        if m.cmd:
+            Q = np.asarray(m.cmd, dtype=float)
+            ax.plot(Q[:, 0], Q[:, 1], lw=0.4, alpha=0.5, label="asked R")
+            ax.plot(Q[:, 0], Q[:, 2], lw=0.4, alpha=0.5, label="asked L")
+        ax.plot(S[:, 0], S[:, 1], lw=0.7, label="sent R")
+        ax.plot(S[:, 0], S[:, 2], lw=0.7, label="sent L")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("Drive PWM")
+        ax.legend(fontsize=7, ncol=4)
+        ax.set_title("Wheel commands (equation (1)) and what the safety layer let through")
+        figs.append(("Wheel commands", _png(fig)))
+
+    # 6. Sensitivity over time (gain and dead zone).
+    if m.sensitivity:
+        S = np.asarray(m.sensitivity, dtype=float)
+        fig, ax = plt.subplots(figsize=(9, 2.6))
+        ax.plot(S[:, 0], S[:, 1], lw=0.7, label="gain")
+        ax.plot(S[:, 0], S[:, 2], lw=0.7, label="dead zone")
+        ax.plot(S[:, 0], S[:, 3], lw=0.7, label="smoothing")
+        ax.set_xlabel("time [s]")
+        ax.legend(fontsize=8)
+        ax.set_title("Interface sensitivity over time")
+        figs.append(("Sensitivity", _png(fig)))
+
+    rows = []
+    if score is not None:
+        rows = [
+            ("mean |deviation|", _fmt(score.mean_abs_m, " cm", 100)),
+            ("RMS deviation", _fmt(score.rms_m, " cm", 100)),
+            ("p95 deviation", _fmt(score.p95_m, " cm", 100)),
+            ("max deviation", _fmt(score.max_m, " cm", 100)),
+            ("time within 5 cm", _fmt(score.within_5cm_pct, " %")),
+            ("time within 10 cm", _fmt(score.within_10cm_pct, " %")),
+            ("line departures (> 10 cm)", str(score.departures)),
+            ("lap completion time", _fmt(score.completion_time_s, " s") if score.completion_time_s else "not completed"),
+            ("progress along the course", _fmt(score.progress_pct, " % of a lap")),
+            ("collisions", str(score.collisions)),
+            ("distance driven", _fmt(score.distance_m, " m", 1, 2)),
+        ]
+    peak_f, peak_ratio = m.tremor_peak_hz(mat_rate_hz=cfg.session.mat_rate_hz)
+    rows.append(("largest CoG spectral peak 2.5-12 Hz", f"{_fmt(peak_f, ' Hz')} (×{peak_ratio:.0f} the band median)" if math.isfinite(peak_f) else "—"))
+    rows.append(("real-time factor", f"{result.real_time_factor:.1f}× ({result.wall_s:.1f} s wall for {result.sim_s:.0f} s simulated)"))
+    ev_rows = "".join(
+        f"<tr><td>{e.t_s:.2f}</td><td>{html.escape(e.kind)}</td><td>{html.escape(e.source)}</td><td>{html.escape(e.detail)}</td></tr>"
+        for e in m.events
+        if e.kind not in ("session.end",)
+    )[:200_000]
+    dev_rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>" for k, v in result.devices.items())
+    sections = "".join(f'<h2>{html.escape(title)}</h2><img alt="{html.escape(title)}" src="data:image/png;base64,{png}">' for title, png in figs)
+    for title, body in extra_sections or []:
+        sections += f"<h2>{html.escape(title)}</h2>{body}"
+    s = cfg.session
+    doc = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>pacavatar session — {html.escape(s.profile)} seed {s.seed}</title>
+<style>body{{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;color:#222}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;font-size:14px;text-align:left}}
+img{{max-width:100%}}h1{{margin-bottom:0}}.sub{{color:#666;margin-top:4px}}</style></head><body>
+<h1>Line-tracing session</h1>
+<p class="sub">scenario <b>{html.escape(sc.name)}</b> · profile <b>{html.escape(s.profile)}</b> · seed {s.seed} ·
+{s.duration_s:.0f} s simulated · devices: {html.escape(s.devices)} · recording: {html.escape(str(result.mcap_path.name) if result.mcap_path else "none")}</p>
+<h2>Score</h2><table>{''.join(f'<tr><th>{html.escape(k)}</th><td>{v}</td></tr>' for k, v in rows)}</table>
+{sections}
+<h2>Devices</h2><table>{dev_rows}</table>
+<h2>Events</h2><table><tr><th>t [s]</th><th>kind</th><th>source</th><th>detail</th></tr>{ev_rows}</table>
+</body></html>"""
+    out = Path(path)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(doc, encoding="utf-8")
+    tmp.replace(out)
+    return out

@@ -1,0 +1,41 @@
+import tomllib
+
+import pytest
+
+from pacavatar.config import ConfigError, SystemConfig, from_dict, load_config, to_toml
+
+
+def test_defaults_roundtrip_through_toml():
+    c = SystemConfig()
+    assert from_dict(SystemConfig, tomllib.loads(to_toml(c))) == c
+
+
+def test_overrides_and_file(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("[drive]\nalpha_pwm = 70\n[session]\nseed = 4\n")
+    c = load_config(f, {"session": {"duration_s": 10.0}})
+    assert c.drive.alpha_pwm == 70.0 and c.session.seed == 4 and c.session.duration_s == 10.0
+
+
+@pytest.mark.parametrize(
+    "data,field",
+    [
+        ({"drive": {"alpha": 1}}, "drive.alpha"),
+        ({"nosuch": {}}, "nosuch"),
+        ({"drive": {"max_pwm": "x"}}, "drive.max_pwm"),
+        ({"drive": {"max_pwm": 999}}, "max_pwm"),
+        ({"session": {"mat_rate_hz": 500.0}}, "mat_rate_hz"),
+        ({"session": {"devices": "real"}}, "devices"),
+        ({"session": {"record_camera": 1}}, "record_camera"),
+    ],
+)
+def test_bad_values_name_the_field(data, field):
+    with pytest.raises(ConfigError, match=field):
+        from_dict(SystemConfig, data)
+
+
+def test_malformed_toml(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("[drive\nalpha_pwm = ")
+    with pytest.raises(ConfigError, match="bad.toml"):
+        load_config(f)
