@@ -621,11 +621,32 @@ class G4ScanDecoder:
     (``partial_revolutions``); an open revolution that reaches ``max_revolution_samples`` without a
     zero packet is dropped (§5: the SDK drops data after 2 s without a zero packet; 18 000 samples
     is 2 s at 9 kHz), counted in ``revolutions_dropped``.
+
+    ``lazy=True`` (the default) frames bytes only once a revolution can be complete: after the
+    first revolution, bytes are held until ``lazy_fraction`` of the previous revolution's byte
+    length has arrived since it ended (or ``lazy_max_bytes`` are held). A driver reading every
+    10 ms then runs the vectorised framer about once per revolution on ~3 KB instead of every
+    read on ~200 bytes, and no revolution comes out later: framing resumes on every call before
+    the zero packet can arrive. Packet counters lag by at most that hold; :meth:`flush` frames
+    everything held.
     """
 
-    def __init__(self, max_revolution_samples: int = 18_000) -> None:
+    def __init__(
+        self,
+        max_revolution_samples: int = 18_000,
+        lazy: bool = True,
+        lazy_fraction: float = 0.9,
+        lazy_max_bytes: int = 65_536,
+    ) -> None:
         self.framer = G4PacketFramer()
         self.max_revolution_samples = max_revolution_samples
+        self.lazy = lazy
+        self.lazy_fraction = lazy_fraction
+        self.lazy_max_bytes = lazy_max_bytes
+        self._held = bytearray()
+        self.bytes_fed = 0
+        self._last_end_byte = -1
+        self._rev_bytes = 0
         self._open = False
         self._angles: list[np.ndarray] = []
         self._dist: list[np.ndarray] = []
@@ -649,6 +670,9 @@ class G4ScanDecoder:
     def reset(self) -> None:
         """Forget buffered bytes and the open revolution (after a reconnect); counters stay."""
         self.framer.reset()
+        self._held.clear()
+        self._last_end_byte = -1
+        self._rev_bytes = 0
         self._clear_open(False)
 
     def _clear_open(self, still_open: bool) -> None:
@@ -657,8 +681,25 @@ class G4ScanDecoder:
         self._n_open = 0
         self._packets_open = 0
 
+    def flush(self) -> list[G4Revolution]:
+        """Frame the bytes held by the lazy mode now."""
+        data = bytes(self._held)
+        self._held.clear()
+        return self._decode(data)
+
     def feed(self, data: bytes) -> list[G4Revolution]:
         """Decode ``data``; return the revolutions it completed, oldest first."""
+        self.bytes_fed += len(data)
+        if self.lazy and self._rev_bytes:
+            self._held += data
+            since_end = self.bytes_fed - self._last_end_byte
+            if since_end < self.lazy_fraction * self._rev_bytes and len(self._held) < self.lazy_max_bytes:
+                return []
+            data = bytes(self._held)
+            self._held.clear()
+        return self._decode(data)
+
+    def _decode(self, data: bytes) -> list[G4Revolution]:
         batch = self.framer.feed(data)
         if len(batch) == 0:
             return []
@@ -681,6 +722,10 @@ class G4ScanDecoder:
                     )
                 )
                 self.revolutions += 1
+                end_byte = out[-1].end_byte
+                if self._last_end_byte >= 0:
+                    self._rev_bytes = end_byte - self._last_end_byte
+                self._last_end_byte = end_byte
             elif self._n_open:
                 self.partial_revolutions += 1
             self._clear_open(True)  # the zero packet starts the next revolution

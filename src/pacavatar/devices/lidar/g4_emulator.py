@@ -1,0 +1,396 @@
+"""A byte-exact YDLIDAR G4 emulator (the Emulator protocol of ``devices/transport.py``).
+
+It answers every §2 command of ``shared/protocols/g4.md`` with the exact bytes and, after
+``A5 60``, streams §4 scan packets at the sample rate, timed by the clock the transport passes in
+(``MemoryPort``: the session clock; ``PtyEmulator``: ``time.monotonic()``):
+
+* sample ``k`` of a scan is taken at ``t_start + k / sample_rate_hz`` at the raw (first-level)
+  clockwise angle ``360 * frac(k * f / sample_rate_hz)``; revolution ``r`` starts with the first
+  sample past 0 deg, which is sent alone as the zero packet (CT bit 0 = 1, CT bits 7:1 = the scan
+  frequency in 0.1 Hz); the rest of the revolution goes in packets of up to 80 samples whose sizes
+  are mixed (mostly 80, some shorter) from a seeded generator;
+* a packet is sent once its last sample has been taken;
+* ranges come from the ``LidarBody``. The driver will add the §4 second-level correction
+  ``c(D)`` to the raw angle ``a`` of each sample, so the emulator measures the body at the bearing
+  ``b`` that solves ``b = a + c(D(b))`` (fixed-point iteration from ``b = a``; it contracts because
+  ``|dc/dD| * |dD/db|`` is far below 1 except at grazing incidence on very near walls). After the
+  driver's correction each sample therefore lands on the bearing it was measured at;
+* distances of ``nan``, below ``min_range_m`` or above ``max_range_m`` are sent as 0 (invalid).
+
+Packet generation is vectorised: each ``poll`` builds all due packets with a few numpy calls and
+one ``body.measure`` per group of at most ``max_samples_per_measure`` samples and iteration.
+
+``StaticRoomBody`` is a ``LidarBody`` for a fixed rectangular room (tests and demos).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pacavatar.devices.lidar.body import LidarBody
+from pacavatar.devices.lidar.g4_codec import (
+    FREQ_STEP_CMDS,
+    MAX_SAMPLES_PER_PACKET,
+    RANGING_CODES_HZ,
+    SCAN_START_HEADER,
+    TYPE_INFO,
+    DeviceInfo,
+    Health,
+    encode_answer,
+    encode_device_info,
+    encode_frequency,
+    encode_health,
+    second_level_correction_deg,
+)
+
+__all__ = ["G4Emulator", "G4Faults", "StaticRoomBody"]
+
+log = logging.getLogger(__name__)
+
+_WARM_SLOTS_PER_DEG = 10
+_FIXED_POINT_TOL_DEG = 0.01  # 0.01 deg at 5 m is 0.9 mm of arc
+_MIN_FREQ_CENTIHZ = 500  # §1: 5-12 Hz
+_MAX_FREQ_CENTIHZ = 1200
+
+
+@dataclass
+class G4Faults:
+    """Fault hooks for tests (mutable on purpose: flip them while a driver runs).
+
+    * ``silent``: the device answers nothing and ignores commands (wrong baud, no power).
+    * ``unanswered``: command codes that get no answer (and have no effect).
+    * ``health_status`` / ``health_error_code``: what A5 91 / A5 92 report (0 ok, 1 warn, 2 error).
+    * ``frequency_stuck``: the scan-frequency step commands answer but do not change it.
+    * ``drop_packet_every``: while scanning, drop every n-th packet (0 = never).
+    """
+
+    silent: bool = False
+    unanswered: frozenset[int] = field(default_factory=frozenset)
+    health_status: int = 0
+    health_error_code: int = 0
+    frequency_stuck: bool = False
+    drop_packet_every: int = 0
+
+
+DEFAULT_DEVICE_INFO = DeviceInfo(model=5, firmware_major=1, firmware_minor=2, hardware=1, serial="2026121300000042")
+
+
+class G4Emulator:
+    """A YDLIDAR G4 in software: ``receive(data, t_s)`` / ``poll(t_s)`` (transport.Emulator).
+
+    ``sample_rate_hz`` is the ranging frequency (9 kHz default; D0 cycles 4 / 8 / 9 kHz);
+    ``scan_frequency_hz`` the initial set scan frequency (5-12 Hz, 0.01 Hz resolution).
+    ``commands`` logs every command code received; ``commands_while_scanning`` those other than
+    stop that arrived while scanning (the Manual p.12 forbids them; the emulator ignores them).
+    """
+
+    def __init__(
+        self,
+        body: LidarBody,
+        sample_rate_hz: int = 9000,
+        scan_frequency_hz: float = 7.0,
+        *,
+        seed: int = 0,
+        device_info: DeviceInfo = DEFAULT_DEVICE_INFO,
+        min_range_m: float = 0.1,
+        max_range_m: float = 16.0,
+        fixed_point_iterations: int = 4,
+        max_samples_per_measure: int = 256,
+    ) -> None:
+        freq_centi = int(round(scan_frequency_hz * 100))
+        if not _MIN_FREQ_CENTIHZ <= freq_centi <= _MAX_FREQ_CENTIHZ:
+            raise ValueError(f"G4 scan frequency must be 5-12 Hz, got {scan_frequency_hz}")
+        self.body = body
+        self.sample_rate_hz = int(sample_rate_hz)
+        codes = {hz: code for code, hz in RANGING_CODES_HZ.items()}
+        self.ranging_code = codes.get(self.sample_rate_hz, 2)
+        self.freq_centihz = freq_centi
+        self.device_info = device_info
+        self.min_range_m = min_range_m
+        self.max_range_m = max_range_m
+        self.fixed_point_iterations = fixed_point_iterations
+        self.max_samples_per_measure = max_samples_per_measure
+        self.faults = G4Faults()
+        self.low_power = True  # §2: G4 defaults to low power on
+        self.constant_frequency = True  # §1: on by default
+        self.scanning = False
+        self.commands: list[int] = []
+        self.commands_while_scanning: list[int] = []
+        self.packets_sent = 0
+        self.samples_sent = 0
+        self.revolutions_started = 0
+        self._rng = np.random.default_rng(seed)
+        self._warm_corr = np.zeros(360 * _WARM_SLOTS_PER_DEG)
+        self._inbuf = bytearray()
+        self._out = bytearray()
+        self._scan_t0 = 0.0
+        self._scan_fc = freq_centi  # frequency (0.01 Hz) of the running scan
+        self._scan_fs = self.sample_rate_hz
+        self._reset_schedule()
+
+    # ---------------------------------------------------------------- Emulator protocol
+    def receive(self, data: bytes, t_s: float) -> None:
+        """Bytes from the host: §2 commands ``A5 <cmd>``; anything else is ignored."""
+        buf = self._inbuf
+        buf += data
+        while True:
+            i = buf.find(b"\xa5")
+            if i < 0:
+                buf.clear()
+                return
+            if i + 1 >= len(buf):
+                del buf[:i]
+                return
+            cmd = buf[i + 1]
+            del buf[: i + 2]
+            self._command(cmd, t_s)
+
+    def poll(self, t_s: float) -> bytes:
+        """Everything the device has sent by ``t_s``: pending answers, then due scan packets."""
+        out = bytes(self._out)
+        self._out.clear()
+        if self.scanning:
+            out += self._scan_bytes(t_s)
+        return out
+
+    # ---------------------------------------------------------------- commands (§2)
+    def _command(self, cmd: int, t_s: float) -> None:
+        if self.faults.silent:
+            return
+        self.commands.append(cmd)
+        if self.scanning and cmd not in (0x65, 0x00):
+            self.commands_while_scanning.append(cmd)
+            log.debug("G4 emulator: command %02X while scanning ignored (Manual p.12)", cmd)
+            return
+        if cmd in self.faults.unanswered:
+            return
+        out = self._out
+        if cmd in (0x60, 0x61):  # start scan (SDK force-scan alike)
+            out += SCAN_START_HEADER
+            self._start_scan(t_s)
+        elif cmd in (0x65, 0x00):  # stop / SDK force-stop: no answer
+            self.scanning = False
+        elif cmd == 0x90:
+            out += encode_device_info(self.device_info)
+        elif cmd in (0x91, 0x92):
+            out += encode_health(Health(self.faults.health_status, self.faults.health_error_code))
+        elif cmd in (0x01, 0x02):
+            self.low_power = cmd == 0x01
+            out += encode_answer(TYPE_INFO, bytes((int(self.low_power),)))
+        elif cmd == 0x05:
+            out += encode_answer(TYPE_INFO, bytes((int(self.low_power),)))
+        elif cmd in FREQ_STEP_CMDS:
+            if not self.faults.frequency_stuck:
+                f = self.freq_centihz + FREQ_STEP_CMDS[cmd]
+                self.freq_centihz = min(max(f, _MIN_FREQ_CENTIHZ), _MAX_FREQ_CENTIHZ)
+            out += encode_frequency(self.freq_centihz)
+        elif cmd == 0x0D:
+            out += encode_frequency(self.freq_centihz)
+        elif cmd in (0x0E, 0x0F):
+            self.constant_frequency = cmd == 0x0E
+            out += encode_answer(TYPE_INFO, bytes((int(self.constant_frequency),)))
+        elif cmd == 0xD0:  # cycles 4 -> 8 -> 9 -> 4 kHz
+            self.ranging_code = (self.ranging_code + 1) % 3
+            self.sample_rate_hz = RANGING_CODES_HZ[self.ranging_code]
+            out += encode_answer(TYPE_INFO, bytes((self.ranging_code,)))
+        elif cmd == 0xD1:
+            out += encode_answer(TYPE_INFO, bytes((self.ranging_code,)))
+        elif cmd in (0x40, 0x80):  # soft restart / reset: no answer
+            self.scanning = False
+        else:
+            log.debug("G4 emulator: unknown command %02X ignored", cmd)
+
+    # ---------------------------------------------------------------- scanning (§4)
+    def _reset_schedule(self) -> None:
+        self._revs: list[_Revolution] = []  # revolutions with packets still to send
+        self._next_rev = 0
+        self._packet_index = 0
+
+    def _start_scan(self, t_s: float) -> None:
+        self.scanning = True
+        self._scan_t0 = t_s
+        self._scan_fc = self.freq_centihz
+        self._scan_fs = self.sample_rate_hz
+        self._reset_schedule()
+
+    def _rev_start(self, r: int) -> int:
+        """First sample index of revolution r: ceil(r * fs / f), exactly, in integers."""
+        return -((-r * self._scan_fs * 100) // self._scan_fc)
+
+    def _plan_revolution(self) -> "_Revolution":
+        """Packet layout of the next revolution: everything but the samples and checksums."""
+        r = self._next_rev
+        self._next_rev += 1
+        self.revolutions_started += 1
+        k0, k1 = self._rev_start(r), self._rev_start(r + 1)
+        rest = k1 - k0 - 1
+        # Mixed packet sizes: mostly full (80), some shorter, like a real G4.
+        n_draw = rest // 8 + 2
+        sizes = np.where(self._rng.random(n_draw) < 0.7, MAX_SAMPLES_PER_PACKET, self._rng.integers(8, 80, n_draw))
+        cum = np.cumsum(sizes)
+        n_pk = int(np.searchsorted(cum, rest)) + 1
+        sizes = sizes[:n_pk].copy()
+        sizes[-1] -= int(cum[n_pk - 1]) - rest
+        lens = np.concatenate(([1], sizes[sizes > 0])).astype(np.int64)  # zero packet first
+        m = len(lens)
+        offs = np.zeros(m + 1, np.int64)
+        np.cumsum(lens, out=offs[1:])
+        # Raw clockwise angle of each packet's first / last sample in 1/64 deg, floored so it
+        # stays below 360 deg; the samples between are at the first-level interpolation (§4).
+        period = self._scan_fs * 100
+        k_first = k0 + offs[:-1]
+        k_last = k_first + lens - 1
+        q_fsa = ((k_first * self._scan_fc) % period) * (360 * 64) // period
+        q_lsa = ((k_last * self._scan_fc) % period) * (360 * 64) // period
+        step = (q_lsa - q_fsa) / 64.0 / np.maximum(lens - 1, 1)
+        pkt = np.repeat(np.arange(m), lens)
+        i_in = np.arange(int(offs[-1])) - offs[:-1][pkt]
+        raw_deg = q_fsa[pkt] / 64.0 + step[pkt] * i_in
+        ct = np.zeros(m, np.uint16)
+        ct[0] = ((self._scan_fc // 10) << 1) | 1  # zero packet: CT bits 7:1 = f in 0.1 Hz
+        ctlsn = ct | (lens.astype(np.uint16) << 8)
+        fsa = ((q_fsa << 1) | 1).astype(np.uint16)
+        lsa = ((q_lsa << 1) | 1).astype(np.uint16)
+        word0 = offs[:-1] + 5 * np.arange(m)  # first word (PH) of each packet
+        words = np.empty(int(offs[-1]) + 5 * m, "<u2")
+        words[word0] = 0x55AA
+        words[word0 + 1] = ctlsn
+        words[word0 + 2] = fsa
+        words[word0 + 3] = lsa
+        return _Revolution(
+            k0=k0,
+            ends=k0 + offs[1:],
+            offs=offs,
+            raw_deg=raw_deg,
+            words=words,
+            word0=word0,
+            sample_word=np.arange(int(offs[-1])) + 5 * (pkt + 1),
+            head_xor=np.uint16(0x55AA) ^ ctlsn ^ fsa ^ lsa,
+        )
+
+    def _scan_bytes(self, t_s: float) -> bytes:
+        if t_s < self._scan_t0:
+            return b""
+        k_due = int(math.floor((t_s - self._scan_t0) * self._scan_fs + 1e-9)) + 1  # samples taken by t_s
+        out = []
+        while True:
+            if not self._revs:
+                self._revs.append(self._plan_revolution())
+            rev = self._revs[0]
+            p1 = int(np.searchsorted(rev.ends, k_due, side="right"))
+            if p1 > rev.sent:
+                out.append(self._emit(rev, rev.sent, p1))
+                rev.sent = p1
+            if rev.sent < len(rev.ends):
+                break
+            self._revs.pop(0)
+        return b"".join(out)
+
+    def _emit(self, rev: "_Revolution", p0: int, p1: int) -> bytes:
+        """Measure the samples of packets p0..p1-1 of ``rev``, fill them in and checksum (§4)."""
+        s0, s1 = int(rev.offs[p0]), int(rev.offs[p1])
+        dist_mm = self._measure(rev.raw_deg[s0:s1], rev.k0 + s0, rev.k0 + s1)
+        samples = np.rint(dist_mm * 4.0).astype(np.uint16)  # triangulation: S = 4 D
+        rev.words[rev.sample_word[s0:s1]] = samples
+        s_xor = np.bitwise_xor.reduceat(samples, rev.offs[p0:p1] - s0)
+        rev.words[rev.word0[p0:p1] + 4] = rev.head_xor[p0:p1] ^ s_xor  # CS
+        n_pk = p1 - p0
+        self.samples_sent += s1 - s0
+        first = self._packet_index
+        self._packet_index += n_pk
+        every = self.faults.drop_packet_every
+        w_end = int(rev.word0[p1]) if p1 < len(rev.word0) else len(rev.words)
+        if every <= 0:
+            self.packets_sent += n_pk
+            return rev.words[int(rev.word0[p0]) : w_end].tobytes()
+        parts = []
+        bounds = np.append(rev.word0[p0:p1], w_end)
+        for j in range(n_pk):
+            if (first + j + 1) % every:
+                parts.append(rev.words[int(bounds[j]) : int(bounds[j + 1])].tobytes())
+                self.packets_sent += 1
+        return b"".join(parts)
+
+    def _measure(self, raw_deg: np.ndarray, k0: int, k1: int) -> np.ndarray:
+        """Distances (mm, 0 = invalid) so that raw angle + c(D) is the bearing D was taken at.
+
+        Fixed point b = a + c(D(b)), warm-started from the correction found at the same raw angle
+        one revolution earlier (so a still scene converges in one body query per group).
+        """
+        out = np.zeros(len(raw_deg))
+        g = self.max_samples_per_measure
+        for s in range(0, len(raw_deg), g):
+            a = raw_deg[s : s + g]
+            t = self._scan_t0 + (k0 + s + 0.5 * (min(len(a), g) - 1)) / self._scan_fs  # group mid-time
+            slot = (a * _WARM_SLOTS_PER_DEG).astype(np.int64) % len(self._warm_corr)
+            bearing = a + self._warm_corr[slot]
+            for _ in range(max(self.fixed_point_iterations, 1)):
+                d_mm = self._body_mm(t, bearing)
+                new = a + second_level_correction_deg(d_mm)  # b = a + c(D(b))
+                converged = np.max(np.abs(new - bearing)) < _FIXED_POINT_TOL_DEG
+                bearing = new
+                if converged:
+                    break
+            self._warm_corr[slot] = bearing - a
+            out[s : s + g] = d_mm
+        return out
+
+    def _body_mm(self, t_s: float, bearing_cw_deg: np.ndarray) -> np.ndarray:
+        r = np.asarray(self.body.measure(t_s, -np.radians(bearing_cw_deg)), np.float64)  # CW -> CCW
+        valid = np.isfinite(r) & (r >= self.min_range_m) & (r <= self.max_range_m)
+        return np.where(valid, r, 0.0) * 1000.0
+
+
+@dataclass(eq=False)
+class _Revolution:
+    """One planned revolution: packet layout, raw angles and the word buffer being filled."""
+
+    k0: int  # first sample index
+    ends: np.ndarray  # (m,) sample index past each packet
+    offs: np.ndarray  # (m + 1,) sample offsets of the packets within the revolution
+    raw_deg: np.ndarray  # (n,) first-level angles
+    words: np.ndarray  # (n + 5 m,) '<u2' wire words
+    word0: np.ndarray  # (m,) word index of each packet's PH
+    sample_word: np.ndarray  # (n,) word index of each sample
+    head_xor: np.ndarray  # (m,) PH ^ CT|LSN ^ FSA ^ LSA
+    sent: int = 0  # packets sent so far
+
+
+class StaticRoomBody:
+    """A ``LidarBody``: the scanner at ``(x_m, y_m)`` with heading ``heading_rad`` inside the
+    axis-aligned rectangle ``[0, width_m] x [0, depth_m]``. Optional Gaussian range noise."""
+
+    def __init__(
+        self,
+        width_m: float = 5.0,
+        depth_m: float = 4.0,
+        x_m: float = 2.0,
+        y_m: float = 1.5,
+        heading_rad: float = 0.0,
+        noise_std_m: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        if not (0 < x_m < width_m and 0 < y_m < depth_m):
+            raise ValueError("the scanner must be inside the room")
+        self.width_m, self.depth_m = width_m, depth_m
+        self.x_m, self.y_m, self.heading_rad = x_m, y_m, heading_rad
+        self.noise_std_m = noise_std_m
+        self._rng = np.random.default_rng(seed)
+        self.calls = 0
+
+    def measure(self, t_s: float, angles_rad: np.ndarray) -> np.ndarray:
+        """Distance (m) to the first wall along each bearing (CCW from the scanner's forward)."""
+        self.calls += 1
+        phi = self.heading_rad + np.asarray(angles_rad, np.float64)
+        dx, dy = np.cos(phi), np.sin(phi)
+        with np.errstate(divide="ignore"):
+            tx = np.where(dx > 0, (self.width_m - self.x_m) / dx, np.where(dx < 0, -self.x_m / dx, np.inf))
+            ty = np.where(dy > 0, (self.depth_m - self.y_m) / dy, np.where(dy < 0, -self.y_m / dy, np.inf))
+        r = np.minimum(tx, ty)
+        if self.noise_std_m > 0:
+            r = r + self._rng.normal(0.0, self.noise_std_m, r.shape)
+        return r
