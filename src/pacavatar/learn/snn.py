@@ -117,6 +117,8 @@ class SpikeResponseNetwork:
         if weights is not None:
             self.set_weights(weights)
         self._update_plastic()
+        self.learning = hebbian is not None
+        """Hebbian learning on/off for the next steps (only with a ``hebbian`` config)."""
 
     # --- structure -----------------------------------------------------------------------
     def _alloc_state(self, n: int) -> None:
@@ -222,6 +224,15 @@ class SpikeResponseNetwork:
         return self._W.copy()
 
     @property
+    def weights_view(self) -> np.ndarray:
+        """The dense weight matrix itself, read-only (no copy; dense networks only)."""
+        if self._sparse:
+            raise TypeError("weights_view needs a dense network")
+        v = self._W.view()
+        v.flags.writeable = False
+        return v
+
+    @property
     def weights_csr(self) -> sp.csr_matrix:
         """CSR copy of the weights (presynaptic rows)."""
         return self._csr.copy() if self._sparse else sp.csr_matrix(self._W)
@@ -243,6 +254,12 @@ class SpikeResponseNetwork:
             np.fill_diagonal(W, 0.0)
             self._W = np.ascontiguousarray(W)
         self._recompute_synaptic_input()
+
+    def weight_block(self, pre_index: np.ndarray, post_index: np.ndarray) -> np.ndarray:
+        """Dense weights between array indices: rows ``pre_index``, columns ``post_index``."""
+        if self._sparse:
+            return self._csr[pre_index][:, post_index].toarray()
+        return self._W[np.ix_(pre_index, post_index)]
 
     def submatrix(self, pre_ids: np.ndarray, post_ids: np.ndarray) -> np.ndarray:
         """Dense weights from the neurons ``pre_ids`` (rows) to ``post_ids`` (columns)."""
@@ -284,7 +301,7 @@ class SpikeResponseNetwork:
         if H.ndim != 2 or H.shape[1] != self.n_neurons:
             raise ValueError(f"H_ext must be (T, {self.n_neurons}), got {H.shape}")
         out = np.zeros(H.shape, dtype=np.bool_)
-        learn = self.hebbian is not None
+        learn = self.hebbian is not None and self.learning
         if self._sparse:
             if self._csr_arrays is None:
                 csr = self._csr

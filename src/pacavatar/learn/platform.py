@@ -1,0 +1,386 @@
+"""The cognitive platform of the paper (section III, Figs. 6-7 and 10-11): a perceptual GNG over
+the map's free space, an action GNG over the operator's lean, one spike response neuron per GNG
+node, and the Hebbian association between the two populations.
+
+Quick use (at the control rate, 50 Hz)::
+
+    cog = CognitivePlatform(CognitionConfig(), seed=0)
+    cog.observe_free_space(points_xy_m)        # (k, 2) samples of the current map's free space
+    cog.observe_action(np.array([nx, ny]))     # the operator's normalised lean, while driving
+    state = cog.step(t_s, robot_xy_m, cog_nxy)  # -> CognitionState, with state.prediction
+
+Each ``step``:
+
+1. feeds the buffered samples to the two GNGs in batches (one kernel call per batch);
+2. creates/removes one SNN neuron per inserted/removed GNG node (``drain_events``);
+3. encodes the external input (eq. 15's ``h_ext``): the ``place_k`` perceptual nodes nearest to
+   the robot get ``place_gain * exp(-d^2 / (2 place_sigma_m^2))`` (``d`` in metres); the
+   ``lean_k`` action nodes nearest to the current lean get ``lean_gain * exp(-d^2 / (2
+   lean_sigma^2))`` (``d`` in normalised lean units);
+4. steps the SNN, with Hebbian learning (``hebbian.py``) only while a lean is given
+   (teleoperating);
+5. reads the lean prediction out of the perceptual -> action weights: with ``a_j`` the place
+   activation of step 3 and ``w_ji`` the weight from place neuron j to action neuron i,
+   ``u_i = sum_j a_j w_ji / sum_j a_j``, the predicted lean is ``sum_i u_i r_i / sum_i u_i``
+   (``r_i`` the action node's position), and the confidence is
+   ``mass / (mass + mass_half) * 1 / (1 + spread^2 / lean_sigma^2)`` with ``mass = sum_i u_i /
+   w_max`` (how strongly this place is associated at all) and ``spread`` the u-weighted standard
+   deviation of the action nodes around the prediction (how concentrated the association is).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from pacavatar.learn.gng import GNGConfig, GrowingNeuralGas
+from pacavatar.learn.hebbian import ACTION, PERCEPTUAL, HebbianConfig
+from pacavatar.learn.snn import SNNConfig, SpikeResponseNetwork
+
+__all__ = ["CognitionConfig", "CognitionState", "CognitivePlatform", "LeanPrediction"]
+
+
+def _perceptual_default() -> GNGConfig:
+    # world metres: the map grows as the robot explores (Fig. 10)
+    return GNGConfig(max_nodes=120, eta1=0.05, eta2=0.006, a_max=50, lambda_steps=100)
+
+
+def _action_default() -> GNGConfig:
+    # normalised lean (-1..1): a few tens of behavioural feature points (Fig. 11)
+    return GNGConfig(max_nodes=30, eta1=0.05, eta2=0.006, a_max=50, lambda_steps=100)
+
+
+@dataclass(frozen=True)
+class CognitionConfig:
+    """Configuration of the cognitive platform (see the module docstring for the equations)."""
+
+    perceptual_gng: GNGConfig = field(default_factory=_perceptual_default)
+    action_gng: GNGConfig = field(default_factory=_action_default)
+    snn: SNNConfig = field(default_factory=SNNConfig)
+    hebbian: HebbianConfig = field(default_factory=lambda: HebbianConfig(eta=0.05, w_max=0.3))
+    place_k: int = 3  # perceptual nodes driven by the robot's place
+    place_sigma_m: float = 0.5  # width of the place encoding, metres
+    place_gain: float = 0.6  # peak external input of a place neuron (units of the threshold q)
+    lean_k: int = 3  # action nodes driven by the current lean
+    lean_sigma: float = 0.15  # width of the lean encoding, normalised lean units
+    lean_gain: float = 0.6  # peak external input of an action neuron (units of q)
+    batch_size: int = 25  # buffered samples per GNG kernel call
+    mass_half: float = 0.2  # association mass (in units of w_max) at which confidence halves
+    raster_capacity: int = 50_000  # most recent spikes kept for snapshot()
+
+    def __post_init__(self) -> None:
+        if self.place_k < 1 or self.lean_k < 1 or self.batch_size < 1:
+            raise ValueError("place_k, lean_k and batch_size must be >= 1")
+        if self.place_sigma_m <= 0 or self.lean_sigma <= 0 or self.mass_half <= 0:
+            raise ValueError("place_sigma_m, lean_sigma and mass_half must be positive")
+
+
+@dataclass(frozen=True, slots=True)
+class LeanPrediction:
+    """The lean the operator usually makes at the robot's current place.
+
+    ``nx``, ``ny`` in the normalised lean frame of ``msgs.CenterOfGravity`` (-1..1);
+    ``confidence`` in [0, 1): 0 = no association at this place.
+    """
+
+    nx: float
+    ny: float
+    confidence: float
+
+
+@dataclass(frozen=True, slots=True)
+class CognitionState:
+    """What one ``CognitivePlatform.step`` produced."""
+
+    t_s: float
+    neuron_ids: np.ndarray  # (N,) int64, SNN neuron ids in array order
+    spikes: np.ndarray  # (N,) bool, this step's spikes (eq. 16)
+    active_perceptual: np.ndarray  # (<= place_k,) int64 perceptual GNG node ids driven now
+    active_action: np.ndarray  # (<= lean_k,) int64 action GNG node ids driven now
+    prediction: LeanPrediction
+
+
+_NO_PREDICTION = LeanPrediction(0.0, 0.0, 0.0)
+
+
+@njit(cache=True)
+def _encode(nodes, x, k, sigma, rows, act):  # pragma: no cover - compiled
+    """Rows of the k nodes nearest x (insertion into a small sorted list) and their Gaussian
+    activations exp(-d^2 / (2 sigma^2)); returns how many were written (min(k, n))."""
+    n = nodes.shape[0]
+    k = min(k, n)
+    best = np.full(k, np.inf)
+    for r in range(n):
+        d2 = 0.0
+        for c in range(nodes.shape[1]):
+            t = nodes[r, c] - x[c]
+            d2 += t * t
+        if d2 < best[k - 1]:
+            s = k - 1
+            while s > 0 and best[s - 1] > d2:
+                best[s] = best[s - 1]
+                rows[s] = rows[s - 1]
+                s -= 1
+            best[s] = d2
+            rows[s] = r
+    for s in range(k):
+        act[s] = np.exp(-best[s] / (2.0 * sigma * sigma))
+    return k
+
+
+@njit(cache=True)
+def _readout(W, pre, a, post, r, out):  # pragma: no cover - compiled
+    """u_i = sum_j a_j W[pre_j, post_i] / sum_j a_j, then mass, u-weighted mean and spread^2."""
+    a_sum = 0.0
+    for j in range(pre.shape[0]):
+        a_sum += a[j]
+    mass = 0.0
+    mx = 0.0
+    my = 0.0
+    u = np.zeros(post.shape[0])
+    for i in range(post.shape[0]):
+        ui = 0.0
+        for j in range(pre.shape[0]):
+            ui += a[j] * W[pre[j], post[i]]
+        ui /= a_sum
+        u[i] = ui
+        mass += ui
+        mx += ui * r[i, 0]
+        my += ui * r[i, 1]
+    if mass <= 0.0:
+        out[0] = 0.0
+        return
+    mx /= mass
+    my /= mass
+    spread2 = 0.0
+    for i in range(post.shape[0]):
+        spread2 += u[i] * ((r[i, 0] - mx) ** 2 + (r[i, 1] - my) ** 2)
+    out[0] = mass
+    out[1] = mx
+    out[2] = my
+    out[3] = spread2 / mass
+
+
+class _Population:
+    """One GNG with the SNN neurons that follow its nodes."""
+
+    def __init__(self, gng: GrowingNeuralGas, group: int) -> None:
+        self.gng = gng
+        self.group = group
+        self.neuron_of: dict[int, int] = {}  # GNG node id -> SNN neuron id
+        self.buffer: list[np.ndarray] = []
+        self.n_buffered = 0
+        self.nodes = np.zeros((0, 2))
+        self.node_ids = np.zeros(0, dtype=np.int64)
+        self.neuron_index = np.zeros(0, dtype=np.int64)  # SNN array index of each node row
+        self._rows = np.zeros(64, dtype=np.int64)
+        self._act = np.zeros(64)
+
+    def feed(self, force: bool, batch_size: int) -> bool:
+        if self.n_buffered == 0 or (not force and self.n_buffered < batch_size):
+            return False
+        X = np.concatenate(self.buffer, axis=0)
+        self.buffer.clear()
+        self.n_buffered = 0
+        self.gng.partial_fit(X)
+        return True
+
+    def sync(self, snn: SpikeResponseNetwork) -> bool:
+        """Follow the GNG's insertions and removals with SNN neurons; True if any."""
+        events = self.gng.drain_events()
+        removed = []
+        for kind, node_id in events:
+            if kind == "insert":
+                self.neuron_of[node_id] = snn.add_neuron(self.group)
+            else:
+                removed.append(self.neuron_of.pop(node_id))
+        if removed:
+            snn.remove_neurons(removed)
+        return bool(events)
+
+    def refresh(self, snn: SpikeResponseNetwork) -> None:
+        self.nodes = self.gng.nodes if self.gng.n_nodes else np.zeros((0, 2))
+        self.node_ids = self.gng.node_ids
+        ids = snn.ids
+        neuron_ids = np.array([self.neuron_of[int(i)] for i in self.node_ids], dtype=np.int64)
+        self.neuron_index = np.searchsorted(ids, neuron_ids)
+
+    def encode(self, x: np.ndarray | None, k: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of the ``k`` nodes nearest ``x`` and their activations exp(-d^2 / 2 sigma^2)."""
+        if x is None or self.nodes.shape[0] == 0:
+            return self._rows[:0], self._act[:0]
+        if k > self._rows.shape[0]:
+            self._rows = np.zeros(k, dtype=np.int64)
+            self._act = np.zeros(k)
+        m = _encode(self.nodes, x, k, sigma, self._rows, self._act)
+        return self._rows[:m].copy(), self._act[:m].copy()
+
+
+class CognitivePlatform:
+    """Perceptual and action GNGs, their SNN neurons and the Hebbian association between them."""
+
+    def __init__(self, config: CognitionConfig | None = None, seed: int | None = 0) -> None:
+        self.config = config if config is not None else CognitionConfig()
+        c = self.config
+        seeds = np.random.SeedSequence(seed).spawn(2)
+        self._perc = _Population(
+            GrowingNeuralGas(c.perceptual_gng, seed=int(seeds[0].generate_state(1)[0])),
+            PERCEPTUAL,
+        )
+        self._act = _Population(
+            GrowingNeuralGas(c.action_gng, seed=int(seeds[1].generate_state(1)[0])), ACTION
+        )
+        self.snn = SpikeResponseNetwork(c.snn, hebbian=c.hebbian)
+        self._raster: deque[tuple[float, int]] = deque(maxlen=c.raster_capacity)
+        self._n_steps = 0
+
+    # --- inputs --------------------------------------------------------------------------
+    @property
+    def perceptual(self) -> GrowingNeuralGas:
+        """The perceptual GNG (world metres)."""
+        return self._perc.gng
+
+    @property
+    def action(self) -> GrowingNeuralGas:
+        """The action GNG (normalised lean)."""
+        return self._act.gng
+
+    def observe_free_space(self, points_xy_m: np.ndarray) -> None:
+        """Queue samples (k, 2) of the current map's free space, world metres."""
+        pts = np.asarray(points_xy_m, dtype=np.float64).reshape(-1, 2)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if pts.shape[0]:
+            self._perc.buffer.append(pts)
+            self._perc.n_buffered += pts.shape[0]
+
+    def observe_action(self, cog_nxy: np.ndarray) -> None:
+        """Queue one lean (2,) (or several, (k, 2)) of the operator, normalised -1..1."""
+        x = np.asarray(cog_nxy, dtype=np.float64).reshape(-1, 2)
+        x = x[np.all(np.isfinite(x), axis=1)]
+        if x.shape[0]:
+            self._act.buffer.append(x)
+            self._act.n_buffered += x.shape[0]
+
+    # --- the cycle -----------------------------------------------------------------------
+    def step(
+        self,
+        t_s: float,
+        robot_xy_m: np.ndarray | tuple[float, float] | None,
+        cog_nxy: np.ndarray | tuple[float, float] | None,
+    ) -> CognitionState:
+        """One control period: learn, follow the GNGs, drive the SNN, predict the lean.
+
+        ``robot_xy_m`` is the robot's place (world metres) or None if unknown; ``cog_nxy`` the
+        operator's current lean (normalised) or None when not teleoperating (no learning then).
+        """
+        c = self.config
+        snn = self.snn
+        # 1. the GNGs learn from what was observed (in batches)
+        fed_p = self._perc.feed(False, c.batch_size)
+        fed_a = self._act.feed(False, c.batch_size)
+        # 2. one SNN neuron per GNG node
+        changed = self._perc.sync(snn)
+        changed = self._act.sync(snn) or changed
+        if fed_p or changed:
+            self._perc.refresh(snn)
+        if fed_a or changed:
+            self._act.refresh(snn)
+        # 3. external input h_ext of eq. (15): place and lean encodings
+        robot = None if robot_xy_m is None else np.asarray(robot_xy_m, dtype=np.float64)
+        lean = None if cog_nxy is None else np.asarray(cog_nxy, dtype=np.float64)
+        p_rows, p_act = self._perc.encode(robot, c.place_k, c.place_sigma_m)
+        a_rows, a_act = self._act.encode(lean, c.lean_k, c.lean_sigma)
+        h_ext = np.zeros(snn.n_neurons)
+        h_ext[self._perc.neuron_index[p_rows]] = c.place_gain * p_act
+        h_ext[self._act.neuron_index[a_rows]] = c.lean_gain * a_act
+        # 4. the SNN step (eqs. 15-19), Hebbian association while teleoperating
+        snn.learning = lean is not None
+        spikes = snn.step(h_ext) if snn.n_neurons else np.zeros(0, dtype=np.bool_)
+        ids = snn.ids
+        for nid in ids[spikes]:
+            self._raster.append((t_s, int(nid)))
+        self._n_steps += 1
+        # 5. the lean the operator usually makes here
+        prediction = self._predict(p_rows, p_act)
+        return CognitionState(
+            t_s=t_s,
+            neuron_ids=ids,
+            spikes=spikes,
+            active_perceptual=self._perc.node_ids[p_rows],
+            active_action=self._act.node_ids[a_rows],
+            prediction=prediction,
+        )
+
+    def _predict(self, p_rows: np.ndarray, p_act: np.ndarray) -> LeanPrediction:
+        c = self.config
+        a_sum = float(p_act.sum())
+        if p_rows.size == 0 or self._act.nodes.shape[0] == 0 or a_sum <= 0.0:
+            return _NO_PREDICTION
+        out = np.zeros(4)  # mass, predicted nx, ny, spread^2
+        _readout(
+            self.snn.weights_view,
+            self._perc.neuron_index[p_rows],
+            p_act,
+            self._act.neuron_index,
+            self._act.nodes,
+            out,
+        )
+        mass, nx, ny, spread2 = out
+        if mass <= 0.0:
+            return _NO_PREDICTION
+        m = mass / c.hebbian.w_max
+        confidence = m / (m + c.mass_half) / (1.0 + spread2 / (c.lean_sigma * c.lean_sigma))
+        return LeanPrediction(float(nx), float(ny), float(confidence))
+
+    def predict(self, robot_xy_m: np.ndarray | tuple[float, float]) -> LeanPrediction:
+        """The lean prediction at any place, without stepping the network."""
+        p_rows, p_act = self._perc.encode(
+            np.asarray(robot_xy_m, dtype=np.float64),
+            self.config.place_k,
+            self.config.place_sigma_m,
+        )
+        return self._predict(p_rows, p_act)
+
+    def flush(self) -> None:
+        """Feed every buffered sample to the GNGs now and follow their changes."""
+        fed_p = self._perc.feed(True, 1)
+        fed_a = self._act.feed(True, 1)
+        changed = self._perc.sync(self.snn)
+        changed = self._act.sync(self.snn) or changed
+        if fed_p or changed:
+            self._perc.refresh(self.snn)
+        if fed_a or changed:
+            self._act.refresh(self.snn)
+
+    # --- report --------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Plain arrays for the report: both GNGs, the SNN's neurons and weights, the raster.
+
+        ``weights[j, i]`` is w_ji between the neurons ``neuron_ids[j]`` -> ``neuron_ids[i]``;
+        ``perceptual_neurons[r]`` / ``action_neurons[r]`` is the neuron of node row ``r``;
+        ``raster_t_s``/``raster_neuron_id`` list the most recent spikes.
+        """
+        perc, act = self._perc, self._act
+        raster = np.array(self._raster, dtype=np.float64).reshape(-1, 2)
+        return {
+            "perceptual_nodes": perc.gng.nodes if perc.gng.n_nodes else np.zeros((0, 2)),
+            "perceptual_edges": perc.gng.edges,
+            "perceptual_node_ids": perc.gng.node_ids,
+            "perceptual_neurons": np.array(
+                [perc.neuron_of[int(i)] for i in perc.gng.node_ids], dtype=np.int64
+            ),
+            "action_nodes": act.gng.nodes if act.gng.n_nodes else np.zeros((0, 2)),
+            "action_edges": act.gng.edges,
+            "action_node_ids": act.gng.node_ids,
+            "action_neurons": np.array(
+                [act.neuron_of[int(i)] for i in act.gng.node_ids], dtype=np.int64
+            ),
+            "neuron_ids": self.snn.ids,
+            "neuron_groups": self.snn.groups,
+            "weights": self.snn.weights,
+            "raster_t_s": raster[:, 0].copy(),
+            "raster_neuron_id": raster[:, 1].astype(np.int64),
+        }
