@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import math
 import threading
-from collections import deque
 from dataclasses import dataclass
 
 from pacavatar.clock import Clock, WallClock
 from pacavatar.devices._locking import ThreadSafeEvents
+from pacavatar.devices.gaze._queue import SampleQueue
 from pacavatar.devices.gaze.base import GazeSource
 from pacavatar.msgs import GazeSample
 
@@ -34,47 +34,32 @@ class MouseGaze(ThreadSafeEvents, GazeSource):
         self._init_event_lock()
         self.config = config or MouseGazeConfig()
         self._clock = clock or WallClock()
-        self._lock = threading.Lock()
-        self._queue: deque[GazeSample] = deque()
-        self._connected = False
-        self._last_t_s = -math.inf
-        self._stats = {"pushed": 0, "dropped": 0, "rejected": 0}
+        self._queue = SampleQueue(self.config.max_queue)
+        self._connected = threading.Event()
+        self._rejected = 0
 
     def connect(self) -> None:
-        with self._lock:
-            self._connected = True
+        self._connected.set()
 
     def disconnect(self) -> None:
-        with self._lock:
-            self._connected = False
-            self._queue.clear()
+        self._connected.clear()
+        self._queue.clear()
 
     def push(self, x_norm: float, y_norm: float, t_s: float | None = None) -> bool:
         """Add a pointer position (normalised to the display). ``t_s`` defaults to now on the
         session clock. Returns False when the sample was not taken (disconnected, not finite)."""
+        if not self._connected.is_set():
+            return False
         t = self._clock.now() if t_s is None else float(t_s)
         x, y = float(x_norm), float(y_norm)
-        with self._lock:
-            if not self._connected:
-                return False
-            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)):
-                self._stats["rejected"] += 1
-                return False
-            t = max(t, self._last_t_s)  # keep the stream in time order across reads
-            self._last_t_s = t
-            if len(self._queue) >= self.config.max_queue:
-                self._queue.popleft()
-                self._stats["dropped"] += 1
-            self._queue.append(GazeSample(t, x, y, True))
-            self._stats["pushed"] += 1
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(t)):
+            self._rejected += 1
+            return False
+        self._queue.put(t, x, y)
         return True
 
     def read(self) -> list[GazeSample]:
-        with self._lock:
-            out = list(self._queue)
-            self._queue.clear()
-        return out
+        return self._queue.drain()
 
     def stats(self) -> dict[str, int]:
-        with self._lock:
-            return dict(self._stats)
+        return {"pushed": self._queue.put_count, "dropped": self._queue.dropped, "rejected": self._rejected}

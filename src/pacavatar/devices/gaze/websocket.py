@@ -24,13 +24,13 @@ import json
 import logging
 import math
 import threading
-from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
 from pacavatar.clock import Clock, WallClock
 from pacavatar.devices._locking import ThreadSafeEvents
 from pacavatar.devices.base import DeviceError, DeviceTimeout
+from pacavatar.devices.gaze._queue import SampleQueue
 from pacavatar.devices.gaze.base import GazeSource
 from pacavatar.msgs import GazeSample
 
@@ -111,15 +111,13 @@ class WebSocketGaze(ThreadSafeEvents, GazeSource):
         if self.config.screen_width_px <= 0 or self.config.screen_height_px <= 0:
             raise ValueError("screen size must be positive")
         self._clock = clock or WallClock()
-        self._lock = threading.Lock()
-        self._queue: deque[GazeSample] = deque()
+        self._lock = threading.Lock()  # guards _stats
+        self._queue = SampleQueue(self.config.max_queue)
         self._stop = threading.Event()
         self._up = threading.Event()
         self._thread: threading.Thread | None = None
         self._ws: Any = None
-        self._last_t_s = -math.inf
-        self._stats = {"messages": 0, "samples": 0, "rejected": 0, "status": 0, "dropped": 0,
-                       "connects": 0, "disconnects": 0}
+        self._stats = {"messages": 0, "rejected": 0, "status": 0, "connects": 0, "disconnects": 0}
 
     # -- lifecycle -------------------------------------------------------------------------
     def connect(self) -> None:
@@ -151,18 +149,17 @@ class WebSocketGaze(ThreadSafeEvents, GazeSource):
         if self._thread is not None:
             self._thread.join(timeout=3.0)
             self._thread = None
-        with self._lock:
-            self._queue.clear()
+        self._queue.clear()
 
     def read(self) -> list[GazeSample]:
-        with self._lock:
-            out = list(self._queue)
-            self._queue.clear()
-        return out
+        return self._queue.drain()
 
     def stats(self) -> dict[str, int]:
         with self._lock:
-            return dict(self._stats)
+            out = dict(self._stats)
+        out["samples"] = self._queue.put_count
+        out["dropped"] = self._queue.dropped
+        return out
 
     # -- the reader thread -----------------------------------------------------------------
     def _count(self, key: str) -> None:
@@ -220,16 +217,7 @@ class WebSocketGaze(ThreadSafeEvents, GazeSource):
         parsed = parse_bridge_message(message)
         if isinstance(parsed, BridgeGaze):
             cfg = self.config
-            with self._lock:
-                t_s = max(t_s, self._last_t_s)
-                self._last_t_s = t_s
-                if len(self._queue) >= cfg.max_queue:
-                    self._queue.popleft()
-                    self._stats["dropped"] += 1
-                self._queue.append(
-                    GazeSample(t_s, parsed.x_px / cfg.screen_width_px, parsed.y_px / cfg.screen_height_px, True)
-                )
-                self._stats["samples"] += 1
+            self._queue.put(t_s, parsed.x_px / cfg.screen_width_px, parsed.y_px / cfg.screen_height_px)
         elif isinstance(parsed, BridgeStatus):
             self._count("status")
             self._emit(t_s, "gaze.status", parsed.message, connected=parsed.connected, mode=parsed.mode)
