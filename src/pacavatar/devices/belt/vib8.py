@@ -142,7 +142,7 @@ class VIB8Belt(Belt):
             self._unsent += 1
             return sent
         now = self.clock.now()
-        if self._state == _LOST and now >= self._retry_at_s:
+        if self._state == _LOST and now + 1e-9 >= self._retry_at_s:  # (float tolerance on a SimClock)
             self._try_reconnect(now)
         if self._state == _LOST:
             self._unsent += 1

@@ -167,7 +167,7 @@ class FSR16Mat(PressureMat):
             return []
         now = self.clock.now()
         if state == _LOST:
-            if now >= self._retry_at_s:
+            if now + 1e-9 >= self._retry_at_s:  # (float tolerance on a SimClock)
                 self._try_reconnect(now)
             return []
         try:
