@@ -159,6 +159,8 @@ class Session:
             self.patient.instruct(phase)
             self.operator.begin_phase(phase, dur)
             if phase == "drive":
+                if self.operator.calibration is not None:
+                    self.patient.learn_interface(self.operator.calibration.dead_zone)
                 self.metrics.drive_started(now)
                 self.bus.publish(keys.CONTROL, {"t_s": now, "request": "arm"})
 

@@ -39,7 +39,7 @@ def _room(ax, scenario) -> None:
     ax.add_patch(Polygon(w, closed=True, fill=False, lw=2, ec="#444"))
     for ob in scenario.obstacles:
         if hasattr(ob, "radius_m"):
-            ax.add_patch(Circle(ob.center, ob.radius_m, fc="#bbb", ec="#666"))
+            ax.add_patch(Circle((ob.x_m, ob.y_m), ob.radius_m, fc="#bbb", ec="#666"))
         else:
             ax.add_patch(Polygon(np.asarray(ob.points), closed=True, fc="#bbb", ec="#666"))
     for sp in getattr(scenario, "spots", ()):

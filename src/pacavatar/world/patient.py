@@ -265,6 +265,9 @@ class Patient:
         self._decisions: deque[tuple[float, np.ndarray]] = deque()
         self._last_side = 1.0
         self._lost_since: float | None = None
+        self._last_obs_t: float | None = None
+        self._lat_integral = 0.0
+        self._dead_zone = 0.0
         self.last_observation: LineObservation | None = None
         self.neutral = np.array([self.params.neutral_shift_m * (1 if self.params.weak_side == "left" else -1 if self.params.weak_side == "right" else 0), 0.0])
 
@@ -305,6 +308,10 @@ class Patient:
         # A calibration instruction is heard and acted on after the reaction delay, like a decision.
         self._decisions.append((self.t_s + self.params.reaction_delay_s, np.asarray(target, dtype=float)))
 
+    def learn_interface(self, dead_zone: float) -> None:
+        """What practice teaches the operator about the interface: how far the dead zone reaches."""
+        self._dead_zone = float(dead_zone)
+
     def see(self, obs: LineObservation) -> None:
         """A frame seen on the display: decide, and act on it after the reaction delay."""
         self.last_observation = obs
@@ -312,6 +319,11 @@ class Patient:
             return
         v, w = self._decide(obs)
         lean = np.array([-w / self._k_w, v / self._k_v])
+        # A practised operator knows small leans fall in the dead zone and leans past it.
+        dz = self._dead_zone
+        for i in (0, 1):
+            if abs(lean[i]) > 0.02:
+                lean[i] = math.copysign(dz + (1.0 - dz) * abs(lean[i]), lean[i])
         np.clip(lean, -1.0, 1.0, out=lean)
         self._decisions.append((obs.t_s + self.params.reaction_delay_s, lean))
 
@@ -328,9 +340,15 @@ class Patient:
         x, y = target
         d2 = max(1e-4, x * x + y * y)
         kappa = 2.0 * y / d2  # pure pursuit curvature to the look-ahead point
+        # People also correct a standing offset from the line, slowly (a leaky integral).
+        dt = 0.0 if self._last_obs_t is None else min(0.2, obs.t_s - self._last_obs_t)
+        self._last_obs_t = obs.t_s
+        lat = obs.lateral_m if math.isfinite(obs.lateral_m) else 0.0
+        self._lat_integral = self._lat_integral * math.exp(-dt / 4.0) + lat * dt
+        kappa += 1.5 * lat + 0.6 * self._lat_integral
         self._last_side = 1.0 if y >= 0 else -1.0
-        # Slow down in sharp curves and when the line runs steeply across the view.
-        slow = 1.0 / (1.0 + 0.9 * abs(kappa))
+        # Slow down in sharp curves.
+        slow = 1.0 / (1.0 + 0.35 * abs(kappa))
         v = p.cruise_speed_mps * max(0.25, slow)
         if x < 0.15:  # the line is right under the camera's lower edge: creep
             v *= 0.5
