@@ -186,17 +186,16 @@ def _bilinear(grid, u, v):
 
 
 @numba.njit(cache=True)
-def gauss_newton_refine(prob, pts, x_c, y_c, theta, iters, w_prior_lin, w_prior_ang):
+def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, w_lin, w_ang):
     """Gauss-Newton refinement of a pose on the bilinearly interpolated probability grid.
 
-    Minimises ``sum_i (1 - M(S_i(xi)))^2`` (Hector SLAM, eq. 7-13) plus
-    ``w_prior_lin * |t - t0|^2 + w_prior_ang * (theta - theta0)^2`` (t in cells) that ties the
-    solution to the correlative estimate ``xi0``. Returns ``(x_c, y_c, theta, mean_M)``.
+    Minimises ``(1/n) sum_i (1 - M(S_i(xi)))^2`` (Hector SLAM, eq. 7-13, normalised by the number
+    of points) plus ``w_lin * |t - t_target|^2 + w_ang * (theta - theta_target)^2`` (t in cells),
+    a prior toward the predicted pose as in Cartographer's Ceres scan matcher. Starts at
+    ``(x_c, y_c, theta)``. Returns ``(x_c, y_c, theta, mean_M)``.
     """
-    x0 = x_c
-    y0 = y_c
-    t0 = theta
     n = pts.shape[0]
+    inv_n = 1.0 / max(n, 1)
     H = np.zeros((3, 3))
     g = np.zeros(3)
     mean_m = 0.0
@@ -219,30 +218,30 @@ def gauss_newton_refine(prob, pts, x_c, y_c, theta, iters, w_prior_lin, w_prior_
             J0 = du
             J1 = dv
             J2 = dth
-            H[0, 0] += J0 * J0
-            H[0, 1] += J0 * J1
-            H[0, 2] += J0 * J2
-            H[1, 1] += J1 * J1
-            H[1, 2] += J1 * J2
-            H[2, 2] += J2 * J2
-            g[0] += J0 * r
-            g[1] += J1 * r
-            g[2] += J2 * r
-        mean_m /= max(n, 1)
+            H[0, 0] += J0 * J0 * inv_n
+            H[0, 1] += J0 * J1 * inv_n
+            H[0, 2] += J0 * J2 * inv_n
+            H[1, 1] += J1 * J1 * inv_n
+            H[1, 2] += J1 * J2 * inv_n
+            H[2, 2] += J2 * J2 * inv_n
+            g[0] += J0 * r * inv_n
+            g[1] += J1 * r * inv_n
+            g[2] += J2 * r * inv_n
+        mean_m *= inv_n
         H[1, 0] = H[0, 1]
         H[2, 0] = H[0, 2]
         H[2, 1] = H[1, 2]
-        # Prior terms (residuals t - t0 with weight w), pulling toward the correlative estimate.
-        H[0, 0] += w_prior_lin
-        H[1, 1] += w_prior_lin
-        H[2, 2] += w_prior_ang
-        g[0] -= w_prior_lin * (x_c - x0)
-        g[1] -= w_prior_lin * (y_c - y0)
-        g[2] -= w_prior_ang * (theta - t0)
+        # Prior residuals sqrt(w) (xi - xi_target).
+        H[0, 0] += w_lin
+        H[1, 1] += w_lin
+        H[2, 2] += w_ang
+        g[0] -= w_lin * (x_c - tx_c)
+        g[1] -= w_lin * (y_c - ty_c)
+        g[2] -= w_ang * (theta - t_theta)
         # Levenberg damping keeps the step inside the basin of the interpolation.
         for d in range(3):
             H[d, d] *= 1.0 + 1e-3
-            H[d, d] += 1e-9
+            H[d, d] += 1e-12
         step = np.linalg.solve(H, g)
         x_c += step[0]
         y_c += step[1]

@@ -72,22 +72,27 @@ def refine(
     origin_xy: np.ndarray,
     resolution_m: float,
     pts: np.ndarray,
-    guess: np.ndarray,
+    start: np.ndarray,
     iterations: int = 10,
-    translation_weight: float = 1.0,
-    rotation_weight: float = 1.0,
+    translation_weight: float = 0.0,
+    rotation_weight: float = 0.0,
+    target: np.ndarray | None = None,
 ) -> MatchResult:
-    """Gauss-Newton refinement (Hector SLAM) from ``guess``; the weights tie the result to it
-    (units: per cell^2 and per rad^2, relative to the per-point residuals)."""
+    """Gauss-Newton refinement (Hector SLAM) from ``start``; ``translation_weight`` (1/m^2) and
+    ``rotation_weight`` (1/rad^2) tie the result to ``target`` (default ``start``), relative to
+    the mean squared point residual."""
     res = resolution_m
+    tgt = start if target is None else target
     pts_c = np.ascontiguousarray(pts / res)
-    gx, gy = (guess[0] - origin_xy[0]) / res, (guess[1] - origin_xy[1]) / res
+    gx, gy = (start[0] - origin_xy[0]) / res, (start[1] - origin_xy[1]) / res
+    tx, ty = (tgt[0] - origin_xy[0]) / res, (tgt[1] - origin_xy[1]) / res
     x, y, t, m = _kernels.gauss_newton_refine(
-        prob, pts_c, gx, gy, float(guess[2]), iterations, translation_weight, rotation_weight
+        prob, pts_c, gx, gy, float(start[2]), tx, ty, float(tgt[2]), iterations,
+        translation_weight * res * res, rotation_weight,
     )
     out = np.array([origin_xy[0] + x * res, origin_xy[1] + y * res, t])
-    if np.hypot(out[0] - guess[0], out[1] - guess[1]) > 2.0 * res:  # left the basin: keep guess
-        return MatchResult(guess.copy(), float(m))
+    if np.hypot(out[0] - start[0], out[1] - start[1]) > 2.0 * res:  # left the basin: keep start
+        return MatchResult(start.copy(), float(m))
     return MatchResult(out, float(m))
 
 

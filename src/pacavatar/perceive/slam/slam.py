@@ -60,8 +60,8 @@ class SlamConfig:
     search_translation_weight: float = 2.0  # 1/m^2 prior toward the odometry prediction
     search_rotation_weight: float = 2.0  # 1/rad^2
     gn_iterations: int = 10
-    gn_translation_weight: float = 4.0  # per cell^2, ties GN to the correlative result
-    gn_rotation_weight: float = 40.0  # per rad^2
+    gn_translation_weight: float = 1.0  # 1/m^2, prior toward the prediction (vs mean residual^2)
+    gn_rotation_weight: float = 10.0  # 1/rad^2
     # motion filter: a scan becomes a node only after this much motion (or time)
     min_travel_m: float = 0.05
     min_rotation_deg: float = 3.0
@@ -187,7 +187,7 @@ class Slam:
             )
             ref = matcher.refine(
                 g.prob, g.origin_xy, g.resolution_m, mpts, res.pose, c.gn_iterations,
-                c.gn_translation_weight, c.gn_rotation_weight,
+                c.gn_translation_weight, c.gn_rotation_weight, target=guess,
             )
             self._last_score = ref.score
             pose = compose(sm_pose, ref.pose)
@@ -369,8 +369,7 @@ class Slam:
             if res is None:
                 continue
             g = sm.grid
-            ref = matcher.refine(g.prob, g.origin_xy, g.resolution_m, node.match_pts, res.pose, c.gn_iterations,
-                                 c.gn_translation_weight, c.gn_rotation_weight)
+            ref = matcher.refine(g.prob, g.origin_xy, g.resolution_m, node.match_pts, res.pose, c.gn_iterations)
             z = ref.pose
             z[2] = wrap_angle(z[2])
             self._graph.add(Constraint(sm.graph_index, node.graph_index, z, c.loop_sigma_t_m, c.loop_sigma_r_rad,
