@@ -335,6 +335,11 @@ class CognitivePlatform:
         confidence = m / (m + c.mass_half) / (1.0 + spread2 / (c.lean_sigma * c.lean_sigma))
         return LeanPrediction(float(nx), float(ny), float(confidence))
 
+    @staticmethod
+    def prediction(state: CognitionState | None) -> LeanPrediction | None:
+        """The lean prediction carried by a ``step`` result (None stays None)."""
+        return None if state is None else state.prediction
+
     def predict(self, robot_xy_m: np.ndarray | tuple[float, float]) -> LeanPrediction:
         """The lean prediction at any place, without stepping the network."""
         p_rows, p_act = self._perc.encode(

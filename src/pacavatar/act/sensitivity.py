@@ -1,0 +1,231 @@
+"""Sensitivity control of the mattress interface, driven by the cognitive platform's prediction.
+
+The paper says only that the associative weights "can be used for sensitivity control of the
+interface". This is this project's reading (``docs/cognition.md``): the platform predicts the
+lean the operator usually makes at the robot's place (``learn.platform.LeanPrediction``), and the
+interface filters the measured lean ``x = (nx, ny)`` so that
+
+* an intended movement (a sustained deviation of the lean from the filter's output) passes with
+  no added lag;
+* a deviation that looks involuntary (tremor or sway: high-frequency, zero-mean around the slow
+  lean) is smoothed, and where the prediction is confident a dead zone around the predicted lean,
+  as wide as the tremor, absorbs it;
+* where the prediction is confident, the slow lean agrees with it and there is no tremor, the
+  lean passes unfiltered.
+
+Mode ``"on"`` is a first-order filter ``y += a (x - y)`` with ``a = 1 - exp(-2 pi f_c dt)`` and an
+adaptive cutoff (one-euro-like, with the speed term replaced by the sustained deviation, which
+tremor does not produce)::
+
+    m    = LP_{deviation_cutoff_hz}(x - y)               sustained deviation (vector)
+    hp   = x - LP_{tremor_split_hz}(x)                    tremor band
+    r    = sqrt(LP_{tremor_envelope_hz}(|hp|^2))          tremor RMS (normalised lean units)
+    drive = intent_gain * max(0, |m| - intent_floor - tremor_margin * r)    intended movement
+          + agree_gain * c * exp(-|y - p|^2 / (2 agree_sigma^2)) * (1 - k)
+    k    = 1 - exp(-(r / calm_rms)^2)                     how involuntary the lean looks, 0..1
+    f_c  = min_cutoff_hz + (max_cutoff_hz - min_cutoff_hz) * drive / (1 + drive)
+    dead_zone = min(max_dead_zone, dead_zone_per_rms * c * k * r)    around the prediction p
+    gain = 1 - (1 - min_gain) * c * k
+
+with ``c`` the prediction's confidence and ``p`` its lean. The session then drives equation (1)
+with ``P = alpha * gain * (-nx + ny, nx + ny)``.
+
+Mode ``"lowpass"`` is the experiment's baseline: a fixed first-order low-pass at
+``lowpass_cutoff_hz``; ``equivalent_lowpass_cutoff_hz(mean_added_lag_s)`` gives the cutoff whose
+lag equals the "on" mode's average added lag (``SensitivityControl.mean_added_lag_s``). Mode
+``"off"`` is the identity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from pacavatar.learn.platform import LeanPrediction
+
+__all__ = [
+    "SensitivityConfig",
+    "SensitivityControl",
+    "SensitivityOutput",
+    "equivalent_lowpass_cutoff_hz",
+    "first_order_lag_s",
+]
+
+
+@dataclass(frozen=True)
+class SensitivityConfig:
+    """Parameters of the sensitivity control. Leans are normalised (-1..1), rates in Hz."""
+
+    mode: Literal["off", "on", "lowpass"] = "on"
+    min_cutoff_hz: float = 1.0  # cutoff while the lean looks involuntary
+    max_cutoff_hz: float = 50.0  # cutoff for intended movement (a = 0.998 at 50 Hz sampling)
+    deviation_cutoff_hz: float = 1.5  # low-pass of x - y that finds sustained deviations
+    tremor_split_hz: float = 2.0  # high-pass corner of the tremor band
+    tremor_envelope_hz: float = 0.5  # smoothing of the tremor power estimate
+    intent_floor: float = 0.05  # sustained deviations below floor + margin * RMS are not intent
+    tremor_margin: float = 0.6
+    intent_gain: float = 60.0  # drive per unit of sustained deviation beyond the margin
+    agree_gain: float = 20.0  # drive when a confident prediction agrees with the slow lean
+    agree_sigma: float = 0.15  # how close to the prediction counts as agreeing
+    calm_rms: float = 0.02  # tremor RMS scale of a calm lean (k = 1 - exp(-(r / calm_rms)^2))
+    dead_zone_per_rms: float = 1.5  # dead zone around the prediction per unit tremor RMS
+    max_dead_zone: float = 0.15  # upper bound of that dead zone
+    min_gain: float = 0.8  # gain with full tremor at a fully confident place
+    lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
+    nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("off", "on", "lowpass"):
+            raise ValueError(f"mode must be 'off', 'on' or 'lowpass', got {self.mode!r}")
+        if not 0 < self.min_cutoff_hz <= self.max_cutoff_hz:
+            raise ValueError("need 0 < min_cutoff_hz <= max_cutoff_hz")
+        if self.lowpass_cutoff_hz <= 0 or self.nominal_dt_s <= 0:
+            raise ValueError("lowpass_cutoff_hz and nominal_dt_s must be positive")
+        if not 0 < self.min_gain <= 1:
+            raise ValueError("min_gain must be in (0, 1]")
+
+
+@dataclass(frozen=True, slots=True)
+class SensitivityOutput:
+    """The lean to drive equation (1) with, and how it was conditioned.
+
+    ``nx``, ``ny``: conditioned lean (normalised); ``gain``: multiplies equation (1)'s alpha;
+    ``dead_zone``: radius (normalised lean) of the dead zone around the prediction that was
+    applied; ``smoothing``: ``1 - a`` of the first-order filter this step (0 = none).
+    """
+
+    nx: float
+    ny: float
+    gain: float
+    dead_zone: float
+    smoothing: float
+
+
+def _alpha(cutoff_hz: float, dt_s: float) -> float:
+    """Exact first-order discretisation: y += a (x - y), a = 1 - exp(-2 pi f_c dt)."""
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+
+
+def first_order_lag_s(cutoff_hz: float, dt_s: float) -> float:
+    """Low-frequency delay (s) of y += a (x - y) with a = 1 - exp(-2 pi f_c dt): dt (1 - a) / a."""
+    a = _alpha(cutoff_hz, dt_s)
+    return dt_s * (1.0 - a) / a
+
+
+def equivalent_lowpass_cutoff_hz(mean_added_lag_s: float, dt_s: float = 0.02) -> float:
+    """Cutoff (Hz) of the discrete first-order low-pass whose lag is ``mean_added_lag_s``.
+
+    Inverts ``first_order_lag_s``: a = dt / (lag + dt), f_c = -ln(1 - a) / (2 pi dt).
+    """
+    if mean_added_lag_s <= 0:
+        return math.inf
+    a = dt_s / (mean_added_lag_s + dt_s)
+    return -math.log(1.0 - a) / (2.0 * math.pi * dt_s)
+
+
+class SensitivityControl:
+    """Conditions the operator's lean before equation (1); ``step`` at the control rate."""
+
+    def __init__(self, config: SensitivityConfig | None = None) -> None:
+        self.config = config if config is not None else SensitivityConfig()
+        self.reset()
+
+    @property
+    def mode(self) -> str:
+        return self.config.mode
+
+    def reset(self) -> None:
+        """Forget the filter state (next step starts from the lean it is given)."""
+        self._t_prev: float | None = None
+        self._y = (0.0, 0.0)  # filter output
+        self._m = (0.0, 0.0)  # sustained deviation LP(x - y)
+        self._x_lp = (0.0, 0.0)  # LP(x) for the tremor band split
+        self._p_hf = 0.0  # LP(|hp|^2)
+        self._lag_sum_s = 0.0
+        self._n = 0
+
+    @property
+    def mean_added_lag_s(self) -> float:
+        """Mean over filtered steps of the low-frequency lag dt (1 - a) / a, s (0 for "off")."""
+        return self._lag_sum_s / self._n if self._n else 0.0
+
+    @property
+    def tremor_rms(self) -> float:
+        """Current tremor RMS estimate (normalised lean units; "on" mode only)."""
+        return math.sqrt(self._p_hf)
+
+    def step(
+        self, t_s: float, nx: float, ny: float, prediction: LeanPrediction | None = None
+    ) -> SensitivityOutput:
+        """Condition one lean sample taken at ``t_s`` (s)."""
+        c = self.config
+        if c.mode == "off":
+            self._n += 1
+            return SensitivityOutput(nx, ny, 1.0, 0.0, 0.0)
+        if self._t_prev is None:
+            # first sample: the filters start at the lean itself (no start-up transient)
+            self._t_prev = t_s
+            self._y = (nx, ny)
+            self._x_lp = (nx, ny)
+            return SensitivityOutput(nx, ny, 1.0, 0.0, 0.0)
+        dt = t_s - self._t_prev
+        if dt <= 0.0:
+            dt = c.nominal_dt_s
+        self._t_prev = t_s
+        if c.mode == "lowpass":
+            a = _alpha(c.lowpass_cutoff_hz, dt)
+            y = (self._y[0] + a * (nx - self._y[0]), self._y[1] + a * (ny - self._y[1]))
+            self._y = y
+            self._lag_sum_s += dt * (1.0 - a) / a
+            self._n += 1
+            return SensitivityOutput(y[0], y[1], 1.0, 0.0, 1.0 - a)
+        return self._step_on(dt, nx, ny, prediction)
+
+    def _step_on(
+        self, dt: float, nx: float, ny: float, prediction: LeanPrediction | None
+    ) -> SensitivityOutput:
+        c = self.config
+        y0, y1 = self._y
+        # sustained deviation m = LP(x - y): tremor averages out, an intended move does not
+        a_m = _alpha(c.deviation_cutoff_hz, dt)
+        m0 = self._m[0] + a_m * ((nx - y0) - self._m[0])
+        m1 = self._m[1] + a_m * ((ny - y1) - self._m[1])
+        self._m = (m0, m1)
+        # tremor RMS r: power of the band above tremor_split_hz, smoothed
+        a_s = _alpha(c.tremor_split_hz, dt)
+        l0 = self._x_lp[0] + a_s * (nx - self._x_lp[0])
+        l1 = self._x_lp[1] + a_s * (ny - self._x_lp[1])
+        self._x_lp = (l0, l1)
+        hp2 = (nx - l0) ** 2 + (ny - l1) ** 2
+        self._p_hf += _alpha(c.tremor_envelope_hz, dt) * (hp2 - self._p_hf)
+        r = math.sqrt(self._p_hf)
+        involuntary = 1.0 - math.exp(-((r / c.calm_rms) ** 2))
+        # the prediction: confidence c_p and agreement of the slow lean with it
+        if prediction is not None and prediction.confidence > 0.0:
+            conf = min(1.0, max(0.0, prediction.confidence))
+            px, py = prediction.nx, prediction.ny
+            dist2 = (y0 - px) ** 2 + (y1 - py) ** 2
+            agree = conf * math.exp(-dist2 / (2.0 * c.agree_sigma**2))
+        else:
+            conf, px, py, agree = 0.0, 0.0, 0.0, 0.0
+        # adaptive cutoff: intended movement and calm agreement open the filter
+        intent = max(0.0, math.hypot(m0, m1) - c.intent_floor - c.tremor_margin * r)
+        drive = c.intent_gain * intent + c.agree_gain * agree * (1.0 - involuntary)
+        cutoff = c.min_cutoff_hz + (c.max_cutoff_hz - c.min_cutoff_hz) * drive / (1.0 + drive)
+        a = _alpha(cutoff, dt)
+        y0 += a * (nx - y0)
+        y1 += a * (ny - y1)
+        self._y = (y0, y1)
+        self._lag_sum_s += dt * (1.0 - a) / a
+        self._n += 1
+        # dead zone around the prediction, as wide as the tremor where the prediction is sure
+        dead_zone = min(c.max_dead_zone, c.dead_zone_per_rms * conf * involuntary * r)
+        o0, o1 = y0, y1
+        if dead_zone > 0.0:
+            v0, v1 = y0 - px, y1 - py
+            n = math.hypot(v0, v1)
+            shrink = max(0.0, n - dead_zone) / n if n > 0.0 else 0.0
+            o0, o1 = px + shrink * v0, py + shrink * v1
+        gain = 1.0 - (1.0 - c.min_gain) * conf * involuntary
+        return SensitivityOutput(o0, o1, gain, dead_zone, 1.0 - a)

@@ -1,0 +1,131 @@
+"""Sensitivity control: tremor is removed, intended movement passes without lag, modes switch."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pacavatar.act.sensitivity import (
+    SensitivityConfig,
+    SensitivityControl,
+    equivalent_lowpass_cutoff_hz,
+    first_order_lag_s,
+)
+from pacavatar.learn.platform import LeanPrediction
+
+DT = 0.02  # 50 Hz control rate
+T = np.arange(0.0, 30.0, DT)
+SLOW = 0.4 * np.sin(2 * np.pi * 0.1 * T)  # intended slow lean trajectory
+TREMOR = 0.1 * np.sin(2 * np.pi * 5.0 * T)  # 5 Hz tremor
+STEP = np.where(T >= 5.0, 0.5, 0.0)  # an intended lean change at t = 5 s
+
+
+def _run(cfg: SensitivityConfig, ny: np.ndarray, nx: np.ndarray | None = None,
+         prediction: LeanPrediction | None = None) -> tuple[np.ndarray, SensitivityControl]:  # fmt: skip
+    s = SensitivityControl(cfg)
+    nx = np.zeros_like(ny) if nx is None else nx
+    out = np.array([s.step(float(t), float(a), float(b), prediction).ny for t, a, b in zip(T[: len(ny)], nx, ny)])
+    return out, s
+
+
+def _band_power(sig: np.ndarray, lo_hz: float = 4.0, hi_hz: float = 6.0) -> float:
+    f = np.fft.rfftfreq(sig.size, DT)
+    p = np.abs(np.fft.rfft(sig)) ** 2
+    return float(p[(f > lo_hz) & (f < hi_hz)].sum())
+
+
+def _delay_s(y: np.ndarray, level: float) -> float:
+    k0 = int(np.argmax(T >= 5.0))
+    return float(np.argmax(y[k0:] >= level)) * DT
+
+
+def test_off_is_identity() -> None:
+    s = SensitivityControl(SensitivityConfig(mode="off"))
+    rng = np.random.default_rng(0)
+    for t, (a, b) in zip(T[:200], rng.uniform(-1, 1, (200, 2))):
+        out = s.step(float(t), float(a), float(b), LeanPrediction(0.3, 0.3, 0.9))
+        assert (out.nx, out.ny, out.gain, out.dead_zone, out.smoothing) == (a, b, 1.0, 0.0, 0.0)
+
+
+def test_on_removes_most_tremor_power() -> None:
+    y, _ = _run(SensitivityConfig(mode="on"), SLOW + TREMOR)
+    kept = _band_power(y[250:]) / _band_power((SLOW + TREMOR)[250:])
+    assert kept < 0.1
+    # and the slow intended trajectory is still followed
+    assert np.max(np.abs(y[250:] - SLOW[250:])) < 0.1
+
+
+def test_on_passes_an_intended_step_with_little_delay() -> None:
+    y_clean, _ = _run(SensitivityConfig(mode="on"), STEP)
+    y_trem, _ = _run(SensitivityConfig(mode="on"), STEP + TREMOR)
+    assert _delay_s(y_clean, 0.45) <= 0.06  # 90 % within three control periods
+    assert _delay_s(y_trem, 0.25) <= 0.04
+
+
+def test_lowpass_with_the_same_mean_lag_is_slower_on_a_step_and_no_better_on_tremor() -> None:
+    on_y, on = _run(SensitivityConfig(mode="on"), SLOW + TREMOR)
+    fc = equivalent_lowpass_cutoff_hz(on.mean_added_lag_s, DT)
+    lp_cfg = SensitivityConfig(mode="lowpass", lowpass_cutoff_hz=fc)
+    lp_y, lp = _run(lp_cfg, SLOW + TREMOR)
+    assert lp.mean_added_lag_s == pytest.approx(on.mean_added_lag_s, rel=1e-6)
+    x = (SLOW + TREMOR)[250:]
+    assert _band_power(lp_y[250:]) / _band_power(x) > 0.5 * _band_power(on_y[250:]) / _band_power(x)
+    step_lp, _ = _run(lp_cfg, STEP)
+    step_on, _ = _run(SensitivityConfig(mode="on"), STEP)
+    assert _delay_s(step_lp, 0.45) > 3 * _delay_s(step_on, 0.45)
+
+
+def test_equivalent_cutoff_inverts_the_first_order_lag() -> None:
+    for fc in (0.3, 1.0, 4.0, 12.0):
+        lag = first_order_lag_s(fc, DT)
+        assert equivalent_lowpass_cutoff_hz(lag, DT) == pytest.approx(fc, rel=1e-9)
+    assert first_order_lag_s(1.0, DT) == pytest.approx(1 / (2 * math.pi), rel=0.1)
+    assert equivalent_lowpass_cutoff_hz(0.0) == math.inf
+
+
+def test_confident_agreeing_calm_lean_passes_unfiltered() -> None:
+    pred = LeanPrediction(0.0, 0.4, 0.95)
+    lean = 0.4 + 0.05 * np.sin(2 * np.pi * 0.5 * T)  # slow sway near the usual lean, no tremor
+    with_pred, s = _run(SensitivityConfig(mode="on"), lean, prediction=pred)
+    without, _ = _run(SensitivityConfig(mode="on"), lean)
+    err_with = np.max(np.abs(with_pred[50:] - lean[50:]))
+    err_without = np.max(np.abs(without[50:] - lean[50:]))
+    assert err_with < 0.005
+    assert err_without > 3 * err_with
+
+
+def test_tremor_at_a_confident_place_widens_the_dead_zone_and_lowers_the_gain() -> None:
+    pred = LeanPrediction(0.0, 0.4, 0.95)
+    s = SensitivityControl(SensitivityConfig(mode="on"))
+    outs = [s.step(float(t), 0.0, float(0.4 + v), pred) for t, v in zip(T[:500], TREMOR[:500])]
+    last = outs[-1]
+    assert last.dead_zone > 0.05
+    assert last.gain < 0.95
+    assert last.smoothing > 0.5
+    # the output sits at the prediction: the tremor is inside the dead zone
+    assert max(abs(o.ny - 0.4) for o in outs[-100:]) < 0.01
+    # the same tremor without a prediction: no dead zone, full gain
+    s2 = SensitivityControl(SensitivityConfig(mode="on"))
+    o2 = [s2.step(float(t), 0.0, float(0.4 + v), None) for t, v in zip(T[:500], TREMOR[:500])][-1]
+    assert o2.dead_zone == 0.0 and o2.gain == 1.0
+
+
+def test_lowpass_is_a_first_order_filter() -> None:
+    cfg = SensitivityConfig(mode="lowpass", lowpass_cutoff_hz=2.0)
+    y, _ = _run(cfg, STEP)
+    k0 = int(np.argmax(T >= 5.0))
+    a = 1 - math.exp(-2 * math.pi * 2.0 * DT)
+    n = np.arange(20) + 1
+    np.testing.assert_allclose(y[k0 : k0 + 20], 0.5 * (1 - (1 - a) ** n), rtol=1e-12)
+
+
+def test_repeated_timestamps_and_bad_config() -> None:
+    s = SensitivityControl(SensitivityConfig(mode="on"))
+    s.step(1.0, 0.0, 0.0)
+    out = s.step(1.0, 0.0, 0.5)  # clock did not advance: nominal dt, still finite
+    assert math.isfinite(out.ny)
+    with pytest.raises(ValueError):
+        SensitivityConfig(mode="fast")  # type: ignore[arg-type]
+    assert SensitivityControl(SensitivityConfig(mode="lowpass")).mode == "lowpass"
