@@ -179,11 +179,12 @@ class VIB8Belt(Belt):
             return
         if frames:
             self._last_rx_s = now
+        acked = False
         for f in frames:
             if isinstance(f, Ack):
                 if self._pending.pop(f.acked_seq, None) is not None:
                     self._acks += 1
-                    self._missing_run = False
+                    acked = True
             elif isinstance(f, ErrorFrame):
                 self._pending.pop(f.offending_seq, None)
                 self._board_errors += 1
@@ -206,9 +207,11 @@ class VIB8Belt(Belt):
             del self._pending[seq]
         if late:
             self._acks_missing += len(late)
-            if not self._missing_run:
+            if not self._missing_run:  # one event per run of missing ACKs, not one per ACK
                 self._missing_run = True
                 self._emit(now, "belt.ack_missing", f"{len(late)} SET_VIBRATION without ACK in {self.config.ack_timeout_ms} ms")
+        elif acked:
+            self._missing_run = False
         if self._state == _HANDSHAKE and now > self._handshake_deadline_s:
             self._lose(now, "no INFO after reconnecting")
         elif late and (now - self._last_rx_s) * 1000.0 > self.config.silence_timeout_ms:
