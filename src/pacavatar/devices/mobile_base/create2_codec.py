@@ -686,6 +686,7 @@ def encode_frame(ids: Sequence[int], values: Create2Sensors) -> bytes:
 
 
 _TEXT_RUN = re.compile(rb"[\x20-\x7e]{6,}")
+_TEXT_TAIL = re.compile(rb"[\x20-\x7e]*\Z")
 
 
 class FrameEncoder:
@@ -761,7 +762,9 @@ class StreamDecoder:
 
     Counters (only grow): ``frames_ok``, ``frames_dropped`` (candidate frames with the right
     header and length that failed the id or checksum check, or were superseded), ``bytes_skipped``
-    (bytes that were not part of a decoded frame).
+    (bytes that were not part of a decoded frame), ``frames_overlapped`` (frames whose header
+    byte was the previous frame's checksum byte). Every byte fed is accounted for:
+    ``bytes_skipped + buffered + frames_ok * frame_len - frames_overlapped`` = bytes fed.
     """
 
     def __init__(self, ids: Sequence[int], max_buffer_bytes: int = 4096) -> None:
@@ -789,6 +792,7 @@ class StreamDecoder:
         self.frames_ok = 0
         self.frames_dropped = 0
         self.bytes_skipped = 0
+        self.frames_overlapped = 0
         self.text_lines: deque[str] = deque(maxlen=16)
         self._text_carry = b""
 
@@ -803,12 +807,11 @@ class StreamDecoder:
     def _collect_text(self, skipped: bytes | bytearray) -> None:
         """Keep printable runs of skipped bytes (stray firmware text) as lines, for diagnostics."""
         data = self._text_carry + bytes(skipped)
-        self._text_carry = b""
-        for m in _TEXT_RUN.finditer(data):
-            if m.end() == len(data):
-                self._text_carry = m.group()[-256:]  # may continue in the next chunk
-            else:
-                self.text_lines.append(m.group().decode("ascii"))
+        tail = _TEXT_TAIL.search(data)
+        cut = tail.start() if tail else len(data)
+        self._text_carry = data[cut:][-256:]  # a printable run that may go on in the next chunk
+        for m in _TEXT_RUN.finditer(data, 0, cut):
+            self.text_lines.append(m.group().decode("ascii"))
 
     def reset(self) -> None:
         """Forget buffered bytes (after a reconnect); counters are kept."""
@@ -824,6 +827,7 @@ class StreamDecoder:
             "frames_ok": self.frames_ok,
             "frames_dropped": self.frames_dropped,
             "bytes_skipped": self.bytes_skipped,
+            "frames_overlapped": self.frames_overlapped,
         }
 
     def _valid_at(self, buf: bytearray, p: int) -> bool:
@@ -845,9 +849,20 @@ class StreamDecoder:
         return tuple.__new__(Create2Sensors, slots)
 
     def feed(self, chunk: bytes | bytearray) -> list[Create2Sensors]:
-        """Add bytes and return every complete, valid frame decoded so far, oldest first."""
+        """Add bytes and return every complete, valid frame decoded so far, oldest first.
+
+        A frame whose last two bytes could begin the next header is held back until the next
+        bytes show whether it was a truncated frame (about 1 frame in 256, for one period).
+        """
+        self._buf += chunk
+        return self._drain(final=False)
+
+    def flush(self) -> list[Create2Sensors]:
+        """At the end of the input: release valid frames held back for look-ahead."""
+        return self._drain(final=True)
+
+    def _drain(self, final: bool) -> list[Create2Sensors]:
         buf = self._buf
-        buf += chunk
         out: list[Create2Sensors] = []
         L = self.frame_len
         n = len(buf)
@@ -878,18 +893,29 @@ class StreamDecoder:
                 p += 1
                 continue
             # A later header inside this frame that is itself a valid frame wins (the frame at
-            # p is then a truncated frame whose tail happens to pass the checksum).
-            q = buf.find(prefix, p + 1, p + L)
-            superseded = False
-            waiting = False
+            # p is then a truncated frame whose tail happens to pass the checksum). A header in
+            # the checksum byte (q = p + L - 1) is kept *with* the frame at p: both are valid and
+            # share one byte (an intact frame whose checksum is 19, then a frame that lost its
+            # header byte). Such a header needs up to two bytes past the frame to be seen.
+            end = min(n, p + L + 2)
+            q = buf.find(prefix, p + 1, end)
+            superseded = overlap = waiting = False
             while q >= 0:
                 if n - q < L:
-                    waiting = True
+                    waiting = not final
                     break
                 if self._valid_at(buf, q):
-                    superseded = True
+                    if q == p + L - 1:
+                        overlap = True
+                    else:
+                        superseded = True
                     break
-                q = buf.find(prefix, q + 1, p + L)
+                q = buf.find(prefix, q + 1, end)
+            if not (superseded or overlap or waiting or final) and end < p + L + 2:
+                for r in range(max(p + 1, n - 2), p + L):  # a header cut off by the chunk end
+                    if prefix.startswith(buf[r:n]):
+                        waiting = True
+                        break
             if waiting:
                 break
             if superseded:
@@ -900,6 +926,11 @@ class StreamDecoder:
             out.append(self._decode_at(buf, p))
             self.frames_ok += 1
             p += L
+            if overlap:
+                out.append(self._decode_at(buf, q))
+                self.frames_ok += 1
+                self.frames_overlapped += 1
+                p = q + L
         del buf[:p]
         if len(buf) > self.max_buffer_bytes:  # never reached by a sane stream; bounds memory
             drop = len(buf) - self.frame_len
