@@ -165,12 +165,13 @@ def _free_slot(I, posT, err, util, ids, events, u):  # noqa: E741
 @njit(cache=True)
 def _remove_unit(I, posT, err, util, age, nbr, deg, ids, events, u):  # noqa: E741
     """GNG-U: remove unit ``u`` with its edges, then the units this leaves isolated (step 7)."""
-    while deg[u] > 0:
-        v = nbr[u, deg[u] - 1]
+    former = nbr[u, : deg[u]].copy()
+    for v in former:
         _remove_edge(age, nbr, deg, u, v)
+    _free_slot(I, posT, err, util, ids, events, u)
+    for v in former:
         if deg[v] == 0 and I[I_N_ALIVE] > 2:
             _free_slot(I, posT, err, util, ids, events, v)
-    _free_slot(I, posT, err, util, ids, events, u)
 
 
 @njit(cache=True)
