@@ -76,7 +76,7 @@ def _lidar_sim(world, clock: SimClock, ports: dict, cfg) -> Lidar:
     from pacavatar.devices.lidar.sim import SimLidar, SimLidarConfig
 
     ls = world.scenario.lidar
-    return SimLidar(world.lidar_body, clock.now, SimLidarConfig(scan_frequency_hz=ls.scan_frequency_hz, sample_rate_hz=ls.sample_rate_hz))
+    return SimLidar(world.lidar_body, clock.now, SimLidarConfig(scan_frequency_hz=ls.scan_frequency_hz, range_min_m=ls.range_min_m, range_max_m=ls.range_max_m))
 
 
 @LIDARS.register("emulated")

@@ -1,0 +1,117 @@
+"""The simulated session end to end: determinism, the recording, the line-tracing score."""
+
+import hashlib
+from collections import defaultdict
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from pacavatar.bus import keys
+from pacavatar.config import SessionConfig, SystemConfig
+from pacavatar.nodes.session import Session
+from pacavatar.record.reader import read_config, read_messages
+
+STREAMS = [
+    keys.MAT_PRESSURE,
+    keys.OPERATOR_COG,
+    keys.BASE_CMD,
+    keys.BASE_CMD_SENT,
+    keys.BASE_ODOM,
+    keys.BASE_STATE,
+    keys.WORLD_POSE,
+    keys.LIDAR_SCAN,
+    keys.CAMERA_IMAGE,
+    keys.BELT_PATTERN,
+    keys.EVENTS,
+]
+
+
+def digest(path):
+    per = defaultdict(hashlib.sha256)
+    with open(path, "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=True):
+            h = per[channel.topic]
+            h.update(message.log_time.to_bytes(8, "little"))
+            h.update(message.data)
+    return {k: v.hexdigest() for k, v in per.items()}
+
+
+def run(tmp_path, name, **kw):
+    cfg = SystemConfig(session=SessionConfig(**kw))
+    path = tmp_path / f"{name}.mcap"
+    return Session(cfg, mcap_path=path).run(), path
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("short")
+    return run(tmp, "a", duration_s=24.0, seed=5)
+
+
+def test_recording_holds_every_stream_and_reads_back(short_run):
+    result, path = short_run
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    topics = {c.topic: c for c in summary.channels.values()}
+    counts = summary.statistics.channel_message_counts
+    for s in STREAMS:
+        t = keys.mcap_topic(s)
+        assert t in topics, f"{t} missing"
+        ch_id = topics[t].id
+        assert counts.get(ch_id, 0) > 0, f"{t} empty"
+    schemas = {summary.schemas[c.schema_id].name for c in topics.values() if c.schema_id}
+    assert {"foxglove.LaserScan", "foxglove.CompressedImage", "foxglove.PoseInFrame"} <= schemas
+    # decoded back into the project's messages
+    got = defaultdict(list)
+    for topic, msg in read_messages(path, topics=[keys.LIDAR_SCAN, keys.MAT_PRESSURE, keys.BASE_ODOM, keys.CAMERA_IMAGE]):
+        got[topic].append(msg)
+    scan = got[keys.LIDAR_SCAN][10]
+    assert len(scan.ranges_m) >= 360 and np.isfinite(scan.ranges_m).mean() > 0.8
+    assert got[keys.MAT_PRESSURE][0].counts.shape == (16,)
+    assert got[keys.CAMERA_IMAGE][0].jpeg[:2] == b"\xff\xd8"
+    assert len(got[keys.MAT_PRESSURE]) == pytest.approx(24.0 * 100, abs=5)
+    cfg = read_config(path)
+    assert cfg["session"]["seed"] == 5
+
+
+def test_same_seed_same_recording(tmp_path, short_run):
+    _, path_a = short_run
+    _, path_b = run(tmp_path, "b", duration_s=24.0, seed=5)
+    assert digest(path_a) == digest(path_b)
+
+
+def test_other_seed_other_recording(tmp_path, short_run):
+    _, path_a = short_run
+    _, path_c = run(tmp_path, "c", duration_s=24.0, seed=6)
+    da, dc = digest(path_a), digest(path_c)
+    assert da[keys.mcap_topic(keys.MAT_PRESSURE)] != dc[keys.mcap_topic(keys.MAT_PRESSURE)]
+
+
+def test_calibration_then_arming_then_motion(short_run):
+    result, _ = short_run
+    kinds = [e.kind for e in result.metrics.events]
+    assert "operator.calibrated" in kinds and "safety.armed" in kinds
+    assert kinds.index("operator.calibrated") < kinds.index("safety.armed")
+    P = result.metrics.pose_array()
+    before = P[P[:, 0] < result.metrics.drive_t0]
+    after = P[P[:, 0] > result.metrics.drive_t0 + 3]
+    assert np.ptp(before[:, 1]) < 1e-6  # the robot does not move while the operator calibrates
+    assert np.hypot(after[-1, 1] - after[0, 1], after[-1, 2] - after[0, 2]) > 0.3
+
+
+@pytest.mark.slow
+def test_healthy_patient_traces_the_default_course(tmp_path):
+    result, _ = run(tmp_path, "full", duration_s=180.0, seed=0)
+    s = result.metrics.score
+    assert s.within_10cm_pct >= 90.0, s
+    assert s.progress_pct >= 90.0, s
+    assert s.collisions == 0
+
+
+@pytest.mark.slow
+def test_tremor_shows_in_the_session_cog_spectrum(tmp_path):
+    result, _ = run(tmp_path, "et", duration_s=60.0, seed=1, profile="essential_tremor", devices="sim", record_camera=True)
+    f, ratio = result.metrics.tremor_peak_hz()
+    lo, hi = 4.0, 8.0
+    assert lo - 0.5 <= f <= hi + 0.5 and ratio > 20
