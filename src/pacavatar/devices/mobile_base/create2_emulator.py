@@ -212,12 +212,12 @@ class Create2Emulator:
         self._out += data
 
     def flip_bit(self, after_bytes: int, bit: int = 0) -> None:
-        """Flip ``bit`` of the output byte ``after_bytes`` bytes from now (0 = the next one)."""
-        self._flips.append((self._tx_index + len(self._out) + after_bytes, bit & 7))
+        """Flip ``bit`` of the output byte ``after_bytes`` bytes on (0 = the next byte poll() returns)."""
+        self._flips.append((self._tx_index + after_bytes, bit & 7))
 
     def drop_bytes(self, after_bytes: int, n: int) -> None:
-        """Drop ``n`` output bytes starting ``after_bytes`` bytes from now."""
-        start = self._tx_index + len(self._out) + after_bytes
+        """Drop ``n`` output bytes starting ``after_bytes`` bytes on (0 = the next byte poll() returns)."""
+        start = self._tx_index + after_bytes
         self._drops.append((start, start + n))
 
     def _apply_faults(self, out: bytes) -> bytes:
