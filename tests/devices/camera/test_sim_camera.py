@@ -97,3 +97,23 @@ def test_check_catches_a_camera_that_repeats_frames():
 
     with pytest.raises(CameraCheckError, match="twice"):
         check_camera(Repeating(gradient, clock), clock.advance)
+
+
+def test_check_catches_a_frame_whose_size_lies():
+    import dataclasses
+
+    clock = SimClock()
+
+    class Lying(SimCamera):
+        def read(self):
+            f = super().read()
+            return None if f is None else dataclasses.replace(f, width=f.width + 1)
+
+    with pytest.raises(CameraCheckError, match="JPEG is 64x48, frame says 65x48"):
+        check_camera(Lying(gradient, clock), clock.advance)
+
+
+def test_check_catches_too_few_frames():
+    clock = SimClock()  # never advanced: only the frame at t = 0 is due
+    with pytest.raises(CameraCheckError, match="only 1 frames"):
+        check_camera(SimCamera(gradient, clock), lambda dt: None, min_frames=2)
