@@ -266,3 +266,22 @@ def test_labels_mark_invalid_as_unknown():
 def test_config_rejects_even_median_window():
     with pytest.raises(ValueError):
         IVTConfig(noise_window_samples=4)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(st.one_of(st.floats(-2, 2), st.just(float("nan"))), min_size=1, max_size=60),
+    st.sampled_from([1, 3, 5, 7]),
+)
+def test_moving_median_matches_numpy_nanmedian(values, window):
+    from pacavatar.perceive.gaze import _moving_median
+
+    v = np.array(values)
+    got = _moving_median(v, window)
+    h = window // 2
+    for i in range(len(v)):
+        if math.isnan(v[i]):
+            assert math.isnan(got[i])
+        else:
+            ref = np.nanmedian(v[max(0, i - h) : i + h + 1])
+            assert got[i] == pytest.approx(ref, abs=1e-12)

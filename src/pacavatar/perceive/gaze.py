@@ -175,10 +175,10 @@ def _gap_fill(t: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray, ma
     y = y.copy()
     filled = valid.copy()
     idx = np.flatnonzero(valid)
-    if len(idx) < 2:
-        return x, y, filled
-    for a, b in zip(idx[:-1], idx[1:]):
-        if b - a < 2 or not (0.0 < t[b] - t[a] <= max_gap_s + 1e-9):
+    holes = np.flatnonzero(np.diff(idx) >= 2)  # valid sample idx[k] is followed by a hole
+    for k in holes.tolist():
+        a, b = int(idx[k]), int(idx[k + 1])
+        if not (0.0 < t[b] - t[a] <= max_gap_s + 1e-9):
             continue
         w = (t[a + 1 : b] - t[a]) / (t[b] - t[a])
         x[a + 1 : b] = x[a] + w * (x[b] - x[a])
@@ -198,7 +198,10 @@ def _moving_median(v: np.ndarray, window: int) -> np.ndarray:
     out = np.full_like(v, np.nan)
     ok = np.isfinite(v)
     if ok.any():
-        out[ok] = np.nanmedian(windows[ok], axis=1)
+        srt = np.sort(windows[ok], axis=1)  # nan sorts last
+        k = np.isfinite(srt).sum(axis=1)  # valid samples per window, at least the centre one
+        rows = np.arange(len(srt))
+        out[ok] = 0.5 * (srt[rows, (k - 1) // 2] + srt[rows, k // 2])  # median of the valid ones
     return out
 
 
