@@ -1,0 +1,154 @@
+"""The cognitive platform: GNGs grow with the map and the lean, neurons follow nodes, and the
+Hebbian association predicts the lean the operator makes at each place."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pacavatar.learn.hebbian import ACTION, PERCEPTUAL
+from pacavatar.learn.platform import CognitionConfig, CognitivePlatform, LeanPrediction
+
+FORWARD = np.array([0.0, 0.8])
+TURN = np.array([0.6, 0.3])
+
+
+def _loop_place(t_s: float, lap_s: float = 20.0) -> np.ndarray:
+    """The robot drives around the rectangle x 1..5, y 1..3 once per lap."""
+    d = (t_s / lap_s % 1.0) * 12.0
+    if d < 4:
+        return np.array([1 + d, 1.0])
+    if d < 6:
+        return np.array([5.0, 1 + (d - 4)])
+    if d < 10:
+        return np.array([5 - (d - 6), 3.0])
+    return np.array([1.0, 3 - (d - 10)])
+
+
+def _habit(place: np.ndarray) -> np.ndarray:
+    """Forward along the long sides, a right-forward lean on the short sides."""
+    return TURN if place[0] >= 4.8 or place[0] <= 1.2 else FORWARD
+
+
+def _drive(cog: CognitivePlatform, n_steps: int, seed: int = 0, lean_noise: float = 0.03) -> None:
+    rng = np.random.default_rng(seed)
+    for k in range(n_steps):
+        t = k * 0.02
+        place = _loop_place(t)
+        if k % 5 == 0:
+            cog.observe_free_space(rng.uniform([0, 0], [6, 4], size=(20, 2)))
+        lean = _habit(place) + rng.normal(0, lean_noise, 2)
+        cog.observe_action(lean)
+        cog.step(t, place, lean)
+
+
+@pytest.fixture(scope="module")
+def trained() -> CognitivePlatform:
+    cog = CognitivePlatform(CognitionConfig(), seed=0)
+    _drive(cog, 6000)
+    return cog
+
+
+def test_neurons_follow_the_nodes_of_both_gngs(trained: CognitivePlatform) -> None:
+    snap = trained.snapshot()
+    n_p = trained.perceptual.n_nodes
+    n_a = trained.action.n_nodes
+    assert n_p == trained.config.perceptual_gng.max_nodes and n_a > 5
+    assert trained.snn.n_neurons == n_p + n_a
+    groups = dict(zip(snap["neuron_ids"].tolist(), snap["neuron_groups"].tolist()))
+    assert {groups[i] for i in snap["perceptual_neurons"].tolist()} == {PERCEPTUAL}
+    assert {groups[i] for i in snap["action_neurons"].tolist()} == {ACTION}
+    assert len(set(snap["perceptual_neurons"]) | set(snap["action_neurons"])) == n_p + n_a
+
+
+def test_prediction_is_the_lean_usually_made_at_the_place(trained: CognitivePlatform) -> None:
+    for place in ([3.0, 1.0], [3.0, 3.0], [2.0, 1.0], [5.0, 2.0], [1.0, 2.0]):
+        p = trained.predict(place)
+        want = _habit(np.array(place))
+        assert np.hypot(p.nx - want[0], p.ny - want[1]) < 0.1, (place, p)
+        assert p.confidence > 0.5
+
+
+def test_within_group_weights_stay_zero_and_association_runs_both_ways(trained) -> None:
+    snap = trained.snapshot()
+    ids = snap["neuron_ids"]
+    g = snap["neuron_groups"]
+    W = snap["weights"]
+    assert np.all(W[np.ix_(g == PERCEPTUAL, g == PERCEPTUAL)] == 0)
+    assert np.all(W[np.ix_(g == ACTION, g == ACTION)] == 0)
+    w_max = trained.config.hebbian.w_max
+    assert W[np.ix_(g == PERCEPTUAL, g == ACTION)].max() > 0.2 * w_max  # place -> lean
+    assert W[np.ix_(g == ACTION, g == PERCEPTUAL)].max() > 0.1 * w_max  # lean -> place
+    # lean -> place: the turning lean's neuron points at places on the short sides
+    turn_row = int(np.argmin(np.linalg.norm(snap["action_nodes"] - TURN, axis=1)))
+    turn_neuron = int(np.flatnonzero(ids == snap["action_neurons"][turn_row])[0])
+    place_cols = np.array([int(np.flatnonzero(ids == n)[0]) for n in snap["perceptual_neurons"]])
+    strongest = np.argsort(W[turn_neuron, place_cols])[-5:]
+    xs = snap["perceptual_nodes"][strongest, 0]
+    assert np.all((xs > 4.4) | (xs < 1.6)), xs
+    assert np.all(W >= 0) and np.all(W <= trained.config.hebbian.w_max)
+    assert ids.shape == g.shape
+
+
+def test_snapshot_is_consistent(trained: CognitivePlatform) -> None:
+    snap = trained.snapshot()
+    assert snap["perceptual_nodes"].shape == (trained.perceptual.n_nodes, 2)
+    assert snap["perceptual_edges"].max() < trained.perceptual.n_nodes
+    assert snap["action_nodes"].shape == (trained.action.n_nodes, 2)
+    assert snap["raster_t_s"].shape == snap["raster_neuron_id"].shape
+    assert snap["raster_t_s"].size > 1000
+    assert set(snap["raster_neuron_id"].tolist()) <= set(snap["neuron_ids"].tolist()) | set(
+        range(int(snap["neuron_ids"].max()) + 1)
+    )
+    assert np.all(np.diff(snap["raster_t_s"]) >= 0)
+
+
+def test_perceptual_map_grows_with_the_free_space() -> None:
+    cog = CognitivePlatform(CognitionConfig(), seed=1)
+    rng = np.random.default_rng(1)
+    for k in range(500):  # the map so far: one 2 m x 2 m room
+        cog.observe_free_space(rng.uniform([0, 0], [2, 2], size=(20, 2)))
+        cog.step(k * 0.02, np.array([1.0, 1.0]), None)
+    assert cog.perceptual.nodes[:, 0].max() < 2.0
+    n_small = cog.perceptual.n_nodes
+    for k in range(500, 1500):  # the map grew: a corridor to x = 6 m
+        cog.observe_free_space(rng.uniform([0, 0], [6, 2], size=(20, 2)))
+        cog.step(k * 0.02, np.array([1.0, 1.0]), None)
+    assert cog.perceptual.nodes[:, 0].max() > 5.0
+    assert cog.perceptual.n_nodes > n_small
+    assert cog.snn.n_neurons == cog.perceptual.n_nodes + cog.action.n_nodes
+
+
+def test_no_learning_without_a_lean(trained: CognitivePlatform) -> None:
+    w_before = trained.snn.weights
+    state = trained.step(1000.0, np.array([3.0, 1.0]), None)
+    assert state.active_action.size == 0
+    assert state.active_perceptual.size == trained.config.place_k
+    np.testing.assert_array_equal(trained.snn.weights, w_before)
+    assert isinstance(trained.prediction(state), LeanPrediction)
+
+
+def test_untrained_platform_predicts_nothing() -> None:
+    cog = CognitivePlatform(seed=0)
+    s = cog.step(0.0, np.array([0.0, 0.0]), np.array([0.0, 0.5]))
+    assert s.prediction == LeanPrediction(0.0, 0.0, 0.0)
+    assert s.spikes.shape == (0,)
+    cog.observe_free_space(np.random.default_rng(0).random((40, 2)))
+    cog.flush()
+    assert cog.perceptual.n_nodes >= 2 and cog.snn.n_neurons == cog.perceptual.n_nodes
+    assert cog.predict([0.5, 0.5]).confidence == 0.0  # places known, no lean associated yet
+
+
+def test_a_place_revisited_with_a_new_lean_forgets_the_old_one() -> None:
+    cog = CognitivePlatform(CognitionConfig(), seed=2)
+    rng = np.random.default_rng(2)
+    pts = rng.uniform([0, 0], [2, 2], size=(2000, 2))
+    cog.observe_free_space(pts)
+    cog.flush()
+    here = np.array([1.0, 1.0])
+    for lean, start in ((np.array([0.0, 0.8]), 0), (np.array([-0.6, 0.0]), 1500)):
+        for k in range(start, start + 1500):
+            cog.observe_action(lean + rng.normal(0, 0.02, 2))
+            cog.step(k * 0.02, here, lean)
+        p = cog.predict(here)
+        assert np.hypot(p.nx - lean[0], p.ny - lean[1]) < 0.15, (lean, p)
