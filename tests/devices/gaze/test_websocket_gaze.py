@@ -125,7 +125,7 @@ BAD = [
 ]
 
 
-def test_malformed_messages_are_rejected_and_the_stream_goes_on(bridge_factory):
+def test_malformed_messages_are_rejected_and_the_stream_goes_on(bridge_factory, caplog):
     def script(ws, k):
         for i, bad in enumerate(BAD):
             ws.send(bad)
@@ -141,6 +141,9 @@ def test_malformed_messages_are_rejected_and_the_stream_goes_on(bridge_factory):
         assert [s.x for s in got] == pytest.approx([0.1 * i for i in range(len(BAD))])
         st_ = g.stats()
         assert st_["rejected"] == len(BAD) and st_["samples"] == len(BAD)
+        warned = [r for r in caplog.records if "rejected" in r.getMessage()]
+        assert len(warned) == len(BAD)
+        assert "not JSON" in warned[0].getMessage()
     finally:
         g.disconnect()
 

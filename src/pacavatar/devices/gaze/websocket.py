@@ -222,5 +222,9 @@ class WebSocketGaze(ThreadSafeEvents, GazeSource):
             self._count("status")
             self._emit(t_s, "gaze.status", parsed.message, connected=parsed.connected, mode=parsed.mode)
         else:
-            self._count("rejected")
-            log.warning("gaze bridge message rejected (%s): %.80r", parsed.reason, message)
+            with self._lock:
+                self._stats["rejected"] += 1
+                n = self._stats["rejected"]
+            # a bridge sending garbage at 60 Hz must not flood the log: the first few, then 1 in 1000
+            if n <= 10 or n % 1000 == 0:
+                log.warning("gaze bridge message rejected (%s; %d so far): %.80r", parsed.reason, n, message)
