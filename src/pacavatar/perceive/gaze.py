@@ -162,9 +162,6 @@ def _as_arrays(samples: Sequence[GazeSample]) -> tuple[np.ndarray, np.ndarray, n
     x = np.fromiter((s.x for s in samples), dtype=np.float64, count=n)
     y = np.fromiter((s.y for s in samples), dtype=np.float64, count=n)
     valid = np.fromiter((s.valid for s in samples), dtype=bool, count=n)
-    valid &= np.isfinite(x) & np.isfinite(y) & np.isfinite(t)
-    x = np.where(valid, x, np.nan)
-    y = np.where(valid, y, np.nan)
     return t, x, y, valid
 
 
@@ -240,6 +237,7 @@ def classify_samples(
     Returns ``(labels, x_filled, y_filled, velocity_degps)``: ``labels`` holds ``SampleClass``
     values; the gap-filled (not median-filtered) positions are what fixation centroids average.
     """
+    valid = np.asarray(valid, dtype=bool) & np.isfinite(x) & np.isfinite(y) & np.isfinite(t)
     x = np.where(valid, x, np.nan)
     y = np.where(valid, y, np.nan)
     xf, yf, filled = _gap_fill(t, x, y, valid, config.gap_fill_max_ms * 1e-3)  # step 1
@@ -289,7 +287,6 @@ class _Grouper:
         self.config = config
         self._open: _Run | None = None  # the fixation run the current samples extend
         self._pending: _Run | None = None  # the last closed run, waiting for a merge decision
-        self._last_known_s: float = -math.inf  # newest settled sample time
 
     def feed(self, t: np.ndarray, x: np.ndarray, y: np.ndarray, labels: np.ndarray) -> list[Fixation]:
         out: list[Fixation] = []
@@ -304,7 +301,6 @@ class _Grouper:
                     self._open.n += 1
             elif self._open is not None:
                 self._close_open(out)
-            self._last_known_s = ti
             # no fixation can start within the merge gap any more: the pending one is final
             if (
                 self._pending is not None
