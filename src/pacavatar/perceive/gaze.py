@@ -30,7 +30,6 @@ the same code, so they give the same fixations for the same samples.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
