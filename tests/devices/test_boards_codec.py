@@ -380,7 +380,8 @@ def test_bit_flip_loses_only_the_touched_frames(data):
     # frame j is intact unless the flip hit its bytes, its delimiter, or the delimiter before it
     intact = [j for j, (s, e) in enumerate(spans) if not (s - 1 <= pos < e)]
     _check_recovered(dec, out, frames, intact)
-    assert dec.dropped_total >= 1  # the flipped frame is never accepted
+    if pos != len(stream) - 1:  # (a flipped final delimiter leaves the last frame pending, uncounted)
+        assert dec.dropped_total >= 1  # the flipped frame is never accepted
 
 
 @settings(suppress_health_check=[HealthCheck.too_slow])

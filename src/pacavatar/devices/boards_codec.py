@@ -199,13 +199,36 @@ def cobs_encode(data: bytes | bytearray) -> bytes:
 
 
 def cobs_decode(enc: bytes | bytearray | memoryview) -> bytes:
-    """Decode one COBS-encoded frame (delimiter already removed). Raises :class:`CobsError`."""
-    enc = bytes(enc)
+    """Decode one COBS-encoded frame (delimiter already removed). Raises :class:`CobsError`.
+
+    Without 0xFF blocks (every frame shorter than 254 bytes) the decoded frame is ``enc[1:]``
+    with a zero where each following code byte stood, so only the code bytes are visited.
+    """
     n = len(enc)
     if n == 0:
         return b""
-    if 0 in enc:  # cannot be in a COBS body
+    if 0 in enc:  # a 0x00 cannot be in a COBS body
         raise CobsError("0x00 inside a COBS frame")
+    out = bytearray(enc)
+    i = 0
+    code = out[0]
+    while True:
+        if code == 0xFF:
+            return _cobs_decode_blocks(bytes(enc))
+        i += code
+        if i >= n:
+            if i > n:
+                raise CobsError(f"COBS code {code} points past the end ({n} bytes)")
+            break
+        code = out[i]
+        out[i] = 0  # the implied zero that ended the previous block
+    del out[0]
+    return bytes(out)
+
+
+def _cobs_decode_blocks(enc: bytes) -> bytes:
+    """General COBS decode, block by block (0xFF blocks carry no implied zero)."""
+    n = len(enc)
     parts: list[bytes] = []
     i = 0
     while True:
@@ -293,6 +316,7 @@ class Stop(Frame):
 
 
 _SAMPLE = struct.Struct("<I16H")
+_U16LE = np.dtype("<u2")
 
 
 @dataclass(frozen=True, slots=True)
@@ -315,9 +339,8 @@ class Sample(Frame):
 
     @classmethod
     def from_payload(cls, seq: int, payload: bytes) -> "Sample":
-        t_us = int.from_bytes(payload[0:4], "little")
-        counts = np.frombuffer(payload, dtype="<u2", count=N_FSR_CHANNELS, offset=4)
-        return cls(seq, t_us, counts)
+        t_us = payload[0] | (payload[1] << 8) | (payload[2] << 16) | (payload[3] << 24)
+        return cls(seq, t_us, np.frombuffer(payload, dtype=_U16LE, count=N_FSR_CHANNELS, offset=4))
 
 
 @dataclass(frozen=True, slots=True)
@@ -420,12 +443,6 @@ VIB8_ACCEPTS: frozenset[int] = frozenset({FrameType.GET_INFO, FrameType.START, F
 """Types the VIB8 board acts on (SET_RATE is FSR16-only: unknown type there)."""
 
 
-def _payload_length_ok(cls: type[Frame], n: int) -> bool:
-    if cls.PAYLOAD_LEN is None:  # INFO: UTF-8 JSON of at most 200 bytes
-        return n <= INFO_MAX_LEN
-    return n == cls.PAYLOAD_LEN
-
-
 # --- frame build / parse -----------------------------------------------------------------------
 
 
@@ -459,7 +476,8 @@ def parse_frame(body: bytes, accept: Iterable[int] | None = None) -> Frame:
     if cls is None or (accept is not None and frame_type not in accept):
         raise FrameError(DropReason.UNKNOWN_TYPE, f"type 0x{frame_type:02X}", seq)
     payload = body[2:-2]
-    if not _payload_length_ok(cls, len(payload)):
+    want = cls.PAYLOAD_LEN
+    if len(payload) != want if want is not None else len(payload) > INFO_MAX_LEN:
         raise FrameError(DropReason.BAD_LENGTH, f"{cls.__name__} payload of {len(payload)} bytes", seq)
     return cls.from_payload(seq, payload)
 
