@@ -206,11 +206,12 @@ class Create2Base(MobileBase):
             return []
         return self._ingest(data)
 
-    def _ingest(self, data: bytes) -> list[BaseState]:
-        if not data:
-            return []
+    def _ingest(self, data: bytes, flush: bool = False) -> list[BaseState]:
+        """Decode ``data``; with ``flush``, a quiet line also releases a held-back frame."""
         self._counters["bytes_read"] += len(data)
-        recs = self._decoder.feed(data)
+        recs = self._decoder.feed(data) if data else []
+        if flush and not data and self._decoder.buffered:
+            recs = self._decoder.flush()
         if not recs:
             return []
         now = self._clock()
@@ -477,7 +478,7 @@ class Create2Base(MobileBase):
         try:
             while True:
                 data = self._ser.read(4096)
-                for st in self._ingest(data):
+                for st in self._ingest(data, flush=True):  # a lone first frame must not wait
                     if st.mode == want:
                         return True
                 now = time.monotonic()

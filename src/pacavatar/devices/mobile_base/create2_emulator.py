@@ -370,6 +370,7 @@ class Create2Emulator:
             self._reply(list(data[1:]))
         elif op == O.STREAM:
             ids = tuple(i for i in data[1:] if i in oi.PACKETS or i in oi.GROUPS)
+            self._stream_on = False  # a new Stream command restarts the schedule: a frame at once
             self._set_stream(ids, bool(ids), t_s)
         elif op == O.PAUSE_RESUME_STREAM:
             self._set_stream(self._stream_ids, data[0] == 1 and bool(self._stream_ids), t_s)
