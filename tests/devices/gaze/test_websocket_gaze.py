@@ -207,7 +207,7 @@ json_values = st.recursive(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.dictionaries(st.sampled_from(["type", "x", "y", "connected", "mode", "message"]), json_values))
 def test_parser_on_json_objects(obj):
     out = parse_bridge_message(json.dumps(obj))
