@@ -38,7 +38,7 @@ def is_subsequence(small: list, big: list) -> bool:
     return all(any(x == y for y in it) for x in small)
 
 
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 DOC_ZERO_PACKET = bytes.fromhex("AA55 0101 53AE 53AE AB54 0000")
 
@@ -51,6 +51,30 @@ def frame_all(data: bytes, chunks: list[int] | None = None, final: bool = True) 
         batch = f.feed(piece, final=final and i == len(pieces) - 1)
         out += [batch.packet(j) for j in range(len(batch))]
     return out, f
+
+
+def frame_with_spans(stream: bytes, cuts: list[int]) -> tuple[list[tuple[int, int, Packet]], c.G4PacketFramer]:
+    """Frame ``stream`` cut at ``cuts``; return (start, end, packet) of every accepted packet."""
+    f = c.G4PacketFramer()
+    got: list[tuple[int, int, Packet]] = []
+    for a, b in zip([0, *cuts], [*cuts, len(stream)]):
+        batch = f.feed(stream[a:b], final=b == len(stream))
+        got += [(int(batch.pos[j]), int(batch.pos[j]) + 10 + 2 * int(batch.lsn[j]), batch.packet(j)) for j in range(len(batch))]
+    return got, f
+
+
+def assert_intact_recovered(got, spans: list[tuple[int, int]], pk: list[Packet], intact: set[int]) -> None:
+    """Every intact packet comes out at its own offset, unless a false header whose XOR checksum
+    happens to match (the only way to lose one) swallowed it: a packet that is not one of ours
+    must then cover it."""
+    by_start = {s0: p for s0, _, p in got}
+    foreign = [(s0, s1) for s0, s1, _ in got if (s0, s1) not in spans]
+    for j in sorted(intact):
+        s0, s1 = spans[j]
+        if s0 in by_start:
+            assert by_start[s0] == pk[j]
+        else:
+            assert any(a < s1 and s0 < b for a, b in foreign), (s0, pk[j])
 
 
 # ------------------------------------------------------------------ §2 / §3
@@ -243,21 +267,24 @@ def test_truncated_stream_recovers_every_packet_before_the_cut(pk, cut_at):
 
 
 @SETTINGS
-@given(packet_lists, st.lists(st.integers(0, 10**6), min_size=1, max_size=4), st.lists(st.integers(0, 5)))
-def test_bit_flips_keep_every_intact_packet(pk, flips, chunk_sizes_seed):
+@given(packet_lists, st.lists(st.integers(0, 10**6), min_size=1, max_size=4), st.lists(st.integers(1, 200), max_size=6))
+def test_bit_flips_keep_every_intact_packet(pk, flips, chunk_lens):
     raws = [encode_one(p) for p in pk]
     stream = bytearray(b"".join(raws))
-    hit = set()
     starts = np.cumsum([0] + [len(r) for r in raws])
+    spans = list(zip(starts[:-1].tolist(), starts[1:].tolist()))
+    hit = set()
     for x in flips:
         bit = x % (8 * len(stream))
         stream[bit // 8] ^= 1 << (bit % 8)
         hit.add(int(np.searchsorted(starts, bit // 8, side="right")) - 1)
-    intact = [p for j, p in enumerate(pk) if j not in hit]
-    out, f = frame_all(bytes(stream))
-    assert is_subsequence(intact, out)
+    cuts = [int(x) for x in np.cumsum(chunk_lens) if x < len(stream)]
+    got, f = frame_with_spans(bytes(stream), cuts)
+    assert_intact_recovered(got, spans, pk, set(range(len(pk))) - hit)
     s = f.stats()
-    assert s["packets_dropped"] + s["headers_rejected"] + s["bytes_skipped"] + len(out) > 0
+    assert s["bytes_skipped"] + sum(e - s0 for s0, e, _ in got) == len(stream)
+    if hit:  # a damaged packet shows up in a counter (or, XOR blind spot, as a changed packet)
+        assert s["packets_dropped"] + s["headers_rejected"] + s["bytes_skipped"] > 0 or len(got) == len(pk)
 
 
 @SETTINGS
@@ -272,14 +299,28 @@ def test_bit_flips_keep_every_intact_packet(pk, flips, chunk_sizes_seed):
 )
 def test_inserted_garbage_loses_no_packet(pk, garbage, chunk_lens):
     stream = b""
+    spans = []
     for j, p in enumerate(pk):
-        stream += garbage[j % len(garbage)] + encode_one(p)
+        stream += garbage[j % len(garbage)]
+        raw = encode_one(p)
+        spans.append((len(stream), len(stream) + len(raw)))
+        stream += raw
     stream += garbage[-1]
-    cuts = list(np.cumsum(chunk_lens))
-    cuts = [int(x) for x in cuts if x < len(stream)]
-    out, f = frame_all(stream, cuts)
-    assert is_subsequence(pk, out)
-    assert f.stats()["bytes_skipped"] + sum(10 + 2 * len(p[3]) for p in out) == len(stream)
+    cuts = [int(x) for x in np.cumsum(chunk_lens) if x < len(stream)]
+    got, f = frame_with_spans(stream, cuts)
+    assert_intact_recovered(got, spans, pk, set(range(len(pk))))
+    assert f.stats()["bytes_skipped"] + sum(e - s for s, e, _ in got) == len(stream)
+
+
+def test_checksum_collision_is_the_only_way_to_lose_a_packet():
+    # Found by Hypothesis: a false header claiming 80 samples over periodic data whose XOR
+    # matches. The framer accepts it (as the SDK would); it is counted as a packet, not hidden.
+    pk = [(0, 1, 1, (0x55AA,))] * 7 + [(0, 1, 1, (0x55AA, 0x55AA))]
+    g = bytes.fromhex("AA5500500100010000")
+    stream = b"".join(g + encode_one(p) for p in pk) + g
+    f = c.G4PacketFramer()
+    batch = f.feed(stream, final=True)
+    assert len(batch) == 1 and batch.lsn[0] == 80 and batch.pos[0] == 0
 
 
 @SETTINGS

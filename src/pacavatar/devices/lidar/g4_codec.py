@@ -316,7 +316,8 @@ class PacketBatch:
     """Validated packets of one :meth:`G4PacketFramer.feed` call, as parallel arrays.
 
     Packet ``j`` has header fields ``ct[j]``, ``lsn[j]``, ``fsa[j]``, ``lsa[j]`` (raw words) and
-    samples ``samples[offsets[j]:offsets[j + 1]]`` (raw: distance = S / 4 mm).
+    samples ``samples[offsets[j]:offsets[j + 1]]`` (raw: distance = S / 4 mm); its ``AA 55`` is at
+    byte ``pos[j]`` of the stream fed to the framer.
     """
 
     ct: np.ndarray  # (m,) uint8
@@ -325,13 +326,14 @@ class PacketBatch:
     lsa: np.ndarray  # (m,) uint16
     samples: np.ndarray  # (sum lsn,) uint16
     offsets: np.ndarray  # (m + 1,) int64
+    pos: np.ndarray  # (m,) int64
 
     def __len__(self) -> int:
         return len(self.ct)
 
     @staticmethod
     def empty() -> "PacketBatch":
-        return PacketBatch(_EMPTY_U8, _EMPTY_U8, _EMPTY_U16, _EMPTY_U16, _EMPTY_U16, np.zeros(1, np.int64))
+        return PacketBatch(_EMPTY_U8, _EMPTY_U8, _EMPTY_U16, _EMPTY_U16, _EMPTY_U16, np.zeros(1, np.int64), np.zeros(0, np.int64))
 
     def packet(self, j: int) -> tuple[int, int, int, tuple[int, ...]]:
         """``(ct, fsa, lsa, samples)`` of packet ``j`` (for tests and logs)."""
@@ -399,13 +401,16 @@ class G4PacketFramer:
     checksum is computed with prefix XORs over the 16-bit words at even and at odd byte offsets,
     and the left-to-right acceptance (a candidate inside an accepted packet is data, not a header)
     is resolved without a Python loop unless two valid packets overlap (only possible in crafted
-    data). Counters only grow: ``packets_ok``, ``packets_dropped`` (checksum failures),
+    data). Like any XOR-checked protocol, a false header whose claimed span happens to XOR to its
+    CS word (odds about 2^-18 per false header with valid check bits; higher for periodic data) is
+    accepted and hides the real packets inside it. Counters only grow: ``packets_ok``, ``packets_dropped`` (checksum failures),
     ``headers_rejected`` (LSN/check-bit failures), ``bytes_skipped`` (bytes outside any packet),
     ``bytes_in``.
     """
 
     def __init__(self) -> None:
         self._buf = b""
+        self._base = 0  # stream offset of self._buf[0]
         self.packets_ok = 0
         self.packets_dropped = 0
         self.headers_rejected = 0
@@ -428,6 +433,7 @@ class G4PacketFramer:
 
     def reset(self) -> None:
         """Forget buffered bytes (counters are kept)."""
+        self._base += len(self._buf)
         self._buf = b""
 
     def feed(self, data: bytes, final: bool = False) -> PacketBatch:
@@ -436,9 +442,11 @@ class G4PacketFramer:
         self.bytes_in += len(data)
         buf = self._buf + bytes(data) if self._buf else bytes(data)
         batch, consumed = self._frame(buf, final)
+        self._base += consumed
         buf = buf[consumed:]
         if final:
             self.bytes_skipped += len(buf)
+            self._base += len(buf)
             buf = b""
         self._buf = buf
         return batch
@@ -448,40 +456,44 @@ class G4PacketFramer:
         n = len(buf)
         if n < 2:
             return PacketBatch.empty(), 0
-        b = np.frombuffer(buf, np.uint8)
-        # Step 1: every candidate header AA 55.
-        cand = np.flatnonzero((b[:-1] == 0xAA) & (b[1:] == 0x55))
+        # The 16-bit LE words at even and at odd byte offsets, as two zero-copy views; the word
+        # at byte i is wp[(i >> 1) + (i & 1) * ne].
+        ne = n // 2
+        w_even = np.frombuffer(buf, "<u2", count=ne)
+        w_odd = np.frombuffer(buf, "<u2", count=(n - 1) // 2, offset=1)
+        # Step 1: every candidate header AA 55 (the word 0x55AA at any byte offset).
+        cand = np.concatenate((np.flatnonzero(w_even == PH_WORD) * 2, np.flatnonzero(w_odd == PH_WORD) * 2 + 1))
         if len(cand) == 0:
-            keep = 1 if b[-1] == 0xAA else 0  # a header may start with the last byte
+            keep = 1 if buf[-1] == 0xAA else 0  # a header may start with the last byte
             self.bytes_skipped += n - keep
             return PacketBatch.empty(), n - keep
-        # 16-bit LE word starting at every byte offset i: w[i] = b[i] | b[i+1] << 8.
-        w = b[:-1].astype(np.uint16) | (b[1:].astype(np.uint16) << 8)
+        cand.sort()
+        wp = np.concatenate((w_even, w_odd))
         # Step 2: header checks (§5) on candidates whose 10 header bytes are all here.
         has_hdr = cand + PACKET_HEADER_LEN <= n
         ch = cand[has_hdr]
-        ct = b[ch + 2]
-        lsn = b[ch + 3].astype(np.int64)
-        fsa = w[ch + 4]
-        lsa = w[ch + 6]
-        cs = w[ch + 8]
+        odd = ch & 1
+        wi = (ch >> 1) + odd * ne  # word index of PH; CT|LSN, FSA, LSA, CS follow
+        ctlsn = wp[wi + 1]
+        fsa = wp[wi + 2]
+        lsa = wp[wi + 3]
+        cs = wp[wi + 4]
+        lsn = (ctlsn >> 8).astype(np.int64)
         hdr_ok = (lsn >= 1) & (lsn <= MAX_SAMPLES_PER_PACKET) & ((fsa & lsa & 1) == 1)
         end = ch + PACKET_HEADER_LEN + 2 * lsn
         complete = hdr_ok & (end <= n)
         # Step 3: §4 checksum of every complete candidate via prefix XORs per byte parity:
         # XOR(S1..Sn) = P[k + n] ^ P[k], P = exclusive prefix XOR of the words at that parity.
-        w_even, w_odd = w[0::2], w[1::2]
-        prefix = np.zeros(len(w_even) + len(w_odd) + 2, np.uint16)
-        prefix[1 : len(w_even) + 1] = np.bitwise_xor.accumulate(w_even)
-        prefix[len(w_even) + 2 :] = np.bitwise_xor.accumulate(w_odd)
+        prefix = np.zeros(len(wp) + 2, np.uint16)
+        prefix[1 : ne + 1] = np.bitwise_xor.accumulate(w_even)
+        prefix[ne + 2 :] = np.bitwise_xor.accumulate(w_odd)
         cs_ok = np.zeros(len(ch), bool)
         idx = np.flatnonzero(complete)
         if len(idx):
             c = ch[idx]
-            k = (c + PACKET_HEADER_LEN) >> 1  # index of S1 among the words of its parity
-            base = np.where(c & 1, len(w_even) + 1, 0)
-            s_xor = prefix[base + k + lsn[idx]] ^ prefix[base + k]
-            calc = np.uint16(PH_WORD) ^ w[c + 2] ^ fsa[idx] ^ lsa[idx] ^ s_xor  # PH ^ CT|LSN ^ FSA ^ LSA ^ S
+            k = (c >> 1) + 5 + (c & 1) * (ne + 1)  # S1 (byte c + 10) in the prefix of its parity
+            s_xor = prefix[k + lsn[idx]] ^ prefix[k]
+            calc = np.uint16(PH_WORD) ^ ctlsn[idx] ^ fsa[idx] ^ lsa[idx] ^ s_xor  # PH ^ CT|LSN ^ FSA ^ LSA ^ S
             cs_ok[idx] = calc == cs[idx]
         # Step 4: status of every candidate, in stream order.
         status = np.full(len(cand), _INCOMPLETE, np.int8)
@@ -514,7 +526,7 @@ class G4PacketFramer:
             consumed = q
         else:
             examined = ~covered
-            consumed = n - 1 if b[-1] == 0xAA else n
+            consumed = n - 1 if buf[-1] == 0xAA else n
             if len(acc_end):
                 consumed = max(consumed, int(acc_end[-1]))
         self.packets_dropped += int(np.count_nonzero(examined & (status == _BAD_CS)))
@@ -524,21 +536,19 @@ class G4PacketFramer:
         if len(acc) == 0:
             return PacketBatch.empty(), consumed
         # Step 7: gather the accepted packets' fields and samples.
-        sel = np.flatnonzero(has_hdr)  # map candidate index -> index in the header arrays
-        pos_in_hdr = np.searchsorted(sel, acc)
+        pos_in_hdr = np.searchsorted(np.flatnonzero(has_hdr), acc)  # candidate -> header arrays
         a_lsn = lsn[pos_in_hdr]
         offsets = np.zeros(len(acc) + 1, np.int64)
         np.cumsum(a_lsn, out=offsets[1:])
-        total = int(offsets[-1])
-        within = np.arange(total) - np.repeat(offsets[:-1], a_lsn)
-        sample_pos = np.repeat(acc_start + PACKET_HEADER_LEN, a_lsn) + 2 * within
+        within = np.arange(int(offsets[-1])) - np.repeat(offsets[:-1], a_lsn)
         batch = PacketBatch(
-            ct=ct[pos_in_hdr],
+            ct=(ctlsn[pos_in_hdr] & 0xFF).astype(np.uint8),
             lsn=a_lsn.astype(np.uint8),
             fsa=fsa[pos_in_hdr],
             lsa=lsa[pos_in_hdr],
-            samples=w[sample_pos],
+            samples=wp[np.repeat(wi[pos_in_hdr] + 5, a_lsn) + within],
             offsets=offsets,
+            pos=acc_start + self._base,
         )
         return batch, consumed
 
@@ -635,7 +645,7 @@ class G4ScanDecoder:
         self,
         max_revolution_samples: int = 18_000,
         lazy: bool = True,
-        lazy_fraction: float = 0.9,
+        lazy_fraction: float = 0.95,
         lazy_max_bytes: int = 65_536,
     ) -> None:
         self.framer = G4PacketFramer()
