@@ -15,7 +15,8 @@ Per frame:
 3. The floor: a procedural texture in world coordinates (wooden boards, tiles or plain) so
    motion is visible, the red line from a precomputed 1-cm distance field to its polyline
    (bilinear) with an anti-aliased edge (coverage over the pixel's floor footprint), cliff spots
-   dark, and a soft ceiling-lamp light pool.
+   dark, and a soft ceiling-lamp light pool; a 5-cm coarse grid holds the light and flags the
+   cells near the line, so only those pixels read the fine field (speed: cache misses).
 4. Vignetting (radial gain) and seeded sensor noise (a per-pixel xorshift stream seeded from the
    world's camera Generator: sum of three uniforms, scaled to ``noise_sigma_dn``).
 
@@ -38,52 +39,57 @@ __all__ = ["CameraRenderer"]
 
 FIELD_RESOLUTION_M = 0.01
 FIELD_BAND_M = 0.12
+COARSE_FACTOR = 5
+COARSE_RESOLUTION_M = FIELD_RESOLUTION_M * COARSE_FACTOR
+NEAR_LINE_M = 0.07
+"""Coarse cells whose fine cells come this close to the line's centre get the fine lookup
+(half the tape width plus the widest anti-aliasing footprint, ~3 cm at the image top)."""
 TEXTURE_CODES = {"plain": 0, "boards": 1, "tiles": 2}
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _hash01(a, b, seed):
     """A deterministic pseudo-random value in [0, 1) for integer lattice cell (a, b)."""
     h = (a * 73856093) ^ (b * 19349663) ^ (seed * 83492791)
     h = (h ^ (h >> 13)) * 1274126177
-    h = h ^ (h >> 16)
-    return (h & 0xFFFF) / 65536.0
+    return ((h >> 16) & 0xFFFF) * (1.0 / 65536.0)
 
 
-@njit(cache=True)
-def _floor_tone(wx, wy, texture, seed):
-    """Brightness factor of the floor texture at world point (wx, wy)."""
+@njit(cache=True, fastmath=True)
+def _floor_tone(wx, wy, texture, tone_tab):
+    """Brightness factor of the floor texture at world point (wx, wy) (metres; the room is at
+    x, y > -100 m, which lets ``int()`` stand for ``floor()``); ``tone_tab`` (64, 64) holds the
+    seeded brightness of each board / tile."""
     if texture == 1:  # boards 0.14 m wide running along x, 1.1 m long, staggered per row
-        fy = wy / 0.14
-        row = int(math.floor(fy))
-        off = _hash01(row, 7, seed) * 1.1
-        fx = (wx + off) / 1.1
-        col = int(math.floor(fx))
-        tone = 0.82 + 0.3 * _hash01(row, col, seed)
+        fy = wy * (1.0 / 0.14) + 1000.0
+        row = int(fy)
         ry = fy - row
+        off = row * 0.618034  # golden-ratio stagger of the board ends
+        off = (off - int(off)) * 1.1
+        fx = (wx + off) * (1.0 / 1.1) + 1000.0
+        col = int(fx)
         rx = fx - col
         if ry < 0.035 or rx < 0.006:
             return 0.5  # the gap between boards
-        g = (wx * 9.0 + _hash01(col, row, seed + 1) * 5.0 + ry * 1.7) % 1.0
-        return tone * (0.95 + 0.1 * abs(2.0 * g - 1.0))
+        tone = tone_tab[row & 63, col & 63]
+        return tone * (0.94 + 0.08 * rx)  # each board a little lighter towards one end
     if texture == 2:  # 0.3 m tiles with grout
-        fx = wx / 0.3
-        fy = wy / 0.3
-        ix = int(math.floor(fx))
-        iy = int(math.floor(fy))
+        fx = wx * (1.0 / 0.3) + 1000.0
+        fy = wy * (1.0 / 0.3) + 1000.0
+        ix = int(fx)
+        iy = int(fy)
         if fx - ix < 0.03 or fy - iy < 0.03:
             return 0.6
-        return 0.9 + 0.15 * _hash01(ix, iy, seed)
+        return 0.9 + 0.5 * (tone_tab[iy & 63, ix & 63] - 0.82)
     return 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _render(out, x, y, th, cam_fwd_m, cam_h_m,
             gx, gy, hdist, az_idx, slope, footprint, gain,
             table_az, segments, circles, prim_mat, mat_rgb, mat_h,
-            field, f_x0, f_y0, f_res, line_half_w, line_rgb,
-            spots, floor_rgb, wall_far_rgb, texture, tex_seed, lamp_x, lamp_y,
-            noise_sigma, noise_seed):
+            field, f_x0, f_y0, f_res, coarse, c_res, line_half_w, line_rgb,
+            spots, floor_rgb, wall_far_rgb, texture, tone_tab, noise_sigma, noise_seed):
     H = out.shape[0]
     W = out.shape[1]
     c = math.cos(th)
@@ -101,6 +107,10 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
     cast_rays(ox, oy, ang, segments, circles, 50.0, d_tab, hit_tab, cos_tab)
     fny = field.shape[0]
     fnx = field.shape[1]
+    cny = coarse.shape[0]
+    cnx = coarse.shape[1]
+    f_inv = 1.0 / f_res
+    c_inv = 1.0 / c_res
     n_spots = spots.shape[0]
     state = np.uint64(noise_seed) | np.uint64(1)
     for j in range(H):
@@ -112,16 +122,26 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                 # 3. floor point in the world frame
                 wx = x + gx[j, i] * c - gy[j, i] * s
                 wy = y + gx[j, i] * s + gy[j, i] * c
-                tone = _floor_tone(wx, wy, texture, tex_seed)
+                tone = _floor_tone(wx, wy, texture, tone_tab)
                 r = floor_rgb[0] * tone
                 g = floor_rgb[1] * tone
                 b = floor_rgb[2] * tone
+                # coarse cell: the lamp's light pool, negative where the line is near
+                cxi = int((wx - f_x0) * c_inv)
+                cyi = int((wy - f_y0) * c_inv)
+                light = 1.0
+                near = False
+                if 0 <= cxi < cnx and 0 <= cyi < cny:
+                    light = coarse[cyi, cxi]
+                    if light < 0.0:
+                        near = True
+                        light = -light
                 # the red line: bilinear distance field, anti-aliased edge
-                fx = (wx - f_x0) / f_res - 0.5
-                fy = (wy - f_y0) / f_res - 0.5
-                ix = int(math.floor(fx))
-                iy = int(math.floor(fy))
-                if 0 <= ix < fnx - 1 and 0 <= iy < fny - 1:
+                fx = (wx - f_x0) * f_inv - 0.5
+                fy = (wy - f_y0) * f_inv - 0.5
+                ix = int(fx + 1.0) - 1
+                iy = int(fy + 1.0) - 1
+                if near and 0 <= ix < fnx - 1 and 0 <= iy < fny - 1:
                     ax = fx - ix
                     ay = fy - iy
                     dl = ((1.0 - ay) * ((1.0 - ax) * field[iy, ix] + ax * field[iy, ix + 1])
@@ -137,16 +157,15 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                 for q in range(n_spots):
                     if spots[q, 3] != 0.0:
                         continue
-                    ds = math.hypot(wx - spots[q, 0], wy - spots[q, 1]) - spots[q, 2]
-                    if ds < 0.02:
+                    ex = wx - spots[q, 0]
+                    ey = wy - spots[q, 1]
+                    rr = spots[q, 2] + 0.02
+                    if ex * ex + ey * ey < rr * rr:
+                        ds = math.sqrt(ex * ex + ey * ey) - spots[q, 2]
                         dark = 0.12 if ds < -0.02 else 0.12 + 0.88 * (ds + 0.02) / 0.04
                         r *= dark
                         g *= dark
                         b *= dark
-                # a soft light pool under the ceiling lamp
-                lx = wx - lamp_x
-                ly = wy - lamp_y
-                light = 0.78 + 0.32 / (1.0 + (lx * lx + ly * ly) / 6.0)
                 r *= light
                 g *= light
                 b *= light
@@ -175,12 +194,14 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
             g *= gn
             b *= gn
             if noise_sigma > 0.0:
-                acc = 0.0
-                for _t in range(3):
-                    state ^= state << np.uint64(13)
-                    state ^= state >> np.uint64(7)
-                    state ^= state << np.uint64(17)
-                    acc += (state >> np.uint64(40)) * (1.0 / 16777216.0)
+                # one xorshift64 step gives three 16-bit uniforms; their sum has mean 1.5 and
+                # standard deviation 0.5 (Irwin-Hall), scaled to noise_sigma grey levels
+                state ^= state << np.uint64(13)
+                state ^= state >> np.uint64(7)
+                state ^= state << np.uint64(17)
+                acc = (float(state & np.uint64(0xFFFF))
+                       + float((state >> np.uint64(16)) & np.uint64(0xFFFF))
+                       + float((state >> np.uint64(32)) & np.uint64(0xFFFF))) * (1.0 / 65536.0)
                 nz = (acc - 1.5) * 2.0 * noise_sigma
                 r += nz
                 g += nz
@@ -229,11 +250,14 @@ class CameraRenderer:
         lo, hi = float(az.min()), float(az.max())
         self._table_az = np.linspace(lo, hi, n_az)
         self._az_idx = np.clip(np.rint((az - lo) / (hi - lo) * (n_az - 1)), 0, n_az - 1
-                               ).astype(np.int64)
+                               ).astype(np.int32)
         cam = scenario.camera
         rr = np.hypot((u - model.cx_px) / (W / 2), (v - model.cy_px) / (H / 2)) / math.sqrt(2)
         self._gain = 1.0 - cam.vignetting * rr * rr
         self._noise_sigma = cam.noise_sigma_dn
+        # float32 per-pixel tables: half the memory traffic per frame
+        for name in ("_gx", "_gy", "_hdist", "_slope", "_footprint", "_gain"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float32))
         # the red line's distance field over the room
         walls = scenario.walls
         res = FIELD_RESOLUTION_M
@@ -241,14 +265,29 @@ class CameraRenderer:
         self._f_y0 = float(walls[:, 1].min()) - 0.1
         fnx = int(math.ceil((walls[:, 0].max() + 0.1 - self._f_x0) / res))
         fny = int(math.ceil((walls[:, 1].max() + 0.1 - self._f_y0) / res))
-        self._field = distance_field_to_polyline(scenario.line.points, True, self._f_x0,
-                                                 self._f_y0, res, fnx, fny, FIELD_BAND_M)
+        fnx += -fnx % COARSE_FACTOR
+        fny += -fny % COARSE_FACTOR
+        field = distance_field_to_polyline(scenario.line.points, True, self._f_x0,
+                                           self._f_y0, res, fnx, fny, FIELD_BAND_M)
+        self._field = field.astype(np.float32)
+        # the coarse grid: a soft light pool under a ceiling lamp at the room's centre,
+        # negated where the line is near (so most floor pixels skip the fine lookup)
+        k = COARSE_FACTOR
+        block_min = field.reshape(fny // k, k, fnx // k, k).min(axis=(1, 3))
+        ccx = self._f_x0 + (np.arange(fnx // k) + 0.5) * COARSE_RESOLUTION_M
+        ccy = self._f_y0 + (np.arange(fny // k) + 0.5) * COARSE_RESOLUTION_M
+        lx, ly = np.meshgrid(ccx - walls[:, 0].mean(), ccy - walls[:, 1].mean())
+        light = 0.78 + 0.32 / (1.0 + (lx * lx + ly * ly) / 6.0)
+        self._coarse = np.where(block_min < NEAR_LINE_M, -light, light).astype(np.float32)
         self._line_half_w = 0.5 * scenario.line.width_m
         self._line_rgb = np.array(scenario.line_rgb, dtype=np.float64)
         self._floor_rgb = np.array(scenario.floor_rgb, dtype=np.float64)
         self._wall_far_rgb = np.array(scenario.wall_rgb, dtype=np.float64) * 0.55
         self._texture = TEXTURE_CODES[scenario.floor_texture]
-        self._lamp = (float(walls[:, 0].mean()), float(walls[:, 1].mean()))
+        # brightness of board (row, col) / tile (iy, ix), both taken modulo 64: 0.82..1.12
+        ij = np.arange(64)
+        self._tone_tab = np.array([[0.82 + 0.3 * _hash01(int(a), int(b), scenario.texture_seed)
+                                    for b in ij] for a in ij])
         self._spots = scenario.spot_array
 
     def render(self, x_m: float, y_m: float, theta_rad: float,
@@ -264,7 +303,7 @@ class CameraRenderer:
                 self._gx, self._gy, self._hdist, self._az_idx, self._slope, self._footprint,
                 self._gain, self._table_az, sc.segments, sc.circles, sc.materials,
                 sc.material_rgb, sc.material_height_m, self._field, self._f_x0, self._f_y0,
-                FIELD_RESOLUTION_M, self._line_half_w, self._line_rgb, self._spots,
-                self._floor_rgb, self._wall_far_rgb, self._texture, sc.texture_seed,
-                self._lamp[0], self._lamp[1], sigma, seed)
+                FIELD_RESOLUTION_M, self._coarse, COARSE_RESOLUTION_M, self._line_half_w,
+                self._line_rgb, self._spots, self._floor_rgb, self._wall_far_rgb,
+                self._texture, self._tone_tab, sigma, seed)
         return out

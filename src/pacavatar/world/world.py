@@ -97,7 +97,8 @@ class World:
     def step(self, dt_s: float) -> None:
         """Advance time by ``dt_s`` seconds: whole physics steps of 1/physics_rate_hz and, if
         ``dt_s`` is not a multiple of that, one shorter step so the physics ends exactly at
-        ``t_s + dt_s`` (the integration is exact for any step length)."""
+        ``t_s + dt_s`` (the integration is exact for any step length). Time is kept in whole
+        microseconds (``dt_s`` is rounded to 1 us, as ``SimClock`` does), so it never drifts."""
         n_us = int(round(dt_s * 1e6))
         if n_us < 0:
             raise ValueError(f"step(dt_s) needs dt_s >= 0, got {dt_s}")
