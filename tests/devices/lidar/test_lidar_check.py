@@ -38,7 +38,7 @@ def test_g4_over_memory_port_passes():
 @pytest.mark.timeout(30)
 def test_g4_over_pty_passes():
     with PtyEmulator(G4Emulator(StaticRoomBody())) as pty:
-        report = check_lidar(G4Lidar(pty.path), time.sleep, duration_s=1.0, step_s=0.02)
+        report = check_lidar(G4Lidar(pty.path), time.sleep, duration_s=1.0, step_s=0.02, now=time.monotonic)
         assert report.n_scans >= 5
         assert pty.error is None
 
@@ -87,7 +87,7 @@ def test_fake_lidar_passes_when_nothing_is_broken():
     ("broken", "message"),
     [
         ({"clockwise": True}, "angle_increment_rad must be > 0"),
-        ({"rate_hz": 3.0}, "expected about 14.0"),
+        ({"rate_hz": 3.0}, r"scans in 2\.000 s, expected about 14\.0"),
         ({"frozen_time": True}, "t_s must increase"),
         ({"too_far": True}, "outside"),
         ({"shrinking": True}, "went down"),

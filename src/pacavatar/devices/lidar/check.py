@@ -5,7 +5,7 @@ Run it on the simulated lidar and on the real driver against its emulator::
     clock = SimClock()
     check_lidar(SimLidar(body, clock.now), clock.advance)
     check_lidar(G4Lidar(MemoryPort(G4Emulator(body), clock.now), clock=clock.now), clock.advance)
-    check_lidar(G4Lidar(pty.path), time.sleep)           # emulator on a pseudo-terminal
+    check_lidar(G4Lidar(pty.path), time.sleep, now=time.monotonic)   # emulator on a pty
 
 ``advance(dt_s)`` moves time forward (a simulated clock, or ``time.sleep`` for wall time).
 It raises :class:`LidarCheckError` with a sentence naming the first broken rule.
@@ -85,9 +85,12 @@ def check_lidar(
     step_s: float = 0.01,
     expected_rate_hz: float | None = None,
     min_finite_fraction: float = 0.1,
+    now: Callable[[], float] | None = None,
 ) -> LidarCheckReport:
     """Connect, read for ``duration_s`` (in steps of ``step_s``), check rate, fields, stats and
-    disconnect. ``expected_rate_hz`` defaults to ``lidar.config.scan_frequency_hz``."""
+    disconnect. ``expected_rate_hz`` defaults to ``lidar.config.scan_frequency_hz``. ``now``
+    (e.g. ``time.monotonic`` when ``advance`` is ``time.sleep``) measures the time that really
+    passed; without it the check assumes ``advance`` moved time by exactly ``step_s``."""
     if expected_rate_hz is None:
         expected_rate_hz = float(getattr(getattr(lidar, "config", None), "scan_frequency_hz", 0.0))
         if expected_rate_hz <= 0:
@@ -95,6 +98,7 @@ def check_lidar(
     lidar.connect()
     lidar.connect()  # connecting twice must be harmless
     stats0 = lidar.stats()
+    t_begin = now() if now is not None else 0.0
     scans: list[LaserScan] = []
     n_steps = int(round(duration_s / step_s))
     for _ in range(n_steps):
@@ -104,11 +108,12 @@ def check_lidar(
             _fail(f"read() must return a list, got {type(got).__name__}")
         scans += got
     stats1 = lidar.stats()
+    elapsed_s = now() - t_begin if now is not None else n_steps * step_s
 
-    expected_n = duration_s * expected_rate_hz
+    expected_n = elapsed_s * expected_rate_hz
     tol = max(2.0, 0.15 * expected_n)
     if abs(len(scans) - expected_n) > tol:
-        _fail(f"{len(scans)} scans in {duration_s} s, expected about {expected_n:.1f} at {expected_rate_hz} Hz")
+        _fail(f"{len(scans)} scans in {elapsed_s:.3f} s, expected about {expected_n:.1f} at {expected_rate_hz} Hz")
     for i, s in enumerate(scans):
         check_scan(s, i)
     t = np.array([s.t_s for s in scans])
