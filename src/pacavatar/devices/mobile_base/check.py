@@ -101,8 +101,18 @@ def check_mobile_base(
         _require(sent.seq == 7 and sent.t_s == t, "drive_pwm must keep the command's seq and t_s")
         ok = base.drive_pwm(WheelCommand(t_s=t, seq=8, right_pwm=-17, left_pwm=254))
         _require((ok.right_pwm, ok.left_pwm) == (-17, 254), "drive_pwm changed an in-range command")
+        def assert_stopped(after: str) -> None:
+            run(settle_s)
+            before = all_states[-1]
+            run(0.3)
+            now = all_states[-1]
+            moved = abs(wrap_int16(now.right_encoder - before.right_encoder)) + abs(
+                wrap_int16(now.left_encoder - before.left_encoder)
+            )
+            _require(moved <= 4, f"{after} and {settle_s} s the encoders still moved {moved} counts in 0.3 s")
+
         base.stop()
-        run(settle_s)
+        assert_stopped("after stop()")
 
         # 3. right wheel first: only the right encoder moves when only the right PWM is set
         before = all_states[-1]
@@ -130,14 +140,9 @@ def check_mobile_base(
             _require(moved > 0.02, f"odometry moved {moved:.3f} m while driving forward")
             summary["odometry_moved_m"] = moved
 
-        # 5. stop() stops the wheels (after the motor lag)
+        # 5. stop() stops the wheels (after the motor lag), also after a forward drive
         base.stop()
-        run(settle_s)
-        before = all_states[-1]
-        run(0.3)
-        after = all_states[-1]
-        d = abs(wrap_int16(after.right_encoder - before.right_encoder)) + abs(wrap_int16(after.left_encoder - before.left_encoder))
-        _require(d <= 4, f"after stop() and {settle_s} s the encoders still moved {d} counts in 0.3 s")
+        assert_stopped("after driving forward, stop()")
 
         # 6. events are Events; stats only grow
         events = base.events()

@@ -82,6 +82,9 @@ class SimMobileBase(MobileBase):
         self.body.drive_pwm(0, 0)
         self._t0_s = self._now()
         self._k = 0
+        ph = self.body.physical()  # seed the odometry with the counts at connect
+        self._odo.reseed()
+        self._odo.update(oi.wrap_int16(ph.left_encoder_counts), oi.wrap_int16(ph.right_encoder_counts), self._t0_s)
         self._connected = True
 
     def disconnect(self) -> None:
