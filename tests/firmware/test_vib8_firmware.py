@@ -58,7 +58,13 @@ def test_time_to_live_stop(rig, fake_time, t0_ms, ttl, effective):
     fw, machine, board, out = rig
     fake_time.us = t0_ms * 1000
     board.feed(bc.encode_frame(bc.SetVibration(0, (50,) * 8, ttl)))
-    fake_time.advance_us((effective - 1) * 1000)
+    if effective > 50:
+        fake_time.advance_us(50_000)  # with t0 near the wrap: before it, while the deadline is after
+        board.service()
+        assert duties(board) == [50 * 257] * 8
+        fake_time.advance_us((effective - 51) * 1000)
+    else:
+        fake_time.advance_us((effective - 1) * 1000)
     board.service()
     assert duties(board) == [50 * 257] * 8
     fake_time.advance_us(1000)

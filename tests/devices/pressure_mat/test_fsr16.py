@@ -268,3 +268,25 @@ def test_lockstep_path_runs_18000_frames():
         n += len(mat.read())
     assert n == 18_000
     assert mat.stats()["lost"] == 0 and mat.stats()["dropped"] == 0
+
+
+def test_connect_again_after_a_board_reboot_keeps_time_increasing():
+    clock, emu, port, mat = make(board_time0_us=3_000_000_000)
+    mat.connect()
+    frames = []
+    for _ in range(20):
+        clock.advance(0.01)
+        frames += mat.read()
+    mat.disconnect()
+    emu.reboot()
+    emu.board_time0_us = 0  # the rebooted board's clock starts again near 0
+    clock.advance(1.0)
+    mat.connect()
+    for _ in range(20):
+        clock.advance(0.01)
+        frames += mat.read()
+    assert len(frames) == 40
+    assert all(b.board_time_us > a.board_time_us and b.seq > a.seq and b.t_s > a.t_s for a, b in zip(frames, frames[1:]))
+    assert frames[20].t_s == pytest.approx(1.21) and frames[-1].t_s == pytest.approx(clock.now())
+    # board time jumps by the host-side gap, not by a u32 wrap
+    assert frames[20].board_time_us - frames[19].board_time_us < 2_000_000

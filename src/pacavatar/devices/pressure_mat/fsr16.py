@@ -143,6 +143,7 @@ class FSR16Mat(PressureMat):
         link.backlog = [f for f in link.backlog if isinstance(f, Sample)]
         self._state = _STREAMING
         self._last_rx_s = self.clock.now()
+        self._rebase(self._last_rx_s)
         log.info("mattress connected on %s: %s", link.port_name, self._info)
 
     def disconnect(self) -> None:
@@ -275,7 +276,11 @@ class FSR16Mat(PressureMat):
         self._state = _HANDSHAKE
         self._handshake_deadline_s = now + self.config.answer_timeout_ms / 1000.0
         self._last_rx_s = now
-        # a new connection: the board may have rebooted, so re-base board time and the offset
+        self._rebase(now)
+
+    def _rebase(self, now: float) -> None:
+        """A new connection: the board may have rebooted, so board time, seq and offset restart
+        (board time and seq continue from where they were, so they still only increase)."""
         if self._raw_board_us is not None:
             gap_us = round((now - self._last_t_s) * 1e6) if self._samples else 0
             self._board_epoch_us = self._board_us + max(gap_us, 1)
