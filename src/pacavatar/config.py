@@ -20,7 +20,10 @@ from typing import Any
 from pacavatar.act.belt import BeltConfig
 from pacavatar.act.drive import DriveConfig
 from pacavatar.act.safety import SafetyConfig
+from pacavatar.act.sensitivity import SensitivityConfig
+from pacavatar.learn.platform import CognitionConfig
 from pacavatar.perceive.line import LineDetectorConfig
+from pacavatar.perceive.slam.slam import SlamConfig
 
 __all__ = ["ConfigError", "SessionConfig", "SystemConfig", "load_config", "from_dict", "to_dict", "to_toml"]
 
@@ -41,6 +44,9 @@ class SessionConfig:
     pose_rate_hz: float = 50.0
     devices: str = "emulated"  # "emulated": real drivers over byte-exact emulators; "sim": direct
     record_camera: bool = True
+    run_slam: bool = True  # SLAM on the lidar stream, on the robot side
+    run_cognition: bool = True  # the cognitive platform on the operator side
+    cognition_map: str = "slam"  # the perceptual GNG learns the SLAM map ("slam") or the true map ("world")
     jpeg_quality: int = 80
     # The calibration the operator goes through before driving (seconds per phase).
     calib_empty_s: float = 1.0
@@ -57,6 +63,10 @@ class SessionConfig:
                 raise ConfigError(f"session.{name} = {v} is out of range (0, 1000]")
         if not 10 <= self.mat_rate_hz <= 200:
             raise ConfigError(f"session.mat_rate_hz = {self.mat_rate_hz} is out of range 10..200 (FSR16 board)")
+        if self.cognition_map not in ("slam", "world"):
+            raise ConfigError(f"session.cognition_map = {self.cognition_map!r} must be 'slam' or 'world'")
+        if self.cognition_map == "slam" and self.run_cognition and not self.run_slam:
+            raise ConfigError("session.cognition_map = 'slam' needs session.run_slam = true")
         if self.devices not in ("emulated", "sim"):
             raise ConfigError(f"session.devices = {self.devices!r} must be 'emulated' or 'sim'")
         if not 1 <= self.jpeg_quality <= 100:
@@ -76,6 +86,9 @@ class SystemConfig:
     belt: BeltConfig = field(default_factory=BeltConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     line: LineDetectorConfig = field(default_factory=LineDetectorConfig)
+    sensitivity: SensitivityConfig = field(default_factory=SensitivityConfig)
+    cognition: CognitionConfig = field(default_factory=CognitionConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -103,6 +116,10 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ConfigError(f"{where} must be a number, got {value!r}")
         return float(value)
+    if typing.get_origin(tp) is typing.Literal:
+        if value not in typing.get_args(tp):
+            raise ConfigError(f"{where} = {value!r} must be one of {', '.join(map(repr, typing.get_args(tp)))}")
+        return value
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where} must be a string, got {value!r}")

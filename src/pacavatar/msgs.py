@@ -36,6 +36,7 @@ __all__ = [
     "Pose2D",
     "PressureFrame",
     "WheelCommand",
+    "SlamMap",
     "N_FSR",
     "N_BELT",
 ]
@@ -236,3 +237,13 @@ class Event:
     detail: str = ""
     source: str = ""
     data: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class SlamMap:
+    """The map SLAM has built so far: an occupancy grid with ROS conventions (``grid.data`` int8,
+    0 free / 100 occupied / -1 unknown, row 0 at the smallest y; ``grid.resolution_m``;
+    ``grid.origin_xy`` the lower-left corner in the map frame)."""
+
+    t_s: float
+    grid: object  # perceive.slam.grid.OccupancyGrid

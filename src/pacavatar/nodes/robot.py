@@ -16,7 +16,7 @@ from pacavatar.devices.camera.base import Camera
 from pacavatar.devices.lidar.base import Lidar
 from pacavatar.devices.mobile_base.base import MobileBase
 from pacavatar.devices.mobile_base.create2_codec import EncoderOdometry
-from pacavatar.msgs import BaseState, Event, WheelCommand
+from pacavatar.msgs import BaseState, Event, SlamMap, WheelCommand
 
 __all__ = ["RobotNode"]
 
@@ -32,6 +32,8 @@ class RobotNode:
         publish: Publish,
         clock: Callable[[], float],
         safety: SafetyConfig = SafetyConfig(),
+        slam: Any = None,
+        map_period_s: float = 2.0,
     ) -> None:
         self.base = base
         self.lidar = lidar
@@ -41,6 +43,10 @@ class RobotNode:
         self.safety = SafetyLayer(safety)
         self.odometry = EncoderOdometry()
         self.last_state: BaseState | None = None
+        self.slam = slam  # perceive.slam.Slam or None: runs on the lidar stream with the odometry
+        self.map_period_s = map_period_s
+        self._last_map_t = float("-inf")
+        self._last_odom = None
         self._last_sent: tuple[int, int] | None = None
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -76,7 +82,8 @@ class RobotNode:
             self.safety.base_state(st, prev_mode)
             self.last_state = st
             self.publish(keys.BASE_STATE, st)
-            self.publish(keys.BASE_ODOM, self.odometry.update(st.left_encoder, st.right_encoder, st.t_s))
+            self._last_odom = self.odometry.update(st.left_encoder, st.right_encoder, st.t_s)
+            self.publish(keys.BASE_ODOM, self._last_odom)
         out = self.safety.output(now)
         sent = self.base.drive_pwm(out)
         self.publish(keys.BASE_CMD_SENT, sent)
@@ -87,6 +94,11 @@ class RobotNode:
             return
         for scan in self.lidar.read():
             self.publish(keys.LIDAR_SCAN, scan)
+            if self.slam is not None and self._last_odom is not None:
+                self.publish(keys.SLAM_POSE, self.slam.update(scan, self._last_odom))
+                if scan.t_s - self._last_map_t >= self.map_period_s:
+                    self._last_map_t = scan.t_s
+                    self.publish(keys.SLAM_MAP, SlamMap(t_s=scan.t_s, grid=self.slam.occupancy()))
 
     def tick_camera(self) -> None:
         if self.camera is None:

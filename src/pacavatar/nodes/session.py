@@ -64,6 +64,8 @@ class SessionResult:
     wall_s: float
     sim_s: float
     devices: dict[str, Any] = field(default_factory=dict)
+    cognition: Any = None  # the CognitionNode, for the report's figures
+    world: Any = None
 
     @property
     def real_time_factor(self) -> float:
@@ -88,7 +90,23 @@ class Session:
         self.patient = Patient(load_profile(sc.profile), seed=sc.seed, speed_per_lean_mps=v_per, turn_per_lean_radps=w_per)
         self.devices: SimDevices = build_devices(config, self.world, self.patient, self.clock)
         pub = self.bus.publish
-        self.robot = RobotNode(self.devices.base, self.devices.lidar, self.devices.camera, pub, self.clock.now, config.safety)
+        slam = None
+        if sc.run_slam:
+            from pacavatar.perceive.slam.slam import Slam
+
+            slam = Slam(config.slam)
+        self.robot = RobotNode(self.devices.base, self.devices.lidar, self.devices.camera, pub, self.clock.now, config.safety, slam=slam)
+        self.cognition = cognition
+        if self.cognition is None and sc.run_cognition:
+            from pacavatar.nodes.cognition import CognitionNode
+
+            drive_s = sc.duration_s - sc.calibration_s
+            moments = tuple(sc.calibration_s + drive_s * f for f in (0.25, 0.5, 0.75)) + (sc.duration_s - 0.05,)
+            self.cognition = CognitionNode(config.cognition, seed=sc.seed, map_source=sc.cognition_map, world=self.world, snapshot_times_s=moments)
+        if sensitivity is None:
+            from pacavatar.act.sensitivity import SensitivityControl
+
+            sensitivity = SensitivityControl(config.sensitivity)
         self.operator = OperatorNode(
             self.devices.mat,
             self.devices.belt,
@@ -96,7 +114,7 @@ class Session:
             self.clock.now,
             drive=config.drive,
             belt_cfg=config.belt,
-            cognition=cognition,
+            cognition=self.cognition,
             sensitivity=sensitivity,
             settle_fraction=sc.calib_settle_fraction,
         )
@@ -112,6 +130,9 @@ class Session:
         self.bus.subscribe(keys.CONTROL, self.robot.on_message)
         self.bus.subscribe(keys.BASE_ODOM, self.operator.on_message)
         self.bus.subscribe(keys.CAMERA_IMAGE, self._display)
+        if self.cognition is not None and hasattr(self.cognition, "on_message"):
+            for topic in (keys.SLAM_MAP, keys.SLAM_POSE, keys.WORLD_POSE):
+                self.bus.subscribe(topic, self.cognition.on_message)
         self._script = self._calibration_script()
         self._script_i = 0
 
@@ -223,6 +244,8 @@ class Session:
             wall_s=wall,
             sim_s=sc.duration_s,
             devices=self.devices.stats(),
+            cognition=self.cognition,
+            world=self.world,
         )
 
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from pacavatar.bus import keys
-from pacavatar.msgs import BaseState, BeltPattern, CenterOfGravity, Event, Pose2D, WheelCommand
+from pacavatar.msgs import BaseState, BeltPattern, CenterOfGravity, Event, Odometry, Pose2D, WheelCommand
 
 __all__ = ["SessionMetrics", "LineScore", "cog_spectrum"]
 
@@ -67,6 +67,9 @@ class SessionMetrics:
         self.base_modes: list[tuple[float, int]] = []
         self.counts: dict[str, int] = {}
         self.line_seen: list[tuple[float, bool]] = []
+        self.slam_pose: list[tuple[float, float, float, float]] = []
+        self.slam_map: Any = None
+        self.odom: list[tuple[float, float, float, float]] = []
         self.collisions = 0
         self.score: LineScore | None = None
         self.extra: dict[str, Any] = {}
@@ -96,6 +99,13 @@ class SessionMetrics:
         elif topic == keys.BASE_STATE and isinstance(msg, BaseState):
             if not self.base_modes or self.base_modes[-1][1] != msg.mode:
                 self.base_modes.append((msg.t_s, msg.mode))
+        elif topic == keys.SLAM_POSE and isinstance(msg, Pose2D):
+            self.slam_pose.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad))
+        elif topic == keys.SLAM_MAP:
+            self.slam_map = msg
+        elif topic == keys.BASE_ODOM and isinstance(msg, Odometry):
+            if not self.odom or msg.t_s - self.odom[-1][0] >= 0.1:
+                self.odom.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad))
         elif topic == keys.LINE_OBSERVATION and isinstance(msg, dict):
             self.line_seen.append((msg["t_s"], bool(msg["visible"])))
 
@@ -175,3 +185,26 @@ class SessionMetrics:
             if ratio > best[1]:
                 best = (float(f[sel][i]), ratio)
         return best
+
+
+def to_world(traj: np.ndarray, start_xyt: tuple[float, float, float]) -> np.ndarray:
+    """Map-/odometry-frame poses (n, 4: t, x, y, theta) into the world frame, whose origin is the
+    robot's start pose (SLAM and odometry both start at (0, 0, 0) where the robot started)."""
+    x0, y0, t0 = start_xyt
+    c, s = math.cos(t0), math.sin(t0)
+    out = traj.copy()
+    out[:, 1] = x0 + c * traj[:, 1] - s * traj[:, 2]
+    out[:, 2] = y0 + s * traj[:, 1] + c * traj[:, 2]
+    out[:, 3] = traj[:, 3] + t0
+    return out
+
+
+def trajectory_error(est_world: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Absolute position error of an estimate (t, x, y, th) against ground truth (t, x, y, th),
+    ground truth interpolated at the estimate's times: RMS, mean, max (m), and final."""
+    if len(est_world) == 0 or len(truth) < 2:
+        return {"rms_m": math.nan, "mean_m": math.nan, "max_m": math.nan, "final_m": math.nan}
+    gx = np.interp(est_world[:, 0], truth[:, 0], truth[:, 1])
+    gy = np.interp(est_world[:, 0], truth[:, 0], truth[:, 2])
+    e = np.hypot(est_world[:, 1] - gx, est_world[:, 2] - gy)
+    return {"rms_m": float(np.sqrt(np.mean(e**2))), "mean_m": float(e.mean()), "max_m": float(e.max()), "final_m": float(e[-1])}

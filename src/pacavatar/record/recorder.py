@@ -29,6 +29,7 @@ from pacavatar.msgs import (
     Odometry,
     Pose2D,
     PressureFrame,
+    SlamMap,
     WheelCommand,
 )
 from pacavatar.record import schemas
@@ -77,6 +78,7 @@ class McapRecorder:
         self._truth = fch.PoseInFrameChannel(t(keys.WORLD_POSE), context=ctx)
         self._slam_pose = fch.PoseInFrameChannel(t(keys.SLAM_POSE), context=ctx)
         self._tf = fch.FrameTransformsChannel(t(keys.TF), context=ctx)
+        self._map = fch.GridChannel(t(keys.SLAM_MAP), context=ctx)
         self._log = fch.LogChannel("/log", context=ctx)
         self._json: dict[str, Any] = {}
         for topic, schema in schemas.JSON_SCHEMAS.items():
@@ -160,6 +162,24 @@ class McapRecorder:
                     ),
                     log_time=ns,
                 )
+        elif topic == keys.SLAM_MAP and isinstance(msg, SlamMap):
+            g = msg.grid
+            data = np.ascontiguousarray(g.data, dtype=np.int8)
+            h, w = data.shape
+            self._map.log(
+                m.Grid(
+                    timestamp=self._stamp(msg.t_s),
+                    frame_id="map",
+                    pose=m.Pose(position=m.Vector3(x=g.origin_xy[0], y=g.origin_xy[1], z=0.0), orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                    column_count=w,
+                    cell_size=m.Vector2(x=g.resolution_m, y=g.resolution_m),
+                    row_stride=w,
+                    cell_stride=1,
+                    fields=[m.PackedElementField(name="occupancy", offset=0, type=m.PackedElementFieldNumericType.Int8)],
+                    data=data.tobytes(),
+                ),
+                log_time=ns,
+            )
         elif topic in self._json:
             if isinstance(msg, Event):
                 level = m.LogLevel.Warning if msg.kind.startswith(("safety.", "world.collision", "base.mode")) else m.LogLevel.Info

@@ -58,6 +58,185 @@ def _fmt(v: Any, unit: str = "", scale: float = 1.0, nd: int = 1) -> str:
     return f"{v * scale:.{nd}f}{unit}"
 
 
+def _slam_error(result: Any) -> tuple[Any, dict[str, float], dict[str, float]]:
+    from pacavatar.record.metrics import to_world, trajectory_error
+
+    m = result.metrics
+    P = m.pose_array()
+    start = tuple(m.scenario.start_xy_theta)
+    truth = P[:, :4] if len(P) else np.zeros((0, 4))
+    slam = to_world(np.asarray(m.slam_pose, dtype=float).reshape(-1, 4), start)
+    odom = to_world(np.asarray(m.odom, dtype=float).reshape(-1, 4), start)
+    return slam, trajectory_error(slam, truth), trajectory_error(odom, truth)
+
+
+def _slam_rows(result: Any) -> list[tuple[str, str]]:
+    m = result.metrics
+    if not m.slam_pose:
+        return []
+    _, es, eo = _slam_error(result)
+    return [
+        ("SLAM trajectory error (RMS / max)", f"{es['rms_m'] * 100:.1f} / {es['max_m'] * 100:.1f} cm"),
+        ("wheel-odometry error (RMS / max)", f"{eo['rms_m'] * 100:.1f} / {eo['max_m'] * 100:.1f} cm"),
+    ]
+
+
+def _grid_extent(grid: Any, start: tuple[float, float, float]) -> tuple[np.ndarray, Any]:
+    """The SLAM grid as an RGB image in the world frame (rotated by the start pose)."""
+    from matplotlib.transforms import Affine2D
+
+    d = np.asarray(grid.data)
+    img = np.full(d.shape + (3,), 0.75)
+    img[(d >= 0) & (d <= 25)] = 1.0
+    img[d >= 65] = 0.1
+    h, w = d.shape
+    ox, oy = grid.origin_xy
+    res = grid.resolution_m
+    tr = Affine2D().scale(res).translate(ox, oy).rotate(start[2]).translate(start[0], start[1])
+    return img, tr
+
+
+def _slam_figures(result: Any, plt) -> list[tuple[str, str]]:
+    m = result.metrics
+    if m.slam_map is None:
+        return []
+    start = tuple(m.scenario.start_xy_theta)
+    slam, es, eo = _slam_error(result)
+    P = m.pose_array()
+    fig, axs = plt.subplots(1, 2, figsize=(12, 5.2))
+    img, tr = _grid_extent(m.slam_map.grid, start)
+    h, w = img.shape[:2]
+    axs[0].imshow(img, origin="lower", extent=(0, w, 0, h), transform=tr + axs[0].transData, interpolation="nearest")
+    axs[0].plot(slam[:, 1], slam[:, 2], "b-", lw=1, label=f"SLAM (RMS error {es['rms_m'] * 100:.1f} cm)")
+    od = np.asarray(m.odom, dtype=float).reshape(-1, 4)
+    if len(od):
+        from pacavatar.record.metrics import to_world
+
+        ow = to_world(od, start)
+        axs[0].plot(ow[:, 1], ow[:, 2], color="orange", lw=0.8, label=f"wheel odometry ({eo['rms_m'] * 100:.1f} cm)")
+    if len(P):
+        axs[0].plot(P[:, 1], P[:, 2], "g--", lw=0.8, label="ground truth")
+    axs[0].set_title("SLAM map (in the world frame) and trajectories")
+    axs[0].legend(fontsize=7, loc="upper right")
+    axs[0].set_aspect("equal")
+    wall = np.asarray(m.scenario.walls)
+    axs[0].set_xlim(wall[:, 0].min() - 0.5, wall[:, 0].max() + 0.5)
+    axs[0].set_ylim(wall[:, 1].min() - 0.5, wall[:, 1].max() + 0.5)
+    if result.world is not None:
+        g, origin, res = result.world.occupancy_grid(0.05)
+        gh, gw = np.asarray(g).shape
+        axs[1].imshow(np.asarray(g) > 50, origin="lower", cmap="gray_r", extent=(origin[0], origin[0] + gw * res, origin[1], origin[1] + gh * res))
+        axs[1].set_title("The world's true map")
+        axs[1].set_aspect("equal")
+    return [("SLAM", _png(fig))]
+
+
+def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
+    cog = result.cognition
+    if cog is None or not getattr(cog, "snapshots", None):
+        return []
+    out: list[tuple[str, str]] = []
+    snaps = cog.snapshots
+    m = result.metrics
+    start = tuple(m.scenario.start_xy_theta)
+    from pacavatar.record.metrics import to_world
+
+    # Fig. 10: the perceptual GNG on the map, with the robot, at several moments.
+    fig, axs = plt.subplots(1, len(snaps), figsize=(4.2 * len(snaps), 4.2), squeeze=False)
+    for ax, (t, snap, place) in zip(axs[0], snaps):
+        nodes = snap["perceptual_nodes"]
+        if cog.map_source == "slam":
+            if cog.last_map is not None:
+                img, tr = _grid_extent(cog.last_map.grid, start)
+                hh, ww = img.shape[:2]
+                ax.imshow(img, origin="lower", extent=(0, ww, 0, hh), transform=tr + ax.transData, interpolation="nearest", alpha=0.6)
+            nodes = to_world(np.c_[np.zeros(len(nodes)), nodes, np.zeros(len(nodes))], start)[:, 1:3] if len(nodes) else nodes
+            place = None if place is None else to_world(np.array([[0.0, place[0], place[1], 0.0]]), start)[0, 1:3]
+        else:
+            _room(ax, m.scenario)
+        for a, b in snap["perceptual_edges"]:
+            ax.plot(nodes[[a, b], 0], nodes[[a, b], 1], color="#2a2", lw=0.7)
+        if len(nodes):
+            ax.plot(nodes[:, 0], nodes[:, 1], "o", color="#2a2", ms=3)
+        if place is not None:
+            ax.plot(place[0], place[1], "o", color="#22f", ms=9)
+        ax.set_title(f"t = {t:.0f} s: {len(nodes)} nodes", fontsize=9)
+        ax.set_aspect("equal")
+        wall = np.asarray(m.scenario.walls)
+        ax.set_xlim(wall[:, 0].min() - 0.3, wall[:, 0].max() + 0.3)
+        ax.set_ylim(wall[:, 1].min() - 0.3, wall[:, 1].max() + 0.3)
+    fig.suptitle("Perceptual system: GNG over the map's free space (Fig. 10)")
+    out.append(("Perceptual GNG (Fig. 10)", _png(fig)))
+
+    # Fig. 11: the action GNG in centre-of-gravity space.
+    C = m.cog_array()
+    fig, axs = plt.subplots(1, len(snaps), figsize=(3.6 * len(snaps), 3.6), squeeze=False)
+    for ax, (t, snap, _place) in zip(axs[0], snaps):
+        sel = (C[:, 0] <= t) & (C[:, 0] >= (m.drive_t0 or 0)) & (C[:, 5] > 0) if len(C) else np.zeros(0, bool)
+        if sel.any():
+            ax.plot(C[sel, 3], C[sel, 4], ",", color="#999", alpha=0.4)
+        nodes = snap["action_nodes"]
+        for a, b in snap["action_edges"]:
+            ax.plot(nodes[[a, b], 0], nodes[[a, b], 1], color="#2a2", lw=0.7)
+        if len(nodes):
+            ax.plot(nodes[:, 0], nodes[:, 1], "o", color="#2a2", ms=3)
+        ax.set_xlim(-1.05, 1.05)
+        ax.set_ylim(-1.05, 1.05)
+        ax.set_aspect("equal")
+        ax.set_xlabel("lean right (nx)")
+        ax.set_ylabel("lean forward (ny)")
+        ax.set_title(f"t = {t:.0f} s: {len(nodes)} nodes", fontsize=9)
+    fig.suptitle("Action system: GNG over the operator's centre of gravity (Fig. 11)")
+    out.append(("Action GNG (Fig. 11)", _png(fig)))
+
+    # The spike raster and the association weights, at the end.
+    t_end, snap, _ = snaps[-1]
+    rt, rid = snap["raster_t_s"], snap["raster_neuron_id"]
+    ids = snap["neuron_ids"]
+    groups = snap["neuron_groups"]
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [1.6, 1]})
+    if len(rt):
+        order = {int(n): i for i, n in enumerate(ids[np.argsort(groups, kind="stable")])}
+        sel = rt >= max(rt.min(), t_end - 20.0)
+        y = np.array([order.get(int(n), -1) for n in rid[sel]])
+        g = {int(n): int(gr) for n, gr in zip(ids, groups)}
+        col = ["#2a2" if g.get(int(n), 0) == 0 else "#c33" for n in rid[sel]]
+        axs[0].scatter(rt[sel], y, s=2, c=col)
+        axs[0].set_xlabel("time [s]")
+        axs[0].set_ylabel("neuron (perceptual green, action red)")
+    axs[0].set_title("Spike raster, last 20 s")
+    W = np.asarray(snap["weights"])
+    pn, an = snap["perceptual_neurons"], snap["action_neurons"]
+    idx = {int(n): i for i, n in enumerate(ids)}
+    if len(pn) and len(an) and W.size:
+        pi = [idx[int(n)] for n in pn if int(n) in idx]
+        ai = [idx[int(n)] for n in an if int(n) in idx]
+        block = W[np.ix_(pi, ai)]
+        im = axs[1].imshow(block, aspect="auto", cmap="viridis", interpolation="nearest")
+        fig.colorbar(im, ax=axs[1])
+        axs[1].set_xlabel("action node")
+        axs[1].set_ylabel("perceptual node")
+    axs[1].set_title("Association weights perceptual → action")
+    out.append(("Spiking network and association", _png(fig)))
+
+    # Prediction confidence and network size over time.
+    T = np.asarray(cog.trace, dtype=float).reshape(-1, 6)
+    if len(T):
+        fig, ax = plt.subplots(figsize=(9, 2.6))
+        ax.plot(T[:, 0], T[:, 3], label="prediction confidence")
+        ax2 = ax.twinx()
+        ax2.plot(T[:, 0], T[:, 4], "g--", lw=0.8, label="perceptual nodes")
+        ax2.plot(T[:, 0], T[:, 5], "r--", lw=0.8, label="action nodes")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("confidence")
+        ax2.set_ylabel("nodes")
+        ax.legend(loc="upper left", fontsize=7)
+        ax2.legend(loc="lower right", fontsize=7)
+        ax.set_title("What the platform has learned over the session")
+        out.append(("Learning over time", _png(fig)))
+    return out
+
+
 def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, str]] | None = None) -> Path:
     """Write the HTML report of a ``SessionResult``; returns the path."""
     import matplotlib
@@ -168,6 +347,9 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ax.set_title("Interface sensitivity over time")
         figs.append(("Sensitivity", _png(fig)))
 
+    figs += _slam_figures(result, plt)
+    figs += _cognition_figures(result, plt)
+
     rows = []
     if score is not None:
         rows = [
@@ -185,6 +367,7 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ]
     peak_f, peak_ratio = m.tremor_peak_hz(mat_rate_hz=cfg.session.mat_rate_hz)
     rows.append(("largest CoG spectral peak 2.5-12 Hz", f"{_fmt(peak_f, ' Hz')} (×{peak_ratio:.0f} the band median)" if math.isfinite(peak_f) else "—"))
+    rows += _slam_rows(result)
     rows.append(("real-time factor", f"{result.real_time_factor:.1f}× ({result.wall_s:.1f} s wall for {result.sim_s:.0f} s simulated)"))
     ev_rows = "".join(
         f"<tr><td>{e.t_s:.2f}</td><td>{html.escape(e.kind)}</td><td>{html.escape(e.source)}</td><td>{html.escape(e.detail)}</td></tr>"
