@@ -180,3 +180,30 @@ def test_host_driver_conforms_against_the_firmware(rig, fake_time):
     assert report["frames"] == 50
     assert report["stats"]["dropped"] == 0 and report["stats"]["lost"] == 0
     assert mux.unsettled == []
+
+
+class _Poller:
+    def __init__(self, data: bytes) -> None:
+        self.data = bytearray(data)
+
+    def poll(self, timeout_ms: int):
+        return [(0, 1)] if self.data else []
+
+
+class _Stdin:
+    def __init__(self, poller: _Poller) -> None:
+        self.p = poller
+
+    def read(self, n: int) -> bytes:
+        out = bytes(self.p.data[:n])
+        del self.p.data[:n]
+        return out
+
+
+def test_main_loop_reads_commands_byte_by_byte_and_samples(rig, fake_time):
+    fw, machine, board, mux, out = rig
+    poller = _Poller(bc.encode_frame(bc.GetInfo(0)) + bc.encode_frame(bc.Start(1)))
+    fw.serve(board, poller, _Stdin(poller), iterations=100)
+    board.timer.fire()
+    fw.serve(board, poller, _Stdin(poller), iterations=1)
+    assert [type(f) for f in frames(out)] == [bc.Info, bc.Ack, bc.Sample]

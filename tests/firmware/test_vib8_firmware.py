@@ -135,3 +135,25 @@ def test_host_driver_conforms_against_the_firmware(rig, fake_time):
     belt = VIB8Belt(MemoryPort(loop, clock.now), clock=clock)
     report = check_belt(belt, clock.advance, motors=lambda: loop.intensities(clock.now()))
     assert report["stats"]["acks_missing"] == 0 and report["stats"]["board_errors"] == 0
+
+
+def test_main_loop_applies_commands_and_enforces_the_ttl(rig, fake_time):
+    fw, machine, board, out = rig
+    data = bytearray(bc.encode_frame(bc.SetVibration(0, (3,) * 8, 20)))
+
+    class Poller:
+        def poll(self, timeout_ms):
+            return [(0, 1)] if data else []
+
+    class Stdin:
+        def read(self, n):
+            chunk = bytes(data[:n])
+            del data[:n]
+            return chunk
+
+    fw.serve(board, Poller(), Stdin(), iterations=len(data))
+    assert duties(board) == [3 * 257] * 8
+    fake_time.advance_us(20_000)
+    fw.serve(board, Poller(), Stdin(), iterations=1)
+    assert duties(board) == [0] * 8
+    assert frames(out) == [bc.Ack(0, 0)]
