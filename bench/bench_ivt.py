@@ -1,6 +1,6 @@
 """I-VT fixation filter: pacavatar's (batch and live) beside the tobii-ivt-filter peer.
 
-    bash bench/setup_peers_gaze.sh            # once: the peer in bench/.venvs/tobii-ivt-filter
+    bash bench/setup_peers_gaze.sh ivt        # once: the peer in bench/.venvs/tobii-ivt-filter
     .venv/bin/python bench/bench_ivt.py [--seconds 10 30] [--repeats 2]
 
 Both run the Tobii I-VT defaults on the same simulated-patient recordings (SimGaze, 90 Hz, with
@@ -105,7 +105,7 @@ def main() -> int:
                 agree = 100.0 * float((np.array(peer["labels"], dtype=np.int8) == ours).mean())
                 rows.append(("tobii-ivt-filter 1.0.0 (peer)", seconds, n, peer["fixations"], peer["process_s"], f"{agree:.1f}"))
             else:
-                rows.append(("tobii-ivt-filter 1.0.0 (peer): not installed, run bench/setup_peers_gaze.sh",
+                rows.append(("tobii-ivt-filter 1.0.0 (peer): not installed, run bench/setup_peers_gaze.sh ivt",
                              seconds, n, 0, float("nan"), "-"))
     head = f"{'implementation':<44} {'rec s':>6} {'samples':>8} {'fixations':>9} {'best ms':>9} {'us/sample':>9} {'agree %':>8}"
     print(head)

@@ -117,3 +117,19 @@ def test_check_catches_too_few_frames():
     clock = SimClock()  # never advanced: only the frame at t = 0 is due
     with pytest.raises(CameraCheckError, match="only 1 frames"):
         check_camera(SimCamera(gradient, clock), lambda dt: None, min_frames=2)
+
+
+def test_jpeg_settings_are_checked_and_used():
+    clock = SimClock()
+    with pytest.raises(ValueError, match="jpeg_quality"):
+        SimCamera(gradient, clock, SimCameraConfig(jpeg_quality=0))
+    with pytest.raises(ValueError, match="jpeg_subsampling"):
+        SimCamera(gradient, clock, SimCameraConfig(jpeg_subsampling="423"))
+    rng = np.random.default_rng(0)
+    noisy = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    sizes = {}
+    for sub in ("444", "420"):
+        cam = SimCamera(lambda: noisy, clock, SimCameraConfig(jpeg_subsampling=sub))
+        cam.connect()
+        sizes[sub] = len(cam.read().jpeg)
+    assert sizes["420"] < 0.8 * sizes["444"]  # a quarter of the chroma samples

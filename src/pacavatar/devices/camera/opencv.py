@@ -20,12 +20,12 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-import simplejpeg
 
 from pacavatar.clock import Clock, WallClock
 from pacavatar.devices._locking import ThreadSafeEvents
 from pacavatar.devices.base import DeviceError, DeviceTimeout
 from pacavatar.devices.camera.base import Camera
+from pacavatar.devices.camera.jpeg import check_jpeg_settings, encode_rgb_jpeg
 from pacavatar.msgs import CameraFrame
 
 __all__ = ["OpenCVCamera", "OpenCVCameraConfig", "VideoCaptureLike", "opencv_capture"]
@@ -57,6 +57,7 @@ class OpenCVCameraConfig:
     height_px: int = 480
     fps: float = 15.0
     jpeg_quality: int = 80
+    jpeg_subsampling: str = "420"  # chroma subsampling (see SimCameraConfig)
     include_rgb: bool = False  # also hand out the raw RGB image
     open_timeout_ms: int = 3000  # connect() waits this long for the first frame
     stall_timeout_ms: int = 1000  # no frame for this long: the camera is lost
@@ -87,8 +88,7 @@ class OpenCVCamera(ThreadSafeEvents, Camera):
         super().__init__()
         self._init_event_lock()
         self.config = config or OpenCVCameraConfig()
-        if not 1 <= self.config.jpeg_quality <= 100:
-            raise ValueError("jpeg_quality must be in 1..100")
+        check_jpeg_settings(self.config.jpeg_quality, self.config.jpeg_subsampling)
         self._clock = clock or WallClock()
         self._factory = capture_factory or opencv_capture
         self._lock = threading.Lock()
@@ -209,6 +209,6 @@ class OpenCVCamera(ThreadSafeEvents, Camera):
             self._stats["read"] += 1
         t_s, seq, bgr = newest
         h, w = bgr.shape[:2]
-        jpeg = simplejpeg.encode_jpeg(np.ascontiguousarray(bgr), quality=self.config.jpeg_quality, colorspace="BGR")
+        jpeg = encode_rgb_jpeg(bgr, self.config.jpeg_quality, self.config.jpeg_subsampling, colorspace="BGR")
         rgb = np.ascontiguousarray(bgr[..., ::-1]) if self.config.include_rgb else None
         return CameraFrame(t_s=t_s, width=w, height=h, jpeg=jpeg, rgb=rgb, seq=seq)

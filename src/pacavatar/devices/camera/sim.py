@@ -13,25 +13,21 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import simplejpeg
 
 from pacavatar.clock import Clock
 from pacavatar.devices.camera.base import Camera
+from pacavatar.devices.camera.jpeg import check_jpeg_settings, encode_rgb_jpeg
 from pacavatar.msgs import CameraFrame
 
-__all__ = ["SimCamera", "SimCameraConfig", "encode_rgb_jpeg"]
+__all__ = ["SimCamera", "SimCameraConfig"]
 
 
 @dataclass(frozen=True, slots=True)
 class SimCameraConfig:
     rate_hz: float = 15.0
     jpeg_quality: int = 80  # 1..100
+    jpeg_subsampling: str = "420"  # chroma subsampling, as webcams send: 1.7x faster, 30 % smaller than 444
     include_rgb: bool = False  # also hand out the raw image (for in-process perception)
-
-
-def encode_rgb_jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    """JPEG bytes of an (h, w, 3) uint8 RGB image."""
-    return simplejpeg.encode_jpeg(np.ascontiguousarray(rgb), quality=quality, colorspace="RGB")
 
 
 class SimCamera(Camera):
@@ -45,8 +41,7 @@ class SimCamera(Camera):
     ) -> None:
         super().__init__()
         self.config = config or SimCameraConfig()
-        if not 1 <= self.config.jpeg_quality <= 100:
-            raise ValueError("jpeg_quality must be in 1..100")
+        check_jpeg_settings(self.config.jpeg_quality, self.config.jpeg_subsampling)
         if self.config.rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
         self._render = render
@@ -91,7 +86,7 @@ class SimCamera(Camera):
             t_s=now,
             width=w,
             height=h,
-            jpeg=encode_rgb_jpeg(rgb, self.config.jpeg_quality),
+            jpeg=encode_rgb_jpeg(rgb, self.config.jpeg_quality, self.config.jpeg_subsampling),
             rgb=rgb.copy() if self.config.include_rgb else None,
             seq=self._seq,
         )
