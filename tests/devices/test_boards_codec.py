@@ -428,3 +428,10 @@ def test_truncated_stream_recovers_every_complete_frame(cut):
     complete = [j for j, (s, e) in enumerate(_frame_spans(wires)) if e <= cut]
     assert [f.seq for f in out] == complete
     assert dec.dropped_total == 0 and dec.lost == 0
+
+
+def test_samples_compare_by_value():
+    a = Sample(1, 2, np.arange(16, dtype=np.uint16))
+    assert a == decode_frame(encode_frame(a))
+    assert a != Sample(1, 2, np.zeros(16, dtype=np.uint16))
+    assert a != Ack(1, 0)

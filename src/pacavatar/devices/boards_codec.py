@@ -319,11 +319,11 @@ _SAMPLE = struct.Struct("<I16H")
 _U16LE = np.dtype("<u2")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class Sample(Frame):
     """FSR16 -> host: u32 board time in µs (wraps), then 16 × u16 raw ADC counts (36 bytes).
 
-    ``counts`` is a read-only (16,) uint16 array.
+    ``counts`` is a read-only (16,) uint16 array; two Samples are equal when their fields are.
     """
 
     TYPE: ClassVar[FrameType] = FrameType.SAMPLE
@@ -336,6 +336,17 @@ class Sample(Frame):
         if counts.shape != (N_FSR_CHANNELS,):
             raise ValueError(f"SAMPLE needs {N_FSR_CHANNELS} counts, got shape {counts.shape}")
         return _SAMPLE.pack(self.board_time_us % BOARD_TIME_MOD, *counts.tolist())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Sample):
+            return NotImplemented
+        return (
+            self.seq == other.seq
+            and self.board_time_us == other.board_time_us
+            and np.array_equal(self.counts, other.counts)
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # equal by value, and the counts are an array
 
     @classmethod
     def from_payload(cls, seq: int, payload: bytes) -> "Sample":

@@ -290,3 +290,33 @@ def test_connect_again_after_a_board_reboot_keeps_time_increasing():
     assert frames[20].t_s == pytest.approx(1.21) and frames[-1].t_s == pytest.approx(clock.now())
     # board time jumps by the host-side gap, not by a u32 wrap
     assert frames[20].board_time_us - frames[19].board_time_us < 2_000_000
+
+
+class ReopenablePort(MemoryPort):
+    """A port object with its own open(), as serial.Serial has: the driver re-opens it after a loss."""
+
+    def __init__(self, emulator, clock) -> None:
+        super().__init__(emulator, clock)
+        self.opens = 0
+
+    def open(self) -> None:
+        self.opens += 1
+        self.is_open = True
+
+
+def test_a_caller_port_with_open_is_reopened_not_closed():
+    clock = SimClock()
+    emu = FSR16Emulator(RampSource())
+    port = ReopenablePort(emu, clock.now)
+    mat = FSR16Mat(port, FSR16Config(reconnect_backoff_ms=50), clock=clock)
+    mat.connect()
+    clock.advance(0.01)
+    assert len(mat.read()) == 1
+    port.is_open = False  # the port object reports closed (e.g. pyserial after an I/O error)
+    for _ in range(20):
+        clock.advance(0.01)
+        mat.read()
+    assert port.opens == 1
+    assert [e.kind for e in mat.events()] == ["mat.port_lost", "mat.reconnected"]
+    mat.disconnect()
+    assert port.is_open  # the caller's port is left open for the caller
