@@ -67,7 +67,7 @@ def main() -> int:
         clock.advance(1 / 15)
         return cam.read().jpeg
 
-    rows.append(("pacavatar SimCamera.read() (default 4:2:0)", *best(sim_read, args.repeats)))
+    rows.append(("pacavatar SimCamera.read() (default 4:4:4)", *best(sim_read, args.repeats)))
     for sub in ("444", "420"):
         rows.append((f"pacavatar encode_rgb_jpeg, simplejpeg {simplejpeg.__version__} {sub[0]}:{sub[1]}:{sub[2]}",
                      *best(lambda: encode_rgb_jpeg(rgb, args.quality, sub), args.repeats)))

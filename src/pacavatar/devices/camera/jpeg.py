@@ -18,6 +18,6 @@ def check_jpeg_settings(quality: int, subsampling: str) -> None:
         raise ValueError(f"jpeg_subsampling must be one of {', '.join(JPEG_SUBSAMPLINGS)}")
 
 
-def encode_rgb_jpeg(rgb: np.ndarray, quality: int, subsampling: str = "420", colorspace: str = "RGB") -> bytes:
+def encode_rgb_jpeg(rgb: np.ndarray, quality: int, subsampling: str = "444", colorspace: str = "RGB") -> bytes:
     """JPEG bytes of an (h, w, 3) uint8 image in ``colorspace`` order (RGB or BGR)."""
     return simplejpeg.encode_jpeg(np.ascontiguousarray(rgb), quality, colorspace, subsampling)

@@ -57,7 +57,7 @@ class OpenCVCameraConfig:
     height_px: int = 480
     fps: float = 15.0
     jpeg_quality: int = 80
-    jpeg_subsampling: str = "420"  # chroma subsampling (see SimCameraConfig)
+    jpeg_subsampling: str = "444"  # chroma subsampling (see SimCameraConfig)
     include_rgb: bool = False  # also hand out the raw RGB image
     open_timeout_ms: int = 3000  # connect() waits this long for the first frame
     stall_timeout_ms: int = 1000  # no frame for this long: the camera is lost

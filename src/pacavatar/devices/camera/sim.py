@@ -26,7 +26,9 @@ __all__ = ["SimCamera", "SimCameraConfig"]
 class SimCameraConfig:
     rate_hz: float = 15.0
     jpeg_quality: int = 80  # 1..100
-    jpeg_subsampling: str = "420"  # chroma subsampling, as webcams send: 1.7x faster, 30 % smaller than 444
+    # chroma subsampling: "444" keeps full colour for the red-line detector, which decodes the
+    # JPEG; "420" (what webcams send) encodes 1.7x faster and 30 % smaller (bench_camera_jpeg.py)
+    jpeg_subsampling: str = "444"
     include_rgb: bool = False  # also hand out the raw image (for in-process perception)
 
 
