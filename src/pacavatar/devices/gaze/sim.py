@@ -80,6 +80,9 @@ class SimGaze(GazeSource):
     def connect(self) -> None:
         cfg = self.config
         self._rng = np.random.default_rng(self._seed)
+        g = cfg.geometry
+        mm_per_deg = g.viewing_distance_mm * math.tan(math.radians(1.0))
+        self._norm_per_deg = np.array([mm_per_deg / g.width_mm, mm_per_deg / g.height_mm])  # near the centre
         self._dt_s = 1.0 / cfg.rate_hz
         self._k = 0  # index of the next sample
         self._t0 = self._clock.now()
@@ -112,11 +115,6 @@ class SimGaze(GazeSource):
         return out
 
     # -- the patient -----------------------------------------------------------------------
-    def _deg_to_norm(self) -> np.ndarray:
-        """Normalised units per degree near the display centre (x, y)."""
-        g = self.config.geometry
-        mm = g.viewing_distance_mm * math.tan(math.radians(1.0))
-        return np.array([mm / g.width_mm, mm / g.height_mm])
 
     def _start_fixation(self, t: float) -> None:
         cfg = self.config
@@ -177,11 +175,11 @@ class SimGaze(GazeSource):
                 self._start_fixation(t + self._dt_s)
         else:
             step = cfg.drift_deg_per_sqrt_s * math.sqrt(self._dt_s) * self._rng.standard_normal(2)
-            self._eye = self._eye + step * self._deg_to_norm()
+            self._eye = self._eye + step * self._norm_per_deg
             if t >= self._fix_start:
                 self._fix_sum += self._eye
                 self._fix_n += 1
-        noise = cfg.noise_deg * self._rng.standard_normal(2) * self._deg_to_norm()
+        noise = cfg.noise_deg * self._rng.standard_normal(2) * self._norm_per_deg
         self._stats["samples"] += 1
         if self._blink_from <= t < self._blink_until:
             self._stats["invalid_samples"] += 1
