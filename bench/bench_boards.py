@@ -85,6 +85,28 @@ def lockstep(seconds: float, repeat: int) -> dict:
     return {"frames": frames, "cpu_s": best, "checksum": None}
 
 
+def lockstep_belt(seconds: float, repeat: int) -> tuple[int, float]:
+    """VIB8Emulator + MemoryPort + VIB8Belt.send at 10 Hz: (sends, best CPU seconds)."""
+    from pacavatar.devices.belt.vib8 import VIB8Belt
+    from pacavatar.devices.belt.vib8_emulator import VIB8Emulator
+    from pacavatar.msgs import BeltPattern
+
+    best = float("inf")
+    n = round(seconds * 10)
+    for _ in range(repeat):
+        clock = SimClock()
+        belt = VIB8Belt(MemoryPort(VIB8Emulator(), clock.now), clock=clock)
+        belt.connect()
+        levels = np.arange(8, dtype=np.uint8) * 30
+        t0 = time.process_time()
+        for _ in range(n):
+            clock.advance(0.1)
+            belt.send(BeltPattern(clock.now(), levels, ttl_ms=250))
+        best = min(best, time.process_time() - t0)
+        belt.disconnect()
+    return n, best
+
+
 def peers(stream: bytes, frame_len: int, repeat: int) -> dict | str:
     if not PEER_PY.exists():
         return "peers not installed: run bench/setup_peers_boards.sh"
@@ -132,6 +154,13 @@ def main() -> int:
     for name, r in rows:
         fps = r["frames"] / r["cpu_s"] if r["cpu_s"] > 0 else float("inf")
         print(f"{name:<62} {fps:>11,.0f} {1e6 / fps:>9.2f} {fps / 100:>10,.0f} {fps / 200:>10,.0f}")
+    sends, cpu_s = lockstep_belt(args.lockstep_s, args.repeat)
+    mat_cpu_180 = next(r for n, r in rows if n.startswith("pacavatar lockstep"))["cpu_s"] * 180.0 / args.lockstep_s
+    print(
+        f"lockstep belt (VIB8Emulator+MemoryPort+VIB8Belt, 10 Hz): {sends / cpu_s:,.0f} sends/s, "
+        f"{cpu_s * 1e6 / sends:.1f} us/send; a 180 s session costs ~{mat_cpu_180:.2f} s CPU (mattress) "
+        f"+ {cpu_s * 180.0 / args.lockstep_s:.2f} s CPU (belt)"
+    )
     return 0
 
 
