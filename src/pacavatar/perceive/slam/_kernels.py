@@ -15,6 +15,7 @@ import numpy as np
 
 __all__ = [
     "ray_update",
+    "splat_field",
     "correlative_search",
     "gauss_newton_refine",
     "max_pool_levels",
@@ -86,6 +87,37 @@ def ray_update(logodds, prob, stamp, scan_id, ox_c, oy_c, ends_c, is_hit, l_free
         if not is_hit[k]:
             if 0 <= ix < w and 0 <= iy < h and stamp[iy, ix] != scan_id:
                 _update_cell(logodds, prob, stamp, ix, iy, l_free, l_min, l_max, scan_id)
+
+
+@numba.njit(cache=True)
+def splat_field(field, prob, ends_c, is_hit, sigma_cells, radius):
+    """Likelihood field update (Thrun et al. 2005, sec. 6.4): around every hit cell that is now
+    occupied (p > 0.5), ``field = max(field, p * exp(-d^2 / (2 sigma^2)))`` for cells within
+    ``radius`` cells (``d`` in cells). The field only grows (a cell that later turns free keeps
+    its value: a moving person leaves a faint trail in the active submap)."""
+    h, w = field.shape
+    inv = 0.5 / (sigma_cells * sigma_cells)
+    for k in range(ends_c.shape[0]):
+        if not is_hit[k]:
+            continue
+        ix = int(math.floor(ends_c[k, 0]))
+        iy = int(math.floor(ends_c[k, 1]))
+        if ix < 0 or iy < 0 or ix >= w or iy >= h:
+            continue
+        p = prob[iy, ix]
+        if p <= 0.5:
+            continue
+        for dy in range(-radius, radius + 1):
+            yy = iy + dy
+            if yy < 0 or yy >= h:
+                continue
+            for dx in range(-radius, radius + 1):
+                xx = ix + dx
+                if xx < 0 or xx >= w:
+                    continue
+                v = p * math.exp(-(dx * dx + dy * dy) * inv)
+                if v > field[yy, xx]:
+                    field[yy, xx] = v
 
 
 @numba.njit(cache=True)

@@ -71,7 +71,8 @@ class LogOddsGrid:
         p_miss: float = 0.49,
         p_min: float = 0.12,
         p_max: float = 0.97,
-        grow_margin_m: float = 4.0,
+        grow_margin_m: float = 8.0,
+        field_sigma_cells: float = 0.0,
     ) -> None:
         self.resolution_m = float(resolution_m)
         self.l_occ = logit(p_hit)
@@ -83,6 +84,8 @@ class LogOddsGrid:
         self.logodds = np.zeros((0, 0), dtype=np.float32)
         self.prob = np.zeros((0, 0), dtype=np.float32)
         self.stamp = np.zeros((0, 0), dtype=np.int32)
+        self.field_sigma_cells = field_sigma_cells
+        self.field = np.zeros((0, 0), dtype=np.float32) if field_sigma_cells > 0 else None
         self._scan_id = 0
 
     @property
@@ -111,13 +114,17 @@ class LogOddsGrid:
         lo = np.zeros((nh, nw), dtype=np.float32)
         pr = np.zeros((nh, nw), dtype=np.float32)
         st = np.zeros((nh, nw), dtype=np.int32)
+        fi = np.zeros((nh, nw), dtype=np.float32) if self.field is not None else None
         if h > 0:
             ox = int(round((self.origin_xy[0] - nx0) / res))
             oy = int(round((self.origin_xy[1] - ny0) / res))
             lo[oy : oy + h, ox : ox + w] = self.logodds
             pr[oy : oy + h, ox : ox + w] = self.prob
-            st[oy : oy + h, ox : ox + w] = self.stamp
-        self.logodds, self.prob, self.stamp = lo, pr, st
+            if self.stamp.shape == (h, w):
+                st[oy : oy + h, ox : ox + w] = self.stamp
+            if fi is not None and self.field is not None and self.field.shape == (h, w):
+                fi[oy : oy + h, ox : ox + w] = self.field
+        self.logodds, self.prob, self.stamp, self.field = lo, pr, st, fi
         self.origin_xy = np.array([nx0, ny0])
 
     def to_cells(self, xy: np.ndarray) -> np.ndarray:
@@ -134,24 +141,20 @@ class LogOddsGrid:
         self.ensure_contains(lo[0], lo[1], hi[0], hi[1])
         self._scan_id += 1
         o = self.to_cells(origin_xy[None, :])[0]
+        ends_c = self.to_cells(ends_xy)
+        hit = np.ascontiguousarray(is_hit, dtype=np.bool_)
         _kernels.ray_update(
-            self.logodds,
-            self.prob,
-            self.stamp,
-            self._scan_id,
-            float(o[0]),
-            float(o[1]),
-            self.to_cells(ends_xy),
-            np.ascontiguousarray(is_hit, dtype=np.bool_),
-            self.l_free,
-            self.l_occ,
-            self.l_min,
-            self.l_max,
+            self.logodds, self.prob, self.stamp, self._scan_id, float(o[0]), float(o[1]),
+            ends_c, hit, self.l_free, self.l_occ, self.l_min, self.l_max,
         )
+        if self.field is not None:
+            s = self.field_sigma_cells
+            _kernels.splat_field(self.field, self.prob, ends_c, hit, s, int(math.ceil(2.0 * s)))
 
     def matching_grid(self) -> np.ndarray:
-        """Probability per cell for scan matching; never-observed cells are 0."""
-        return self.prob
+        """The grid scan matching reads: the likelihood field if enabled, else the probability
+        (never-observed cells are 0)."""
+        return self.field if self.field is not None else self.prob
 
     def to_occupancy(self, occupied_p: float = 0.65, free_p: float = 0.196) -> OccupancyGrid:
         """ROS grid: cells never observed -> -1; p > ``occupied_p`` -> 100; p < ``free_p`` -> 0;

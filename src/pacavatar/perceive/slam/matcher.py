@@ -100,7 +100,8 @@ class PrecomputedGrid:
     """The max-pooled pyramid of a (finished) submap for branch-and-bound matching."""
 
     def __init__(self, prob: np.ndarray, origin_xy: np.ndarray, resolution_m: float, n_levels: int) -> None:
-        u8 = np.clip(np.rint(prob * 255.0), 0, 255).astype(np.uint8)
+        """``prob``: probabilities 0..1 (float) or already quantised to 0..255 (uint8)."""
+        u8 = prob if prob.dtype == np.uint8 else np.clip(np.rint(prob * 255.0), 0, 255).astype(np.uint8)
         self.levels = _kernels.max_pool_levels(u8, n_levels)
         self.origin_xy = np.asarray(origin_xy, dtype=np.float64).copy()
         self.resolution_m = resolution_m

@@ -57,9 +57,10 @@ class SlamConfig:
     # front end: correlative search + Gauss-Newton
     search_window_m: float = 0.15
     search_window_deg: float = 8.0
-    search_translation_weight: float = 2.0  # 1/m^2 prior toward the odometry prediction
-    search_rotation_weight: float = 2.0  # 1/rad^2
+    search_translation_weight: float = 50.0  # score x exp(-w d^2): prior toward the prediction, 1/m^2
+    search_rotation_weight: float = 50.0  # 1/rad^2
     gn_iterations: int = 10
+    field_sigma_cells: float = 1.0  # likelihood field matched against (0: the raw probability)
     gn_translation_weight: float = 1.0  # 1/m^2, prior toward the prediction (vs mean residual^2)
     gn_rotation_weight: float = 10.0  # 1/rad^2
     # motion filter: a scan becomes a node only after this much motion (or time)
@@ -68,6 +69,7 @@ class SlamConfig:
     max_node_interval_s: float = 5.0
     # submaps
     scans_per_submap: int = 35
+    submap_max_travel_m: float = 4.0  # or after this much travel (m), for sparse logs
     # pose graph
     odom_sigma_t_m: float = 0.05
     odom_sigma_t_per_m: float = 0.1
@@ -180,13 +182,14 @@ class Slam:
             sm_pose = self._graph.pose(sm.graph_index)
             guess = relative(sm_pose, predicted)
             g = sm.grid
+            mg = g.matching_grid()
             res = matcher.correlative_match(
-                g.prob, g.origin_xy, g.resolution_m, mpts, guess,
+                mg, g.origin_xy, g.resolution_m, mpts, guess,
                 c.search_window_m, math.radians(c.search_window_deg),
                 c.search_translation_weight, c.search_rotation_weight,
             )
             ref = matcher.refine(
-                g.prob, g.origin_xy, g.resolution_m, mpts, res.pose, c.gn_iterations,
+                mg, g.origin_xy, g.resolution_m, mpts, res.pose, c.gn_iterations,
                 c.gn_translation_weight, c.gn_rotation_weight, target=guess,
             )
             self._last_score = ref.score
@@ -246,7 +249,7 @@ class Slam:
     def occupancy(self) -> OccupancyGrid:
         """The map: every node's scan re-integrated at its optimised pose."""
         if self._render is None or self._render_version != self._graph_version:
-            self._render = self._new_grid()
+            self._render = self._render_grid()
             self._render_upto = 0
             self._render_version = self._graph_version
         for node in self._nodes[self._render_upto :]:
@@ -281,6 +284,10 @@ class Slam:
     # ----- internals -----
 
     def _new_grid(self) -> LogOddsGrid:
+        c = self.config
+        return LogOddsGrid(c.resolution_m, c.p_hit, c.p_miss, c.p_min, c.p_max, field_sigma_cells=c.field_sigma_cells)
+
+    def _render_grid(self) -> LogOddsGrid:
         c = self.config
         return LogOddsGrid(c.resolution_m, c.p_hit, c.p_miss, c.p_min, c.p_max)
 
@@ -326,7 +333,9 @@ class Slam:
                 c.odom_sigma_r_rad + c.odom_sigma_r_per_rad * abs(z[2]),
             ))
         # submap bookkeeping: start a new submap every scans_per_submap nodes
-        if not self._active or self._active[-1].n_scans >= c.scans_per_submap:
+        if not self._active or self._active[-1].n_scans >= c.scans_per_submap or (
+            self._active[-1].travel_m >= c.submap_max_travel_m
+        ):
             sgi = self._graph.add_pose(pose)
             sm = Submap(len(self._submaps), sgi, self._new_grid())
             self._submaps.append(sm)
@@ -334,10 +343,12 @@ class Slam:
         for sm in self._active:
             sm_pose = self._graph.pose(sm.graph_index)
             in_sm = relative(sm_pose, pose)
-            sm.insert(nid, in_sm, ins_pts, ins_hit, self._sensor[:2])
+            sm.insert(nid, gi, in_sm, ins_pts, ins_hit, self._sensor[:2])
             node.submaps.append(sm.index)
             self._graph.add(Constraint(sm.graph_index, gi, in_sm, c.local_sigma_t_m, c.local_sigma_r_rad))
-        if len(self._active) > 1 and self._active[0].n_scans >= 2 * c.scans_per_submap:
+        if len(self._active) > 1 and self._active[1].n_scans >= 2 and (
+            self._active[1].n_scans >= c.scans_per_submap or self._active[1].travel_m >= c.submap_max_travel_m
+        ):  # the newer submap is half full: the older one is done
             self._active.pop(0).finish()
         return nid
 
@@ -350,8 +361,8 @@ class Slam:
         for sm in self._submaps:
             if not sm.finished or sm.index >= newest_excluded:
                 continue
-            center = compose(self._graph.pose(sm.graph_index), np.array([*sm.center_local, 0.0]))
-            if math.hypot(center[0] - pose[0], center[1] - pose[1]) <= c.loop_search_distance_m:
+            xy = sm.node_xy_world(self._graph)
+            if np.min(np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1])) <= c.loop_search_distance_m:
                 cands.append(sm)
         if not cands:
             return
@@ -368,8 +379,8 @@ class Slam:
             )
             if res is None:
                 continue
-            g = sm.grid
-            ref = matcher.refine(g.prob, g.origin_xy, g.resolution_m, node.match_pts, res.pose, c.gn_iterations)
+            ref = matcher.refine(sm.match_float(), sm.match_origin_xy, sm.grid.resolution_m, node.match_pts, res.pose,
+                                 c.gn_iterations)
             z = ref.pose
             z[2] = wrap_angle(z[2])
             self._graph.add(Constraint(sm.graph_index, node.graph_index, z, c.loop_sigma_t_m, c.loop_sigma_r_rad,

@@ -31,12 +31,25 @@ class Submap:
         self._pre: PrecomputedGrid | None = None
         self._pre_levels = 0
         self.center_local = np.zeros(2)
+        self.travel_m = 0.0
+        self._last_xy = np.zeros(2)
+        self.graph_indices: list[int] = []
 
     def insert(
-        self, node_id: int, pose_in_submap: np.ndarray, pts: np.ndarray, is_hit: np.ndarray, sensor_xy: np.ndarray
+        self,
+        node_id: int,
+        graph_index: int,
+        pose_in_submap: np.ndarray,
+        pts: np.ndarray,
+        is_hit: np.ndarray,
+        sensor_xy: np.ndarray,
     ) -> None:
         """Ray-cast a scan taken at base pose ``pose_in_submap`` (submap frame) into the grid:
         ``pts`` (n, 2) m and the lidar position ``sensor_xy`` in the base frame."""
+        if self.n_scans:
+            self.travel_m += float(np.hypot(*(pose_in_submap[:2] - self._last_xy)))
+        self._last_xy = pose_in_submap[:2].copy()
+        self.graph_indices.append(graph_index)
         ends = transform_points(pose_in_submap, pts)
         origin = transform_points(pose_in_submap, np.asarray(sensor_xy, dtype=np.float64).reshape(1, 2))[0]
         self.grid.insert_rays(origin, ends, is_hit)
@@ -44,15 +57,36 @@ class Submap:
         self.n_scans += 1
         self.node_ids.append(node_id)
 
+    def node_xy_world(self, graph) -> np.ndarray:
+        """(k, 2) current world positions of the submap's nodes (from the pose graph)."""
+        return np.array([graph.pose(g)[:2] for g in self.graph_indices]).reshape(-1, 2)
+
     def finish(self) -> None:
-        """No more scans: drop the insertion-only arrays."""
+        """No more scans: keep only the matching grid, cropped to its non-zero cells and quantised
+        to uint8 (p * 255), for loop closure; the insertion arrays are dropped."""
         self.finished = True
+        f = self.grid.matching_grid()
+        nz_y, nz_x = np.nonzero(f > 0.0)
+        if len(nz_x) == 0:
+            nz_x = nz_y = np.zeros(1, dtype=np.int64)
+        x0, y0 = max(int(nz_x.min()) - 2, 0), max(int(nz_y.min()) - 2, 0)
+        x1, y1 = int(nz_x.max()) + 3, int(nz_y.max()) + 3
+        self.match_u8 = np.clip(np.rint(f[y0:y1, x0:x1] * 255.0), 0, 255).astype(np.uint8)
+        self.match_origin_xy = self.grid.origin_xy + np.array([x0, y0]) * self.grid.resolution_m
+        empty = np.zeros((0, 0), dtype=np.float32)
+        self.grid.logodds = self.grid.prob = empty
+        self.grid.field = empty if self.grid.field is not None else None
         self.grid.stamp = np.zeros((0, 0), dtype=np.int32)
 
+    def match_float(self) -> np.ndarray:
+        """The finished submap's matching grid as float32 probabilities (for Gauss-Newton)."""
+        return self.match_u8.astype(np.float32) / np.float32(255.0)
+
     def precomputed(self, n_levels: int) -> PrecomputedGrid:
-        """The branch-and-bound pyramid (built on first use, kept until :meth:`release`)."""
+        """The branch-and-bound pyramid of a finished submap (built on first use, kept until
+        :meth:`release`)."""
         if self._pre is None or self._pre_levels != n_levels:
-            self._pre = PrecomputedGrid(self.grid.prob, self.grid.origin_xy, self.grid.resolution_m, n_levels)
+            self._pre = PrecomputedGrid(self.match_u8, self.match_origin_xy, self.grid.resolution_m, n_levels)
             self._pre_levels = n_levels
         return self._pre
 
