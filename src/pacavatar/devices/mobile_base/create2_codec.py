@@ -22,6 +22,7 @@ import functools
 import math
 import re
 import struct
+import zlib
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -489,6 +490,7 @@ GROUPS: dict[int, tuple[int, ...]] = {
 """Group packets: the plain concatenation of their members' data (§4)."""
 
 SENSOR_FIELDS: tuple[str, ...] = tuple(PACKETS[i].field for i in range(7, 59))
+_ALL_IDS = tuple(range(7, 59))
 FRAME_HEADER = 19
 
 
@@ -654,9 +656,11 @@ def decode_data(ids: Sequence[int], data: bytes) -> Create2Sensors:
 
     Raises ``ValueError`` if ``data`` is not exactly as long as the ids need.
     """
-    st, order = _data_struct(ids, with_ids=False)
+    st, order = _data_struct_cached(tuple(ids), False)
     if len(data) != st.size:
         raise ValueError(f"expected {st.size} data bytes for packets {list(ids)}, got {len(data)}")
+    if order == _ALL_IDS:  # group 100: the values are already in record order
+        return tuple.__new__(Create2Sensors, st.unpack(data))
     values: list[int | None] = [None] * 52
     for pid, v in zip(order, st.unpack(data), strict=True):
         values[pid - 7] = v
@@ -787,6 +791,9 @@ class StreamDecoder:
             self._id_checks.append((off, i))
             off += 1 + packet_size(i)
         self._prefix = bytes([FRAME_HEADER, self.n_byte, self.ids[0]])
+        # The low 16 bits of Adler-32 are 1 + Σ bytes mod 65521 (RFC 1950 §9), i.e. exactly
+        # 1 + Σ while 255·L < 65521: the frame sum in C instead of a Python-level sum().
+        self._fast_sum = 255 * self.frame_len < 65521
         self._buf = bytearray()
         self.max_buffer_bytes = max(max_buffer_bytes, 2 * self.frame_len)
         self.frames_ok = 0
@@ -837,12 +844,17 @@ class StreamDecoder:
         for off, pid in self._id_checks:
             if buf[p + off] != pid:
                 return False
-        return sum(buf[p : p + self.frame_len]) & 0xFF == 0
+        window = buf[p : p + self.frame_len]
+        return ((zlib.adler32(window) & 0xFFFF) - 1 if self._fast_sum else sum(window)) & 0xFF == 0
 
     def _decode_at(self, buf: bytearray, p: int) -> Create2Sensors:
         values = self._struct.unpack_from(buf, p + 2)
         if self._identity:
             return tuple.__new__(Create2Sensors, values)
+        return self._place(values)
+
+    def _place(self, values: tuple[int, ...]) -> Create2Sensors:
+        """Values of a partial list into their record slots (None elsewhere)."""
         slots: list[int | None] = [None] * 52
         for k, v in zip(self._slots, values):
             slots[k] = v
@@ -865,10 +877,20 @@ class StreamDecoder:
         buf = self._buf
         out: list[Create2Sensors] = []
         L = self.frame_len
+        N = self.n_byte
         n = len(buf)
         p = 0
         prefix = self._prefix
+        unpack_from = self._struct.unpack_from
+        identity = self._identity
+        id_checks = self._id_checks
+        new = tuple.__new__
+        adler = zlib.adler32
+        fast_sum = self._fast_sum
         while True:
+            # §5: resync on the 19 header
+            if p == n:
+                break
             h = buf.find(FRAME_HEADER, p)
             if h < 0:
                 self.bytes_skipped += n - p
@@ -881,13 +903,20 @@ class StreamDecoder:
                 p = h
             if n - p < 2:
                 break  # wait for the N byte
-            if buf[p + 1] != self.n_byte:
+            # N must fit the requested list
+            if buf[p + 1] != N:
                 self.bytes_skipped += 1
                 p += 1
                 continue
             if n - p < L:
                 break  # wait for the whole frame
-            if not self._valid_at(buf, p):
+            # every id byte must be the requested id, and the low byte of the sum must be 0
+            valid = True
+            for off, pid in id_checks:
+                if buf[p + off] != pid:
+                    valid = False
+                    break
+            if not valid or ((adler(buf[p : p + L]) & 0xFFFF) - 1 if fast_sum else sum(buf[p : p + L])) & 0xFF:
                 self.frames_dropped += 1
                 self.bytes_skipped += 1
                 p += 1
@@ -897,7 +926,9 @@ class StreamDecoder:
             # the checksum byte (q = p + L - 1) is kept *with* the frame at p: both are valid and
             # share one byte (an intact frame whose checksum is 19, then a frame that lost its
             # header byte). Such a header needs up to two bytes past the frame to be seen.
-            end = min(n, p + L + 2)
+            end = p + L + 2
+            if end > n:
+                end = n
             q = buf.find(prefix, p + 1, end)
             superseded = overlap = waiting = False
             while q >= 0:
@@ -911,11 +942,12 @@ class StreamDecoder:
                         superseded = True
                     break
                 q = buf.find(prefix, q + 1, end)
-            if not (superseded or overlap or waiting or final) and end < p + L + 2:
-                for r in range(max(p + 1, n - 2), p + L):  # a header cut off by the chunk end
-                    if prefix.startswith(buf[r:n]):
-                        waiting = True
-                        break
+            if not (superseded or overlap or waiting or final):
+                past = n - p - L  # bytes seen past this frame
+                if past == 0:  # a header cut off by the chunk end: [19] or [19][N] at the end
+                    waiting = buf[n - 1] == FRAME_HEADER or (buf[n - 2] == FRAME_HEADER and buf[n - 1] == N)
+                elif past == 1:
+                    waiting = buf[n - 2] == FRAME_HEADER and buf[n - 1] == N
             if waiting:
                 break
             if superseded:
@@ -923,7 +955,8 @@ class StreamDecoder:
                 self.bytes_skipped += q - p
                 p = q
                 continue
-            out.append(self._decode_at(buf, p))
+            values = unpack_from(buf, p + 2)
+            out.append(new(Create2Sensors, values) if identity else self._place(values))
             self.frames_ok += 1
             p += L
             if overlap:
