@@ -70,7 +70,9 @@ class SimCamera(Camera):
             return None
         now = self._clock.now()
         period = 1.0 / self.config.rate_hz
-        slot = math.floor((now - self._t0) / period + 1e-9)  # the newest frame period begun by now
+        # the newest frame period begun by now; the tolerance absorbs clocks rounded to the
+        # microsecond (a 15 Hz tick at 133333 us is the start of period 2, not the end of period 1)
+        slot = math.floor((now - self._t0) / period + 1e-4)
         if slot < self._next_slot:
             return None
         self._stats["skipped"] += slot - self._next_slot
