@@ -69,6 +69,8 @@ class FakeLidar(Lidar):
                 r[0] = 30.0
             inc = -np.pi / 180 if "clockwise" in self.broken else np.pi / 180
             t = 1.0 if "frozen_time" in self.broken else self.t_next - 1 / 7.0
+            if "stretched_time" in self.broken:
+                t *= 2.0
             out.append(LaserScan(t, -np.pi, inc, r, 0.1, 16.0, 1 / 7.0))
             self.n += 1
             self.t_next += 1 / rate
@@ -89,6 +91,7 @@ def test_fake_lidar_passes_when_nothing_is_broken():
         ({"clockwise": True}, "angle_increment_rad must be > 0"),
         ({"rate_hz": 3.0}, r"scans in 2\.000 s, expected about 14\.0"),
         ({"frozen_time": True}, "t_s must increase"),
+        ({"stretched_time": True}, "3.50 Hz apart on average"),
         ({"too_far": True}, "outside"),
         ({"shrinking": True}, "went down"),
     ],

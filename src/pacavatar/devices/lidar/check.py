@@ -121,9 +121,10 @@ def check_lidar(
         _fail(f"t_s must increase strictly from scan to scan, got {t.tolist()}")
     measured = 0.0
     if len(t) > 2:
-        measured = 1.0 / float(np.median(np.diff(t)))
+        # Mean spacing of the stamps: robust to the jitter of when each read happened.
+        measured = (len(t) - 1) / float(t[-1] - t[0])
         if abs(measured - expected_rate_hz) > 0.1 * expected_rate_hz:
-            _fail(f"scans are {measured:.2f} Hz apart (median t_s step), expected {expected_rate_hz} Hz")
+            _fail(f"scan stamps are {measured:.2f} Hz apart on average, expected {expected_rate_hz} Hz")
     n_bins = len(scans[0].ranges_m) if scans else 0
     if scans and any(len(s.ranges_m) != n_bins for s in scans):
         _fail("the number of bins changed between scans")

@@ -48,6 +48,7 @@ __all__ = [
     "SCAN_START_HEADER",
     "TYPE_HEALTH",
     "TYPE_INFO",
+    "SECOND_LEVEL_TABLE_DEG",
     "TYPE_MEASUREMENT",
     "AnswerHeader",
     "AnswerParser",
@@ -585,6 +586,11 @@ def second_level_correction_deg(distance_mm: np.ndarray | float) -> np.ndarray:
     return np.where(valid, corr, 0.0)
 
 
+SECOND_LEVEL_TABLE_DEG = second_level_correction_deg(np.arange(1 << 16) / 4.0)
+"""§4 second-level correction for every possible 16-bit sample word (D = S / 4 mm): the same
+formula, evaluated once, so decoding a sample's correction is a table look-up."""
+
+
 def packet_angles(batch: PacketBatch) -> tuple[np.ndarray, np.ndarray]:
     """Angles (deg, clockwise, [0, 360)) and distances (mm) of every sample in ``batch``.
 
@@ -593,16 +599,18 @@ def packet_angles(batch: PacketBatch) -> tuple[np.ndarray, np.ndarray]:
     atan(21.8 (155.3 - D_i) / (155.3 D_i)) for D_i > 0. Then wrap into [0, 360).
     """
     lsn = batch.lsn.astype(np.int64)
-    a_fsa = (batch.fsa >> 1).astype(np.float64) / 64.0  # §4 first level
-    a_lsa = (batch.lsa >> 1).astype(np.float64) / 64.0
+    a_fsa = (batch.fsa >> 1) * (1.0 / 64.0)  # §4 first level
+    a_lsa = (batch.lsa >> 1) * (1.0 / 64.0)
     diff = a_lsa - a_fsa
-    diff = np.where(diff < 0, diff + 360.0, diff)
+    diff += 360.0 * (diff < 0)
     step = diff / np.maximum(lsn - 1, 1)  # LSN = 1 (zero packet): the single sample is at FSA
-    i = np.arange(len(batch.samples)) - np.repeat(batch.offsets[:-1], lsn)
-    angles = np.repeat(a_fsa, lsn) + np.repeat(step, lsn) * i  # A_i = A_FSA + diff * i / (LSN-1)
-    distance_mm = batch.samples.astype(np.float64) / 4.0  # triangulation: D = S / 4 mm
-    angles = angles + second_level_correction_deg(distance_mm)  # §4 second level
-    angles = np.mod(angles, 360.0)
+    # A_i = A_FSA + step * i with i = n - offset of the packet, n the index in the batch.
+    angles = np.repeat(a_fsa - step * batch.offsets[:-1], lsn) + np.repeat(step, lsn) * np.arange(len(batch.samples))
+    angles += SECOND_LEVEL_TABLE_DEG.take(batch.samples)  # §4 second level
+    angles = np.where(angles >= 360.0, angles - 360.0, np.where(angles < 0.0, angles + 360.0, angles))
+    if len(angles) and angles.max() >= 360.0:  # only for crafted packets (diff near 360 deg)
+        angles = np.mod(angles, 360.0)
+    distance_mm = batch.samples * 0.25  # triangulation: D = S / 4 mm
     return angles, distance_mm
 
 
@@ -782,17 +790,24 @@ _KEY_NAN = 2e30
 _KEY_EMPTY = 3e30
 
 
+def _bin_keys(bins: np.ndarray, key: np.ndarray, n_bins: int) -> np.ndarray:
+    """Smallest key per bin (preference: -1 = -inf < finite < +inf < nan < empty) -> ranges."""
+    out = np.full(n_bins, _KEY_EMPTY)
+    np.minimum.at(out, bins, key)
+    ranges = out.astype(np.float32)
+    ranges[out >= _KEY_NAN] = np.nan
+    ranges[out == _KEY_POS_INF] = np.inf
+    ranges[out == -1.0] = -np.inf
+    return ranges
+
+
 def bin_ranges(angles_ccw_rad: np.ndarray, ranges_m: np.ndarray, n_bins: int) -> np.ndarray:
     """Bin classified ranges onto the :func:`scan_grid` (nearest return wins; empty bin = nan)."""
     angle_min, inc = scan_grid(n_bins)
     bins = np.rint((np.asarray(angles_ccw_rad, np.float64) - angle_min) / inc).astype(np.int64) % n_bins
     r = np.asarray(ranges_m, np.float64)
-    # Preference key: -inf < finite (ascending) < +inf < nan < empty.
     key = np.where(np.isnan(r), _KEY_NAN, np.where(r == np.inf, _KEY_POS_INF, np.where(r == -np.inf, -1.0, r)))
-    out = np.full(n_bins, _KEY_EMPTY)
-    np.minimum.at(out, bins, key)
-    ranges = np.where(out >= _KEY_NAN, np.nan, np.where(out == _KEY_POS_INF, np.inf, np.where(out == -1.0, -np.inf, out)))
-    return ranges.astype(np.float32)
+    return _bin_keys(bins, key, n_bins)
 
 
 def revolution_to_ranges(
@@ -800,10 +815,14 @@ def revolution_to_ranges(
 ) -> np.ndarray:
     """Ranges (float32, metres, REP 117) of ``rev`` on the counter-clockwise grid.
 
-    The G4 is clockwise positive (§1): the counter-clockwise bearing is the negated angle.
-    Distance 0 (invalid) becomes ``nan``.
+    The G4 is clockwise positive (§1): the counter-clockwise bearing is -A, so with the grid of
+    :func:`scan_grid` the bin of clockwise angle A (deg) is round((180 - A) * n / 360) mod n.
+    Distance 0 (invalid) becomes ``nan``, beyond ``range_max_m`` ``+inf``, below ``range_min_m``
+    ``-inf``; the nearest return wins a bin (:func:`bin_ranges`).
     """
-    angles_ccw_rad = -np.radians(rev.angles_deg)
-    with np.errstate(invalid="ignore"):
-        r_m = np.where(rev.distances_mm > 0, rev.distances_mm / 1000.0, np.nan)
-    return bin_ranges(angles_ccw_rad, classify_ranges(r_m, range_min_m, range_max_m), n_bins)
+    bins = np.rint((180.0 - rev.angles_deg) * (n_bins / 360.0)).astype(np.int64) % n_bins
+    d_m = rev.distances_mm * 0.001
+    key = np.where(d_m > range_max_m, _KEY_POS_INF, d_m)
+    key[d_m < range_min_m] = -1.0
+    key[rev.distances_mm == 0] = _KEY_NAN
+    return _bin_keys(bins, key, n_bins)

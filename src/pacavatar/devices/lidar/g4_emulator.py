@@ -44,7 +44,7 @@ from pacavatar.devices.lidar.g4_codec import (
     encode_device_info,
     encode_frequency,
     encode_health,
-    second_level_correction_deg,
+    SECOND_LEVEL_TABLE_DEG,
 )
 
 __all__ = ["G4Emulator", "G4Faults", "StaticRoomBody"]
@@ -52,7 +52,7 @@ __all__ = ["G4Emulator", "G4Faults", "StaticRoomBody"]
 log = logging.getLogger(__name__)
 
 _WARM_SLOTS_PER_DEG = 10
-_FIXED_POINT_TOL_DEG = 0.01  # 0.01 deg at 5 m is 0.9 mm of arc
+_FIXED_POINT_TOL_DEG = 0.05  # a tenth of the default 0.5 deg bin; above the jitter range noise causes
 _MIN_FREQ_CENTIHZ = 500  # §1: 5-12 Hz
 _MAX_FREQ_CENTIHZ = 1200
 
@@ -293,8 +293,7 @@ class G4Emulator:
     def _emit(self, rev: "_Revolution", p0: int, p1: int) -> bytes:
         """Measure the samples of packets p0..p1-1 of ``rev``, fill them in and checksum (§4)."""
         s0, s1 = int(rev.offs[p0]), int(rev.offs[p1])
-        dist_mm = self._measure(rev.raw_deg[s0:s1], rev.k0 + s0, rev.k0 + s1)
-        samples = np.rint(dist_mm * 4.0).astype(np.uint16)  # triangulation: S = 4 D
+        samples = self._measure(rev.raw_deg[s0:s1], rev.k0 + s0, rev.k0 + s1)  # triangulation: S = 4 D
         rev.words[rev.sample_word[s0:s1]] = samples
         s_xor = np.bitwise_xor.reduceat(samples, rev.offs[p0:p1] - s0)
         rev.words[rev.word0[p0:p1] + 4] = rev.head_xor[p0:p1] ^ s_xor  # CS
@@ -316,33 +315,34 @@ class G4Emulator:
         return b"".join(parts)
 
     def _measure(self, raw_deg: np.ndarray, k0: int, k1: int) -> np.ndarray:
-        """Distances (mm, 0 = invalid) so that raw angle + c(D) is the bearing D was taken at.
+        """Sample words S (= 4 D mm, 0 = invalid) such that raw angle + c(D) is the bearing the
+        body was measured at.
 
-        Fixed point b = a + c(D(b)), warm-started from the correction found at the same raw angle
-        one revolution earlier (so a still scene converges in one body query per group).
+        Fixed point b = a + c(D(b)) (§4 second level c), with c taken from the same table the
+        decoder uses, on the quantised D, so the driver recomputes exactly the bearing used here
+        (to the iteration tolerance). Warm-started from the correction found at the same raw
+        angle one revolution earlier, so a still scene converges in one body query per group.
         """
-        out = np.zeros(len(raw_deg))
         g = self.max_samples_per_measure
+        lo_mm4, hi_mm4 = self.min_range_m * 4000.0, self.max_range_m * 4000.0
+        parts = []
         for s in range(0, len(raw_deg), g):
             a = raw_deg[s : s + g]
-            t = self._scan_t0 + (k0 + s + 0.5 * (min(len(a), g) - 1)) / self._scan_fs  # group mid-time
-            slot = (a * _WARM_SLOTS_PER_DEG).astype(np.int64) % len(self._warm_corr)
+            t = self._scan_t0 + (k0 + s + 0.5 * (len(a) - 1)) / self._scan_fs  # group mid-time
+            slot = (a * _WARM_SLOTS_PER_DEG).astype(np.int64)  # a in [0, 360)
             bearing = a + self._warm_corr[slot]
             for _ in range(max(self.fixed_point_iterations, 1)):
-                d_mm = self._body_mm(t, bearing)
-                new = a + second_level_correction_deg(d_mm)  # b = a + c(D(b))
-                converged = np.max(np.abs(new - bearing)) < _FIXED_POINT_TOL_DEG
+                r = np.asarray(self.body.measure(t, bearing * (-math.pi / 180.0)), np.float64)  # CW deg -> CCW rad
+                r_mm4 = r * 4000.0
+                words = np.rint(np.where((r_mm4 >= lo_mm4) & (r_mm4 <= hi_mm4), r_mm4, 0.0)).astype(np.uint16)  # nan -> 0
+                new = a + SECOND_LEVEL_TABLE_DEG.take(words)  # b = a + c(D(b))
+                converged = np.abs(new - bearing).max() < _FIXED_POINT_TOL_DEG
                 bearing = new
                 if converged:
                     break
             self._warm_corr[slot] = bearing - a
-            out[s : s + g] = d_mm
-        return out
-
-    def _body_mm(self, t_s: float, bearing_cw_deg: np.ndarray) -> np.ndarray:
-        r = np.asarray(self.body.measure(t_s, -np.radians(bearing_cw_deg)), np.float64)  # CW -> CCW
-        valid = np.isfinite(r) & (r >= self.min_range_m) & (r <= self.max_range_m)
-        return np.where(valid, r, 0.0) * 1000.0
+            parts.append(words)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 @dataclass(eq=False)
