@@ -428,12 +428,9 @@ class Create2Base(MobileBase):
 
     def _open(self) -> SerialLike:
         ser = open_port(self.port, self.config.baud, timeout_s=0.0)
-        try:
-            ser.reset_input_buffer()
-        except OSError:
-            raise
-        except Exception:  # a serial-like object without a real input buffer
-            pass
+        if hasattr(ser, "write_timeout"):
+            ser.write_timeout = self.config.write_timeout_ms / 1000.0  # type: ignore[attr-defined]
+        ser.reset_input_buffer()
         return ser
 
     def _close_quietly(self) -> None:

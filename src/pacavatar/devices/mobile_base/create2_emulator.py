@@ -297,8 +297,8 @@ class Create2Emulator:
         self.commands += 1
         self._dirty = True
         self._last_cmd_t_s = t_s
-        O = oi.Opcode
-        if op == O.RESET:  # always: as if the battery were reinserted; goes to Off
+        Op = oi.Opcode
+        if op == Op.RESET:  # always: as if the battery were reinserted; goes to Off
             self._stop_motors()
             self.mode = BaseMode.OFF
             self._stream_on = False
@@ -306,7 +306,7 @@ class Create2Emulator:
             self.songs.clear()
             self._out += self.reset_banner
             return
-        if op == O.START:
+        if op == Op.START:
             if self.mode == BaseMode.OFF:
                 self._dist_ref = self._angle_ref = None
             self.mode = BaseMode.PASSIVE  # from any mode (§2)
@@ -318,61 +318,61 @@ class Create2Emulator:
         if op in _ACTUATOR_OPCODES and self.mode == BaseMode.PASSIVE:
             self.commands_ignored += 1  # §2: actuator commands are ignored in Passive
             return
-        if op == O.STOP:
+        if op == Op.STOP:
             self._stop_motors()
             self.mode = BaseMode.OFF
             self._stream_on = False
-        elif op == O.BAUD:
+        elif op == Op.BAUD:
             if data[0] in oi.BAUD_CODES:
                 self.baud = oi.BAUD_CODES[data[0]]
                 self._set_stream(self._stream_ids, self._stream_on, t_s)
-        elif op in (O.SAFE, O.CONTROL):
+        elif op in (Op.SAFE, Op.CONTROL):
             self.mode = BaseMode.SAFE
             self.leds = (0, 0, 0)  # entering Safe turns all LEDs off
             self._check_safety()
-        elif op == O.FULL:
+        elif op == Op.FULL:
             self.mode = BaseMode.FULL
-        elif op in (O.POWER, O.SPOT, O.CLEAN, O.MAX, O.SEEK_DOCK):
+        elif op in (Op.POWER, Op.SPOT, Op.CLEAN, Op.MAX, Op.SEEK_DOCK):
             self._stop_motors()  # cleaning is not emulated: the robot just goes Passive
             self.mode = BaseMode.PASSIVE
-        elif op == O.DRIVE:
+        elif op == Op.DRIVE:
             v, r = _unpack_hh(data)
             v = oi.clamp_velocity(v)
             self.requested_velocity_mmps, self.requested_radius_mm = v, r
             right, left = _drive_to_wheels(v, r, self.wheel_base_mm)
             self._right_cmd, self._left_cmd, self._radius_mm = right, left, r
             self.body.drive_direct(right, left)
-        elif op == O.DRIVE_DIRECT:
+        elif op == Op.DRIVE_DIRECT:
             right, left = (oi.clamp_velocity(x) for x in _unpack_hh(data))
             self.requested_right_mmps, self.requested_left_mmps = right, left
             self._right_cmd, self._left_cmd, self._radius_mm = right, left, None
             self.body.drive_direct(right, left)
-        elif op == O.DRIVE_PWM:
+        elif op == Op.DRIVE_PWM:
             right, left = (oi.clamp_pwm(x) for x in _unpack_hh(data))
             self._right_cmd, self._left_cmd, self._radius_mm = right, left, None
             self.body.drive_pwm(right, left)
-        elif op == O.LEDS:
+        elif op == Op.LEDS:
             self.leds = (data[0], data[1], data[2])
-        elif op == O.DIGIT_LEDS_ASCII:
+        elif op == Op.DIGIT_LEDS_ASCII:
             self.digits = data
-        elif op == O.SONG:
+        elif op == Op.SONG:
             song, n = data[0], data[1]
             if song <= 4 and 1 <= n <= 16:
                 self.songs[song] = [(data[2 + 2 * k], data[3 + 2 * k]) for k in range(n)]
-        elif op == O.PLAY:
+        elif op == Op.PLAY:
             song = data[0]
             if song in self.songs:
                 self.song_number = song
                 self._song_end_t_s = t_s + sum(d for _, d in self.songs[song]) / 64.0
-        elif op == O.SENSORS:
+        elif op == Op.SENSORS:
             self._reply([data[0]])
-        elif op == O.QUERY_LIST:
+        elif op == Op.QUERY_LIST:
             self._reply(list(data[1:]))
-        elif op == O.STREAM:
+        elif op == Op.STREAM:
             ids = tuple(i for i in data[1:] if i in oi.PACKETS or i in oi.GROUPS)
             self._stream_on = False  # a new Stream command restarts the schedule: a frame at once
             self._set_stream(ids, bool(ids), t_s)
-        elif op == O.PAUSE_RESUME_STREAM:
+        elif op == Op.PAUSE_RESUME_STREAM:
             self._set_stream(self._stream_ids, data[0] == 1 and bool(self._stream_ids), t_s)
         # Motors, PWM Motors, Scheduling LEDs, Digit LEDs Raw, Buttons, Schedule and Set Day/Time
         # are parsed (their data bytes consumed) but have no emulated effect.
