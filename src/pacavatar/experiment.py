@@ -107,7 +107,7 @@ def summarise(rows: list[dict[str, Any]], profiles: list[str]) -> tuple[str, lis
         if by["off"] and by["on"]:
             on = np.mean([r["rms_cm"] for r in by["on"]])
             lp = np.mean([r["rms_cm"] for r in by["lowpass"]]) if by["lowpass"] else math.nan
-            verdicts.append({"profile": prof, "off": base, "on": on, "lowpass": lp, "on_vs_off_pct": 100 * (on - base) / base, "on_vs_lowpass_pct": 100 * (on - lp) / lp if lp == lp else math.nan})
+            verdicts.append({"profile": prof, "off": base, "on": on, "lowpass": lp, "on_vs_off_pct": 100 * (on - base) / base if base > 0 else math.nan, "on_vs_lowpass_pct": 100 * (on - lp) / lp if lp > 0 else math.nan})
     return "\n".join(lines), verdicts
 
 
