@@ -44,6 +44,7 @@ class SessionConfig:
     pose_rate_hz: float = 50.0
     devices: str = "emulated"  # "emulated": real drivers over byte-exact emulators; "sim": direct
     record_camera: bool = True
+    gaze: str = "sim"  # the eye tracker watching the display: "sim" (the simulated patient) or "none"
     run_slam: bool = True  # SLAM on the lidar stream, on the robot side
     run_cognition: bool = True  # the cognitive platform on the operator side
     cognition_map: str = "slam"  # the perceptual GNG learns the SLAM map ("slam") or the true map ("world")
@@ -67,6 +68,8 @@ class SessionConfig:
             raise ConfigError(f"session.cognition_map = {self.cognition_map!r} must be 'slam' or 'world'")
         if self.cognition_map == "slam" and self.run_cognition and not self.run_slam:
             raise ConfigError("session.cognition_map = 'slam' needs session.run_slam = true")
+        if self.gaze not in ("sim", "none"):
+            raise ConfigError(f"session.gaze = {self.gaze!r} must be 'sim' or 'none'")
         if self.devices not in ("emulated", "sim"):
             raise ConfigError(f"session.devices = {self.devices!r} must be 'emulated' or 'sim'")
         if not 1 <= self.jpeg_quality <= 100:

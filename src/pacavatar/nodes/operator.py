@@ -67,6 +67,7 @@ class OperatorNode:
         cognition: Any = None,
         sensitivity: Any = None,
         settle_fraction: float = 0.45,
+        gaze: Any = None,
     ) -> None:
         self.mat = mat
         self.belt = belt
@@ -78,6 +79,7 @@ class OperatorNode:
         self.cognition = cognition if cognition is not None else NullCognition()
         self.sensitivity = sensitivity if sensitivity is not None else IdentitySensitivity()
         self.settle_fraction = settle_fraction
+        self.gaze = gaze  # a GazeSource watching the display, or None
         self.phase = "empty"
         self._phase_t0 = 0.0
         self._phase_len = 0.0
@@ -93,8 +95,12 @@ class OperatorNode:
     def connect(self) -> None:
         self.mat.connect()
         self.belt.connect()
+        if self.gaze is not None:
+            self.gaze.connect()
 
     def disconnect(self) -> None:
+        if self.gaze is not None:
+            self.gaze.disconnect()
         self.belt.disconnect()
         self.mat.disconnect()
 
@@ -180,6 +186,11 @@ class OperatorNode:
                 )
                 cmd = self.mapper.command(t, out.nx, out.ny, out.gain)
             self.publish(keys.BASE_CMD, cmd)
+        if self.gaze is not None:
+            for g in self.gaze.read():
+                self.publish(keys.OPERATOR_GAZE, g)
+            for ev in self.gaze.events():
+                self.publish(keys.EVENTS, ev)
         pattern = self.belt_ctl.update(t, self._v, self._w)
         if pattern is not None:
             sent = self.belt.send(pattern)

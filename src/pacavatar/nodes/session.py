@@ -117,6 +117,7 @@ class Session:
             cognition=self.cognition,
             sensitivity=sensitivity,
             settle_fraction=sc.calib_settle_fraction,
+            gaze=self._make_gaze(),
         )
         self.detector = LineDetector(self.world.camera_model, config.line)
         self.metrics = SessionMetrics(self.scenario, self.world.line)
@@ -137,6 +138,24 @@ class Session:
         self._script_i = 0
 
     # -- the person at the display ----------------------------------------------------------------
+    def _make_gaze(self) -> Any:
+        if self.config.session.gaze == "none":
+            return None
+        from pacavatar.devices.gaze.sim import SimGaze
+
+        return SimGaze(self._gaze_target, self.clock, seed=self.config.session.seed)
+
+    def _gaze_target(self, t_s: float) -> tuple[float, float] | None:
+        """Where on the display the person wants to look: the line ahead, as they last saw it."""
+        obs = self.patient.last_observation
+        if obs is None or not obs.visible:
+            return None
+        d = np.hypot(obs.points_ground[:, 0], obs.points_ground[:, 1])
+        i = int(np.argmin(np.abs(d - self.patient.params.lookahead_m)))
+        cm = self.world.camera_model.config
+        u, v = obs.points_px[i]
+        return float(u) / cm.width_px, float(v) / cm.height_px
+
     def _display(self, topic: str, frame: CameraFrame) -> None:
         """The display shows the frame; the person (simulated patient) looks at it."""
         rgb = frame.rgb

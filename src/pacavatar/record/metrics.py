@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from pacavatar.bus import keys
-from pacavatar.msgs import BaseState, BeltPattern, CenterOfGravity, Event, Odometry, Pose2D, WheelCommand
+from pacavatar.msgs import BaseState, BeltPattern, CenterOfGravity, Event, GazeSample, Odometry, Pose2D, WheelCommand
 
 __all__ = ["SessionMetrics", "LineScore", "cog_spectrum"]
 
@@ -68,6 +68,8 @@ class SessionMetrics:
         self.counts: dict[str, int] = {}
         self.line_seen: list[tuple[float, bool]] = []
         self.slam_pose: list[tuple[float, float, float, float]] = []
+        self.gaze: list[GazeSample] = []
+        self.last_frame: Any = None
         self.slam_map: Any = None
         self.odom: list[tuple[float, float, float, float]] = []
         self.collisions = 0
@@ -99,6 +101,10 @@ class SessionMetrics:
         elif topic == keys.BASE_STATE and isinstance(msg, BaseState):
             if not self.base_modes or self.base_modes[-1][1] != msg.mode:
                 self.base_modes.append((msg.t_s, msg.mode))
+        elif topic == keys.OPERATOR_GAZE and isinstance(msg, GazeSample):
+            self.gaze.append(msg)
+        elif topic == keys.CAMERA_IMAGE:
+            self.last_frame = msg
         elif topic == keys.SLAM_POSE and isinstance(msg, Pose2D):
             self.slam_pose.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad))
         elif topic == keys.SLAM_MAP:

@@ -58,6 +58,55 @@ def _fmt(v: Any, unit: str = "", scale: float = 1.0, nd: int = 1) -> str:
     return f"{v * scale:.{nd}f}{unit}"
 
 
+def _fixations(result: Any) -> list:
+    from pacavatar.perceive.gaze import ivt_fixations
+
+    m = result.metrics
+    t0 = m.drive_t0 if m.drive_t0 is not None else 0.0
+    samples = [g for g in m.gaze if g.t_s >= t0]
+    return ivt_fixations(samples) if len(samples) > 10 else []
+
+
+def _gaze_rows(result: Any) -> list[tuple[str, str]]:
+    m = result.metrics
+    if not m.gaze:
+        return []
+    fx = _fixations(result)
+    valid = np.mean([g.valid for g in m.gaze]) * 100
+    if not fx:
+        return [("gaze", f"{len(m.gaze)} samples, {valid:.0f} % valid, no fixations")]
+    dur = np.array([f.end_s - f.start_s for f in fx]) * 1000
+    return [("gaze fixations (I-VT) while driving", f"{len(fx)}, median {np.median(dur):.0f} ms; {valid:.0f} % of samples valid")]
+
+
+def _gaze_figures(result: Any, plt) -> list[tuple[str, str]]:
+    m = result.metrics
+    fx = _fixations(result)
+    if not fx:
+        return []
+    from pacavatar.perceive.gaze import attentional_points, dwell_heatmap
+
+    fig, ax = plt.subplots(figsize=(7, 5.2))
+    frame = m.last_frame
+    if frame is not None and getattr(frame, "jpeg", None):
+        import simplejpeg
+
+        ax.imshow(simplejpeg.decode_jpeg(frame.jpeg, colorspace="RGB"), extent=(0, 1, 1, 0))
+    heat = dwell_heatmap(fx, rows=12, cols=16)
+    ax.imshow(heat, extent=(0, 1, 1, 0), cmap="hot", alpha=0.45, interpolation="bilinear")
+    pts = attentional_points(fx)
+    if pts:
+        xs = [p.x for p in pts]
+        ys = [p.y for p in pts]
+        ws = np.array([p.weight_s for p in pts], dtype=float)
+        ax.scatter(xs, ys, s=20 + 400 * ws / ws.max(), facecolors="none", edgecolors="cyan", lw=0.8)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(1, 0)
+    ax.set_aspect(0.75)
+    ax.set_title("Where the operator looked on the display while driving (I-VT fixations, dwell)")
+    return [("Gaze on the display", _png(fig))]
+
+
 def _slam_error(result: Any) -> tuple[Any, dict[str, float], dict[str, float]]:
     from pacavatar.record.metrics import to_world, trajectory_error
 
@@ -347,6 +396,7 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ax.set_title("Interface sensitivity over time")
         figs.append(("Sensitivity", _png(fig)))
 
+    figs += _gaze_figures(result, plt)
     figs += _slam_figures(result, plt)
     figs += _cognition_figures(result, plt)
 
@@ -367,6 +417,7 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ]
     peak_f, peak_ratio = m.tremor_peak_hz(mat_rate_hz=cfg.session.mat_rate_hz)
     rows.append(("largest CoG spectral peak 2.5-12 Hz", f"{_fmt(peak_f, ' Hz')} (×{peak_ratio:.0f} the band median)" if math.isfinite(peak_f) else "—"))
+    rows += _gaze_rows(result)
     rows += _slam_rows(result)
     rows.append(("real-time factor", f"{result.real_time_factor:.1f}× ({result.wall_s:.1f} s wall for {result.sim_s:.0f} s simulated)"))
     ev_rows = "".join(
