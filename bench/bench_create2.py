@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/bench_create2.py            # after: bash bench/setup_peers_create2.sh
 
-What is timed (µs per frame, best of several repeats, as ``timeit`` advises on a shared machine):
+What is timed (µs of CPU time per frame, ``time.process_time``, best of several repeats: the
+machine is shared, so wall time measures the neighbours as much as the code):
 
 * pacavatar ``StreamDecoder.feed``: a group-100 stream frame ``[19][81][100][80 bytes][checksum]``
   found in the byte stream, N, id and checksum verified, decoded into a ``Create2Sensors``
@@ -12,6 +13,11 @@ What is timed (µs per frame, best of several repeats, as ``timeit`` advises on 
 * pycreate2 0.8.0 ``packets.SensorPacketDecoder(payload)`` (its only decoder: ``get_sensors()``
   reads 80 bytes after ``[142][100]``, with no framing or checksum), run in its own venv
   ``bench/.venvs/pycreate2`` on the same payloads.
+
+A second table times the lockstep path the session runs: ``Create2Base`` over
+``MemoryPort(Create2Emulator(body), sim_clock.now)``, read() every 20 ms and drive_pwm() at 50 Hz
+for 180 s of simulated time (``StandaloneBody``; the world's body costs what its physical() costs).
+pycreate2 has no emulator or stream, so that table has no peer row.
 
 The stream delivers 66.7 frames/s (one per 15 ms); "CPU at 66.7 Hz" is the share of one core
 that decoding the live stream costs. Goal: <= 5 µs per frame for the full framed path.
@@ -46,10 +52,10 @@ n = int(sys.argv[2]); repeats = int(sys.argv[3])
 items = [payloads[i * 80:(i + 1) * 80] for i in range(n)]
 runs = []
 for _ in range(repeats):
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for p in items:
         SensorPacketDecoder(p)
-    runs.append((time.perf_counter() - t0) / n * 1e6)
+    runs.append((time.process_time() - t0) / n * 1e6)
 s = SensorPacketDecoder(items[0])
 print(json.dumps({"us": min(runs), "python": sys.version.split()[0], "voltage": s.voltage,
                   "left_encoder": s.encoder_counts_left, "right_encoder": s.encoder_counts_right}))
@@ -66,12 +72,12 @@ def random_record(rng: random.Random) -> oi.Create2Sensors:
 
 
 def timed(fn, n_frames: int, repeats: int) -> float:
-    """Best of ``repeats`` runs, µs per frame (the machine is shared: the minimum is the cost)."""
+    """Best of ``repeats`` runs, CPU µs per frame (process time: not inflated by waiting for a core)."""
     runs = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        runs.append((time.perf_counter() - t0) / n_frames * 1e6)
+        runs.append((time.process_time() - t0) / n_frames * 1e6)
     return min(runs)
 
 
@@ -144,6 +150,33 @@ def main() -> None:
     framed = rows[0][2]
     verdict = "meets" if framed is not None and framed <= GOAL_US else "MISSES"
     print(f"goal: framed decode <= {GOAL_US:.0f} us/frame -> {verdict} ({framed:.2f} us, 1 frame/feed)")
+    print()
+    cpu, states, stats = lockstep()
+    print("lockstep session path, 180 s simulated (read every 20 ms, drive_pwm at 50 Hz)")
+    print(f"{'path':<62} {'CPU s':>7} {'states':>7} {'dropped':>8}")
+    print(f"{'Create2Base / MemoryPort / Create2Emulator / StandaloneBody':<62} {cpu:>7.3f} {states:>7} {stats['frames_dropped']:>8}")
+
+
+def lockstep(sim_s: float = 180.0) -> tuple[float, int, dict[str, int]]:
+    """CPU seconds for ``sim_s`` of lockstep driving (driver + emulator + StandaloneBody)."""
+    from pacavatar.clock import SimClock
+    from pacavatar.devices.mobile_base.create2 import Create2Base
+    from pacavatar.devices.mobile_base.create2_emulator import Create2Emulator, StandaloneBody
+    from pacavatar.devices.transport import MemoryPort
+    from pacavatar.msgs import WheelCommand
+
+    clock = SimClock()
+    base = Create2Base(MemoryPort(Create2Emulator(StandaloneBody(clock.now)), clock.now), clock=clock.now)
+    base.connect()
+    states = 0
+    t0 = time.process_time()
+    for k in range(round(sim_s / 0.02)):
+        clock.advance(0.02)
+        states += len(base.read())
+        base.drive_pwm(WheelCommand(clock.now(), k, 100 + k % 60, 90))
+    cpu = time.process_time() - t0
+    base.disconnect()
+    return cpu, states, base.stats()
 
 
 if __name__ == "__main__":

@@ -399,3 +399,16 @@ def test_port_vanishing_and_coming_back_behind_a_symlink(tmp_path: Path) -> None
         pty1.close()
         if pty2 is not None:
             pty2.close()
+
+
+def test_identity_and_health_for_devices_probe() -> None:
+    clock, body, emu, tap, port, base = rig()
+    assert base.health() == {"connected": False, "port_lost": False}
+    base.connect()
+    body.set_faults(bump_left=True)
+    run(clock, base, 0.05)
+    ident = base.identity()
+    assert ident["device"] == "iRobot Create 2" and ident["stream_packets"] == [100] and ident["baud"] == 115200
+    h = base.health()
+    assert h["mode"] == "safe" and h["voltage_mv"] == 16000 and h["battery_pct"] == pytest.approx(92.7, abs=0.1)
+    assert h["bump_left"] is True and h["bump_right"] is False and h["cliffs"] == (False,) * 4

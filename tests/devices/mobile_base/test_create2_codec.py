@@ -459,3 +459,20 @@ def test_decoder_buffer_stays_bounded() -> None:
     for _ in range(50):
         dec.feed(bytes([19, 81]) * 100)  # endless headers that never complete a valid frame
         assert dec.buffered <= 512
+
+
+def test_out_of_range_values_are_saturated_not_raised() -> None:
+    rec = Create2Sensors(voltage_mv=70000, current_ma=-40000, temperature_c=300)
+    data = oi.encode_values([22, 23, 24], rec)
+    back = oi.decode_data([22, 23, 24], data)
+    assert (back.voltage_mv, back.current_ma, back.temperature_c) == (65535, -32768, 127)
+    frame = FrameEncoder([22, 23, 24]).encode(rec)
+    assert StreamDecoder([22, 23, 24]).feed(frame)[0] == back
+
+
+def test_public_names_exist() -> None:
+    from pacavatar.devices.mobile_base import check, create2, create2_emulator, sim
+
+    for mod in (oi, create2, create2_emulator, sim, check):
+        for name in mod.__all__:
+            assert hasattr(mod, name), f"{mod.__name__}.{name}"

@@ -668,9 +668,17 @@ def decode_data(ids: Sequence[int], data: bytes) -> Create2Sensors:
 
 
 def encode_values(ids: Sequence[int], values: Create2Sensors) -> bytes:
-    """The raw data bytes of ``ids`` for a record (what Sensors/Query List return); ``None`` -> 0."""
+    """The raw data bytes of ``ids`` for a record (what Sensors/Query List return).
+
+    ``None`` is sent as 0; a value outside its packet's range is saturated to it.
+    """
     st, order = _data_struct(ids, with_ids=False)
-    return st.pack(*[values[pid - 7] or 0 for pid in order])
+    args = [values[pid - 7] or 0 for pid in order]
+    try:
+        return st.pack(*args)
+    except struct.error:
+        ranges = [_range(PACKETS[pid]) for pid in order]
+        return st.pack(*[max(lo, min(hi, int(v))) for v, (lo, hi) in zip(args, ranges)])
 
 
 def checksum(body: bytes | bytearray) -> int:
@@ -764,8 +772,9 @@ class StreamDecoder:
     they touch. A frame that passes is still given up in favour of a later header inside it that
     also passes (a truncated frame followed by an intact one must not swallow the intact one).
 
-    Counters (only grow): ``frames_ok``, ``frames_dropped`` (candidate frames with the right
-    header and length that failed the id or checksum check, or were superseded), ``bytes_skipped``
+    Counters (only grow): ``frames_ok``, ``frames_dropped`` (candidate frames that began with
+    the right ``[19][N][first id]`` but failed a later id or the checksum, or were superseded),
+    ``bytes_skipped``
     (bytes that were not part of a decoded frame), ``frames_overlapped`` (frames whose header
     byte was the previous frame's checksum byte). Every byte fed is accounted for:
     ``bytes_skipped + buffered + frames_ok * frame_len - frames_overlapped`` = bytes fed.
@@ -844,8 +853,13 @@ class StreamDecoder:
         for off, pid in self._id_checks:
             if buf[p + off] != pid:
                 return False
-        window = buf[p : p + self.frame_len]
-        return ((zlib.adler32(window) & 0xFFFF) - 1 if self._fast_sum else sum(window)) & 0xFF == 0
+        return self._sum_ok(buf[p : p + self.frame_len])
+
+    def _sum_ok(self, window: bytearray) -> bool:
+        """§5: the low byte of the sum of every frame byte, checksum included, is 0."""
+        if self._fast_sum:
+            return (zlib.adler32(window) & 0xFFFF) - 1 & 0xFF == 0
+        return sum(window) & 0xFF == 0
 
     def _decode_at(self, buf: bytearray, p: int) -> Create2Sensors:
         values = self._struct.unpack_from(buf, p + 2)
@@ -880,43 +894,43 @@ class StreamDecoder:
         N = self.n_byte
         n = len(buf)
         p = 0
-        prefix = self._prefix
+        ok = 0
+        prefix = self._prefix  # [19][N][first id]
+        more_ids = self._id_checks[1:]
+        adler = zlib.adler32  # see _sum_ok
+        fast_sum = self._fast_sum
         unpack_from = self._struct.unpack_from
         identity = self._identity
-        id_checks = self._id_checks
         new = tuple.__new__
-        adler = zlib.adler32
-        fast_sum = self._fast_sum
-        while True:
-            # §5: resync on the 19 header
-            if p == n:
-                break
-            h = buf.find(FRAME_HEADER, p)
-            if h < 0:
-                self.bytes_skipped += n - p
-                self._collect_text(buf[p:n])
-                p = n
-                break
-            if h > p:
-                self.bytes_skipped += h - p
-                self._collect_text(buf[p:h])
-                p = h
-            if n - p < 2:
-                break  # wait for the N byte
-            # N must fit the requested list
-            if buf[p + 1] != N:
-                self.bytes_skipped += 1
-                p += 1
-                continue
+        while p < n:
+            if not buf.startswith(prefix, p):
+                # §5: resync on the 19 header, then N must fit the requested list
+                h = buf.find(FRAME_HEADER, p)
+                if h < 0:
+                    self.bytes_skipped += n - p
+                    self._collect_text(buf[p:n])
+                    p = n
+                    break
+                if h > p:
+                    self.bytes_skipped += h - p
+                    self._collect_text(buf[p:h])
+                    p = h
+                if n - p < 3 and prefix.startswith(buf[p:n]):
+                    break  # the start of a header: wait for the rest
+                if not buf.startswith(prefix, p):
+                    self.bytes_skipped += 1
+                    p += 1
+                    continue
             if n - p < L:
                 break  # wait for the whole frame
-            # every id byte must be the requested id, and the low byte of the sum must be 0
+            # every id byte must be the requested id, and the low byte of the frame's sum 0
             valid = True
-            for off, pid in id_checks:
+            for off, pid in more_ids:
                 if buf[p + off] != pid:
                     valid = False
                     break
-            if not valid or ((adler(buf[p : p + L]) & 0xFFFF) - 1 if fast_sum else sum(buf[p : p + L])) & 0xFF:
+            window = buf[p : p + L]
+            if not valid or ((adler(window) & 0xFFFF) - 1 if fast_sum else sum(window)) & 0xFF:
                 self.frames_dropped += 1
                 self.bytes_skipped += 1
                 p += 1
@@ -957,13 +971,14 @@ class StreamDecoder:
                 continue
             values = unpack_from(buf, p + 2)
             out.append(new(Create2Sensors, values) if identity else self._place(values))
-            self.frames_ok += 1
+            ok += 1
             p += L
             if overlap:
                 out.append(self._decode_at(buf, q))
-                self.frames_ok += 1
+                ok += 1
                 self.frames_overlapped += 1
                 p = q + L
+        self.frames_ok += ok
         del buf[:p]
         if len(buf) > self.max_buffer_bytes:  # never reached by a sane stream; bounds memory
             drop = len(buf) - self.frame_len
