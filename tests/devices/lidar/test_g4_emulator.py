@@ -122,17 +122,20 @@ def test_drop_packet_fault(em):
     assert framer.packets_dropped == 0 and framer.bytes_skipped == 0
 
 
-def test_samples_land_on_the_bodys_bearing_after_second_level_correction():
+@pytest.mark.parametrize(("iterations", "rev_index", "atol_mm"), [(8, 0, 0.5), (2, 5, 1.0)])
+def test_samples_land_on_the_bodys_bearing_after_second_level_correction(iterations, rev_index, atol_mm):
+    # A cold start needs the full fixed point; the default (at most 2 body queries per group)
+    # converges over a few revolutions through the warm start (corners of near walls are slowest).
     body = StaticRoomBody(1.2, 0.9, 0.45, 0.4, heading_rad=0.2)  # near walls: corrections up to ~7 deg
-    em = G4Emulator(body)
+    em = G4Emulator(body, fixed_point_iterations=iterations)
     em.receive(c.command(0x60), 0.0)
     dec = c.G4ScanDecoder(lazy=False)
     revs = dec.feed(em.poll(0.0)[7:])
-    for i in range(1, 40):
+    for i in range(1, 100):
         revs += dec.feed(em.poll(i * 0.01))
-    rev = revs[0]
+    rev = revs[rev_index]
     truth_mm = body.measure(0.0, -np.radians(rev.angles_deg)) * 1000.0
-    np.testing.assert_allclose(rev.distances_mm, truth_mm, atol=0.5)  # 0.25 mm quantum + fixed point
+    np.testing.assert_allclose(rev.distances_mm, truth_mm, atol=atol_mm)  # 0.25 mm quantum + fixed point
     # Without the inversion the error would be several centimetres at these corrections.
     raw = (rev.angles_deg - c.second_level_correction_deg(rev.distances_mm)) % 360
     assert np.max(np.abs(body.measure(0.0, -np.radians(raw)) * 1000.0 - rev.distances_mm)) > 20.0

@@ -12,9 +12,13 @@ It answers every §2 command of ``shared/protocols/g4.md`` with the exact bytes 
 * a packet is sent once its last sample has been taken;
 * ranges come from the ``LidarBody``. The driver will add the §4 second-level correction
   ``c(D)`` to the raw angle ``a`` of each sample, so the emulator measures the body at the bearing
-  ``b`` that solves ``b = a + c(D(b))`` (fixed-point iteration from ``b = a``; it contracts because
-  ``|dc/dD| * |dD/db|`` is far below 1 except at grazing incidence on very near walls). After the
-  driver's correction each sample therefore lands on the bearing it was measured at;
+  ``b`` that solves ``b = a + c(D(b))`` by fixed-point iteration, warm-started from the solution
+  at the same raw angle one revolution earlier; it contracts because ``|dc/dD| * |dD/db|`` is
+  well below 1 except near corners of very near walls. It stops when no sample moves more than
+  1 mm along its arc, or after ``fixed_point_iterations`` body queries (default 2: in a still
+  room samples converge over a few revolutions, corners of walls within 0.5 m last, with errors
+  up to ~1 cm meanwhile; range noise of the body itself limits it anyway). After the driver's
+  correction each sample therefore lands on the bearing it was measured at;
 * distances of ``nan``, below ``min_range_m`` or above ``max_range_m`` are sent as 0 (invalid).
 
 Packet generation is vectorised: each ``poll`` builds all due packets with a few numpy calls and
@@ -52,7 +56,8 @@ __all__ = ["G4Emulator", "G4Faults", "StaticRoomBody"]
 log = logging.getLogger(__name__)
 
 _WARM_SLOTS_PER_DEG = 10
-_FIXED_POINT_TOL_DEG = 0.05  # a tenth of the default 0.5 deg bin; above the jitter range noise causes
+_FIXED_POINT_TOL_MM = 1.0  # fixed-point tolerance: 1 mm of arc at the sample's range
+_FIXED_POINT_TOL_MM4_DEG = _FIXED_POINT_TOL_MM * 4.0 * 180.0 / math.pi  # the same in (deg x 4 mm)
 _MIN_FREQ_CENTIHZ = 500  # §1: 5-12 Hz
 _MAX_FREQ_CENTIHZ = 1200
 
@@ -98,7 +103,7 @@ class G4Emulator:
         device_info: DeviceInfo = DEFAULT_DEVICE_INFO,
         min_range_m: float = 0.1,
         max_range_m: float = 16.0,
-        fixed_point_iterations: int = 4,
+        fixed_point_iterations: int = 2,
         max_samples_per_measure: int = 256,
     ) -> None:
         freq_centi = int(round(scan_frequency_hz * 100))
@@ -335,8 +340,13 @@ class G4Emulator:
                 r = np.asarray(self.body.measure(t, bearing * (-math.pi / 180.0)), np.float64)  # CW deg -> CCW rad
                 r_mm4 = r * 4000.0
                 words = np.rint(np.where((r_mm4 >= lo_mm4) & (r_mm4 <= hi_mm4), r_mm4, 0.0)).astype(np.uint16)  # nan -> 0
-                new = a + SECOND_LEVEL_TABLE_DEG.take(words)  # b = a + c(D(b))
-                converged = np.abs(new - bearing).max() < _FIXED_POINT_TOL_DEG
+                valid = words > 0
+                # b = a + c(D(b)); an invalid sample (sent as 0, so never corrected by the driver)
+                # keeps its bearing and does not hold up convergence.
+                new = np.where(valid, a + SECOND_LEVEL_TABLE_DEG.take(words), bearing)
+                # Converged when no sample moves more than the tolerance along its arc (range
+                # noise makes c(D) jitter by ~21.8 sigma / D mm of arc, below it beyond ~0.2 m).
+                converged = (np.abs(new - bearing) * words).max() < _FIXED_POINT_TOL_MM4_DEG
                 bearing = new
                 if converged:
                     break
