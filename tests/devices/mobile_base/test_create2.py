@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from pacavatar.clock import SimClock
-from pacavatar.devices.base import DeviceTimeout
+from pacavatar.devices.base import DeviceError, DeviceTimeout
 from pacavatar.devices.mobile_base import create2_codec as oi
 from pacavatar.devices.mobile_base.create2 import Create2Base, Create2Config, default_stream_packets
 from pacavatar.devices.mobile_base.create2_emulator import DEFAULT_RESET_BANNER, Create2Emulator, StandaloneBody
@@ -316,6 +316,17 @@ def test_config_validation() -> None:
         Create2Config(stream_packets=(7, 43, 44))
     with pytest.raises(ValueError):
         Create2Config(baud=1234)
+    with pytest.raises(ValueError, match="backoff"):
+        Create2Config(reconnect_backoff_initial_ms=500, reconnect_backoff_max_ms=100)
+    with pytest.raises(ValueError, match="connect_attempts"):
+        Create2Config(connect_attempts=0)
+
+
+def test_connect_to_a_missing_port_names_the_device(tmp_path: Path) -> None:
+    base = Create2Base(str(tmp_path / "no-such-tty"))
+    with pytest.raises(DeviceError, match="^base: cannot open Create 2 port"):
+        base.connect()
+    assert not base.connected
 
 
 def test_constructor_opens_nothing() -> None:

@@ -84,6 +84,15 @@ class Create2Config:
             )
         if 35 not in oi.expand_ids(ids):
             raise ValueError("the stream list must include packet 35 (OI mode): mode falls are events")
+        if self.connect_attempts < 1:
+            raise ValueError("connect_attempts must be >= 1")
+        for name in ("first_frame_timeout_ms", "reconnect_first_frame_timeout_ms", "reconnect_backoff_initial_ms", "write_timeout_ms"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0")
+        if self.reconnect_backoff_max_ms < self.reconnect_backoff_initial_ms:
+            raise ValueError("reconnect_backoff_max_ms must be >= reconnect_backoff_initial_ms")
+        if not 0 <= self.beep_song <= 4:
+            raise ValueError("beep_song must be a song slot 0..4")
 
     def stream_ids(self) -> tuple[int, ...]:
         return tuple(self.stream_packets) or default_stream_packets(self.baud)
