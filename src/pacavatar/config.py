@@ -194,7 +194,8 @@ def to_toml(obj: Any) -> str:
         if prefix:
             lines.append(f"[{prefix}]")
         for k, v in scalars.items():
-            lines.append(f"{k} = {val(v)}")
+            # TOML has no null: an unset optional field is written as a comment and reads back unset
+            lines.append(f"# {k} = (unset)" if v is None else f"{k} = {val(v)}")
         if prefix or scalars:
             lines.append("")
         for k, v in tbl.items():
