@@ -15,8 +15,8 @@ Per frame:
 3. The floor: a procedural texture in world coordinates (wooden boards, tiles or plain) so
    motion is visible, the red line from a precomputed 1-cm distance field to its polyline
    (bilinear) with an anti-aliased edge (coverage over the pixel's floor footprint), cliff spots
-   dark, and a soft ceiling-lamp light pool; a 5-cm coarse grid holds the light and flags the
-   cells near the line, so only those pixels read the fine field (speed: cache misses).
+   dark, and light falling off softly with distance; a 5-cm coarse grid flags the cells near the
+   line, so only those pixels read the fine field (speed: it avoids cache misses).
 4. Vignetting (radial gain) and seeded sensor noise (a per-pixel xorshift stream seeded from the
    world's camera Generator: sum of three uniforms, scaled to ``noise_sigma_dn``).
 
@@ -41,9 +41,11 @@ FIELD_RESOLUTION_M = 0.01
 FIELD_BAND_M = 0.12
 COARSE_FACTOR = 5
 COARSE_RESOLUTION_M = FIELD_RESOLUTION_M * COARSE_FACTOR
-NEAR_LINE_M = 0.07
-"""Coarse cells whose fine cells come this close to the line's centre get the fine lookup
-(half the tape width plus the widest anti-aliasing footprint, ~3 cm at the image top)."""
+NEAR_LINE_M = 0.055
+"""Coarse cells whose fine-cell centres come this close to the line's centre get the fine
+lookup: any point of the cell is then within this + 0.7 cm (half a fine cell's diagonal), and a
+pixel is tinted only within half the tape width (2.5 cm) + half its footprint (<= 1.5 cm at the
+top of the image) of the centre."""
 TEXTURE_CODES = {"plain": 0, "boards": 1, "tiles": 2}
 
 
@@ -86,7 +88,7 @@ def _floor_tone(wx, wy, texture, tone_tab):
 
 @njit(cache=True, fastmath=True)
 def _render(out, x, y, th, cam_fwd_m, cam_h_m,
-            gx, gy, hdist, az_idx, slope, footprint, gain,
+            gx, gy, hdist, az_idx, slope, footprint, gain, floor_gain,
             table_az, segments, circles, prim_mat, mat_rgb, mat_h,
             field, f_x0, f_y0, f_res, coarse, c_res, line_half_w, line_rgb,
             spots, floor_rgb, wall_far_rgb, texture, tone_tab, noise_sigma, noise_seed):
@@ -126,16 +128,10 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                 r = floor_rgb[0] * tone
                 g = floor_rgb[1] * tone
                 b = floor_rgb[2] * tone
-                # coarse cell: the lamp's light pool, negative where the line is near
+                # coarse cell: is the line near?
                 cxi = int((wx - f_x0) * c_inv)
                 cyi = int((wy - f_y0) * c_inv)
-                light = 1.0
-                near = False
-                if 0 <= cxi < cnx and 0 <= cyi < cny:
-                    light = coarse[cyi, cxi]
-                    if light < 0.0:
-                        near = True
-                        light = -light
+                near = 0 <= cxi < cnx and 0 <= cyi < cny and coarse[cyi, cxi] != 0
                 # the red line: bilinear distance field, anti-aliased edge
                 fx = (wx - f_x0) * f_inv - 0.5
                 fy = (wy - f_y0) * f_inv - 0.5
@@ -150,9 +146,10 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                     if cov > 0.0:
                         if cov > 1.0:
                             cov = 1.0
-                        r += (line_rgb[0] * (0.7 + 0.3 * tone) - r) * cov
-                        g += (line_rgb[1] * (0.7 + 0.3 * tone) - g) * cov
-                        b += (line_rgb[2] * (0.7 + 0.3 * tone) - b) * cov
+                        # the tape covers the texture (boards' gaps, grout) completely
+                        r += (line_rgb[0] - r) * cov
+                        g += (line_rgb[1] - g) * cov
+                        b += (line_rgb[2] - b) * cov
                 # cliff spots: dark holes with a soft rim
                 for q in range(n_spots):
                     if spots[q, 3] != 0.0:
@@ -166,9 +163,10 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                         r *= dark
                         g *= dark
                         b *= dark
-                r *= light
-                g *= light
-                b *= light
+                gn_floor = floor_gain[j, i]
+                r *= gn_floor
+                g *= gn_floor
+                b *= gn_floor
             elif d_w < 1e9:
                 z = cam_h_m + d_w * slope[j, i]
                 hit = hit_tab[k]
@@ -254,9 +252,12 @@ class CameraRenderer:
         cam = scenario.camera
         rr = np.hypot((u - model.cx_px) / (W / 2), (v - model.cy_px) / (H / 2)) / math.sqrt(2)
         self._gain = 1.0 - cam.vignetting * rr * rr
+        # the floor's light falls off with distance from the camera (a soft inverse square:
+        # the robot's surroundings are lit, the far floor a little darker)
+        self._floor_gain = np.where(ground, 1.1 / (1.0 + (self._hdist / 3.0) ** 2), 1.0)
         self._noise_sigma = cam.noise_sigma_dn
         # float32 per-pixel tables: half the memory traffic per frame
-        for name in ("_gx", "_gy", "_hdist", "_slope", "_footprint", "_gain"):
+        for name in ("_gx", "_gy", "_hdist", "_slope", "_footprint", "_gain", "_floor_gain"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float32))
         # the red line's distance field over the room
         walls = scenario.walls
@@ -270,15 +271,10 @@ class CameraRenderer:
         field = distance_field_to_polyline(scenario.line.points, True, self._f_x0,
                                            self._f_y0, res, fnx, fny, FIELD_BAND_M)
         self._field = field.astype(np.float32)
-        # the coarse grid: a soft light pool under a ceiling lamp at the room's centre,
-        # negated where the line is near (so most floor pixels skip the fine lookup)
+        # the coarse grid flags the cells near the line (most floor pixels skip the fine field)
         k = COARSE_FACTOR
         block_min = field.reshape(fny // k, k, fnx // k, k).min(axis=(1, 3))
-        ccx = self._f_x0 + (np.arange(fnx // k) + 0.5) * COARSE_RESOLUTION_M
-        ccy = self._f_y0 + (np.arange(fny // k) + 0.5) * COARSE_RESOLUTION_M
-        lx, ly = np.meshgrid(ccx - walls[:, 0].mean(), ccy - walls[:, 1].mean())
-        light = 0.78 + 0.32 / (1.0 + (lx * lx + ly * ly) / 6.0)
-        self._coarse = np.where(block_min < NEAR_LINE_M, -light, light).astype(np.float32)
+        self._coarse = (block_min < NEAR_LINE_M).astype(np.uint8)
         self._line_half_w = 0.5 * scenario.line.width_m
         self._line_rgb = np.array(scenario.line_rgb, dtype=np.float64)
         self._floor_rgb = np.array(scenario.floor_rgb, dtype=np.float64)
@@ -288,7 +284,9 @@ class CameraRenderer:
         ij = np.arange(64)
         self._tone_tab = np.array([[0.82 + 0.3 * _hash01(int(a), int(b), scenario.texture_seed)
                                     for b in ij] for a in ij])
-        self._spots = scenario.spot_array
+        sp = scenario.spot_array
+        self._cliff_spots = np.ascontiguousarray(sp[sp[:, 3] == 0.0]) if len(sp) else sp
+        self._max_floor_m = float(np.max(np.where(ground, self._hdist, 0.0))) + 0.05
 
     def render(self, x_m: float, y_m: float, theta_rad: float,
                rng: np.random.Generator | None = None) -> np.ndarray:
@@ -299,11 +297,18 @@ class CameraRenderer:
         sigma = self._noise_sigma if rng is not None else 0.0
         seed = int(rng.integers(1, 2**62)) if rng is not None else 1
         sc = self.scenario
+        # only the cliff spots the camera can see (within its farthest floor point) are drawn
+        spots = self._cliff_spots
+        if len(spots):
+            cx = x_m + m.forward_offset_m * math.cos(theta_rad)
+            cy = y_m + m.forward_offset_m * math.sin(theta_rad)
+            d = np.hypot(spots[:, 0] - cx, spots[:, 1] - cy) - spots[:, 2]
+            spots = spots[d < self._max_floor_m]
         _render(out, float(x_m), float(y_m), float(theta_rad), m.forward_offset_m, m.height_m,
                 self._gx, self._gy, self._hdist, self._az_idx, self._slope, self._footprint,
-                self._gain, self._table_az, sc.segments, sc.circles, sc.materials,
+                self._gain, self._floor_gain, self._table_az, sc.segments, sc.circles, sc.materials,
                 sc.material_rgb, sc.material_height_m, self._field, self._f_x0, self._f_y0,
                 FIELD_RESOLUTION_M, self._coarse, COARSE_RESOLUTION_M, self._line_half_w,
-                self._line_rgb, self._spots, self._floor_rgb, self._wall_far_rgb,
+                self._line_rgb, spots, self._floor_rgb, self._wall_far_rgb,
                 self._texture, self._tone_tab, sigma, seed)
         return out

@@ -177,9 +177,10 @@ def advance(s, p, mode, cmd_r, cmd_l, steps_h, noise, segments, circles, spots,
     ``s`` is the state vector (modified in place), ``p`` the parameters, ``cmd_r``/``cmd_l`` the
     PWM (MODE_PWM) or the wheel speeds in m/s (MODE_DIRECT), ``noise`` (n, 2) standard normals for
     the slip processes. Writes the pose after each step to ``out_pose`` (n, 3) and the new-event
-    bits (FLAG_*) to ``out_flags`` (n,).
+    bits (FLAG_*) to ``out_flags`` (n,); returns the OR of all flags.
     """
     r_robot = p[P_R]
+    any_flags = 0
     for k in range(steps_h.shape[0]):
         h = steps_h[k]
         v_batt = s[V_TERM]
@@ -264,6 +265,30 @@ def advance(s, p, mode, cmd_r, cmd_l, steps_h, noise, segments, circles, spots,
         out_pose[k, 1] = ny
         out_pose[k, 2] = th
         out_flags[k] = flags
+        any_flags |= flags
+    return any_flags
+
+
+_LIGHT_BEARINGS_RAD = np.radians(np.array(LIGHT_BUMP_BEARINGS_DEG))
+
+
+@njit(cache=True)
+def _light_bump_kernel(x, y, th, rim, range_m, bearings, segments, circles, out):
+    """Light-bump signals: one ray per sensor from its rim point, radially outwards."""
+    r = np.empty(1)
+    hit = np.empty(1, dtype=np.int64)
+    cs = np.empty(1)
+    ang = np.empty(1)
+    for k in range(bearings.shape[0]):
+        b = th + bearings[k]
+        ang[0] = b
+        cast_rays(x + rim * math.cos(b), y + rim * math.sin(b), ang, segments, circles,
+                  range_m, r, hit, cs)
+        if hit[0] < 0:
+            out[k] = 0
+        else:
+            q = 1.0 - r[0] / range_m
+            out[k] = int(3000.0 * q * q + 0.5)
 
 
 class Create2Robot:
@@ -299,6 +324,7 @@ class Create2Robot:
         self._cmd_r = 0.0
         self._cmd_l = 0.0
         self._cache: Create2Physical | None = None
+        self._light_buf = np.zeros(len(LIGHT_BUMP_BEARINGS_DEG), dtype=np.int64)
         self.reset(0.0, 0.0, 0.0)
 
     # --- lifecycle -----------------------------------------------------------------------
@@ -343,15 +369,17 @@ class Create2Robot:
     # --- physics -------------------------------------------------------------------------
 
     def advance(self, steps_h: np.ndarray, noise: np.ndarray, out_pose: np.ndarray,
-                out_flags: np.ndarray) -> None:
-        """Run the physics kernel over steps of durations ``steps_h`` (s)."""
-        advance(self.s, self._p, self._mode, self._cmd_r, self._cmd_l, steps_h, noise,
-                self._segments, self._circles, self._spots, out_pose, out_flags)
+                out_flags: np.ndarray) -> int:
+        """Run the physics kernel over steps of durations ``steps_h`` (s); returns the OR of
+        the FLAG_* bits raised."""
         self._cache = None
+        return advance(self.s, self._p, self._mode, self._cmd_r, self._cmd_l, steps_h, noise,
+                       self._segments, self._circles, self._spots, out_pose, out_flags)
 
     @property
     def pose(self) -> tuple[float, float, float]:
-        return float(self.s[X]), float(self.s[Y]), float(self.s[TH])
+        x, y, th = self.s[:3].tolist()
+        return x, y, th
 
     @property
     def wheel_speeds_mps(self) -> tuple[float, float]:
@@ -376,7 +404,7 @@ class Create2Robot:
         return float(self.s[V_TERM])
 
     def _bumps(self) -> tuple[bool, bool]:
-        if not self.s[CONTACT]:
+        if self.s[CONTACT] == 0.0:
             return False, False
         b = float(self.s[BEARING])
         if abs(b) > math.radians(90.0):
@@ -385,59 +413,42 @@ class Create2Robot:
         return b > -centre, b < centre
 
     def _make_physical(self) -> Create2Physical:
-        s = self.s
-        c = self.config
+        st = self.s.tolist()  # Python floats: much cheaper to convert than numpy scalars
         bump_l, bump_r = self._bumps()
-        cliff_bits = int(s[CLIFF_BITS])
-        drop_bits = int(s[DROP_BITS])
+        cliff_bits = int(st[CLIFF_BITS])
+        drop_bits = int(st[DROP_BITS])
         cliff_sig = tuple(30 if cliff_bits & (1 << k) else 2800 for k in range(4))
         light_sig = self._light_bump_signals()
         light_bits = 0
         for k, sig in enumerate(light_sig):
             if sig > 100:
                 light_bits |= 1 << k
-        enc_l, enc_r = self.encoder_counts
-        cap = c.battery_capacity_mah
         return Create2Physical(
             bump_left=bump_l, bump_right=bump_r,
             wheel_drop_left=bool(drop_bits & 1), wheel_drop_right=bool(drop_bits & 2),
             cliff_left=bool(cliff_bits & 1), cliff_front_left=bool(cliff_bits & 2),
             cliff_front_right=bool(cliff_bits & 4), cliff_right=bool(cliff_bits & 8),
             cliff_signals=cliff_sig,  # type: ignore[arg-type]
-            left_encoder_counts=enc_l, right_encoder_counts=enc_r,
-            voltage_mv=int(round(s[V_TERM] * 1000.0)),
-            current_ma=-int(round(s[I_TOTAL] * 1000.0)),
-            battery_charge_mah=int(round(s[CHARGE_AH] * 1000.0)),
-            battery_capacity_mah=int(round(cap)),
-            left_motor_current_ma=int(round(s[IM_L] * 1000.0)),
-            right_motor_current_ma=int(round(s[IM_R] * 1000.0)),
+            left_encoder_counts=_trunc(st[ENC_L]), right_encoder_counts=_trunc(st[ENC_R]),
+            voltage_mv=round(st[V_TERM] * 1000.0),
+            current_ma=-round(st[I_TOTAL] * 1000.0),
+            battery_charge_mah=round(st[CHARGE_AH] * 1000.0),
+            battery_capacity_mah=round(self.config.battery_capacity_mah),
+            left_motor_current_ma=round(st[IM_L] * 1000.0),
+            right_motor_current_ma=round(st[IM_R] * 1000.0),
             light_bumper=light_bits,
             light_bump_signals=light_sig,  # type: ignore[arg-type]
             wall=bool(light_bits & 32), wall_signal=light_sig[5],
-            stasis=int(s[FWD_M] / 0.02) % 2,
+            stasis=int(st[FWD_M] / 0.02) % 2,
         )
 
     def _light_bump_signals(self) -> tuple[int, ...]:
         """IR proximity: signal rises from 0 at ``light_bump_range_m`` beyond the rim to ~3000
         at the rim (quadratic in the remaining distance)."""
         x, y, th = self.pose
-        rim = self.config.radius_m
-        rng_m = self.config.light_bump_range_m
-        out = []
-        r = np.empty(1)
-        hit = np.empty(1, dtype=np.int64)
-        cs = np.empty(1)
-        for bdeg in LIGHT_BUMP_BEARINGS_DEG:
-            b = th + math.radians(bdeg)
-            ox = x + rim * math.cos(b)
-            oy = y + rim * math.sin(b)
-            cast_rays(ox, oy, np.array([b]), self._segments, self._circles, rng_m, r, hit, cs)
-            d = float(r[0])
-            if not math.isfinite(d):
-                out.append(0)
-            else:
-                out.append(int(round(3000.0 * (1.0 - d / rng_m) ** 2)))
-        return tuple(out)
+        _light_bump_kernel(x, y, th, self.config.radius_m, self.config.light_bump_range_m,
+                           _LIGHT_BEARINGS_RAD, self._segments, self._circles, self._light_buf)
+        return tuple(self._light_buf.tolist())
 
 
 def _trunc(v: float) -> int:

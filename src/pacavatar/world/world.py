@@ -71,6 +71,7 @@ class World:
         self.lidar_body = WorldLidar(scenario, self._pose_at, self._rngs[1])
         self._renderer = CameraRenderer(scenario, self.camera_model)
         self._seed = seed
+        self._alloc(16)
         self.reset(seed)
 
     @staticmethod
@@ -106,23 +107,35 @@ class World:
             return
         full, rem = divmod(n_us, self._h_us)
         n = full + (1 if rem else 0)
-        steps = np.full(n, self._h_us * 1e-6)
+        if n > len(self._buf_steps):
+            self._alloc(n)
+        steps = self._buf_steps[:n]
+        steps[:] = self._h_us * 1e-6
         if rem:
             steps[-1] = rem * 1e-6
-        noise = self._rngs[0].standard_normal((n, 2))
-        poses = np.empty((n, 3))
-        flags = np.zeros(n, dtype=np.int64)
-        self.body.advance(steps, noise, poses, flags)
+        noise = self._buf_noise[:n]
+        self._rngs[0].standard_normal(out=noise)
+        poses = self._buf_pose[:n]
+        flags = self._buf_flags[:n]
+        any_flags = self.body.advance(steps, noise, poses, flags)
         t0_us = self._t_us
         self._t_us += n_us
         t_end = self._t_us * 1e-6
         if n >= 2:
-            self._prev = (t_end - steps[-1], *poses[-2])
+            self._prev = (t_end - float(steps[-1]), float(poses[-2, 0]), float(poses[-2, 1]),
+                          float(poses[-2, 2]))
         else:
             self._prev = self._cur
-        self._cur = (t_end, *poses[-1])
-        if flags.any():
+        self._cur = (t_end, float(poses[-1, 0]), float(poses[-1, 1]), float(poses[-1, 2]))
+        if any_flags:
             self._emit_events(t0_us, steps, poses, flags)
+
+    def _alloc(self, n: int) -> None:
+        """Scratch arrays for up to ``n`` physics steps per ``step()`` call."""
+        self._buf_steps = np.empty(n)
+        self._buf_noise = np.empty((n, 2))
+        self._buf_pose = np.empty((n, 3))
+        self._buf_flags = np.zeros(n, dtype=np.int64)
 
     def _emit_events(self, t0_us: int, steps: np.ndarray, poses: np.ndarray,
                      flags: np.ndarray) -> None:
