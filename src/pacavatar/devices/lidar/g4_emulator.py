@@ -29,6 +29,7 @@ one ``body.measure`` per group of at most ``max_samples_per_measure`` samples an
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 from dataclasses import dataclass, field
@@ -286,7 +287,9 @@ class G4Emulator:
             if not self._revs:
                 self._revs.append(self._plan_revolution())
             rev = self._revs[0]
-            p1 = int(np.searchsorted(rev.ends, k_due, side="right"))
+            if k_due < rev.ends_list[rev.sent]:  # the next packet is not complete yet
+                break
+            p1 = bisect.bisect_right(rev.ends_list, k_due)
             if p1 > rev.sent:
                 out.append(self._emit(rev, rev.sent, p1))
                 rev.sent = p1
@@ -340,10 +343,9 @@ class G4Emulator:
                 r = np.asarray(self.body.measure(t, bearing * (-math.pi / 180.0)), np.float64)  # CW deg -> CCW rad
                 r_mm4 = r * 4000.0
                 words = np.rint(np.where((r_mm4 >= lo_mm4) & (r_mm4 <= hi_mm4), r_mm4, 0.0)).astype(np.uint16)  # nan -> 0
-                valid = words > 0
                 # b = a + c(D(b)); an invalid sample (sent as 0, so never corrected by the driver)
                 # keeps its bearing and does not hold up convergence.
-                new = np.where(valid, a + SECOND_LEVEL_TABLE_DEG.take(words), bearing)
+                new = np.where(words > 0, a + SECOND_LEVEL_TABLE_DEG.take(words), bearing)
                 # Converged when no sample moves more than the tolerance along its arc (range
                 # noise makes c(D) jitter by ~21.8 sigma / D mm of arc, below it beyond ~0.2 m).
                 converged = (np.abs(new - bearing) * words).max() < _FIXED_POINT_TOL_MM4_DEG
@@ -368,6 +370,10 @@ class _Revolution:
     sample_word: np.ndarray  # (n,) word index of each sample
     head_xor: np.ndarray  # (m,) PH ^ CT|LSN ^ FSA ^ LSA
     sent: int = 0  # packets sent so far
+    ends_list: list = field(default_factory=list)  # ends as Python ints, for bisect
+
+    def __post_init__(self) -> None:
+        self.ends_list = self.ends.tolist()
 
 
 class StaticRoomBody:
