@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pacavatar.clock import SimClock
 from pacavatar.devices.mobile_base import create2_codec as oi
@@ -347,3 +349,26 @@ def test_emulator_is_deterministic_under_a_sim_clock() -> None:
 
     a, b = run(), run()
     assert a == b and len(a) == 84 * (1 + 2000 // 15)
+
+
+@settings(max_examples=150, deadline=None)
+@given(chunks=st.lists(st.binary(max_size=300), max_size=12), mode=st.sampled_from([oi.Opcode.SAFE, oi.Opcode.FULL]))
+def test_random_host_bytes_never_break_the_emulator(chunks: list[bytes], mode: int) -> None:
+    clock = SimClock()
+    emu = Create2Emulator(StandaloneBody(clock.now))
+    emu.receive(bytes([oi.Opcode.START, mode]), clock.now())
+    for chunk in chunks:
+        clock.advance(0.01)
+        emu.receive(chunk, clock.now())
+        emu.poll(clock.now())
+    assert emu.mode in tuple(BaseMode)
+    # Whatever came before, Start + Sensors is understood once any pending command has its data
+    # bytes (the longest, a Song of N = 255, takes 512) and the zero padding (no opcode) is skipped.
+    emu.receive(bytes(520) + bytes([oi.Opcode.START]) + oi.encode_sensors(35), clock.now())
+    assert emu.poll(clock.now())[-1:] == bytes([BaseMode.PASSIVE])
+
+
+def test_a_stream_list_too_long_for_one_frame_is_ignored() -> None:
+    emu, _ = started()
+    emu.receive(bytes([148, 255]) + bytes([100]) * 255, 0.0)
+    assert emu.poll(1.0) == b""

@@ -337,7 +337,7 @@ class Create2Emulator:
             self.mode = BaseMode.PASSIVE
         elif op == Op.DRIVE:
             v, r = _unpack_hh(data)
-            v = oi.clamp_velocity(v)
+            v, r = oi.clamp_velocity(v), oi.clamp_radius(r)  # radius 0 is taken as straight
             self.requested_velocity_mmps, self.requested_radius_mm = v, r
             right, left = _drive_to_wheels(v, r, self.wheel_base_mm)
             self._right_cmd, self._left_cmd, self._radius_mm = right, left, r
@@ -388,7 +388,13 @@ class Create2Emulator:
         self._stream_on = on
         if not on:
             return
-        self._stream_encoder = oi.FrameEncoder(ids)
+        try:
+            self._stream_encoder = oi.FrameEncoder(ids)
+        except ValueError:  # N would not fit its byte: no frame can describe this list
+            log.warning("Create 2 emulator: stream list %s is too long for one frame; ignored", list(ids))
+            self._stream_on = False
+            self._stream_ids = ()
+            return
         period_bytes = self.baud / 10.0 * STREAM_PERIOD_S
         self._frame_every = max(1, math.ceil(self._stream_encoder.frame_len / period_bytes))
         if self._frame_every > 1:
