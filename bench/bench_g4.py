@@ -180,20 +180,38 @@ def run_peer(stream: bytes, repeat: int) -> dict | None:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def lockstep_cost(seconds: float, seed: int) -> tuple[float, int]:
-    """CPU seconds for ``seconds`` of simulated time: emulator + G4Lidar over MemoryPort."""
+class _TimedBody:
+    """Counts the CPU time spent inside the body's ray casting (not ours to optimise here)."""
+
+    def __init__(self, body) -> None:
+        self.body, self.cpu_s, self.calls = body, 0.0, 0
+
+    def measure(self, t_s: float, angles_rad: np.ndarray) -> np.ndarray:
+        t0 = time.process_time()
+        r = self.body.measure(t_s, angles_rad)
+        self.cpu_s += time.process_time() - t0
+        self.calls += 1
+        return r
+
+
+def lockstep_cost(seconds: float, seed: int) -> tuple[float, float, int, int]:
+    """CPU seconds for ``seconds`` of simulated time: emulator + G4Lidar over MemoryPort.
+    Returns (total CPU s, of which in the body, scans, body queries)."""
     clock = SimClock()
-    em = G4Emulator(_BenchBody(seed), seed=seed)
+    body = _TimedBody(_BenchBody(seed))
+    em = G4Emulator(body, seed=seed)
     lidar = G4Lidar(MemoryPort(em, clock.now), G4Config(stop_settle_ms=1), clock=clock.now)
     lidar.connect()
+    body.cpu_s, body.calls = 0.0, 0
     scans = 0
+    n = int(round(seconds * 100))
     t0 = time.process_time()
-    for _ in range(int(round(seconds * 100))):
+    for _ in range(n):
         clock.advance(0.01)
         scans += len(lidar.read())
     cpu = time.process_time() - t0
     lidar.disconnect()
-    return cpu, scans
+    return cpu, body.cpu_s, scans, body.calls
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -247,14 +265,15 @@ def main(argv: list[str] | None = None) -> None:
             f"\nPyLidar3 decodes only CT == 0 packets ({non_zero:,} here) and splits reads on AA 55, so a "
             f"0x55AA sample or a read boundary costs the packet."
         )
-    cpu, scans = lockstep_cost(min(args.seconds, 20.0), args.seed)
     sim_s = min(args.seconds, 20.0)
+    cpu, body_cpu, scans, calls = lockstep_cost(sim_s, args.seed)
+    ours = cpu - body_cpu
     print(
-        f"\nLockstep path (G4Emulator encode + G4Lidar decode over MemoryPort, 10 ms reads): "
-        f"{cpu / sim_s * 1000:.1f} ms CPU per simulated second ({scans} scans in {sim_s:g} s) "
-        f"-> {cpu / sim_s * 180:.2f} s for a 180 s session"
+        f"\nLockstep path (G4Emulator encode + G4Lidar decode over MemoryPort, 10 ms reads, {sim_s:g} s, "
+        f"{scans} scans): {cpu / sim_s * 1000:.1f} ms CPU per simulated second, of which "
+        f"{body_cpu / sim_s * 1000:.1f} ms in the body's measure() ({calls / (sim_s * 100):.2f} queries per read)\n"
+        f"  -> a 180 s session: {cpu / sim_s * 180:.2f} s in all, {ours / sim_s * 180:.2f} s in emulator + driver"
     )
-
 
 if __name__ == "__main__":
     sys.exit(main())
