@@ -258,3 +258,17 @@ def _read_until(lidar: G4Lidar, done, timeout_s: float):
             return scans
         time.sleep(0.01)
     return None
+
+
+@pytest.mark.parametrize("freq_hz", [5.0, 7.0, 9.5, 12.0])
+def test_half_degree_bins_are_all_filled_at_every_scan_frequency(freq_hz):
+    # The documented choice of 720 bins: coarser than the 9 kHz sample spacing up to 12 Hz
+    # (0.48 deg), so in a room every bin gets a sample.
+    lidar, em, _, clock = rig(emulator_hz=freq_hz, config=G4Config(scan_frequency_hz=freq_hz, stop_settle_ms=2))
+    lidar.connect()
+    scans = run(lidar, clock, 0.6)
+    assert scans
+    for s in scans:
+        assert not np.isnan(s.ranges_m).any()
+        assert s.scan_time_s == pytest.approx(1 / freq_hz)
+    assert lidar.stats()["points_per_scan"] in (int(9000 // freq_hz), int(-(-9000 // freq_hz)))

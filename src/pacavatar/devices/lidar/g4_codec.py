@@ -41,6 +41,8 @@ __all__ = [
     "CMD",
     "FREQ_STEP_CMDS",
     "HEADER_LEN",
+    "MODE_CONTINUOUS",
+    "MODE_SINGLE",
     "MAX_SAMPLES_PER_PACKET",
     "PACKET_HEADER_LEN",
     "PH_WORD",
