@@ -117,7 +117,13 @@ class Create2Emulator:
 
     ``baud`` is the rate the robot talks at (115200 by default, 19200 after the BRC/button
     procedure of §1); it only decides whether a stream list fits in 15 ms: a frame that does not
-    fit is sent only every k-th period (counted in ``frames_overrun``).
+    fit is sent only every k-th period (counted in ``frames_overrun``; the spec only says such a
+    stream "breaks").
+
+    Simplifications: cleaning commands (Spot, Clean, Max, Seek Dock, Power) only change the mode
+    to Passive; Motors, PWM Motors, Buttons, Schedule and Set Day/Time are parsed but have no
+    effect; after 5 min in Passive without commands the emulated robot sleeps (Off) and a Start
+    wakes it, where a real one needs a BRC pulse or a button (§1, §8).
     """
 
     def __init__(
