@@ -22,7 +22,7 @@ import numpy as np
 from pacavatar.devices.lidar.base import Lidar
 from pacavatar.msgs import LaserScan
 
-__all__ = ["GAUGES", "LidarCheckError", "LidarCheckReport", "check_lidar"]
+__all__ = ["GAUGES", "LidarCheckError", "LidarCheckReport", "check_lidar", "check_scan"]
 
 GAUGES = frozenset({"revolutions_per_s", "points_per_scan"})
 """``stats()`` keys that are readings, not counters: they may go down."""
