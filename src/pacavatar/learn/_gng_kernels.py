@@ -236,160 +236,200 @@ def _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events):  # noqa
         _remove_unit(I, posT, err, util, age, nbr, deg, ids, events, u_min)
 
 
+@njit(cache=True, inline="always")
+def _keep_two_best(di, i, b1, b2, s1, s2):
+    """Insert distance ``di`` of slot ``i`` into the two best (b1 <= b2, slots s1, s2)."""
+    if di < b2:
+        if di < b1:
+            return di, b1, i, s1
+        return b1, di, s1, i
+    return b1, b2, s1, s2
+
+
 @njit(cache=True)
-def _one_step(F, I, posT, err, util, dist, age, nbr, deg, ids, events, x):  # noqa: E741
-    """Steps 1-9 for one input ``x``. Returns False if ``x`` is not finite (state untouched)."""
+def _fit_rows(X, F, G, I):  # noqa: E741
+    """Steps 1-9 for each row of X in order; returns how many rows were processed.
+
+    Stops early (``I[I_STOP]`` says why) when the event buffer could overflow on the next
+    sample, or at a non-finite sample (which is not processed). Parameters and the decay scale
+    are held in locals for the loop and written back at the end.
+    """
+    posT, err, util, dist, age, nbr, deg, ids, events = _views(F, G, I)
     d = posT.shape[0]
-    hi = I[I_HI]
     flags = I[I_FLAGS]
-    # Step 2: squared distances d_i^2 = ||v - r_i||^2 (eq. 4); free slots give +inf
-    for k in range(d):
-        if not np.isfinite(x[k]):
-            return False
-    for i in range(hi):
-        dist[i] = 0.0
-    for k in range(d):
-        xk = x[k]
-        row = posT[k]
-        for i in range(hi):
-            t = row[i] - xk
-            dist[i] += t * t
-    # eqs. (2)-(3): winner s1 and second winner s2
-    s1 = -1
-    s2 = -1
-    b1 = np.inf
-    b2 = np.inf
-    for i in range(hi):
-        di = dist[i]
-        if di < b2:
-            if di < b1:
-                b2 = b1
-                s2 = s1
-                b1 = di
-                s1 = i
-            else:
-                b2 = di
-                s2 = i
-    if flags & FLAG_SQUARED_ERROR:
-        e1 = b1
-        e2 = b2
-    else:
-        e1 = np.sqrt(b1)
-        e2 = np.sqrt(b2)
+    squared = (flags & FLAG_SQUARED_ERROR) != 0
     paper_order = (flags & FLAG_PAPER_ORDER) != 0
-    if paper_order:
-        # Paper step 3: connect s1-s2 with age zero (eq. 5) before adapting
-        _add_edge(age, nbr, deg, s1, s2)
-    else:
-        # Fritzke step 3: increment the age of all edges emanating from s1 (paper eq. 9)
-        for k in range(deg[s1]):
-            j = nbr[s1, k]
-            age[s1, j] += 1
-            age[j, s1] += 1
-    # Step 4: E_s1 <- E_s1 + d_s1 (eq. 6), squared or plain distance
-    err[s1] += e1 / F[F_ERR_SCALE]
-    if flags & FLAG_UTILITY:
-        # GNG-U: U_s1 <- U_s1 + (E(s2) - E(s1)), the error saved by having s1
-        util[s1] += (e2 - e1) / F[F_UTIL_SCALE]
-    # Step 5: move s1 by eta1 (eq. 7) and its neighbours by eta2 (eq. 8)
+    printed = (flags & FLAG_PRINTED_NEIGHBOUR_RULE) != 0
+    utility = (flags & FLAG_UTILITY) != 0
     eta1 = F[F_ETA1]
     eta2 = F[F_ETA2]
-    printed = (flags & FLAG_PRINTED_NEIGHBOUR_RULE) != 0
-    for k in range(d):
-        delta_s1 = x[k] - posT[k, s1]
-        posT[k, s1] += eta1 * delta_s1
-        for kk in range(deg[s1]):
-            j = nbr[s1, kk]
-            if printed:
-                # eq. (8) as printed, eta2 * (v - r_s1): kept only to reproduce the paper's text
-                posT[k, j] += eta2 * delta_s1
-            else:
-                # Fritzke's rule eta2 * (v - r_j); the paper's (v - r_s1) is a typo
-                posT[k, j] += eta2 * (x[k] - posT[k, j])
-    if paper_order:
-        # Paper step 6: increment the age of all edges emanating from s1 (eq. 9)
-        for k in range(deg[s1]):
-            j = nbr[s1, k]
-            age[s1, j] += 1
-            age[j, s1] += 1
-    else:
-        # Fritzke step 6: connect s1-s2 with age zero (eq. 5)
-        _add_edge(age, nbr, deg, s1, s2)
-    # Step 7: remove edges of s1 older than a_max, and the units this leaves isolated
+    threshold = F[F_ERR_THRESHOLD]
+    decay = 1.0 - F[F_BETA]
+    inv_decay = 1.0 / decay
     a_max = I[I_A_MAX]
-    for k in range(deg[s1] - 1, -1, -1):
-        j = nbr[s1, k]
-        if age[s1, j] > a_max:
-            _remove_edge(age, nbr, deg, s1, j)
-            if deg[j] == 0 and I[I_N_ALIVE] > 2:
-                _free_slot(I, posT, err, util, ids, events, j)
-    # Step 8: insertion, every lambda samples (at the unit q of largest error, Fritzke) or when
-    # the winner's error passes the threshold (at l = s1, the paper's step 8)
-    I[I_STEP] += 1
     lam = I[I_LAMBDA]
-    if lam > 0 and I[I_STEP] % lam == 0:
-        if flags & FLAG_UTILITY:
-            _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
-        q = -1
-        for i in range(I[I_HI]):
-            if ids[i] >= 0 and (q < 0 or err[i] > err[q]):
-                q = i
-        _insert(F, I, posT, err, util, age, nbr, deg, ids, events, q)
-    elif ids[s1] >= 0 and err[s1] * F[F_ERR_SCALE] > F[F_ERR_THRESHOLD]:
-        if flags & FLAG_UTILITY:
-            _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
-        if ids[s1] >= 0:
-            _insert(F, I, posT, err, util, age, nbr, deg, ids, events, s1)
-    # Step 9: E_i <- E_i - beta E_i for all units (eq. 14), carried by the scale factor
-    F[F_ERR_SCALE] *= 1.0 - F[F_BETA]
-    F[F_UTIL_SCALE] *= 1.0 - F[F_BETA]
-    if F[F_ERR_SCALE] < _RESCALE_BELOW:
-        _rescale(F, err, util)
-    return True
-
-
-@njit(cache=True)
-def _rescale(F, err, util):
-    for i in range(err.shape[0]):
-        err[i] *= F[F_ERR_SCALE]
-        util[i] *= F[F_UTIL_SCALE]
-    F[F_ERR_SCALE] = 1.0
-    F[F_UTIL_SCALE] = 1.0
+    cap = I[I_EVENT_CAP]
+    reserve = 2 * I[I_MAX_NODES] + 4  # most events one sample can cause
+    scale = F[F_ERR_SCALE]  # true error = stored error * scale (eq. 14 carried here)
+    inv_scale = 1.0 / scale
+    step = I[I_STEP]
+    countdown = lam - step % lam if lam > 0 else -1  # samples until the next lambda insertion
+    I[I_STOP] = STOP_NONE
+    n_done = X.shape[0]
+    for s in range(X.shape[0]):
+        if I[I_N_EVENTS] + reserve > cap:
+            I[I_STOP] = STOP_EVENTS_FULL
+            n_done = s
+            break
+        x = X[s]
+        finite = True
+        for k in range(d):
+            finite = finite and np.isfinite(x[k])
+        if not finite:
+            I[I_STOP] = STOP_NONFINITE
+            n_done = s
+            break
+        hi = I[I_HI]
+        # Step 2: squared distances d_i^2 = ||v - r_i||^2 (eq. 4); free slots give +inf.
+        # (dimension-major, two dimensions per pass: each pass streams dist once)
+        row = posT[0]
+        x0 = x[0]
+        for i in range(hi):
+            t = row[i] - x0
+            dist[i] = t * t
+        k = 1
+        while k + 1 < d:
+            xa = x[k]
+            xb = x[k + 1]
+            ra = posT[k]
+            rb = posT[k + 1]
+            for i in range(hi):
+                ta = ra[i] - xa
+                tb = rb[i] - xb
+                dist[i] += ta * ta + tb * tb
+            k += 2
+        if k < d:
+            xk = x[k]
+            row = posT[k]
+            for i in range(hi):
+                t = row[i] - xk
+                dist[i] += t * t
+        # eqs. (2)-(3): winner s1 and second winner s2 (blocks of 8 skipped when none can
+        # beat the current second best)
+        s1 = -1
+        s2 = -1
+        b1 = np.inf
+        b2 = np.inf
+        i = 0
+        while i + 8 <= hi:
+            m = min(
+                min(min(dist[i], dist[i + 1]), min(dist[i + 2], dist[i + 3])),
+                min(min(dist[i + 4], dist[i + 5]), min(dist[i + 6], dist[i + 7])),
+            )
+            if m < b2:
+                for j in range(i, i + 8):
+                    b1, b2, s1, s2 = _keep_two_best(dist[j], j, b1, b2, s1, s2)
+            i += 8
+        while i < hi:
+            b1, b2, s1, s2 = _keep_two_best(dist[i], i, b1, b2, s1, s2)
+            i += 1
+        if squared:
+            e1 = b1
+            e2 = b2
+        else:
+            e1 = np.sqrt(b1)
+            e2 = np.sqrt(b2)
+        if paper_order:
+            # Paper step 3: connect s1-s2 with age zero (eq. 5) before adapting
+            _add_edge(age, nbr, deg, s1, s2)
+        else:
+            # Fritzke step 3: increment the age of all edges emanating from s1 (paper eq. 9)
+            for kk in range(deg[s1]):
+                j = nbr[s1, kk]
+                age[s1, j] += 1
+                age[j, s1] += 1
+        # Step 4: E_s1 <- E_s1 + d_s1 (eq. 6), squared or plain distance
+        err[s1] += e1 * inv_scale
+        if utility:
+            # GNG-U: U_s1 <- U_s1 + (E(s2) - E(s1)), the error saved by having s1
+            util[s1] += (e2 - e1) * inv_scale
+        # Step 5: move s1 by eta1 (eq. 7) and its neighbours by eta2 (eq. 8)
+        for k in range(d):
+            xk = x[k]
+            delta_s1 = xk - posT[k, s1]
+            posT[k, s1] += eta1 * delta_s1
+            if printed:
+                for kk in range(deg[s1]):
+                    # eq. (8) as printed, eta2 * (v - r_s1): kept only to reproduce the text
+                    posT[k, nbr[s1, kk]] += eta2 * delta_s1
+            else:
+                for kk in range(deg[s1]):
+                    # Fritzke's rule eta2 * (v - r_j); the paper's (v - r_s1) is a typo
+                    j = nbr[s1, kk]
+                    posT[k, j] += eta2 * (xk - posT[k, j])
+        if paper_order:
+            # Paper step 6: increment the age of all edges emanating from s1 (eq. 9)
+            for kk in range(deg[s1]):
+                j = nbr[s1, kk]
+                age[s1, j] += 1
+                age[j, s1] += 1
+        else:
+            # Fritzke step 6: connect s1-s2 with age zero (eq. 5)
+            _add_edge(age, nbr, deg, s1, s2)
+        # Step 7: remove edges of s1 older than a_max, and the units this leaves isolated
+        for kk in range(deg[s1] - 1, -1, -1):
+            j = nbr[s1, kk]
+            if age[s1, j] > a_max:
+                _remove_edge(age, nbr, deg, s1, j)
+                if deg[j] == 0 and I[I_N_ALIVE] > 2:
+                    _free_slot(I, posT, err, util, ids, events, j)
+        # Step 8: insertion, every lambda samples (at the unit q of largest error, Fritzke) or
+        # when the winner's error passes the threshold (at l = s1, the paper's step 8)
+        step += 1
+        countdown -= 1
+        if countdown == 0:
+            countdown = lam
+            F[F_ERR_SCALE] = scale
+            F[F_UTIL_SCALE] = scale
+            if utility:
+                _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
+            q = -1
+            for i in range(I[I_HI]):
+                if ids[i] >= 0 and (q < 0 or err[i] > err[q]):
+                    q = i
+            _insert(F, I, posT, err, util, age, nbr, deg, ids, events, q)
+        elif ids[s1] >= 0 and err[s1] * scale > threshold:
+            F[F_ERR_SCALE] = scale
+            F[F_UTIL_SCALE] = scale
+            if utility:
+                _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
+            if ids[s1] >= 0:
+                _insert(F, I, posT, err, util, age, nbr, deg, ids, events, s1)
+        # Step 9: E_i <- E_i - beta E_i for all units (eq. 14), carried by the scale factor
+        scale *= decay
+        inv_scale *= inv_decay
+        if scale < _RESCALE_BELOW:
+            for i in range(err.shape[0]):
+                err[i] *= scale
+                util[i] *= scale
+            scale = 1.0
+            inv_scale = 1.0
+    F[F_ERR_SCALE] = scale
+    F[F_UTIL_SCALE] = scale  # utilities decay with the same beta
+    I[I_STEP] = step
+    return n_done
 
 
 @njit(cache=True)
 def fit_batch(X, F, G, I):  # noqa: E741
-    """Process the rows of ``X`` (n x d) in order. Returns how many were processed.
-
-    Stops early (``I[I_STOP]`` says why) when the event buffer could overflow on the next
-    sample, or at a non-finite sample (which is not processed).
-    """
-    posT, err, util, dist, age, nbr, deg, ids, events = _views(F, G, I)
-    cap = I[I_EVENT_CAP]
-    reserve = 2 * I[I_MAX_NODES] + 4  # most events one sample can cause
-    I[I_STOP] = STOP_NONE
-    for s in range(X.shape[0]):
-        if I[I_N_EVENTS] + reserve > cap:
-            I[I_STOP] = STOP_EVENTS_FULL
-            return s
-        if not _one_step(F, I, posT, err, util, dist, age, nbr, deg, ids, events, X[s]):
-            I[I_STOP] = STOP_NONFINITE
-            return s
-    return X.shape[0]
+    """Process the rows of ``X`` (n x d) in order. Returns how many were processed."""
+    return _fit_rows(X, F, G, I)
 
 
 @njit(cache=True)
 def fit_one(x, F, G, I):  # noqa: E741
     """Process one sample ``x`` (d,). Returns 1 if processed, 0 if not (see ``I[I_STOP]``)."""
-    posT, err, util, dist, age, nbr, deg, ids, events = _views(F, G, I)
-    I[I_STOP] = STOP_NONE
-    if I[I_N_EVENTS] + 2 * I[I_MAX_NODES] + 4 > I[I_EVENT_CAP]:
-        I[I_STOP] = STOP_EVENTS_FULL
-        return 0
-    if not _one_step(F, I, posT, err, util, dist, age, nbr, deg, ids, events, x):
-        I[I_STOP] = STOP_NONFINITE
-        return 0
-    return 1
+    return _fit_rows(x.reshape((1, x.shape[0])), F, G, I)
 
 
 @njit(cache=True)

@@ -150,6 +150,7 @@ class GrowingNeuralGas:
         self._G: np.ndarray | None = None
         self._I: np.ndarray | None = None
         self._pending: list[tuple[str, int]] = []
+        self._fast_dim = -1  # input dimension once the two initial units exist
 
     # --- construction --------------------------------------------------------------------
     def _allocate(self, d: int) -> None:
@@ -208,7 +209,7 @@ class GrowingNeuralGas:
         """
         X = np.asarray(X, dtype=np.float64)
         if X.ndim == 1:
-            if self._I is not None and self._I[_k.I_N_ALIVE] >= 2 and X.shape[0] == self._I[0]:
+            if self._fast_dim == X.shape[0] and X.flags.c_contiguous:
                 # per-sample fast path: one small numba entry point
                 if _k.fit_one(X, self._F, self._G, self._I) == 0:
                     self._after_stop(X[None, :], 0)
@@ -225,6 +226,8 @@ class GrowingNeuralGas:
         elif X.shape[1] != self._I[_k.I_DIM]:
             raise ValueError(f"expected {self._I[_k.I_DIM]}-dimensional samples, got {X.shape[1]}")
         X = self._initialise_from(X)
+        if self._I[_k.I_N_ALIVE] >= 2:
+            self._fast_dim = int(self._I[_k.I_DIM])
         done = 0
         while done < X.shape[0]:
             n = int(_k.fit_batch(X[done:], self._F, self._G, self._I))
@@ -447,4 +450,6 @@ class GrowingNeuralGas:
                 gng._F = z["F"].copy()
                 gng._G = z["G"].copy()
                 gng._I = z["I"].copy()
+                if gng._I[_k.I_N_ALIVE] >= 2:
+                    gng._fast_dim = int(gng._I[_k.I_DIM])
         return gng
