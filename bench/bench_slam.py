@@ -139,13 +139,16 @@ def run_peer(scans_mm: np.ndarray, fov_deg: float, odom_deltas: np.ndarray, rate
     return json.loads(r.stdout)
 
 
+CONFIG_OVERRIDES: dict = {"max_range_m": 30.0}  # SICK LMS logs: beyond 30 m is unreliable
+
+
 def bench_log(name: str, max_scans: int | None, seed: int, peer: bool) -> dict:
     recs = read_log(RADISH / f"{name}-corrected.log.gz")
     if max_scans:
         recs = recs[:max_scans]
     truth = np.array([[r.odom.x_m, r.odom.y_m, r.odom.theta_rad] for r in recs])
     odo = noisy_odometry(truth, seed + sum(map(ord, name)))
-    slam = Slam(dataclasses.replace(SlamConfig(), max_range_m=30.0))
+    slam = Slam(dataclasses.replace(SlamConfig(), **CONFIG_OVERRIDES))
     used = []
     t0 = time.process_time()
     for k, (r, o) in enumerate(zip(recs, odo, strict=True)):
@@ -267,14 +270,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sim-scans", type=int, default=None, help="simulated scans (default 1260)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--no-sim", action="store_true")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="SlamConfig override for the logs")
     args = p.parse_args(argv)
+    types = {f.name: f.type for f in dataclasses.fields(SlamConfig)}
+    for kv in args.set:
+        k, v = kv.split("=", 1)
+        CONFIG_OVERRIDES[k] = {"float": float, "int": int, "bool": lambda x: x.lower() in ("1", "true", "yes")}.get(types[k], float)(v)
     logs = args.log or (QUICK_LOGS if args.quick else ALL_LOGS)
     max_scans = args.max_scans or (300 if args.quick else None)
     sim_n = args.sim_scans or (300 if args.quick else 1260)
     peer = PEER_PYTHON.exists() and subprocess.run([str(PEER_PYTHON), "-c", "import breezyslam"], capture_output=True).returncode == 0
     print("pacavatar SLAM benchmark (one core; times are Slam.update CPU ms per scan)")
+    print(f"config for the logs: SlamConfig defaults with {CONFIG_OVERRIDES}")
     print(f"peer BreezySLAM: {'bench/.venvs/breezyslam' if peer else 'NOT INSTALLED (bench/setup_peers_slam.sh could not install BreezySLAM: no such package on the reachable index)'}")
     print()
+    _warm_up()
     rows = []
     if not RADISH.is_dir():
         print(f"datasets not found at {RADISH}: skipping the log benchmark")
@@ -333,6 +343,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {label:22} {timing(t)}  total {t.sum() / 1e3:5.2f} s CPU, {1000 / 7 / t.mean():5.0f}x real time at 7 Hz, "
                   f"{st['loop_closures']} loop closures; local error {_fmt(info['local'])} (odometry {_fmt(info['odom_local'])})")
     return 0
+
+
+def _warm_up() -> None:
+    """Load the numba kernels (compiled or from the cache) before anything is timed."""
+    walls = room_walls()
+    slam = Slam(SlamConfig(scans_per_submap=2, submap_max_travel_m=0.2, loop_search_distance_m=50.0))
+    for k in range(12):
+        p = np.array([0.1 * k, 0.0, 0.0])
+        slam.update(make_scan(walls, p, 0.1 * k, n_rays=360), msgs.Odometry(0.1 * k, float(p[0]), 0.0, 0.0, 0.0, 0.0))
+    slam.optimize()
+    slam.occupancy()
 
 
 _RAYS: dict[str, np.ndarray] = {}

@@ -218,32 +218,49 @@ def _bilinear(grid, u, v):
 
 
 @numba.njit(cache=True)
+def _gn_cost(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, w_lin, w_ang):
+    c = math.cos(theta)
+    s = math.sin(theta)
+    n = pts.shape[0]
+    acc = 0.0
+    for k in range(n):
+        u = x_c + c * pts[k, 0] - s * pts[k, 1]
+        v = y_c + s * pts[k, 0] + c * pts[k, 1]
+        m, _, _ = _bilinear(prob, u, v)
+        acc += (1.0 - m) * (1.0 - m)
+    acc /= max(n, 1)
+    return acc + w_lin * ((x_c - tx_c) ** 2 + (y_c - ty_c) ** 2) + w_ang * (theta - t_theta) ** 2
+
+
+@numba.njit(cache=True)
 def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, w_lin, w_ang):
     """Gauss-Newton refinement of a pose on the bilinearly interpolated probability grid.
 
     Minimises ``(1/n) sum_i (1 - M(S_i(xi)))^2`` (Hector SLAM, eq. 7-13, normalised by the number
     of points) plus ``w_lin * |t - t_target|^2 + w_ang * (theta - theta_target)^2`` (t in cells),
     a prior toward the predicted pose as in Cartographer's Ceres scan matcher. Starts at
-    ``(x_c, y_c, theta)``. Returns ``(x_c, y_c, theta, mean_M)``.
+    ``(x_c, y_c, theta)``; a step is kept only if it lowers the cost (Levenberg-Marquardt
+    damping otherwise), so the result never scores worse than the start.
+    Returns ``(x_c, y_c, theta, mean_M)``.
     """
     n = pts.shape[0]
     inv_n = 1.0 / max(n, 1)
     H = np.zeros((3, 3))
+    A = np.zeros((3, 3))
     g = np.zeros(3)
-    mean_m = 0.0
+    lam = 1e-3
+    cost = _gn_cost(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, w_lin, w_ang)
     for _ in range(iters):
         H[:, :] = 0.0
         g[:] = 0.0
         c = math.cos(theta)
         s = math.sin(theta)
-        mean_m = 0.0
         for k in range(n):
             px = pts[k, 0]
             py = pts[k, 1]
             u = x_c + c * px - s * py
             v = y_c + s * px + c * py
             m, du, dv = _bilinear(prob, u, v)
-            mean_m += m
             # dS/dtheta = (-s px - c py, c px - s py)
             dth = du * (-s * px - c * py) + dv * (c * px - s * py)
             r = 1.0 - m
@@ -259,7 +276,6 @@ def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, 
             g[0] += J0 * r * inv_n
             g[1] += J1 * r * inv_n
             g[2] += J2 * r * inv_n
-        mean_m *= inv_n
         H[1, 0] = H[0, 1]
         H[2, 0] = H[0, 2]
         H[2, 1] = H[1, 2]
@@ -270,17 +286,35 @@ def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, 
         g[0] -= w_lin * (x_c - tx_c)
         g[1] -= w_lin * (y_c - ty_c)
         g[2] -= w_ang * (theta - t_theta)
-        # Levenberg damping keeps the step inside the basin of the interpolation.
-        for d in range(3):
-            H[d, d] *= 1.0 + 1e-3
-            H[d, d] += 1e-12
-        step = np.linalg.solve(H, g)
-        x_c += step[0]
-        y_c += step[1]
-        theta += step[2]
-        if abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) < 1e-5:
+        improved = False
+        for _try in range(6):
+            for i in range(3):
+                for j in range(3):
+                    A[i, j] = H[i, j]
+                A[i, i] = H[i, i] * (1.0 + lam) + 1e-12
+            step = np.linalg.solve(A, g)
+            nx = x_c + step[0]
+            ny = y_c + step[1]
+            nt = theta + step[2]
+            new_cost = _gn_cost(prob, pts, nx, ny, nt, tx_c, ty_c, t_theta, w_lin, w_ang)
+            if new_cost < cost:
+                x_c = nx
+                y_c = ny
+                theta = nt
+                cost = new_cost
+                lam = max(lam / 3.0, 1e-6)
+                improved = True
+                break
+            lam *= 4.0
+        if not improved or (abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) < 1e-5):
             break
-    return x_c, y_c, theta, mean_m
+    c = math.cos(theta)
+    s = math.sin(theta)
+    mean_m = 0.0
+    for k in range(n):
+        m, _, _ = _bilinear(prob, x_c + c * pts[k, 0] - s * pts[k, 1], y_c + s * pts[k, 0] + c * pts[k, 1])
+        mean_m += m
+    return x_c, y_c, theta, mean_m * inv_n
 
 
 @numba.njit(cache=True)

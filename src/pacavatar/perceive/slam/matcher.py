@@ -35,10 +35,15 @@ def voxel_filter(pts: np.ndarray, voxel_m: float) -> np.ndarray:
     return pts[np.sort(first)]
 
 
+STEP_RANGE_CAP_M = 10.0
+"""Points beyond this range do not refine the angular step further (Gauss-Newton follows)."""
+
+
 def _angle_step(pts: np.ndarray, resolution_m: float) -> float:
-    """Angular step so the farthest point moves about one cell (Hess et al. 2016, eq. 7)."""
+    """Angular step so the farthest point (capped at ``STEP_RANGE_CAP_M``) moves about one cell
+    (Hess et al. 2016, eq. 7)."""
     d_max = float(np.max(np.hypot(pts[:, 0], pts[:, 1]))) if len(pts) else 1.0
-    d_max = max(d_max, 2.0 * resolution_m)
+    d_max = min(max(d_max, 2.0 * resolution_m), STEP_RANGE_CAP_M)
     return math.acos(max(-1.0, 1.0 - resolution_m**2 / (2.0 * d_max**2)))
 
 

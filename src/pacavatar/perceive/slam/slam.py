@@ -56,7 +56,7 @@ class SlamConfig:
     max_match_points: int = 300
     # front end: correlative search + Gauss-Newton
     search_window_m: float = 0.15
-    search_window_deg: float = 8.0
+    search_window_deg: float = 6.0
     search_translation_weight: float = 50.0  # score x exp(-w d^2): prior toward the prediction, 1/m^2
     search_rotation_weight: float = 50.0  # 1/rad^2
     gn_iterations: int = 10
@@ -79,13 +79,13 @@ class SlamConfig:
     local_sigma_r_rad: float = 0.005
     loop_sigma_t_m: float = 0.03
     loop_sigma_r_rad: float = 0.01
-    loop_huber_scale: float = 2.0
+    loop_huber_scale: float = 1.0
     # loop closure
     loop_closure: bool = True
     loop_search_distance_m: float = 7.0
-    loop_window_m: float = 1.2
+    loop_window_m: float = 2.0
     loop_window_deg: float = 20.0
-    loop_min_score: float = 0.6
+    loop_min_score: float = 0.55
     loop_voxel_m: float = 0.1
     loop_max_points: int = 200
     loop_candidates_per_node: int = 2
