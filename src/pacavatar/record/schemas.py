@@ -8,6 +8,7 @@ a changed message gets a new name rather than silently new meaning.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -48,28 +49,46 @@ class CodecError(ValueError):
     """A message that does not match its schema."""
 
 
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
 def encode(msg: Any) -> dict:
-    """A JSON-able dict of a message (numpy arrays as lists, non-finite floats as null)."""
+    """A JSON-able dict of a message (numpy arrays as lists, non-finite floats as null).
+
+    Hot: every recorded message passes here, so field names are cached per class and arrays
+    go through ``tolist`` (non-finite values are replaced only when there are any).
+    """
     if isinstance(msg, dict):
         return msg
+    cls = type(msg)
+    names = _FIELDS.get(cls)
+    if names is None:
+        names = _FIELDS[cls] = tuple(f.name for f in dataclasses.fields(msg))
     out: dict[str, Any] = {}
-    for f in dataclasses.fields(msg):
-        v = getattr(msg, f.name)
-        if isinstance(v, np.ndarray):
-            if v.dtype.kind == "f":
-                v = [None if not np.isfinite(x) else float(x) for x in v.tolist()]
+    for name in names:
+        v = getattr(msg, name)
+        t = type(v)
+        if t is float:
+            if v != v or v in (_INF, -_INF):
+                v = None
+        elif t is np.ndarray:
+            if v.dtype.kind == "f" and not np.isfinite(v).all():
+                v = [None if not math.isfinite(x) else x for x in v.tolist()]
             else:
                 v = v.tolist()
-        elif isinstance(v, bytes):
+        elif t is bytes:
             continue  # binary payloads (JPEG) travel in their own Foxglove channel
-        elif isinstance(v, (np.integer,)):
-            v = int(v)
-        elif isinstance(v, (np.floating, float)):
-            v = float(v) if np.isfinite(v) else None
-        elif isinstance(v, tuple):
+        elif t is tuple:
             v = list(v)
-        out[f.name] = v
+        elif isinstance(v, np.integer):
+            v = int(v)
+        elif isinstance(v, np.floating):
+            v = float(v) if np.isfinite(v) else None
+        out[name] = v
     return out
+
+
+_INF = float("inf")
 
 
 def decode(type_name: str, data: dict) -> Any:

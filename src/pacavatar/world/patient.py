@@ -239,7 +239,7 @@ class Patient:
         turn_per_lean_radps: float = 1.2,
         geom: MatGeometry = MatGeometry(),
         physics: MattressPhysics = MattressPhysics(),
-        step_s: float = 0.005,
+        step_s: float = 0.01,
     ) -> None:
         self.profile = profile
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5A71E]))
@@ -249,6 +249,7 @@ class Patient:
         ph = physics
         self._f_half = ph.f_half_n * (1.0 + ph.f_half_spread * self.rng.uniform(-1, 1, N_FSR))
         self._offset = self.rng.uniform(*ph.offset_counts, N_FSR)
+        self._force_scale = self.params.weight_kg * G * ph.seat_fraction * ph.sensor_area_m2
         # What the person has learned of the interface (equation (1) as they feel it).
         err = 1.0 + self.params.steering_gain_error
         self._k_v = speed_per_lean_mps * err
@@ -420,15 +421,17 @@ class Patient:
             c = self._offset + noise
             return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
         cx, cy = self.centre_of_pressure()
-        x = self._pos[:, 0]
-        y = self._pos[:, 1]
+        dx = self._pos[:, 0] - cx
+        dy = self._pos[:, 1] - cy
         s = ph.ischial_sigma_m
-        isch = np.zeros(N_FSR)
-        for side in (-1.0, 1.0):
-            isch += np.exp(-((x - cx - side * ph.ischial_half_spacing_m) ** 2 + (y - cy) ** 2) / (2 * s * s)) / (2 * math.pi * s * s)
+        hs = ph.ischial_half_spacing_m
+        k_i = -1.0 / (2 * s * s)
+        dy2 = dy * dy
+        isch = (np.exp(k_i * ((dx - hs) ** 2 + dy2)) + np.exp(k_i * ((dx + hs) ** 2 + dy2))) / (2 * math.pi * s * s)
         sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
-        thigh = np.exp(-((x - cx) ** 2) / (2 * sx * sx) - ((y - cy - ph.thigh_offset_m) ** 2) / (2 * sy * sy)) / (2 * math.pi * sx * sy)
+        ty = dy - ph.thigh_offset_m
+        thigh = np.exp(-(dx * dx) / (2 * sx * sx) - (ty * ty) / (2 * sy * sy)) / (2 * math.pi * sx * sy)
         density = (1 - ph.thigh_weight) * 0.5 * isch + ph.thigh_weight * thigh
-        force = self.params.weight_kg * G * ph.seat_fraction * density * ph.sensor_area_m2
+        force = self._force_scale * density
         c = 4095.0 * force / (force + self._f_half) + self._offset + noise
         return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
