@@ -186,3 +186,61 @@ def test_cross_field_checks():
         make_scenario(line={"points": [[1.0, 1.0], [2.0, 1.0], [2.0, 2.0]]})
     with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.kind is missing"):
         make_scenario(obstacles=[{"center": [5.0, 5.0], "radius_m": 0.5}])
+
+
+# --- robustness: any damage to a valid table gives a Scenario or a ScenarioError ------------
+
+import tomllib  # noqa: E402
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_DEFAULT_TABLE = tomllib.loads(GOOD.read_text())
+
+_values = st.one_of(
+    st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
+    st.text(max_size=5), st.lists(st.floats(-10, 10), max_size=4),
+    st.lists(st.lists(st.floats(-10, 10), min_size=2, max_size=2), max_size=5),
+    st.dictionaries(st.text(max_size=4), st.integers(), max_size=2),
+)
+
+
+def _paths(node, prefix=()):
+    """Every (path, value) in a nested table of dicts and lists."""
+    yield prefix, node
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _paths(v, prefix + (i,))
+
+
+_ALL_PATHS = [p for p, _ in _paths(_DEFAULT_TABLE) if p]
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(_ALL_PATHS), st.one_of(st.just("delete"), _values)),
+                min_size=1, max_size=3))
+def test_damaged_tables_raise_only_scenario_errors(edits):
+    import copy
+
+    t = copy.deepcopy(_DEFAULT_TABLE)
+    for path, new in edits:
+        node = t
+        try:
+            for k in path[:-1]:
+                node = node[k]
+            if new == "delete":
+                del node[path[-1]]
+            else:
+                node[path[-1]] = new
+        except (KeyError, IndexError, TypeError):
+            continue  # an earlier edit removed or replaced this path
+    try:
+        s = parse_scenario(t, source="fuzz.toml")
+    except ScenarioError as exc:
+        msg = str(exc)
+        assert msg.startswith("fuzz.toml: ") and "\n" not in msg
+    else:
+        assert s.line.length_m > 0
