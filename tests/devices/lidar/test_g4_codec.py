@@ -402,3 +402,19 @@ def test_rep117_invalid_values_and_nearest_return_wins():
 def test_minus_inf_beats_finite_in_one_bin():
     r = c.bin_ranges(np.array([0.0, 0.001]), np.array([1.5, -np.inf]), 16)
     assert r[8] == -np.inf
+
+
+def test_lazy_decoding_completes_revolutions_in_the_same_read_as_eager():
+    from pacavatar.devices.lidar.g4_emulator import G4Emulator, StaticRoomBody
+
+    for freq in (5.0, 7.0, 12.0):
+        em = G4Emulator(StaticRoomBody(), scan_frequency_hz=freq, seed=4)
+        em.receive(c.command(0x60), 0.0)
+        reads = [em.poll(i * 0.01) for i in range(300)]
+        reads[0] = reads[0][len(c.SCAN_START_HEADER) :]
+        when = {}
+        for lazy in (False, True):
+            dec = c.G4ScanDecoder(lazy=lazy)
+            when[lazy] = [i for i, chunk in enumerate(reads) for _ in dec.feed(chunk)]
+        assert len(when[True]) >= 10
+        assert when[True] == when[False], freq

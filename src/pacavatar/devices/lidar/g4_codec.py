@@ -655,7 +655,7 @@ class G4ScanDecoder:
         self,
         max_revolution_samples: int = 18_000,
         lazy: bool = True,
-        lazy_fraction: float = 0.95,
+        lazy_fraction: float = 0.9,
         lazy_max_bytes: int = 65_536,
     ) -> None:
         self.framer = G4PacketFramer()
@@ -738,7 +738,7 @@ class G4ScanDecoder:
                         distances_mm=np.concatenate(self._dist) if self._dist else np.zeros(0),
                         scan_frequency_hz=freq,
                         n_packets=self._packets_open,
-                        end_byte=self.framer.bytes_in - self.framer.pending_bytes,
+                        end_byte=int(batch.pos[z]) + PACKET_HEADER_LEN + 2 * int(batch.lsn[z]),
                     )
                 )
                 self.revolutions += 1
