@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from abc import ABC, abstractmethod
 
 from pacavatar.msgs import Event
@@ -30,6 +31,8 @@ class Device(ABC):
 
     def __init__(self) -> None:
         self._events: list[Event] = []
+        # Devices with reader threads emit from them: the queue is swapped under a lock.
+        self._events_lock = threading.Lock()
 
     @abstractmethod
     def connect(self) -> None: ...
@@ -38,11 +41,14 @@ class Device(ABC):
     def disconnect(self) -> None: ...
 
     def events(self) -> list[Event]:
-        ev, self._events = self._events, []
+        with self._events_lock:
+            ev, self._events = self._events, []
         return ev
 
     def _emit(self, t_s: float, kind: str, detail: str = "", **data) -> None:
-        self._events.append(Event(t_s=t_s, kind=kind, detail=detail, source=self.name, data=data))
+        ev = Event(t_s=t_s, kind=kind, detail=detail, source=self.name, data=data)
+        with self._events_lock:
+            self._events.append(ev)
 
     def stats(self) -> dict[str, int]:
         return {}
