@@ -243,13 +243,19 @@ def bench_simulated(n_scans: int, seed: int) -> list[tuple[str, np.ndarray, dict
         odo = noisy_odometry(path, seed)
         scans = [make_scan(walls, p, k * dt, n_rays=1300, noise_m=0.01, rng=rng) for k, p in enumerate(path)]
         slam = Slam(SlamConfig())
+        map_cpu_s, last_map = 0.0, -1e9
         for s, o in zip(scans, odo):
             slam.update(s, msgs.Odometry(s.t_s, float(o[0]), float(o[1]), float(o[2]), 0.0, 0.0))
+            if s.t_s - last_map >= 2.0:  # the robot node publishes the map every 2 s
+                last_map = s.t_s
+                t0 = time.thread_time()
+                slam.occupancy()
+                map_cpu_s += time.thread_time() - t0
         tr = slam.trajectory()
         err = np.hypot(tr[:, 1] - path[:, 0], tr[:, 2] - path[:, 1])
         li = relations_from_trajectory(path, max_gap=5, stride=3)
         out.append((label, slam.update_times_ms(), {
-            "abs_max_m": float(err.max()), "stats": slam.stats(),
+            "abs_max_m": float(err.max()), "stats": slam.stats(), "map_cpu_s": map_cpu_s,
             "local": relative_pose_errors(tr[:, 1:4], *li), "odom_local": relative_pose_errors(odo, *li),
         }))
     return out
@@ -329,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'log':18} {'rays':>5} {'pacavatar':>22} {'x real time':>11}" + (f" {'BreezySLAM':>22}" if peer else ""))
         for r in rows:
             t = r["times_ms"]
+        # CPU time per scan from Slam.stats (thread CPU time, unaffected by other processes)
             rt = r["duration_s"] / max(r["cpu_s"], 1e-9)
             line = f"{r['name']:18} {len(read_rays(r['name'])):5d} {timing(t):>22} {rt:11.0f}"
             if peer:
@@ -340,7 +347,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"Speed on simulated G4 scans ({sim_n} scans at 7 Hz = {sim_n / 7:.0f} s): ms per scan (mean p95 max)")
         for label, t, info in bench_simulated(sim_n, args.seed):
             st = info["stats"]
-            print(f"  {label:22} {timing(t)}  total {t.sum() / 1e3:5.2f} s CPU, {1000 / 7 / t.mean():5.0f}x real time at 7 Hz, "
+            print(f"  {label:22} {timing(t)}  updates {t.sum() / 1e3:5.2f} s CPU + occupancy() every 2 s "
+                  f"{info['map_cpu_s']:4.2f} s, {1000 / 7 / t.mean():4.0f}x real time at 7 Hz, {st['nodes']} nodes, "
                   f"{st['loop_closures']} loop closures; local error {_fmt(info['local'])} (odometry {_fmt(info['odom_local'])})")
     return 0
 

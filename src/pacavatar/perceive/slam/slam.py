@@ -93,6 +93,8 @@ class SlamConfig:
     loop_cache_submaps: int = 12
     optimize_every_n_nodes: int = 20
     optimize_iterations: int = 8
+    # map rendering
+    map_rerender_shift_m: float = 0.05
 
 
 @dataclass
@@ -136,6 +138,7 @@ class Slam:
         self._render: LogOddsGrid | None = None
         self._render_upto = 0
         self._render_version = -1
+        self._rendered_poses = np.zeros((0, 3))
         self._graph_version = 0
         self._pre_lru: list[Submap] = []
 
@@ -154,7 +157,7 @@ class Slam:
 
     def update(self, scan: msgs.LaserScan, odom: msgs.Odometry) -> msgs.Pose2D:
         """Process one scan with the odometry at its time; returns the corrected map-frame pose."""
-        t0 = time.perf_counter()
+        t0 = time.thread_time()  # CPU time of this thread: honest under a loaded machine
         c = self.config
         o = np.array([odom.x_m, odom.y_m, odom.theta_rad], dtype=np.float64)
         # Step 2: prediction  x^- = x_{k-1} ⊕ (o_{k-1}^-1 ⊕ o_k).
@@ -212,7 +215,7 @@ class Slam:
             if self._pending_loops and self._nodes_since_opt >= c.optimize_every_n_nodes:
                 self.optimize()
         self._updates.append((scan.t_s, ref_id, rel))
-        self._times_ms.append((time.perf_counter() - t0) * 1e3)
+        self._times_ms.append((time.thread_time() - t0) * 1e3)
         return msgs.Pose2D(scan.t_s, float(self._pose[0]), float(self._pose[1]), float(self._pose[2]))
 
     def optimize(self) -> None:
@@ -247,22 +250,40 @@ class Slam:
         return np.array([(n.t_s, *self._graph.pose(n.graph_index)) for n in self._nodes]).reshape(-1, 4)
 
     def occupancy(self) -> OccupancyGrid:
-        """The map: every node's scan re-integrated at its optimised pose."""
-        if self._render is None or self._render_version != self._graph_version:
+        """The map: every node's scan integrated at its optimised pose.
+
+        Incremental: new nodes are added to the rendered grid; after an optimisation the grid is
+        rebuilt only if some rendered node moved by more than ``map_rerender_shift_m`` (its
+        translation plus ``5 m x`` its rotation), so a live caller pays little between loops.
+        """
+        c = self.config
+        if self._render is not None and self._render_version != self._graph_version:
+            now = np.array([self._graph.pose(n.graph_index) for n in self._nodes[: self._render_upto]]).reshape(-1, 3)
+            d = now - self._rendered_poses[: len(now)]
+            rot = np.abs(np.remainder(d[:, 2] + math.pi, 2 * math.pi) - math.pi)
+            if len(d) and float(np.max(np.hypot(d[:, 0], d[:, 1]) + 5.0 * rot)) > c.map_rerender_shift_m:
+                self._render = None
+            self._render_version = self._graph_version
+        if self._render is None:
             self._render = self._render_grid()
             self._render_upto = 0
+            self._rendered_poses = np.zeros((0, 3))
             self._render_version = self._graph_version
+        new = []
         for node in self._nodes[self._render_upto :]:
             p = self._graph.pose(node.graph_index)
             origin = compose(p, self._sensor)[:2]
             self._render.insert_rays(origin, transform_points(p, node.pts), node.is_hit)
+            new.append(p)
+        if new:
+            self._rendered_poses = np.concatenate([self._rendered_poses, np.array(new)])
         self._render_upto = len(self._nodes)
         if self._render.shape[0] == 0:
             self._render.ensure_contains(-1.0, -1.0, 1.0, 1.0)
         return self._render.to_occupancy()
 
     def stats(self) -> dict[str, float]:
-        """Counters and per-update timing (ms)."""
+        """Counters and per-update CPU time of the calling thread (ms)."""
         t = np.array(self._times_ms) if self._times_ms else np.zeros(1)
         return {
             "updates": len(self._updates),
