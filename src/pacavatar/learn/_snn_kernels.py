@@ -41,12 +41,12 @@ def _flush(x, eps):
 
 
 @njit(cache=True, inline="always")
-def _neurons(ext, h, psp, ref, fired, S, dpsp, p, out):
+def _neurons(ext, h, psp, ref, fired, S, dpsp, fired_idx, p, out):
     """Equations (15)-(17) and (19) for every neuron; returns the number of spikes.
 
-    On return ``fired`` holds this step's spikes, ``dpsp[j] = 1 - gamma_psp psp_j(t-1)`` for the
-    fired neurons and ``S`` has been decayed by gamma_psp (the part of eq. 18's update that does
-    not depend on the spikes).
+    On return ``fired`` holds this step's spikes, ``fired_idx[:n_fired]`` their indices,
+    ``dpsp[j] = 1 - gamma_psp psp_j(t-1)`` for the fired neurons, and ``S`` has been decayed by
+    gamma_psp (the part of eq. 18's update that does not depend on the spikes).
     """
     gamma = p[P_GAMMA]
     gamma_psp = p[P_GAMMA_PSP]
@@ -75,6 +75,7 @@ def _neurons(ext, h, psp, ref, fired, S, dpsp, p, out):
         if spike:
             dpsp[i] = 1.0 - decayed
             psp[i] = 1.0
+            fired_idx[n_fired] = i
             n_fired += 1
         else:
             psp[i] = _flush(decayed, eps)
@@ -88,14 +89,14 @@ def run_dense(H_ext, h, psp, ref, fired, S, W, groups, plastic, learn, p, spikes
     """``T = H_ext.shape[0]`` steps with dense presynaptic-major weights ``W`` (N x N)."""
     n = h.shape[0]
     dpsp = np.zeros(n)
+    fired_idx = np.zeros(n, dtype=np.int64)
     eta = p[P_ETA]
     w_max = p[P_W_MAX]
     eps = p[P_FLUSH]
     for t in range(H_ext.shape[0]):
-        _neurons(H_ext[t], h, psp, ref, fired, S, dpsp, p, spikes_out[t])
-        for j in range(n):
-            if not fired[j]:
-                continue
+        n_fired = _neurons(H_ext[t], h, psp, ref, fired, S, dpsp, fired_idx, p, spikes_out[t])
+        for f in range(n_fired):
+            j = fired_idx[f]
             # the spike-dependent part of eq. (18)'s update: S_i += w_ji (1 - gamma_psp psp_j)
             c = dpsp[j]
             row = W[j]
@@ -123,14 +124,14 @@ def run_csr(
     """``T`` steps with CSR presynaptic-major weights (row j = synapses out of neuron j)."""
     n = h.shape[0]
     dpsp = np.zeros(n)
+    fired_idx = np.zeros(n, dtype=np.int64)
     eta = p[P_ETA]
     w_max = p[P_W_MAX]
     eps = p[P_FLUSH]
     for t in range(H_ext.shape[0]):
-        _neurons(H_ext[t], h, psp, ref, fired, S, dpsp, p, spikes_out[t])
-        for j in range(n):
-            if not fired[j]:
-                continue
+        n_fired = _neurons(H_ext[t], h, psp, ref, fired, S, dpsp, fired_idx, p, spikes_out[t])
+        for f in range(n_fired):
+            j = fired_idx[f]
             c = dpsp[j]
             if learn:
                 gj = groups[j]

@@ -250,8 +250,9 @@ class GrowingNeuralGas:
             self._place_initial(X[a])
             self._place_initial(X[b])
             return X
+        # a batch of one sample (or the second initial sample): it only places a unit
         self._place_initial(X[0])
-        return X[1:] if need == 2 else X[1:]
+        return X[1:]
 
     def _after_stop(self, X: np.ndarray, done: int) -> int:
         """Handle an early stop of the kernel at sample ``done``; returns samples to skip."""
