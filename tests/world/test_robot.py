@@ -30,7 +30,7 @@ def steady(pwm: float, v_batt: float, cfg: RobotConfig = RobotConfig()) -> float
 def world_at(x: float, y: float, th: float, scenario=None, **robot_kw) -> World:
     sc = scenario if scenario is not None else make_scenario(
         start={"x_m": x, "y_m": y, "theta_deg": math.degrees(th)})
-    cfg = WorldConfig(robot=RobotConfig(**robot_kw)) if robot_kw else WorldConfig()
+    cfg = WorldConfig(**robot_kw)
     return World(sc, cfg, seed=3)
 
 
@@ -325,3 +325,16 @@ def test_wheel_drop_spot_is_invisible_to_the_cliff_sensors():
     assert w.pose().x_m == pytest.approx(6.0 - 0.08, abs=0.01)
     ev = [e for e in w.events() if e.kind == "world.wheel_drop"]
     assert len(ev) == 1 and ev[0].data["wheels"] == ["right"]
+
+
+def test_world_config_overrides_the_scenario_slip():
+    sc = make_scenario(start={"x_m": 3.0, "y_m": 10.0, "theta_deg": 0.0},
+                       robot={"encoder_slip_sigma": 0.05})
+    exact = World(sc, WorldConfig(encoder_slip_sigma=0.0), seed=5)
+    noisy = World(sc, WorldConfig(), seed=5)
+    for w in (exact, noisy):
+        w.body.drive_pwm(200, 200)
+        w.step(3.0)
+    dist = exact.pose().x_m - 3.0
+    assert exact.body.physical().left_encoder_counts == pytest.approx(dist * COUNTS_PER_M, abs=1)
+    assert abs(noisy.body.physical().left_encoder_counts - dist * COUNTS_PER_M) > 2

@@ -16,7 +16,7 @@ rendering a frame more or less often does not change the robot's path.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,12 +43,12 @@ _CLIFF_NAMES = ("left", "front_left", "front_right", "right")
 
 
 @dataclass(frozen=True)
-class WorldConfig:
-    """How the world is simulated. ``robot`` holds the Create 2's physical model
-    (``RobotConfig(motor_time_constant_s=..., encoder_slip_sigma=...)``)."""
+class WorldConfig(RobotConfig):
+    """How the world is simulated: the Create 2's physical model (every ``RobotConfig`` field,
+    e.g. ``motor_time_constant_s``, ``encoder_slip_sigma`` (None = the scenario's)) plus the
+    world's own settings below. The robot reads only its ``RobotConfig`` fields."""
 
     physics_rate_hz: float = 200.0
-    robot: RobotConfig = field(default_factory=RobotConfig)
     camera_noise: bool = True
 
 
@@ -63,7 +63,7 @@ class World:
         self.config = config
         self.line: Line = scenario.line
         self._h_us = int(round(1e6 / config.physics_rate_hz))
-        self.body = Create2Robot(config.robot, scenario.segments, scenario.circles,
+        self.body = Create2Robot(config, scenario.segments, scenario.circles,
                                  scenario.spot_array, scenario.robot.encoder_slip_sigma,
                                  scenario.robot.battery_start_voltage_v)
         self.camera_model = CameraModel(scenario.camera.model_config())
