@@ -601,15 +601,17 @@ def packet_angles(batch: PacketBatch) -> tuple[np.ndarray, np.ndarray]:
     atan(21.8 (155.3 - D_i) / (155.3 D_i)) for D_i > 0. Then wrap into [0, 360).
     """
     lsn = batch.lsn.astype(np.int64)
-    a_fsa = (batch.fsa >> 1) * (1.0 / 64.0)  # §4 first level
-    a_lsa = (batch.lsa >> 1) * (1.0 / 64.0)
-    diff = a_lsa - a_fsa
-    diff += 360.0 * (diff < 0)
+    a_fsa = (batch.fsa >> 1) * (1.0 / 64.0)  # §4 first level: A_FSA = (FSA >> 1) / 64
+    diff = (batch.lsa >> 1) * (1.0 / 64.0) - a_fsa  # diff = A_LSA - A_FSA
+    diff[diff < 0] += 360.0  # ... plus 360 if negative
     step = diff / np.maximum(lsn - 1, 1)  # LSN = 1 (zero packet): the single sample is at FSA
-    # A_i = A_FSA + step * i with i = n - offset of the packet, n the index in the batch.
-    angles = np.repeat(a_fsa - step * batch.offsets[:-1], lsn) + np.repeat(step, lsn) * np.arange(len(batch.samples))
+    # A_i = A_FSA + step * i, with i = n - (offset of the packet), n the index in the batch.
+    angles = np.repeat(step, lsn)
+    angles *= np.arange(len(batch.samples))
+    angles += np.repeat(a_fsa - step * batch.offsets[:-1], lsn)
     angles += SECOND_LEVEL_TABLE_DEG.take(batch.samples)  # §4 second level
-    angles = np.where(angles >= 360.0, angles - 360.0, np.where(angles < 0.0, angles + 360.0, angles))
+    angles[angles >= 360.0] -= 360.0  # wrap into [0, 360)
+    angles[angles < 0.0] += 360.0
     if len(angles) and angles.max() >= 360.0:  # only for crafted packets (diff near 360 deg)
         angles = np.mod(angles, 360.0)
     distance_mm = batch.samples * 0.25  # triangulation: D = S / 4 mm
