@@ -102,7 +102,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         comp = f"{sc.completion_time_s:.0f} s" if sc.completion_time_s else f"not completed ({sc.progress_pct:.0f} % of a lap)"
         print(
             f"line: RMS {sc.rms_m * 100:.1f} cm, p95 {sc.p95_m * 100:.1f} cm, {sc.within_10cm_pct:.0f} % within 10 cm, "
-            f"{sc.departures} departures, {sc.collisions} collisions, lap {comp}; {result.real_time_factor:.0f}x real time"
+            f"{sc.departures} departures, {sc.collisions} collisions, lap {comp}; {result.real_time_factor:.1f}x real time"
         )
     return 0
 
