@@ -142,6 +142,15 @@ def run_peer(scans_mm: np.ndarray, fov_deg: float, odom_deltas: np.ndarray, rate
 CONFIG_OVERRIDES: dict = {"max_range_m": 30.0}  # SICK LMS logs: beyond 30 m is unreliable
 
 
+def _duration(recs) -> float:
+    """Log duration (s), or nan when the stamps were printed too coarsely to tell (several
+    Radish logs print 1.01893e+09)."""
+    t = np.array([r.scan.t_s for r in recs])
+    if len(t) < 2 or len(np.unique(t)) < 0.9 * len(t):
+        return float("nan")
+    return float(t[-1] - t[0])
+
+
 def bench_log(name: str, max_scans: int | None, seed: int, peer: bool) -> dict:
     recs = read_log(RADISH / f"{name}-corrected.log.gz")
     if max_scans:
@@ -176,7 +185,7 @@ def bench_log(name: str, max_scans: int | None, seed: int, peer: bool) -> dict:
         "times_ms": slam.update_times_ms(),
         "cpu_s": cpu_s,
         "stats": slam.stats(),
-        "duration_s": float(recs[-1].scan.t_s - recs[0].scan.t_s) if len(recs) > 1 else 0.0,
+        "duration_s": _duration(recs),
     }
     if name == "intel" and INTEL_RELATIONS.exists():
         t1, t2, d = load_relations(str(INTEL_RELATIONS))
@@ -302,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: {r['used']}/{r['scans']} scans, {st['nodes']} nodes, {st['submaps']} submaps, "
               f"{st['loop_closures']}/{st['loop_searches']} loop closures, {st['optimizations']} optimisations, "
               f"{r['cpu_s']:.1f} s CPU for {r['duration_s']:.0f} s of log; map {r['png']}", flush=True)
+        print(f"    loop closures accepted {st['loop_closures']} of {st['loop_searches']} searches", flush=True)
     if rows:
         print()
         print("Accuracy vs corrected poses: relative-pose error (Kuemmerle 2009), local = next 1..5 scans;")
@@ -332,12 +342,14 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {k + ' [published, all 2984]':44} {v}")
         print()
         print("Speed on the logs: ms per scan (mean p95 max)")
-        print(f"{'log':18} {'rays':>5} {'pacavatar':>22} {'x real time':>11}" + (f" {'BreezySLAM':>22}" if peer else ""))
+        print(f"{'log':18} {'rays':>5} {'pacavatar':>22} {'x 10 Hz':>8} {'x log rate':>10}" + (f" {'BreezySLAM':>22}" if peer else ""))
         for r in rows:
             t = r["times_ms"]
         # CPU time per scan from Slam.stats (thread CPU time, unaffected by other processes)
             rt = r["duration_s"] / max(r["cpu_s"], 1e-9)
-            line = f"{r['name']:18} {len(read_rays(r['name'])):5d} {timing(t):>22} {rt:11.0f}"
+            x10 = 100.0 / t.mean()
+            rts = "-" if not math.isfinite(rt) else f"{rt:.0f}"
+            line = f"{r['name']:18} {len(read_rays(r['name'])):5d} {timing(t):>22} {x10:8.0f} {rts:>10}"
             if peer:
                 pr = r.get("peer") or {}
                 line += f" {timing(np.array(pr['times_ms'])) if 'times_ms' in pr else '-':>22}"

@@ -156,9 +156,10 @@ class LogOddsGrid:
         (never-observed cells are 0)."""
         return self.field if self.field is not None else self.prob
 
-    def to_occupancy(self, occupied_p: float = 0.65, free_p: float = 0.196) -> OccupancyGrid:
+    def to_occupancy(self, occupied_p: float = 0.65, free_p: float = 0.196, crop_margin_cells: int = -1) -> OccupancyGrid:
         """ROS grid: cells never observed -> -1; p > ``occupied_p`` -> 100; p < ``free_p`` -> 0;
-        otherwise the occupancy percentage (thresholds as map_server's defaults)."""
+        otherwise the occupancy percentage (thresholds as map_server's defaults). With
+        ``crop_margin_cells >= 0`` the grid is cut to the observed cells plus that margin."""
         p = self.prob
         data = np.full(p.shape, UNKNOWN, dtype=np.int8)
         known = self.logodds != 0.0
@@ -166,4 +167,12 @@ class LogOddsGrid:
         data[known] = pct[known]
         data[known & (p > occupied_p)] = OCCUPIED
         data[known & (p < free_p)] = FREE
-        return OccupancyGrid(data=data, resolution_m=self.resolution_m, origin_xy=(float(self.origin_xy[0]), float(self.origin_xy[1])))
+        origin = self.origin_xy.copy()
+        if crop_margin_cells >= 0 and known.any():  # only the observed part, plus a margin
+            rows = np.flatnonzero(known.any(axis=1))
+            cols = np.flatnonzero(known.any(axis=0))
+            y0, x0 = max(rows[0] - crop_margin_cells, 0), max(cols[0] - crop_margin_cells, 0)
+            y1, x1 = rows[-1] + crop_margin_cells + 1, cols[-1] + crop_margin_cells + 1
+            data = np.ascontiguousarray(data[y0:y1, x0:x1])
+            origin = origin + np.array([x0, y0]) * self.resolution_m
+        return OccupancyGrid(data=data, resolution_m=self.resolution_m, origin_xy=(float(origin[0]), float(origin[1])))

@@ -280,7 +280,7 @@ class Slam:
         self._render_upto = len(self._nodes)
         if self._render.shape[0] == 0:
             self._render.ensure_contains(-1.0, -1.0, 1.0, 1.0)
-        return self._render.to_occupancy()
+        return self._render.to_occupancy(crop_margin_cells=int(round(1.0 / c.resolution_m)))
 
     def stats(self) -> dict[str, float]:
         """Counters and per-update CPU time of the calling thread (ms)."""
