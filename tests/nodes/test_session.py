@@ -115,3 +115,24 @@ def test_tremor_shows_in_the_session_cog_spectrum(tmp_path):
     f, ratio = result.metrics.tremor_peak_hz()
     lo, hi = 4.0, 8.0
     assert lo - 0.5 <= f <= hi + 0.5 and ratio > 20
+
+
+def test_robot_stops_by_itself_when_the_operator_goes_quiet(tmp_path):
+    cfg = SystemConfig(session=SessionConfig(duration_s=23.0, seed=1, devices="sim", run_cognition=False))
+    s = Session(cfg)
+    real_tick = s.operator.tick_control
+    quiet_from = 20.0
+
+    def tick():
+        if s.clock.now() < quiet_from:
+            real_tick()
+
+    s.operator.tick_control = tick
+    r = s.run()
+    sent = np.asarray(r.metrics.cmd_sent, dtype=float)
+    moving_before = sent[(sent[:, 0] > 18.0) & (sent[:, 0] < quiet_from)]
+    assert np.abs(moving_before[:, 1:]).max() > 0  # it was driving
+    after = sent[sent[:, 0] >= quiet_from + 0.3 + 0.02]
+    assert len(after) > 50 and not after[:, 1:].any()  # zero PWM from 300 ms after the last command
+    stops = [e for e in r.metrics.events if e.kind == "safety.stop"]
+    assert stops and quiet_from < stops[0].t_s <= quiet_from + 0.3 + 0.021 and "watchdog" in stops[0].detail
