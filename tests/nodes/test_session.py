@@ -136,3 +136,31 @@ def test_robot_stops_by_itself_when_the_operator_goes_quiet(tmp_path):
     assert len(after) > 50 and not after[:, 1:].any()  # zero PWM from 300 ms after the last command
     stops = [e for e in r.metrics.events if e.kind == "safety.stop"]
     assert stops and quiet_from < stops[0].t_s <= quiet_from + 0.3 + 0.021 and "watchdog" in stops[0].detail
+
+
+def test_session_survives_corrupted_device_streams_and_counts_drops():
+    cfg = SystemConfig(session=SessionConfig(duration_s=26.0, seed=2, run_cognition=False))
+    s = Session(cfg)
+    rng = np.random.default_rng(0)
+
+    def corrupt(data: bytes) -> bytes:
+        if s.clock.now() < 1.0:  # let the handshakes through; corrupt the streams
+            return data
+        b = bytearray(data)
+        if rng.random() < 0.05 and b:  # 5 % of chunks: a flipped bit and a burst of garbage
+            b[rng.integers(len(b))] ^= 1 << int(rng.integers(8))
+            b[rng.integers(len(b)) :] += bytes(rng.integers(0, 256, 7, dtype=np.uint8))
+        return bytes(b)
+
+    for name in ("base", "lidar", "mat"):
+        s.devices.ports[name].tamper = corrupt
+    r = s.run()
+    st = r.devices
+    base = next(v for k, v in st.items() if k.startswith("base ("))
+    lidar = next(v for k, v in st.items() if k.startswith("lidar ("))
+    mat = next(v for k, v in st.items() if k.startswith("mat ("))
+    assert base["frames_dropped"] > 0 and base["frames_ok"] > 1000
+    assert lidar["packets_dropped"] + lidar["headers_rejected"] > 0 and lidar["scans"] > 100
+    assert mat["dropped"] > 0 and mat["samples"] > 2000
+    # the operator still drove the robot along the line
+    assert r.metrics.score.distance_m > 0.5 and r.metrics.score.within_10cm_pct > 90
