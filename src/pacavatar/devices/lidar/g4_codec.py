@@ -649,7 +649,9 @@ class G4ScanDecoder:
     length has arrived since it ended (or ``lazy_max_bytes`` are held). A driver reading every
     10 ms then runs the vectorised framer about once per revolution on ~3 KB instead of every
     read on ~200 bytes, and no revolution comes out later: framing resumes on every call before
-    the zero packet can arrive. Packet counters lag by at most that hold; :meth:`flush` frames
+    the zero packet can arrive (revolution lengths vary by a few packet headers, ~1 %). Only a
+    revolution more than 10 % shorter than the one before (lost packets) comes out late, by the
+    time of the missing bytes. Packet counters lag by at most the hold; :meth:`flush` frames
     everything held.
     """
 
