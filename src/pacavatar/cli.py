@@ -5,6 +5,8 @@
     pacavatar devices probe --base create2:URL --lidar g4:URL --mat fsr16:URL --belt vib8:URL
     pacavatar slam LOG --out DIR
     pacavatar experiment ...
+    pacavatar watch [--profile NAME] [--port P]
+    pacavatar robot ... / pacavatar operator ... / pacavatar certs ... / pacavatar demo --live
 
 Bad input (a malformed scenario or profile, an out-of-range parameter, an unknown profile name)
 gives one line on stderr naming the field, exit code 2, and nothing half-written.
@@ -131,6 +133,16 @@ def main(argv: list[str] | None = None) -> int:
         return _forward("pacavatar.perceive.slam.cli", argv[1:])
     if argv and argv[0] == "experiment":
         return _forward("pacavatar.experiment", argv[1:])
+    if argv and argv[0] == "watch":
+        return _forward("pacavatar.ui.watch", argv[1:])
+    if argv and argv[0] in ("robot", "operator", "certs"):
+        from pacavatar.nodes import live
+
+        return int(getattr(live, f"{argv[0]}_main")(argv[1:]) or 0)
+    if argv and argv[0] == "demo" and "--live" in argv[1:]:
+        from pacavatar.nodes import live
+
+        return int(live.live_demo_main([a for a in argv[1:] if a != "--live"]) or 0)
     parser = argparse.ArgumentParser(prog="pacavatar", description="Robotic avatar tele-operated from a pressure mattress.")
     sub = parser.add_subparsers(dest="cmd", required=True)
     _demo_parser(sub.add_parser("demo", help="run a complete simulated session of the paper's experiment"))
@@ -139,6 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     dev.add_subparsers(dest="devcmd", required=True).add_parser("probe", help="probe named devices")
     sub.add_parser("slam", help="offline SLAM on a log: pacavatar slam LOG --out DIR")
     sub.add_parser("experiment", help="the sensitivity-control experiment over profiles and seeds")
+    sub.add_parser("watch", help="watch a simulated session on the operator's display, paced to the wall clock")
+    sub.add_parser("robot", help="the robot program (live, over Zenoh)")
+    sub.add_parser("operator", help="the operator program (live, over Zenoh)")
+    sub.add_parser("certs", help="make TLS certificates for the robot and the operator")
     args = parser.parse_args(argv)
     if args.cmd == "demo":
         return cmd_demo(args)
