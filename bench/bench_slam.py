@@ -25,8 +25,11 @@ Speed. Per-scan ``Slam.update`` CPU time (mean, p95, max; loop closure and optim
 included, single thread) on the logs and on simulated 360-degree G4 scans (1,300 rays, a
 room and a corridor loop ray-cast here) at 7 Hz for 180 s (1,260 scans, the live session).
 
-Peer: BreezySLAM (CoreSLAM, C core, no loop closure), installed by ``bench/setup_peers_slam.sh``
-into ``bench/.venvs/breezyslam``, run side by side on the same scans if that venv exists.
+Peers: BreezySLAM (CoreSLAM, C core, no loop closure) is not on the package index reachable
+here, so ``bench/setup_peers_slam.sh`` cannot install it; KISS-ICP (PyPI ``kiss-icp``, C++ core,
+LiDAR odometry without loop closure) is installed into ``bench/.venvs/kissicp`` and run side by
+side on the same scans (2-D points with z = 0, the same odometry increments as its motion
+prediction, one thread, voxel 0.1 m), scored the same way.
 
 Maps: ``bench/out/slam_<log>.png`` (git-ignored).
 """
@@ -65,6 +68,8 @@ INTEL_RELATIONS = DATA / "intel-lab" / "intel.relations"
 INTEL_OFFSET_S = 976052857.337284
 OUT = HERE / "out"
 PEER_PYTHON = HERE / ".venvs" / "breezyslam" / "bin" / "python"
+KISSICP_PYTHON = HERE / ".venvs" / "kissicp" / "bin" / "python"
+KISSICP_VOXEL_M = 0.1
 ALL_LOGS = [
     "acapulco", "aces", "belgioioso", "csail", "edmonton", "fhw", "freiburg-079", "freiburg-101",
     "freiburg-campus", "infinite-corridor", "intel", "orebro", "seattle",
@@ -125,17 +130,22 @@ def timing(ms: np.ndarray) -> str:
     return f"{ms.mean():6.2f} {np.percentile(ms, 95):6.2f} {ms.max():7.1f}"
 
 
-def run_peer(scans_mm: np.ndarray, fov_deg: float, odom_deltas: np.ndarray, rate_hz: float, map_m: float) -> dict | None:
-    """BreezySLAM on the same scans in its own venv (see bench/peers/breezyslam_peer.py)."""
-    if not PEER_PYTHON.exists():  # pragma: no cover - checked by main()
-        return None
+def peer_available(python: Path, module: str) -> bool:
+    return python.exists() and subprocess.run([str(python), "-c", f"import {module}"], capture_output=True).returncode == 0
+
+
+def run_kissicp(pts: list[np.ndarray], deltas: np.ndarray, max_range_m: float) -> dict:
+    """KISS-ICP on the same scans and odometry increments, in its own venv
+    (bench/peers/kissicp_peer.py)."""
     OUT.mkdir(exist_ok=True)
-    npz = OUT / "_peer_in.npz"
-    np.savez(npz, scans_mm=scans_mm, deltas=odom_deltas, fov_deg=fov_deg, rate_hz=rate_hz, map_m=map_m)
-    r = subprocess.run([str(PEER_PYTHON), str(HERE / "peers" / "breezyslam_peer.py"), str(npz)],
-                       capture_output=True, text=True, timeout=1200, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    npz = OUT / "_kissicp_in.npz"
+    arr = np.empty(len(pts), dtype=object)
+    arr[:] = pts
+    np.savez(npz, pts=arr, deltas=deltas, max_range_m=max_range_m, voxel_m=KISSICP_VOXEL_M)
+    r = subprocess.run([str(KISSICP_PYTHON), str(HERE / "peers" / "kissicp_peer.py"), str(npz)],
+                       capture_output=True, text=True, timeout=3600, env={**os.environ, "OMP_NUM_THREADS": "1"})
     if r.returncode != 0:
-        return {"error": r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"rc {r.returncode}"}
+        return {"error": (r.stderr.strip().splitlines() or [f"rc {r.returncode}"])[-1]}
     return json.loads(r.stdout)
 
 
@@ -201,23 +211,21 @@ def bench_log(name: str, max_scans: int | None, seed: int, peer: bool) -> dict:
     save_png(slam.occupancy(), png, slam.trajectory())
     res["png"] = str(png.relative_to(HERE.parent))
     if peer:
-        n = len(recs[0].scan.ranges_m)
-        same = [k for k in used if len(recs[k].scan.ranges_m) == n]
-        scans_mm = np.array([np.nan_to_num(recs[k].scan.ranges_m, nan=0.0, posinf=0.0) * 1000.0 for k in same])
-        scans_mm[scans_mm > 30000] = 0
-        deltas = np.array([relative(odo[a], odo[b]) for a, b in zip([same[0]] + same[:-1], same)])
-        fov = math.degrees(recs[0].scan.angle_increment_rad * (n - 1))
-        span = float(np.ptp(truth[:, :2], axis=0).max()) + 40.0
-        pr = run_peer(scans_mm, fov, deltas, 5.0, span)
-        if pr and "error" not in pr:
+        pts = []
+        for k in used:
+            sc = recs[k].scan
+            rr = sc.ranges_m.astype(np.float64)
+            valid = np.isfinite(rr) & (rr <= CONFIG_OVERRIDES.get("max_range_m", 30.0))
+            ang = sc.angles_rad[valid]
+            pts.append(np.stack([rr[valid] * np.cos(ang), rr[valid] * np.sin(ang)], axis=1))
+        deltas = np.array([np.zeros(3)] + [relative(odo[p], odo[q]) for p, q in zip(used[:-1], used[1:])])
+        pr = run_kissicp(pts, deltas, CONFIG_OVERRIDES.get("max_range_m", 30.0))
+        if "error" not in pr:
             pest = np.array(pr["poses"])
-            idx = {k: q for q, k in enumerate(same)}
-            sel = np.array([idx[k] for k in used if k in idx])
-            if len(sel) == len(used):
-                pr["local"] = relative_pose_errors(pest[sel], *li)
-                pr["loop_p95"] = loop_p95(pest[sel], *lo)
-                if "intel_slam" in res:
-                    pr["intel"] = relative_pose_errors(pest[sel], i[ok], j[ok], d[ok])
+            pr["local"] = relative_pose_errors(pest, *li)
+            pr["loop_p95"] = loop_p95(pest, *lo)
+            if "intel_slam" in res:
+                pr["intel"] = relative_pose_errors(pest, i[ok], j[ok], d[ok])
         res["peer"] = pr
     return res
 
@@ -285,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sim-scans", type=int, default=None, help="simulated scans (default 1260)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--no-sim", action="store_true")
+    p.add_argument("--no-peer", action="store_true")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="SlamConfig override for the logs")
     args = p.parse_args(argv)
     types = {f.name: f.type for f in dataclasses.fields(SlamConfig)}
@@ -294,10 +303,12 @@ def main(argv: list[str] | None = None) -> int:
     logs = args.log or (QUICK_LOGS if args.quick else ALL_LOGS)
     max_scans = args.max_scans or (300 if args.quick else None)
     sim_n = args.sim_scans or (300 if args.quick else 1260)
-    peer = PEER_PYTHON.exists() and subprocess.run([str(PEER_PYTHON), "-c", "import breezyslam"], capture_output=True).returncode == 0
+    breezy = peer_available(PEER_PYTHON, "breezyslam")
+    peer = peer_available(KISSICP_PYTHON, "kiss_icp") and not args.no_peer
     print("pacavatar SLAM benchmark (one core; times are Slam.update CPU ms per scan)")
     print(f"config for the logs: SlamConfig defaults with {CONFIG_OVERRIDES}")
-    print(f"peer BreezySLAM: {'bench/.venvs/breezyslam' if peer else 'NOT INSTALLED (bench/setup_peers_slam.sh could not install BreezySLAM: no such package on the reachable index)'}")
+    print(f"peer BreezySLAM: {'installed but not wired in' if breezy else 'NOT INSTALLED (bench/setup_peers_slam.sh: no BreezySLAM on the reachable package index)'}")
+    print(f"peer KISS-ICP: {'bench/.venvs/kissicp (odometry only, no loop closure; given the same odometry as its prediction; voxel %.2f m)' % KISSICP_VOXEL_M if peer else 'not installed'}")
     print()
     _warm_up()
     rows = []
@@ -318,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
         print("loop p95 = 95th percentile translational error of revisit relations (closed if < 0.3 m)")
         hdr = f"{'log':18} {'SLAM local (m, deg)':28} {'odometry local':28} {'#loop':>6} {'SLAM p95':>9} {'odom p95':>9} {'closed':>6}"
         if peer:
-            hdr += f" {'BreezySLAM local':28} {'Breezy p95':>10}"
+            hdr += f" {'KISS-ICP local':28} {'KISS p95':>9}"
         print(hdr)
         for r in rows:
             closed = "-" if r["n_loop_rel"] == 0 else ("yes" if r["slam_loop_p95"] < 0.3 else "NO")
@@ -326,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"{r['slam_loop_p95']:9.3f} {r['odom_loop_p95']:9.3f} {closed:>6}")
             if peer:
                 pr = r.get("peer") or {}
-                line += f" {_fmt(pr.get('local')) if 'local' in pr else pr.get('error', '-')[:28]:28} {pr.get('loop_p95', float('nan')):10.3f}"
+                line += f" {_fmt(pr.get('local')) if 'local' in pr else pr.get('error', '-')[:28]:28} {pr.get('loop_p95', float('nan')):9.3f}"
             print(line)
         intel = [r for r in rows if "intel_slam" in r]
         if intel:
@@ -335,14 +346,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"Intel, official relations usable with the subsampled corrected log: n = {r['intel_slam'].n} of 2984")
             print(f"  {'pacavatar SLAM':44} {r['intel_slam']}")
             if peer and r.get("peer") and "intel" in r["peer"]:
-                print(f"  {'BreezySLAM (same run)':44} {r['peer']['intel']}")
+                print(f"  {'KISS-ICP (same run, same odometry)':44} {r['peer']['intel']}")
             print(f"  {'noisy odometry given to both':44} {r['intel_odom']}")
             print(f"  {'corrected poses of the log (reference)':44} {r['intel_corrected']}")
             for k, v in PUBLISHED_INTEL:
                 print(f"  {k + ' [published, all 2984]':44} {v}")
         print()
         print("Speed on the logs: ms per scan (mean p95 max)")
-        print(f"{'log':18} {'rays':>5} {'pacavatar':>22} {'x 10 Hz':>8} {'x log rate':>10}" + (f" {'BreezySLAM':>22}" if peer else ""))
+        print(f"{'log':18} {'rays':>5} {'pacavatar':>22} {'x 10 Hz':>8} {'x log rate':>10}" + (f" {'KISS-ICP':>22}" if peer else ""))
         for r in rows:
             t = r["times_ms"]
         # CPU time per scan from Slam.stats (thread CPU time, unaffected by other processes)
