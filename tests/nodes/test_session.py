@@ -164,3 +164,13 @@ def test_session_survives_corrupted_device_streams_and_counts_drops():
     assert mat["dropped"] > 0 and mat["samples"] > 2000
     # the operator still drove the robot along the line
     assert r.metrics.score.distance_m > 0.5 and r.metrics.score.within_10cm_pct > 90
+
+
+def test_record_camera_off_leaves_frames_out(tmp_path):
+    _, path = run(tmp_path, "nocam", duration_s=3.0, seed=1, devices="sim", record_camera=False, run_cognition=False)
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    counts = summary.statistics.channel_message_counts
+    by_topic = {c.topic: counts.get(c.id, 0) for c in summary.channels.values()}
+    assert by_topic.get(keys.mcap_topic(keys.CAMERA_IMAGE), 0) == 0
+    assert by_topic[keys.mcap_topic(keys.MAT_PRESSURE)] > 200

@@ -73,7 +73,8 @@ class SessionResult:
 
 
 class Session:
-    """Build with a config, then ``run()``. Optional ``extra_subscribers`` see every message."""
+    """Build with a config, then ``run()``. ``cognition`` and ``sensitivity`` replace the ones the
+    config would build (the experiment passes its own sensitivity control to read its lag)."""
 
     def __init__(self, config: SystemConfig = SystemConfig(), mcap_path: str | Path | None = None, cognition: Any = None, sensitivity: Any = None) -> None:
         self.config = config
@@ -123,7 +124,8 @@ class Session:
         self.metrics = SessionMetrics(self.scenario, self.world.line)
         self.recorder: Any = NullRecorder()
         if mcap_path is not None:
-            self.recorder = McapRecorder(mcap_path, config=to_dict(config), config_toml=to_toml(config))
+            skip = () if sc.record_camera else (keys.CAMERA_IMAGE,)
+            self.recorder = McapRecorder(mcap_path, config=to_dict(config), config_toml=to_toml(config), skip_topics=skip)
         # Wiring: who hears what. The recorder and metrics hear everything.
         self.bus.subscribe_all(self.recorder.on_message)
         self.bus.subscribe_all(self.metrics.on_message)

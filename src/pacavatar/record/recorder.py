@@ -61,7 +61,7 @@ class NullRecorder:
 class McapRecorder:
     """Subscribe ``on_message`` to a bus; ``close()`` finishes the file."""
 
-    def __init__(self, path: str | Path, config: dict | None = None, config_toml: str | None = None) -> None:
+    def __init__(self, path: str | Path, config: dict | None = None, config_toml: str | None = None, skip_topics: tuple[str, ...] = ()) -> None:
         import foxglove
         from foxglove import channels as fch
 
@@ -89,6 +89,7 @@ class McapRecorder:
                 context=ctx,
             )
         self.counts: dict[str, int] = {}
+        self.skip_topics = frozenset(skip_topics)
         if config is not None:
             self._writer.write_metadata("config", {k: json.dumps(v) for k, v in config.items()})
         if config_toml is not None:
@@ -112,6 +113,8 @@ class McapRecorder:
 
     # -- the sink -------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
+        if topic in self.skip_topics:
+            return
         self.counts[topic] = self.counts.get(topic, 0) + 1
         ns = _ns(msg["t_s"] if isinstance(msg, dict) else msg.t_s) if isinstance(msg, dict) and "t_s" in msg or hasattr(msg, "t_s") else 0
         m = self._msgs
