@@ -187,3 +187,27 @@ def test_reader_survives_garbage_and_recovers_intact_lines(tmp_path: Path, garba
     st = LogReadStats()
     list(read_carmen(p, stats=st))
     assert st.lines >= 1
+
+
+def test_mcap_recording_is_read_through_the_session_reader(tmp_path: Path) -> None:
+    pytest.importorskip("mcap_protobuf", reason="the session reader needs mcap-protobuf-support")
+    from pacavatar import msgs
+    from pacavatar.bus import keys
+    from pacavatar.record.recorder import McapRecorder
+
+    path = tmp_path / "session.mcap"
+    rec = McapRecorder(path)
+    n = 360
+    inc = 2 * math.pi / n
+    for k in range(5):
+        t = 0.1 * k
+        rec.on_message(keys.BASE_ODOM, msgs.Odometry(t, 0.1 * k, 0.0, 0.0, 0.0, 0.0))
+        r = np.full(n, 2.0, dtype=np.float32)
+        r[::7] = np.inf
+        rec.on_message(keys.LIDAR_SCAN, msgs.LaserScan(t + 0.01, -math.pi, inc, r, 0.12, 16.0, 0.14))
+    rec.close()
+    recs = read_log(path)
+    assert len(recs) == 5
+    assert [round(r.odom.x_m, 6) for r in recs] == [0.0, 0.1, 0.2, 0.3, 0.4]
+    assert recs[0].scan.angle_min_rad == pytest.approx(-math.pi)
+    assert len(recs[0].scan.ranges_m) == n and np.isposinf(recs[0].scan.ranges_m[0])
