@@ -168,7 +168,8 @@ class LaserScan:
     Bearing of ``ranges_m[i]`` is ``angle_min_rad + i * angle_increment_rad``, counter-clockwise
     from the scanner's forward axis. Invalid returns follow ROS REP 117: ``nan`` for a sample the
     device flagged as invalid (distance 0 on the G4), ``+inf`` for no return within
-    ``range_max_m``; select usable points with ``np.isfinite(ranges_m)``. ``t_s`` is the time of
+    ``range_max_m``, ``-inf`` for a return closer than ``range_min_m``; select usable points with
+    ``np.isfinite(ranges_m)``. ``t_s`` is the time of
     the first sample; sample ``i`` was taken at ``t_s + i * time_increment_s``.
     """
 

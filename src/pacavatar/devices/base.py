@@ -24,7 +24,7 @@ class Device(ABC):
     ``connect()`` opens and initialises the device (constructors never open ports);
     ``disconnect()`` leaves it safe (motors off) and is idempotent; ``events()`` drains what the
     device reported since the last call; ``stats()`` returns counters (frames decoded, dropped,
-    lost, reconnects...) that only ever grow.
+    lost, reconnects...) that only ever grow, and gauges that the device documents as such.
     """
 
     name: str = "device"
@@ -50,7 +50,8 @@ class Device(ABC):
         with self._events_lock:
             self._events.append(ev)
 
-    def stats(self) -> dict[str, int]:
+    def stats(self) -> dict[str, float]:
+        """Counters (ints that only grow) and a few gauges (e.g. ``revolutions_per_s``)."""
         return {}
 
     def __enter__(self):

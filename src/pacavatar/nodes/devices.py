@@ -87,7 +87,7 @@ def _lidar_emulated(world, clock: SimClock, ports: dict, cfg) -> Lidar:
     ls = world.scenario.lidar
     emu = G4Emulator(world.lidar_body, sample_rate_hz=int(ls.sample_rate_hz), scan_frequency_hz=ls.scan_frequency_hz, seed=cfg.session.seed)
     port = ports["lidar"] = MemoryPort(emu, clock.now)
-    return G4Lidar(port, G4Config(scan_frequency_hz=ls.scan_frequency_hz), clock=clock.now)
+    return G4Lidar(port, G4Config(scan_frequency_hz=ls.scan_frequency_hz, range_min_m=ls.range_min_m, range_max_m=ls.range_max_m), clock=clock.now)
 
 
 # -- mattress ------------------------------------------------------------------------------------
