@@ -12,10 +12,14 @@ Rows (CPU time per operation, best of ``--repeat``, after JIT warm-up):
 * lidar scan: one 360-degree revolution (sample_rate / scan_frequency beams = 1286 at 9 kHz /
   7 Hz) with noise and failure modes; IR-SIM: a ``lidar2d`` with the same beam count, timed as
   (step with the lidar) - (step without);
-* camera frame: one 320x240 RGB render (IR-SIM has no camera);
-* 180-s session: the world's share of a lockstep session (36,000 physics steps in 50 Hz calls,
-  1,260 scans, 2,700 frames), measured over ``--session-s`` simulated seconds and scaled to
-  180 s; IR-SIM's figure is computed from its per-step and per-scan costs (no frames).
+* camera frame: one 320x240 RGB render from 24 poses along the line (mean and worst; IR-SIM
+  has no camera);
+* 180-s session: the world's share of a lockstep session (36,000 physics steps in 50 Hz calls
+  with a ``physical()`` read each, 1,260 scans, 2,700 frames), composed from the rows above
+  (best-of figures, the least disturbed by other processes) and measured end to end over
+  ``--session-s`` simulated seconds scaled to 180 s (robot driving an open-loop wiggle, so it
+  meets walls: cheaper frames, more contention); IR-SIM's figure is composed from its per-step
+  and per-scan costs (no frames).
 
 Goals from the brief: <= 1.5 ms per frame; the whole session share < ~4 s of CPU.
 The machine is shared (2 cores, several engineers): figures are noisy; the load is printed.
@@ -66,11 +70,21 @@ def measure_pacavatar(scenario_name: str, session_s: float, repeat: int) -> dict
     out["step_5ms"] = best_cpu(lambda: w.step(0.005), 2000, repeat)
     w.reset(0)
     w.body.drive_pwm(120, 100)
-    out["step_in_20ms_calls"] = best_cpu(lambda: w.step(0.02), 500, repeat) / 4
+    out["step_call_20ms"] = best_cpu(lambda: w.step(0.02), 500, repeat)
     out["scan"] = best_cpu(lambda: w.lidar_body.scan(w.t_s), 200, repeat)
-    out["frame"] = best_cpu(w.render_camera, 200, repeat)
-    out["physical"] = best_cpu(w.body.physical, 1, 1)  # cached: see the session
+    out["physical"] = best_cpu(w.body._make_physical, 500, repeat)  # uncached
     out["beams"] = w.lidar_body.n_per_scan
+    # frames from poses along the course (the views a session on the line sees)
+    frames = []
+    for k in range(24):
+        x, y, th = sc.line.point_at(k * sc.line.length_m / 24)
+        w.body.reset(x, y, th)
+        frames.append(best_cpu(w.render_camera, 3, 3 * repeat))
+    out["frame_mean"] = float(np.mean(frames))
+    out["frame_max"] = float(np.max(frames))
+    out["composed_180s"] = (SESSION_S / 0.02 * (out["step_call_20ms"] + out["physical"])
+                            + SESSION_S * sc.lidar.scan_frequency_hz * out["scan"]
+                            + SESSION_S * sc.camera.frame_rate_hz * out["frame_mean"])
 
     # the world's share of a lockstep session: control at 50 Hz, lidar at 7 Hz, camera 15 Hz
     def session() -> float:
@@ -150,12 +164,18 @@ def main() -> None:
           f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} cores")
     print(f"{'operation (CPU time)':42s} {'pacavatar':>12s} {'IR-SIM ' + (peer or {}).get('version', ''):>14s}   goal")
     print(f"{'physics step 5 ms, step(0.005) calls':42s} {ms(ours['step_5ms']):>12s} {ms(p_step):>14s}")
-    print(f"{'physics step 5 ms, inside step(0.02) calls':42s} {ms(ours['step_in_20ms_calls']):>12s} {'-':>14s}")
+    print(f"{'step(0.02) call = 4 physics steps':42s} {ms(ours['step_call_20ms']):>12s} "
+          f"{ms(4 * p_step if peer else None):>14s}")
+    print(f"{'body.physical() (sensors, light bumpers)':42s} {ms(ours['physical']):>12s} {'-':>14s}")
     print(f"{'lidar scan (360 deg)':42s} {ms(ours['scan']):>12s} {ms(p_scan):>14s}")
-    print(f"{'camera frame 320x240':42s} {ms(ours['frame']):>12s} {'(no camera)':>14s}   <= 1.5 ms")
-    print(f"{'180-s session share (36k steps, 1260 scans,':42s} {s(ours['session_180s']):>12s} "
+    print(f"{'camera frame 320x240, mean of 24 line poses':42s} {ms(ours['frame_mean']):>12s} "
+          f"{'(no camera)':>14s}   <= 1.5 ms")
+    print(f"{'camera frame 320x240, worst of 24 poses':42s} {ms(ours['frame_max']):>12s} {'':>14s}")
+    print(f"{'180-s session share, from the rows above':42s} {s(ours['composed_180s']):>12s} "
           f"{s(p_session):>14s}   < ~4 s")
-    print(f"{'  2700 frames; IR-SIM: steps + scans only)':42s}")
+    print(f"{'180-s session share, measured end to end':42s} {s(ours['session_180s']):>12s} {'':>14s}")
+    print("  (session: 9,000 step(0.02) calls + physical(), 1,260 scans, 2,700 frames;"
+          " IR-SIM: 36,000 steps + 1,260 scans, no frames)")
     if peer is None:
         print(f"\nIR-SIM not installed ({PEER_PYTHON} missing): run bench/setup_peers_world.sh")
 

@@ -18,7 +18,7 @@ Per frame:
    dark, and light falling off softly with distance; a 5-cm coarse grid flags the cells near the
    line, so only those pixels read the fine field (speed: it avoids cache misses).
 4. Vignetting (radial gain) and seeded sensor noise (a per-pixel xorshift stream seeded from the
-   world's camera Generator: sum of three uniforms, scaled to ``noise_sigma_dn``).
+   world's camera Generator: sum of two uniforms, scaled to ``noise_sigma_dn``).
 
 A floor point rendered at pixel ``(u, v)`` is exactly the point ``CameraModel.pixel_to_ground``
 gives for the pixel centre, so ``ground_to_pixel`` tells where anything on the floor appears.
@@ -163,10 +163,6 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                         r *= dark
                         g *= dark
                         b *= dark
-                gn_floor = floor_gain[j, i]
-                r *= gn_floor
-                g *= gn_floor
-                b *= gn_floor
             elif d_w < 1e9:
                 z = cam_h_m + d_w * slope[j, i]
                 hit = hit_tab[k]
@@ -186,21 +182,24 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                 r = wall_far_rgb[0]
                 g = wall_far_rgb[1]
                 b = wall_far_rgb[2]
-            # 4. vignetting and sensor noise
-            gn = gain[j, i]
+            # 4. vignetting (and, on the floor, the light's fall-off) and sensor noise
+            gn = floor_gain[j, i] if hd < d_w else gain[j, i]
             r *= gn
             g *= gn
             b *= gn
             if noise_sigma > 0.0:
-                # one xorshift64 step gives three 16-bit uniforms; their sum has mean 1.5 and
-                # standard deviation 0.5 (Irwin-Hall), scaled to noise_sigma grey levels
-                state ^= state << np.uint64(13)
-                state ^= state >> np.uint64(7)
-                state ^= state << np.uint64(17)
-                acc = (float(state & np.uint64(0xFFFF))
-                       + float((state >> np.uint64(16)) & np.uint64(0xFFFF))
-                       + float((state >> np.uint64(32)) & np.uint64(0xFFFF))) * (1.0 / 65536.0)
-                nz = (acc - 1.5) * 2.0 * noise_sigma
+                # one xorshift64 step serves two pixels, two 16-bit uniforms each; their sum has
+                # mean 1 and standard deviation sqrt(1/6), scaled to noise_sigma grey levels
+                if (i & 1) == 0:
+                    state ^= state << np.uint64(13)
+                    state ^= state >> np.uint64(7)
+                    state ^= state << np.uint64(17)
+                    acc = (float(state & np.uint64(0xFFFF))
+                           + float((state >> np.uint64(16)) & np.uint64(0xFFFF)))
+                else:
+                    acc = (float((state >> np.uint64(32)) & np.uint64(0xFFFF))
+                           + float((state >> np.uint64(48)) & np.uint64(0xFFFF)))
+                nz = (acc * (1.0 / 65536.0) - 1.0) * 2.449489742783178 * noise_sigma
                 r += nz
                 g += nz
                 b += nz
@@ -254,7 +253,8 @@ class CameraRenderer:
         self._gain = 1.0 - cam.vignetting * rr * rr
         # the floor's light falls off with distance from the camera (a soft inverse square:
         # the robot's surroundings are lit, the far floor a little darker)
-        self._floor_gain = np.where(ground, 1.1 / (1.0 + (self._hdist / 3.0) ** 2), 1.0)
+        self._floor_gain = self._gain * np.where(ground, 1.1 / (1.0 + (self._hdist / 3.0) ** 2),
+                                                 1.0)
         self._noise_sigma = cam.noise_sigma_dn
         # float32 per-pixel tables: half the memory traffic per frame
         for name in ("_gx", "_gy", "_hdist", "_slope", "_footprint", "_gain", "_floor_gain"):
