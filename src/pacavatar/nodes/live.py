@@ -732,11 +732,13 @@ class OperatorRunner:
 
     def _arm_step(self, now: float) -> None:
         """Send the arm request (2 Hz) while one is pending, the link up and calibration done."""
-        if not self.arm_pending or now < self._arm_next_s:
+        if not self.arm_pending:
             return
         robot = self.link.robot_status
         if robot.get("armed") and now - self.link.last_status_s < 0.5 and robot.get("boot_id") == self.link.boot_id:
-            self.arm_pending = False
+            self.arm_pending = False  # done: a later stop waits for the next explicit request
+            return
+        if now < self._arm_next_s:
             return
         if self.link.state(now) == "up" and self.node.calibration is not None and self.node.phase == "drive" and self.link.offset_s is not None:
             self.counters["arm_requests"] += 1
