@@ -128,16 +128,16 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                 r = floor_rgb[0] * tone
                 g = floor_rgb[1] * tone
                 b = floor_rgb[2] * tone
-                # coarse cell: is the line near?
+                # coarse cell: is the line near? (then the fine field is read; near cells lie
+                # well inside the field, which extends 0.1 m beyond the walls)
                 cxi = int((wx - f_x0) * c_inv)
                 cyi = int((wy - f_y0) * c_inv)
-                near = 0 <= cxi < cnx and 0 <= cyi < cny and coarse[cyi, cxi] != 0
-                # the red line: bilinear distance field, anti-aliased edge
-                fx = (wx - f_x0) * f_inv - 0.5
-                fy = (wy - f_y0) * f_inv - 0.5
-                ix = int(fx + 1.0) - 1
-                iy = int(fy + 1.0) - 1
-                if near and 0 <= ix < fnx - 1 and 0 <= iy < fny - 1:
+                if 0 <= cxi < cnx and 0 <= cyi < cny and coarse[cyi, cxi] != 0:
+                    # the red line: bilinear distance field, anti-aliased edge
+                    fx = (wx - f_x0) * f_inv - 0.5
+                    fy = (wy - f_y0) * f_inv - 0.5
+                    ix = min(max(int(fx + 1.0) - 1, 0), fnx - 2)
+                    iy = min(max(int(fy + 1.0) - 1, 0), fny - 2)
                     ax = fx - ix
                     ay = fy - iy
                     dl = ((1.0 - ay) * ((1.0 - ax) * field[iy, ix] + ax * field[iy, ix + 1])
@@ -151,9 +151,7 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                         g += (line_rgb[1] - g) * cov
                         b += (line_rgb[2] - b) * cov
                 # cliff spots: dark holes with a soft rim
-                for q in range(n_spots):
-                    if spots[q, 3] != 0.0:
-                        continue
+                for q in range(n_spots):  # (only the cliff spots in view are passed)
                     ex = wx - spots[q, 0]
                     ey = wy - spots[q, 1]
                     rr = spots[q, 2] + 0.02
