@@ -309,3 +309,15 @@ def test_invariants_hold_for_any_input(data: list[tuple[float, float]], a_max: i
     assert np.all(np.isfinite(gng.nodes)) and np.all(gng.errors >= 0)
     ev = gng.drain_events()
     assert sum(k == "insert" for k, _ in ev) - sum(k == "remove" for k, _ in ev) == n
+
+
+def test_initial_units_are_never_drawn_from_non_finite_samples() -> None:
+    X = np.random.default_rng(12).random((50, 2))
+    X[10:] = np.nan
+    for seed in range(20):
+        gng = GrowingNeuralGas(CFG, seed=seed)
+        with pytest.raises(ValueError, match="index 10"):
+            gng.partial_fit(X)
+        assert gng.n_nodes == 2 and np.all(np.isfinite(gng.nodes))
+    with pytest.raises(ValueError, match="index 0"):
+        GrowingNeuralGas(CFG).partial_fit(np.full((3, 2), np.inf))

@@ -243,14 +243,16 @@ class GrowingNeuralGas:
         need = 2 - int(I[_k.I_N_ALIVE])
         if need <= 0 or X.shape[0] == 0:
             return X
-        if not np.all(np.isfinite(X[: max(need, 2)])):
-            raise ValueError("non-finite sample")
-        if need == 2 and X.shape[0] >= 2:
-            a, b = self._rng.choice(X.shape[0], size=2, replace=False)
+        bad = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
+        pool = int(bad[0]) if bad.size else X.shape[0]  # the finite samples before any other
+        if pool == 0:
+            raise ValueError(f"non-finite sample at index 0: {X[0]}")
+        if need == 2 and pool >= 2:
+            a, b = self._rng.choice(pool, size=2, replace=False)
             self._place_initial(X[a])
             self._place_initial(X[b])
             return X
-        # a batch of one sample (or the second initial sample): it only places a unit
+        # a batch of one usable sample (or the second initial sample): it only places a unit
         self._place_initial(X[0])
         return X[1:]
 
