@@ -294,13 +294,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--no-sim", action="store_true")
     p.add_argument("--no-peer", action="store_true")
+    p.add_argument("--sim-only", action="store_true", help="only the simulated speed run")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="SlamConfig override for the logs")
     args = p.parse_args(argv)
     types = {f.name: f.type for f in dataclasses.fields(SlamConfig)}
     for kv in args.set:
         k, v = kv.split("=", 1)
         CONFIG_OVERRIDES[k] = {"float": float, "int": int, "bool": lambda x: x.lower() in ("1", "true", "yes")}.get(types[k], float)(v)
-    logs = args.log or (QUICK_LOGS if args.quick else ALL_LOGS)
+    logs = [] if args.sim_only else (args.log or (QUICK_LOGS if args.quick else ALL_LOGS))
     max_scans = args.max_scans or (300 if args.quick else None)
     sim_n = args.sim_scans or (300 if args.quick else 1260)
     breezy = peer_available(PEER_PYTHON, "breezyslam")

@@ -97,6 +97,11 @@ def splat_field(field, prob, ends_c, is_hit, sigma_cells, radius):
     its value: a moving person leaves a faint trail in the active submap)."""
     h, w = field.shape
     inv = 0.5 / (sigma_cells * sigma_cells)
+    side = 2 * radius + 1
+    kern = np.empty((side, side))
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            kern[dy + radius, dx + radius] = math.exp(-(dx * dx + dy * dy) * inv)
     for k in range(ends_c.shape[0]):
         if not is_hit[k]:
             continue
@@ -115,7 +120,7 @@ def splat_field(field, prob, ends_c, is_hit, sigma_cells, radius):
                 xx = ix + dx
                 if xx < 0 or xx >= w:
                     continue
-                v = p * math.exp(-(dx * dx + dy * dy) * inv)
+                v = p * kern[dy + radius, dx + radius]
                 if v > field[yy, xx]:
                     field[yy, xx] = v
 

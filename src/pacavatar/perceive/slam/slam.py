@@ -51,7 +51,7 @@ class SlamConfig:
     p_min: float = 0.12
     p_max: float = 0.97
     # scan points
-    insert_voxel_m: float = 0.025
+    insert_voxel_m: float = 0.05  # one point per cell is inserted (and rendered)
     match_voxel_m: float = 0.08
     max_match_points: int = 300
     # front end: correlative search + Gauss-Newton
