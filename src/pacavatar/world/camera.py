@@ -17,8 +17,10 @@ Per frame:
    (bilinear) with an anti-aliased edge (coverage over the pixel's floor footprint), cliff spots
    dark, and light falling off softly with distance; a 5-cm coarse grid flags the cells near the
    line, so only those pixels read the fine field (speed: it avoids cache misses).
-4. Vignetting (radial gain) and seeded sensor noise (a per-pixel xorshift stream seeded from the
-   world's camera Generator: sum of two uniforms, scaled to ``noise_sigma_dn``).
+4. Vignetting (radial gain) and seeded sensor noise: a counter-based hash of the pixel index and
+   a per-frame seed drawn from the world's camera Generator gives two uniforms per pixel, whose
+   sum is scaled to ``noise_sigma_dn`` grey levels; this last pass (noise, clamp, round to
+   uint8) is branch-free so the compiler vectorises it.
 
 A floor point rendered at pixel ``(u, v)`` is exactly the point ``CameraModel.pixel_to_ground``
 gives for the pixel centre, so ``ground_to_pixel`` tells where anything on the floor appears.
@@ -114,7 +116,7 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
     f_inv = 1.0 / f_res
     c_inv = 1.0 / c_res
     n_spots = spots.shape[0]
-    state = np.uint64(noise_seed) | np.uint64(1)
+    buf = np.empty((H, W, 3), dtype=np.float32)
     for j in range(H):
         for i in range(W):
             k = az_idx[j, i]
@@ -180,42 +182,33 @@ def _render(out, x, y, th, cam_fwd_m, cam_h_m,
                 r = wall_far_rgb[0]
                 g = wall_far_rgb[1]
                 b = wall_far_rgb[2]
-            # 4. vignetting (and, on the floor, the light's fall-off) and sensor noise
             gn = floor_gain[j, i] if hd < d_w else gain[j, i]
-            r *= gn
-            g *= gn
-            b *= gn
-            if noise_sigma > 0.0:
-                # one xorshift64 step serves two pixels, two 16-bit uniforms each; their sum has
-                # mean 1 and standard deviation sqrt(1/6), scaled to noise_sigma grey levels
-                if (i & 1) == 0:
-                    state ^= state << np.uint64(13)
-                    state ^= state >> np.uint64(7)
-                    state ^= state << np.uint64(17)
-                    acc = (float(state & np.uint64(0xFFFF))
-                           + float((state >> np.uint64(16)) & np.uint64(0xFFFF)))
-                else:
-                    acc = (float((state >> np.uint64(32)) & np.uint64(0xFFFF))
-                           + float((state >> np.uint64(48)) & np.uint64(0xFFFF)))
-                nz = (acc * (1.0 / 65536.0) - 1.0) * 2.449489742783178 * noise_sigma
-                r += nz
-                g += nz
-                b += nz
-            if r < 0.0:
-                r = 0.0
-            elif r > 255.0:
-                r = 255.0
-            if g < 0.0:
-                g = 0.0
-            elif g > 255.0:
-                g = 255.0
-            if b < 0.0:
-                b = 0.0
-            elif b > 255.0:
-                b = 255.0
-            out[j, i, 0] = np.uint8(r + 0.5)
-            out[j, i, 1] = np.uint8(g + 0.5)
-            out[j, i, 2] = np.uint8(b + 0.5)
+            buf[j, i, 0] = r * gn
+            buf[j, i, 1] = g * gn
+            buf[j, i, 2] = b * gn
+    _finish(buf.reshape(-1), out.reshape(-1), np.float32(noise_sigma),
+            np.uint64(noise_seed & 0xFFFFFFFF))
+
+
+@njit(cache=True, fastmath=True)
+def _finish(buf, out, sigma, seed):
+    """Sensor noise (a counter-based uint32 hash of the pixel index: sum of two 16-bit uniforms),
+    clamp and round to uint8 - a branch-free loop the compiler can vectorise."""
+    n = buf.shape[0] // 3
+    k = np.float32(2.449489742783178 / 65536.0) * sigma
+    m32 = np.uint64(0xFFFFFFFF)
+    for p in range(n):
+        # (numba widens integer arithmetic to 64 bits: keep the hash to 32 bits explicitly)
+        h = (np.uint64(p) * np.uint64(2654435761) + seed) & m32
+        h ^= h >> np.uint64(16)
+        h = (h * np.uint64(0x85EBCA6B)) & m32
+        h ^= h >> np.uint64(13)
+        nz = (np.float32(h & np.uint64(0xFFFF)) + np.float32(h >> np.uint64(16))
+              - np.float32(65536.0)) * k
+        for ch in range(3):
+            v = buf[3 * p + ch] + nz + np.float32(0.5)
+            v = min(max(v, np.float32(0.0)), np.float32(255.0))
+            out[3 * p + ch] = np.uint8(v)
 
 
 class CameraRenderer:
