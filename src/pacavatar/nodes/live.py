@@ -48,7 +48,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
@@ -569,8 +569,11 @@ class OperatorRunner:
             if off is None:
                 self.counters["commands_unsynced"] += 1
                 return
-            msg = WheelCommand(t_s=msg.t_s + off, seq=self.seq_base + msg.seq, right_pwm=msg.right_pwm, left_pwm=msg.left_pwm)
+            wire = WheelCommand(t_s=msg.t_s + off, seq=self.seq_base + msg.seq, right_pwm=msg.right_pwm, left_pwm=msg.left_pwm)
             self.counters["commands_sent"] += 1
+            self.recorder.on_message(topic, replace(wire, t_s=msg.t_s))  # recorded on this program's clock
+            self.bus.publish(topic, wire)
+            return
         elif topic == keys.MAT_PRESSURE:
             self._mat_frame = True
         self.recorder.on_message(topic, msg)
@@ -926,8 +929,6 @@ def certs_main(argv: list[str] | None = None) -> int:
 
 def live_demo_main(argv: list[str] | None = None) -> int:
     """``pacavatar demo --live``: both programs as processes on loopback, one merged report."""
-    from pacavatar.nodes.live_demo import run_live_demo
-
     p = argparse.ArgumentParser(prog="pacavatar demo --live", description="Robot and operator programs as two processes over loopback Zenoh.")
     p.add_argument("--live", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--duration", type=float, default=40.0, metavar="S", help="seconds of the operator's session (calibration included)")
@@ -944,6 +945,183 @@ def live_demo_main(argv: list[str] | None = None) -> int:
     print(f"recording: {res['mcap']}")
     print(f"report:    {res['report']}")
     return 0 if res["ok"] else 1
+
+
+# =================================================================================================
+# demo --live: both programs as processes, one merged recording and report
+# =================================================================================================
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sk:
+        sk.bind(("127.0.0.1", 0))
+        return sk.getsockname()[1]
+
+
+def run_live_demo(out: Path, duration_s: float = 40.0, seed: int = 0, profile: str = "healthy", foxglove_port: int = 0, extra_robot: tuple[str, ...] = (), extra_operator: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Run ``pacavatar robot`` and ``pacavatar operator`` (sim devices) on loopback for ``duration_s``.
+
+    Writes ``robot.mcap``, ``operator.mcap``, their JSON summaries and logs, the merged
+    ``live.mcap`` (topics under ``/robot/...`` and ``/operator/...``, the operator's times moved
+    onto the robot's clock by the measured offset) and ``report.html`` into ``out``.
+    """
+    import subprocess
+
+    out.mkdir(parents=True, exist_ok=True)
+    port = _free_port()
+    exe = [sys.executable, "-m", "pacavatar.nodes.live"]
+    common = ["--seed", str(seed), "-v"]
+    robot_cmd = exe + ["robot", "--listen", f"tcp/127.0.0.1:{port}", "--record", str(out / "robot.mcap"), "--summary", str(out / "robot.json"), *common, *extra_robot]
+    if foxglove_port:
+        robot_cmd += ["--foxglove", str(foxglove_port)]
+    op_cmd = exe + [
+        "operator", "--connect", f"tcp/127.0.0.1:{port}", "--arm-on-start", "--profile", profile, "--duration", str(duration_s), "--http", "127.0.0.1:0",
+        "--record", str(out / "operator.mcap"), "--summary", str(out / "operator.json"), *common, *extra_operator,
+    ]
+    procs: list[subprocess.Popen] = []
+    ok = False
+    try:
+        with open(out / "robot.log", "wb") as rl, open(out / "operator.log", "wb") as ol:
+            procs.append(subprocess.Popen(robot_cmd, stdout=rl, stderr=subprocess.STDOUT))
+            procs.append(subprocess.Popen(op_cmd, stdout=ol, stderr=subprocess.STDOUT))
+            rc_op = procs[1].wait(timeout=duration_s + 60)
+            procs[0].send_signal(signal.SIGTERM)
+            rc_robot = procs[0].wait(timeout=15)
+        ok = rc_op == 0 and rc_robot == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=5)
+    summaries = {}
+    for role in ("robot", "operator"):
+        f = out / f"{role}.json"
+        summaries[role] = json.loads(f.read_text()) if f.is_file() else {}
+    offset = summaries["operator"].get("clock_offset_s") or 0.0
+    merged = out / "live.mcap"
+    counts = merge_recordings(merged, [("robot", out / "robot.mcap", 0.0), ("operator", out / "operator.mcap", float(offset))])
+    report = out / "report.html"
+    write_live_report(report, summaries, counts, out / "robot.mcap", out / "operator.mcap", float(offset))
+    return {"ok": ok and bool(summaries["robot"]) and bool(summaries["operator"]), "mcap": merged, "report": report, "summaries": summaries, "counts": counts}
+
+
+def merge_recordings(dest: Path, parts: list[tuple[str, Path, float]]) -> dict[str, dict[str, int]]:
+    """One MCAP of several: channel ``/<name>/<topic>``, log times shifted by each part's offset (s)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    counts: dict[str, dict[str, int]] = {}
+    with open(dest, "wb") as fo:
+        w = Writer(fo)
+        w.start(profile="", library="pacavatar live merge")
+        for name, path, offset_s in parts:
+            c = counts.setdefault(name, {})
+            if not path.is_file():
+                continue
+            schema_ids: dict[int, int] = {}
+            channel_ids: dict[int, int] = {}
+            shift = int(round(offset_s * 1e9))
+            with open(path, "rb") as fi:
+                for schema, channel, message in make_reader(fi).iter_messages(log_time_order=True):
+                    if channel.id not in channel_ids:
+                        sid = 0
+                        if schema is not None:
+                            if schema.id not in schema_ids:
+                                schema_ids[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+                            sid = schema_ids[schema.id]
+                        channel_ids[channel.id] = w.register_channel(f"/{name}{channel.topic}", channel.message_encoding, sid, dict(channel.metadata))
+                    t = max(0, message.log_time + shift)
+                    w.add_message(channel_ids[channel.id], log_time=t, data=message.data, publish_time=t)
+                    c[channel.topic] = c.get(channel.topic, 0) + 1
+        w.finish()
+    return counts
+
+
+def write_live_report(path: Path, summaries: dict[str, dict], counts: dict[str, dict[str, int]], robot_mcap: Path, operator_mcap: Path, offset_s: float) -> None:
+    """A self-contained HTML report of a live run: link, safety, counts, events, trajectory."""
+    import html
+
+    from pacavatar.msgs import Odometry
+    from pacavatar.record.reader import read_messages
+
+    events: list[tuple[float, str, str, str]] = []
+    odom: list[tuple[float, float]] = []
+    sent: list[tuple[float, int, int]] = []
+    for role, mcap, shift in (("robot", robot_mcap, 0.0), ("operator", operator_mcap, offset_s)):
+        if not mcap.is_file():
+            continue
+        for topic, msg in read_messages(mcap, topics=[keys.EVENTS, keys.BASE_ODOM, keys.BASE_CMD_SENT] if role == "robot" else [keys.EVENTS]):
+            if topic == keys.EVENTS and isinstance(msg, Event):
+                events.append((msg.t_s + shift, role, msg.kind, msg.detail))
+            elif topic == keys.BASE_ODOM and isinstance(msg, Odometry):
+                odom.append((msg.x_m, msg.y_m))
+            elif topic == keys.BASE_CMD_SENT and isinstance(msg, WheelCommand):
+                sent.append((msg.t_s, msg.right_pwm, msg.left_pwm))
+    events.sort()
+    figure = ""
+    if odom or sent:
+        import base64
+        import io
+
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+        if odom:
+            a1.plot([p[0] for p in odom], [p[1] for p in odom], lw=1.5)
+        a1.set_title("robot odometry")
+        a1.set_xlabel("x [m]")
+        a1.set_ylabel("y [m]")
+        a1.set_aspect("equal", adjustable="datalim")
+        if sent:
+            a2.plot([s_[0] for s_ in sent], [s_[1] for s_ in sent], lw=0.8, label="right PWM")
+            a2.plot([s_[0] for s_ in sent], [s_[2] for s_ in sent], lw=0.8, label="left PWM")
+        for t, role, kind, _ in events:
+            if kind.startswith("safety."):
+                a2.axvline(t, color="r", lw=0.6, alpha=0.6)
+        a2.set_title("PWM the safety layer let through (red: safety events)")
+        a2.set_xlabel("robot time [s]")
+        a2.legend(loc="upper right", fontsize=8)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+        plt.close(fig)
+        figure = f'<img src="data:image/png;base64,{base64.b64encode(buf.getvalue()).decode()}">'
+    op = summaries.get("operator", {})
+    rb = summaries.get("robot", {})
+    rtt = op.get("rtt_ms", {}) or {}
+
+    def row(k: str, v: Any) -> str:
+        return f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
+
+    link_rows = "".join(
+        row(k, v)
+        for k, v in (
+            ("round trip p50 / p99 / max [ms]", f"{rtt.get('p50', float('nan')):.2f} / {rtt.get('p99', float('nan')):.2f} / {rtt.get('max', float('nan')):.2f} ({rtt.get('n', 0)} probes)" if rtt else "—"),
+            ("clock offset robot - operator [s]", f"{offset_s:.6f}"),
+            ("operator: commands sent / before sync", f"{op.get('counters', {}).get('commands_sent')} / {op.get('counters', {}).get('commands_unsynced')}"),
+            ("robot: commands received", rb.get("counters", {}).get("commands_rx")),
+            ("robot: safety counters", rb.get("safety_counters")),
+            ("robot: final safety state", f"armed={rb.get('armed')} ({rb.get('reason')})"),
+            ("bus rejected (robot / operator)", f"{rb.get('bus', {}).get('rejected')} / {op.get('bus', {}).get('rejected')}"),
+            ("operator calibrated", op.get("calibrated")),
+        )
+    )
+    topics = sorted({t for c in counts.values() for t in c})
+    count_rows = "".join(f"<tr><td>{html.escape(t)}</td>" + "".join(f"<td>{counts.get(r, {}).get(t, 0)}</td>" for r in ("robot", "operator")) + "</tr>" for t in topics)
+    ev_rows = "".join(f"<tr><td>{t:.3f}</td><td>{r}</td><td>{html.escape(k)}</td><td>{html.escape(d)}</td></tr>" for t, r, k, d in events[:400])
+    doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>pacavatar live run</title>
+<style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse;margin:1em 0}} td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left;font-size:13px}}</style></head><body>
+<h1>pacavatar live run: robot and operator over Zenoh (loopback)</h1>
+<h2>Link and safety</h2><table>{link_rows}</table>
+{figure}
+<h2>Messages recorded (merged in live.mcap)</h2><table><tr><th>topic</th><th>robot</th><th>operator</th></tr>{count_rows}</table>
+<h2>Events (robot clock)</h2><table><tr><th>t [s]</th><th>program</th><th>kind</th><th>detail</th></tr>{ev_rows}</table>
+</body></html>"""
+    path.write_text(doc, encoding="utf-8")
 
 
 def main(argv: list[str] | None = None) -> int:
