@@ -1,0 +1,526 @@
+"""The display hub: what the operator's display shows, and what the page asks for.
+
+``DisplayHub`` sits between the bus and the web server (``ui/server.py``). It is a bus subscriber
+(``on_message(topic, msg)``, subscribe it with ``bus.subscribe_all(hub.on_message)``) that keeps
+only the *latest* of each thing the page draws:
+
+* the camera JPEG (``camera/image``), with its sequence number so a server sends each frame once;
+* the operator's centre of gravity (``operator/cog``) as a lean normalised by the calibrated range
+  of motion (``OperatorCalibration.normalise``, before the dead zone) and the dead zone, so the page
+  draws the dot and the square inside which a lean counts as no lean (``apply_dead_zone`` works per
+  axis, hence a square);
+* the belt's 8 intensities (``belt/pattern``), the robot's speed (``base/odom``), the base's sensor
+  state and battery (``base/state``);
+* the robot's safety state, followed from the safety layer's events (``safety.armed``,
+  ``safety.stop`` with its reason, ``safety.bump_stop`` / ``safety.bump_released``) and the base
+  state's cliff and wheel-drop flags, unless a live runner sets it with ``set_safety``;
+* the calibration phase (``operator.phase`` events, or ``begin_phase``) with its instruction text
+  and progress, the recent events, the latest gaze point (``operator/gaze``);
+* the link state and round-trip latency, which only a live runner knows (``set_link``).
+
+Requests from the page go the other way through callbacks: ``request_arm``, ``request_stop`` and
+``push_gaze`` call the ``on_arm``, ``on_stop`` and ``on_gaze`` callables given to the constructor
+or to ``connect_requests``. The callbacks run on the server's thread: hand the request to the
+thread that owns the bus (a queue, ``MouseGaze.push``, the live operator's ``request_arm``), do not
+publish from them. A callback that raises is logged and counted, and the request reports failure.
+
+Thread-safety: every method may be called from any thread; one lock guards the state and
+``status()`` returns a fresh JSON-ready snapshot. Times: ``t_s`` fields are on the session clock
+(the messages' own stamps); the hub's notion of "now" is the newest stamp it has seen, so phase
+progress and gaze freshness work the same on a simulated and on a wall clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pacavatar.bus import keys
+from pacavatar.msgs import BaseMode, BaseState, BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
+from pacavatar.perceive.pressure import OperatorCalibration
+
+__all__ = ["DisplayHub", "DisplayHubConfig", "PHASE_INSTRUCTIONS", "PHASE_ORDER"]
+
+log = logging.getLogger(__name__)
+
+PHASE_ORDER = ("empty", "neutral", "forward", "back", "left", "right")
+"""The calibration phases in the order the operator goes through them (``nodes/operator.py``)."""
+
+PHASE_INSTRUCTIONS: dict[str, tuple[str, str]] = {
+    # phase: (the big words, a smaller line under them)
+    "empty": ("Please wait", "Checking the empty mattress"),
+    "neutral": ("Sit relaxed", "Sit still in your usual position"),
+    "forward": ("Lean forward", "as far as is comfortable"),
+    "back": ("Lean back", "as far as is comfortable"),
+    "left": ("Lean to your left", "as far as is comfortable"),
+    "right": ("Lean to your right", "as far as is comfortable"),
+    "drive": ("Ready to drive", "Lean the way you want to go"),
+}
+"""What the page says in each phase (``drive`` is shown briefly when driving begins)."""
+
+OnArm = Callable[[str], Any]
+OnStop = Callable[[str], Any]
+OnGaze = Callable[[float, float], Any]
+
+
+@dataclass(frozen=True, slots=True)
+class DisplayHubConfig:
+    max_events: int = 12  # recent events kept for the page
+    uncalibrated_range_m: float = 0.08  # lean shown at full scale before the calibration is known
+    default_dead_zone: float = 0.08  # drawn until the calibration's own is known (OperatorCalibration)
+    gaze_fresh_ms: float = 500.0  # a gaze point older than this is not drawn
+    link_stale_ms: float = 2000.0  # "connected" with no set_link for this long is shown as lost
+    drive_banner_s: float = 3.0  # how long "Ready to drive" stays after the calibration
+    fps_window_frames: int = 30  # camera frames over which the frame rate is measured
+    phase_durations_s: tuple[tuple[str, float], ...] = ()  # (phase, seconds) when the runner knows them
+
+    def __post_init__(self) -> None:
+        if self.max_events < 1:
+            raise ValueError(f"max_events must be >= 1, got {self.max_events}")
+        if not self.uncalibrated_range_m > 0:
+            raise ValueError(f"uncalibrated_range_m must be > 0, got {self.uncalibrated_range_m}")
+        if self.fps_window_frames < 2:
+            raise ValueError(f"fps_window_frames must be >= 2, got {self.fps_window_frames}")
+
+
+def _finite_or_none(v: float | None) -> float | None:
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _clean(o: Any) -> Any:
+    """Non-finite floats -> None (JSON has no NaN), recursively; numpy scalars -> Python."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (float, np.floating)):
+        f = float(o)
+        return f if math.isfinite(f) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+class DisplayHub:
+    """Latest state for the display, fed from the bus; requests from the page via callbacks."""
+
+    def __init__(
+        self,
+        config: DisplayHubConfig | None = None,
+        on_arm: OnArm | None = None,
+        on_stop: OnStop | None = None,
+        on_gaze: OnGaze | None = None,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config or DisplayHubConfig()
+        self._wall = wall
+        self._lock = threading.Lock()
+        self._on_arm = on_arm
+        self._on_stop = on_stop
+        self._on_gaze = on_gaze
+        self._durations = dict(self.config.phase_durations_s)
+        self._now_s = 0.0
+        # camera
+        self._jpeg: bytes | None = None
+        self._frame_seq = 0  # counts frames this hub received (not the camera's own seq)
+        self._frame_meta: dict[str, Any] | None = None
+        self._frame_times: deque[float] = deque(maxlen=self.config.fps_window_frames)
+        self._frames_without_jpeg = 0
+        # operator
+        self._cog: CenterOfGravity | None = None
+        self._calibration: OperatorCalibration | None = None
+        self._belt: BeltPattern | None = None
+        self._phase: str | None = None
+        self._phase_t0_s = 0.0
+        self._phase_duration_s: float | None = None
+        self._gaze: GazeSample | None = None
+        self._gaze_source = ""
+        self._gaze_seq = 0
+        # robot
+        self._odom: Odometry | None = None
+        self._base: BaseState | None = None
+        self._armed = False
+        self._reason = "not armed"
+        self._bump_latched = False
+        self._safety_source = "events"
+        self._external_safety: dict[str, Any] | None = None
+        # link and session
+        self._link: dict[str, Any] = {"state": "unknown", "rtt_ms": None, "detail": ""}
+        self._link_wall_s: float | None = None
+        self._session: dict[str, Any] = {}
+        self._ended = False
+        self._events: deque[Event] = deque(maxlen=self.config.max_events)
+        self._event_counts: dict[str, int] = {}
+        # the page's requests and the server's errors
+        self._requests = {"arm": 0, "stop": 0, "gaze": 0}
+        self._last_request: dict[str, Any] | None = None
+        self._callback_errors = 0
+        self._bad_requests: dict[str, int] = {}
+        self._ignored_messages = 0
+
+    # -- wiring ---------------------------------------------------------------------------------
+    def connect_requests(self, on_arm: OnArm | None = None, on_stop: OnStop | None = None, on_gaze: OnGaze | None = None) -> None:
+        """Set (or replace) the callbacks that carry the page's requests; None leaves one as is."""
+        with self._lock:
+            if on_arm is not None:
+                self._on_arm = on_arm
+            if on_stop is not None:
+                self._on_stop = on_stop
+            if on_gaze is not None:
+                self._on_gaze = on_gaze
+
+    # -- bus input ------------------------------------------------------------------------------
+    def on_message(self, topic: str, msg: Any) -> None:
+        """A bus subscriber: keep what the display shows. Unknown topics are ignored cheaply."""
+        if topic == keys.CAMERA_IMAGE and isinstance(msg, CameraFrame):
+            self._on_frame(msg)
+        elif topic == keys.OPERATOR_COG and isinstance(msg, CenterOfGravity):
+            with self._lock:
+                self._cog = msg
+                self._tick(msg.t_s)
+        elif topic == keys.BELT_PATTERN and isinstance(msg, BeltPattern):
+            with self._lock:
+                self._belt = msg
+                self._tick(msg.t_s)
+        elif topic == keys.BASE_ODOM and isinstance(msg, Odometry):
+            with self._lock:
+                self._odom = msg
+                self._tick(msg.t_s)
+        elif topic == keys.BASE_STATE and isinstance(msg, BaseState):
+            with self._lock:
+                self._base = msg
+                self._tick(msg.t_s)
+        elif topic == keys.OPERATOR_GAZE and isinstance(msg, GazeSample):
+            with self._lock:
+                self._gaze = msg
+                self._gaze_source = "bus"
+                self._gaze_seq += 1
+                self._tick(msg.t_s)
+        elif topic == keys.EVENTS and isinstance(msg, Event):
+            self._on_event(msg)
+        elif topic in (keys.CAMERA_IMAGE, keys.OPERATOR_COG, keys.BELT_PATTERN, keys.BASE_ODOM, keys.BASE_STATE, keys.OPERATOR_GAZE, keys.EVENTS):
+            with self._lock:
+                self._ignored_messages += 1  # a known topic with an unexpected payload
+
+    def _tick(self, t_s: float) -> None:
+        """Advance the hub's "now" (the newest session stamp seen). Call with the lock held."""
+        if math.isfinite(t_s) and t_s > self._now_s:
+            self._now_s = t_s
+
+    def _on_frame(self, frame: CameraFrame) -> None:
+        if frame.jpeg is None:
+            # Raw-only frames are for in-process perception; the display needs the JPEG the
+            # camera already made, and does not spend the session's CPU encoding one.
+            with self._lock:
+                self._frames_without_jpeg += 1
+            return
+        with self._lock:
+            self._jpeg = bytes(frame.jpeg)
+            self._frame_seq += 1
+            self._frame_meta = {"t_s": frame.t_s, "width": frame.width, "height": frame.height, "camera_seq": frame.seq}
+            self._frame_times.append(frame.t_s)
+            self._tick(frame.t_s)
+
+    def _on_event(self, ev: Event) -> None:
+        with self._lock:
+            self._tick(ev.t_s)
+            self._events.appendleft(ev)
+            self._event_counts[ev.kind] = self._event_counts.get(ev.kind, 0) + 1
+            kind = ev.kind
+            if kind == "operator.phase":
+                self._begin_phase_locked(ev.detail, self._durations.get(ev.detail), ev.t_s)
+            elif kind == "operator.calibrated":
+                cal = self._calibration_from_data(ev.data)
+                if cal is not None:
+                    self._calibration = cal
+            elif kind == "safety.armed":
+                self._armed = True
+                self._reason = "armed"
+            elif kind == "safety.stop":
+                self._armed = False
+                self._reason = ev.detail or "stopped"
+            elif kind == "safety.bump_stop":
+                self._bump_latched = True
+            elif kind == "safety.bump_released":
+                self._bump_latched = False
+            elif kind == "session.end":
+                self._ended = True
+
+    @staticmethod
+    def _calibration_from_data(data: dict) -> OperatorCalibration | None:
+        names = ("neutral_x_m", "neutral_y_m", "range_right_m", "range_left_m", "range_forward_m", "range_back_m", "dead_zone")
+        if not isinstance(data, dict) or not all(n in data for n in names):
+            return None
+        try:
+            return OperatorCalibration(**{n: float(data[n]) for n in names})
+        except (TypeError, ValueError):
+            return None
+
+    # -- setters for the runner -----------------------------------------------------------------
+    def set_calibration(self, calibration: OperatorCalibration | None) -> None:
+        """The operator's calibration (neutral, ranges, dead zone) for the lean indicator."""
+        with self._lock:
+            self._calibration = calibration
+
+    def begin_phase(self, phase: str, duration_s: float | None, t_s: float | None = None) -> None:
+        """Show a calibration phase (or ``drive``) lasting ``duration_s`` seconds from ``t_s``
+        (default: the newest stamp seen). The ``operator.phase`` event does the same from the bus."""
+        with self._lock:
+            t = self._now_s if t_s is None else float(t_s)
+            self._tick(t)
+            self._begin_phase_locked(phase, duration_s, t)
+
+    def _begin_phase_locked(self, phase: str, duration_s: float | None, t_s: float) -> None:
+        self._phase = phase
+        self._phase_t0_s = t_s
+        d = _finite_or_none(duration_s)
+        self._phase_duration_s = d if d is not None and d > 0 else None
+
+    def set_link(self, state: str, rtt_ms: float | None = None, detail: str = "") -> None:
+        """The link to the robot: ``state`` is ``connected``, ``lost`` or ``local`` (one process);
+        ``rtt_ms`` the latest round trip in milliseconds, or None if unknown."""
+        if state not in ("connected", "lost", "local", "unknown"):
+            raise ValueError(f"link state must be connected, lost, local or unknown, got {state!r}")
+        with self._lock:
+            self._link = {"state": state, "rtt_ms": _finite_or_none(rtt_ms), "detail": str(detail)}
+            self._link_wall_s = self._wall()
+
+    def set_safety(self, armed: bool, reason: str, bump_latched: bool = False, cliff: bool = False) -> None:
+        """The robot's safety state as its node reports it (a live runner's ``robot/status``).
+        Once set, it replaces the state followed from the safety events."""
+        with self._lock:
+            self._external_safety = {"armed": bool(armed), "reason": str(reason), "bump_latched": bool(bump_latched), "cliff": bool(cliff)}
+            self._safety_source = "robot"
+
+    def set_session_info(self, **info: Any) -> None:
+        """Free key/values for the clinician panel (profile, seed, speed...); merged, JSON-ready."""
+        with self._lock:
+            self._session.update(info)
+
+    def note_bad_request(self, endpoint: str) -> None:
+        """Count a malformed request (the server calls this; the page shows the counts)."""
+        with self._lock:
+            self._bad_requests[endpoint] = self._bad_requests.get(endpoint, 0) + 1
+
+    # -- requests from the page -----------------------------------------------------------------
+    def request_arm(self, source: str = "display") -> bool:
+        """The clinician pressed ARM. Returns False if no one listens or the callback failed."""
+        with self._lock:
+            self._requests["arm"] += 1
+            self._last_request = {"kind": "arm", "source": source, "wall_s": self._wall(), "t_s": self._now_s}
+            cb = self._on_arm
+        return self._call(cb, source)
+
+    def request_stop(self, reason: str = "stop pressed on the display") -> bool:
+        """The clinician pressed STOP. Returns False if no one listens or the callback failed."""
+        with self._lock:
+            self._requests["stop"] += 1
+            self._last_request = {"kind": "stop", "source": reason, "wall_s": self._wall(), "t_s": self._now_s}
+            cb = self._on_stop
+        return self._call(cb, reason)
+
+    def push_gaze(self, x: float, y: float) -> bool:
+        """A mouse (or other) gaze point from the page, normalised to the camera view:
+        (0, 0) top-left, (1, 1) bottom-right. Non-finite values raise ValueError."""
+        x, y = float(x), float(y)
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError("gaze coordinates must be finite")
+        with self._lock:
+            self._requests["gaze"] += 1
+            cb = self._on_gaze
+        return self._call(cb, x, y)
+
+    def _call(self, cb: Callable[..., Any] | None, *args: Any) -> bool:
+        if cb is None:
+            return False
+        try:
+            cb(*args)
+        except Exception:
+            log.exception("display request callback %r failed", cb)
+            with self._lock:
+                self._callback_errors += 1
+            return False
+        return True
+
+    # -- output for the server ------------------------------------------------------------------
+    @property
+    def frame_seq(self) -> int:
+        """How many JPEG frames the hub has received; changes when a new frame arrives."""
+        with self._lock:
+            return self._frame_seq
+
+    @property
+    def gaze_seq(self) -> int:
+        """How many gaze samples the hub has received from the bus."""
+        with self._lock:
+            return self._gaze_seq
+
+    def frame(self) -> tuple[int, bytes] | None:
+        """The latest camera frame as ``(frame_seq, jpeg)``, or None before the first one."""
+        with self._lock:
+            if self._jpeg is None:
+                return None
+            return self._frame_seq, self._jpeg
+
+    def gaze(self) -> dict[str, Any] | None:
+        """The latest gaze point, or None if there is none or it is older than ``gaze_fresh_ms``."""
+        with self._lock:
+            return self._gaze_locked()
+
+    def _gaze_locked(self) -> dict[str, Any] | None:
+        g = self._gaze
+        if g is None or (self._now_s - g.t_s) * 1000.0 > self.config.gaze_fresh_ms:
+            return None
+        return {"seq": self._gaze_seq, "t_s": g.t_s, "x": float(g.x), "y": float(g.y), "valid": bool(g.valid), "source": self._gaze_source}
+
+    def status(self) -> dict[str, Any]:
+        """A JSON-ready snapshot of everything the page shows (see ``docs`` in ``server.py``)."""
+        with self._lock:
+            return _clean({
+                "t_s": self._now_s,
+                "ended": self._ended,
+                "camera": self._camera_locked(),
+                "cog": self._cog_locked(),
+                "belt": None if self._belt is None else {"t_s": self._belt.t_s, "intensities": [int(v) for v in np.asarray(self._belt.intensities).ravel()]},
+                "motion": None if self._odom is None else {"t_s": self._odom.t_s, "v_mps": float(self._odom.v_mps), "omega_radps": float(self._odom.omega_radps)},
+                "base": self._base_locked(),
+                "safety": self._safety_locked(),
+                "phase": self._phase_locked(),
+                "link": self._link_locked(),
+                "gaze": self._gaze_locked(),
+                "events": [{"t_s": e.t_s, "kind": e.kind, "detail": e.detail, "source": e.source} for e in self._events],
+                "event_counts": dict(self._event_counts),
+                "session": dict(self._session),
+                "requests": {**self._requests, "last": None if self._last_request is None else dict(self._last_request)},
+                "errors": {
+                    "bad_requests": sum(self._bad_requests.values()),
+                    "bad_requests_by_endpoint": dict(self._bad_requests),
+                    "callback_errors": self._callback_errors,
+                    "ignored_messages": self._ignored_messages,
+                    "frames_without_jpeg": self._frames_without_jpeg,
+                },
+            })
+
+    def _camera_locked(self) -> dict[str, Any] | None:
+        if self._frame_meta is None:
+            return None
+        ts = self._frame_times
+        fps = None
+        if len(ts) >= 2 and ts[-1] > ts[0]:
+            fps = (len(ts) - 1) / (ts[-1] - ts[0])
+        return {"seq": self._frame_seq, "fps": fps, **self._frame_meta}
+
+    def _cog_locked(self) -> dict[str, Any] | None:
+        c = self._cog
+        if c is None:
+            return None
+        cal = self._calibration
+        if cal is not None:
+            lx, ly = cal.normalise(c.x_m, c.y_m)  # before the dead zone, -1..1
+            dz = cal.dead_zone
+        else:
+            r = self.config.uncalibrated_range_m
+            lx = max(-1.0, min(1.0, c.x_m / r))
+            ly = max(-1.0, min(1.0, c.y_m / r))
+            dz = self.config.default_dead_zone
+        return {
+            "t_s": c.t_s,
+            "x_m": float(c.x_m),
+            "y_m": float(c.y_m),
+            "nx": float(c.nx),
+            "ny": float(c.ny),
+            "lean_x": float(lx),
+            "lean_y": float(ly),
+            "dead_zone": float(dz),
+            "calibrated": cal is not None,
+            "valid": bool(c.valid),
+            "total_load": float(c.total_load),
+        }
+
+    def _base_locked(self) -> dict[str, Any] | None:
+        b = self._base
+        if b is None:
+            return None
+        try:
+            mode = BaseMode(b.mode).name
+        except ValueError:
+            mode = f"unknown ({b.mode})"
+        pct = 100.0 * b.battery_charge_mah / b.battery_capacity_mah if b.battery_capacity_mah > 0 else None
+        return {
+            "t_s": b.t_s,
+            "mode": mode,
+            "bump": [bool(b.bump_left), bool(b.bump_right)],
+            "wheel_drop": [bool(b.wheel_drop_left), bool(b.wheel_drop_right)],
+            "cliffs": [bool(c) for c in b.cliffs],
+            "voltage_v": b.voltage_mv / 1000.0,
+            "current_ma": int(b.current_ma),
+            "battery_pct": None if pct is None else max(0.0, min(100.0, pct)),
+            "battery_charge_mah": int(b.battery_charge_mah),
+            "battery_capacity_mah": int(b.battery_capacity_mah),
+        }
+
+    def _safety_locked(self) -> dict[str, Any]:
+        b = self._base
+        if self._external_safety is not None:
+            s = dict(self._external_safety)
+        else:
+            s = {"armed": self._armed, "reason": self._reason, "bump_latched": self._bump_latched, "cliff": bool(b is not None and b.any_cliff)}
+        s["wheel_drop"] = bool(b is not None and b.any_wheel_drop)
+        s["bumper_pressed"] = bool(b is not None and b.any_bump)
+        s["source"] = self._safety_source
+        # One line for people: what stops the robot now, most serious first.
+        if not s["armed"]:
+            s["summary"] = f"STOPPED: {s['reason']}"
+        elif s["wheel_drop"]:
+            s["summary"] = "ARMED, wheel drop"
+        elif s["bump_latched"]:
+            s["summary"] = "ARMED, bump stop: return to neutral"
+        elif s["cliff"]:
+            s["summary"] = "ARMED, cliff: forward blocked"
+        else:
+            s["summary"] = "ARMED"
+        return s
+
+    def _phase_locked(self) -> dict[str, Any] | None:
+        p = self._phase
+        if p is None:
+            return None
+        elapsed = max(0.0, self._now_s - self._phase_t0_s)
+        d = self._phase_duration_s
+        big, small = PHASE_INSTRUCTIONS.get(p, (p, ""))
+        calibrating = p in PHASE_ORDER
+        shown = calibrating or (p == "drive" and elapsed < self.config.drive_banner_s)
+        return {
+            "name": p,
+            "calibrating": calibrating,
+            "show": shown,
+            "instruction": big,
+            "detail": small,
+            "step": PHASE_ORDER.index(p) + 1 if calibrating else None,
+            "steps": len(PHASE_ORDER),
+            "elapsed_s": elapsed,
+            "duration_s": d,
+            "progress": None if d is None or not calibrating else min(1.0, elapsed / d),
+        }
+
+    def _link_locked(self) -> dict[str, Any]:
+        link = dict(self._link)
+        age = None if self._link_wall_s is None else self._wall() - self._link_wall_s
+        link["age_s"] = age
+        if link["state"] == "connected" and age is not None and age * 1000.0 > self.config.link_stale_ms:
+            link["state"] = "lost"
+            link["detail"] = f"no link report for {age:.1f} s"
+        return link

@@ -1,0 +1,324 @@
+// The operator's display: plain browser JavaScript, no build step, nothing fetched from elsewhere.
+//
+// One WebSocket (/ws) brings the status (JSON text, ~10 Hz), camera frames (binary JPEG, at the
+// camera rate) and gaze points (JSON text); the page sends the mouse position over the camera view
+// on it as gaze points, normalised to the shown image ((0,0) top-left, (1,1) bottom-right), at
+// most ~60 Hz. ARM and STOP are POSTs to /api/arm and /api/stop.
+"use strict";
+
+(function () {
+  const $ = (id) => document.getElementById(id);
+  const GAZE_PERIOD_MS = 1000 / 60;
+  const N_BELT = 8;
+
+  const els = {
+    camera: $("camera"), noCamera: $("no-camera"), view: $("view"), gaze: $("gaze-marker"),
+    instruction: $("instruction"), step: $("instruction-step"), big: $("instruction-big"),
+    small: $("instruction-small"), bar: $("instruction-bar"), progress: $("instruction-progress"),
+    banner: $("banner"), safety: $("safety"), reason: $("safety-reason"),
+    cogDot: $("cog-dot"), cogDead: $("cog-dead"), belt: $("belt"),
+    speed: $("speed"), turn: $("turn"), link: $("link"), rtt: $("rtt"), battery: $("battery"),
+    base: $("base"), fps: $("fps"), events: $("events"), session: $("session"),
+    arm: $("arm"), stop: $("stop"), result: $("request-result"), displayLink: $("display-link"),
+  };
+
+  // -- the belt ring: 8 motors, motor 0 at the front, clockwise seen from above --------------------
+  const SVG_NS = "http://www.w3.org/2000/svg";
+  const motors = [];
+  (function buildBelt() {
+    const ring = document.createElementNS(SVG_NS, "circle");
+    ring.setAttribute("r", "72");
+    ring.setAttribute("class", "ring");
+    els.belt.appendChild(ring);
+    for (let k = 0; k < N_BELT; k++) {
+      const a = (k * 2 * Math.PI) / N_BELT; // 0 = up (front), clockwise
+      const c = document.createElementNS(SVG_NS, "circle");
+      c.setAttribute("cx", (72 * Math.sin(a)).toFixed(1));
+      c.setAttribute("cy", (-72 * Math.cos(a)).toFixed(1));
+      c.setAttribute("r", "19");
+      c.setAttribute("class", "motor");
+      c.setAttribute("data-motor", String(k));
+      c.style.fill = "#222";
+      els.belt.appendChild(c);
+      motors.push(c);
+    }
+    const t = document.createElementNS(SVG_NS, "text");
+    t.setAttribute("x", "0");
+    t.setAttribute("y", "6");
+    t.setAttribute("class", "front");
+    t.textContent = "FRONT ↑";
+    els.belt.appendChild(t);
+  })();
+
+  // -- drawing the status ------------------------------------------------------------------------
+  function fmt(v, digits, unit) {
+    return v === null || v === undefined ? "–" : v.toFixed(digits) + (unit || "");
+  }
+
+  function setText(el, text, cls) {
+    if (el.textContent !== text) el.textContent = text;
+    if (cls !== undefined) el.className = cls;
+  }
+
+  function drawSafety(s) {
+    let cls = "badge stopped";
+    let word = "STOPPED";
+    if (s.armed) {
+      const caution = s.bump_latched || s.cliff || s.wheel_drop;
+      cls = caution ? "badge caution" : "badge armed";
+      word = "ARMED";
+    }
+    setText(els.safety, word, cls);
+    let why = s.armed ? "" : s.reason;
+    if (s.armed && s.wheel_drop) why = "wheel drop";
+    else if (s.armed && s.bump_latched) why = "bump: return to neutral";
+    else if (s.armed && s.cliff) why = "cliff: forward blocked";
+    setText(els.reason, why);
+  }
+
+  function drawPhase(p) {
+    if (!p || !p.show) {
+      els.instruction.hidden = true;
+      return;
+    }
+    els.instruction.hidden = false;
+    setText(els.step, p.calibrating ? "Calibration " + p.step + " of " + p.steps : "");
+    setText(els.big, p.instruction);
+    setText(els.small, p.detail);
+    if (p.progress === null || p.progress === undefined) {
+      els.progress.hidden = true;
+    } else {
+      els.progress.hidden = false;
+      els.bar.style.width = (100 * p.progress).toFixed(1) + "%";
+    }
+  }
+
+  function drawCog(c) {
+    if (!c) return;
+    // mattress frame: x to the operator's right, y forward -> up on the screen
+    els.cogDot.setAttribute("cx", (100 * c.lean_x).toFixed(1));
+    els.cogDot.setAttribute("cy", (-100 * c.lean_y).toFixed(1));
+    els.cogDot.setAttribute("class", c.valid ? "" : "invalid");
+    const dz = 100 * c.dead_zone;
+    els.cogDead.setAttribute("x", (-dz).toFixed(1));
+    els.cogDead.setAttribute("y", (-dz).toFixed(1));
+    els.cogDead.setAttribute("width", (2 * dz).toFixed(1));
+    els.cogDead.setAttribute("height", (2 * dz).toFixed(1));
+  }
+
+  function drawBelt(b) {
+    const vals = b ? b.intensities : [];
+    for (let k = 0; k < N_BELT; k++) {
+      const v = vals[k] || 0;
+      const f = v / 255;
+      // dark grey (off) to bright yellow (full), readable without colour too: radius grows
+      motors[k].style.fill = v > 0 ? "rgb(" + Math.round(60 + 195 * f) + "," + Math.round(50 + 164 * f) + "," + Math.round(20 * (1 - f)) + ")" : "#222";
+      motors[k].setAttribute("r", (14 + 9 * f).toFixed(1));
+      motors[k].setAttribute("data-intensity", String(v));
+    }
+  }
+
+  function drawLink(l) {
+    const cls = l.state === "connected" || l.state === "local" ? "ok" : l.state === "lost" ? "bad" : "warnc";
+    const word = { connected: "connected", local: "local (one process)", lost: "LOST", unknown: "unknown" }[l.state] || l.state;
+    setText(els.link, word, cls);
+    setText(els.rtt, l.rtt_ms === null ? "–" : l.rtt_ms.toFixed(0) + " ms");
+  }
+
+  function drawBase(b) {
+    if (!b) {
+      setText(els.battery, "–");
+      setText(els.base, "–");
+      return;
+    }
+    const pct = b.battery_pct;
+    setText(els.battery, pct === null ? fmt(b.voltage_v, 1, " V") : pct.toFixed(0) + " %  " + b.voltage_v.toFixed(1) + " V", pct !== null && pct < 20 ? "bad" : "");
+    const flags = [];
+    if (b.bump[0] || b.bump[1]) flags.push("BUMP");
+    if (b.cliffs.some((c) => c)) flags.push("CLIFF");
+    if (b.wheel_drop[0] || b.wheel_drop[1]) flags.push("WHEEL DROP");
+    setText(els.base, flags.length ? flags.join(" ") : b.mode, flags.length ? "bad" : "");
+  }
+
+  function drawEvents(evs) {
+    const key = evs.map((e) => e.t_s + e.kind).join("|");
+    if (els.events.dataset.key === key) return;
+    els.events.dataset.key = key;
+    els.events.textContent = "";
+    for (const e of evs.slice(0, 6)) {
+      const li = document.createElement("li");
+      const t = document.createElement("span");
+      t.className = "t";
+      t.textContent = e.t_s.toFixed(1) + " s";
+      li.appendChild(t);
+      li.appendChild(document.createTextNode(e.kind + (e.detail ? ": " + e.detail : "")));
+      if (/stop|bump|cliff|drop|collision|lost/.test(e.kind)) li.className = "bad";
+      els.events.appendChild(li);
+    }
+  }
+
+  function drawSession(info, s) {
+    const rows = Object.assign({}, info, { "session time": s.t_s.toFixed(1) + " s" });
+    if (s.errors.bad_requests) rows["bad requests"] = s.errors.bad_requests;
+    const key = JSON.stringify(rows);
+    if (els.session.dataset.key === key) return;
+    els.session.dataset.key = key;
+    els.session.textContent = "";
+    for (const [k, v] of Object.entries(rows)) {
+      const dt = document.createElement("dt");
+      dt.textContent = k;
+      const dd = document.createElement("dd");
+      dd.textContent = typeof v === "number" && !Number.isInteger(v) ? v.toFixed(2) : String(v);
+      els.session.append(dt, dd);
+    }
+  }
+
+  let lastStatus = null;
+  function drawStatus(s) {
+    lastStatus = s;
+    drawSafety(s.safety);
+    drawPhase(s.phase);
+    drawCog(s.cog);
+    drawBelt(s.belt);
+    drawLink(s.link);
+    drawBase(s.base);
+    drawEvents(s.events);
+    drawSession(s.session, s);
+    setText(els.speed, s.motion ? s.motion.v_mps.toFixed(2) + " m/s" : "–");
+    setText(els.turn, s.motion ? ((s.motion.omega_radps * 180) / Math.PI).toFixed(0) + " °/s" : "–");
+    setText(els.fps, s.camera && s.camera.fps ? s.camera.fps.toFixed(0) + " fps" : "–");
+    if (s.ended) {
+      els.banner.hidden = false;
+      setText(els.banner, "Session ended");
+    } else if (s.link.state === "lost") {
+      els.banner.hidden = false;
+      setText(els.banner, "Link to the robot lost");
+    } else {
+      els.banner.hidden = true;
+    }
+    if (s.gaze) drawGaze(s.gaze);
+    else els.gaze.hidden = true;
+  }
+
+  // -- the camera image and where the image sits in its box (object-fit: contain) -----------------
+  let frameUrl = null;
+  let framesShown = 0;
+  function showFrame(blob) {
+    const url = URL.createObjectURL(blob);
+    els.camera.onload = () => {
+      if (frameUrl) URL.revokeObjectURL(frameUrl);
+      frameUrl = url;
+      framesShown += 1;
+      els.camera.dataset.frames = String(framesShown);
+      els.noCamera.hidden = true;
+    };
+    els.camera.src = url;
+  }
+
+  function imageRect() {
+    const box = els.camera.getBoundingClientRect();
+    const iw = els.camera.naturalWidth, ih = els.camera.naturalHeight;
+    if (!iw || !ih) return box;
+    const scale = Math.min(box.width / iw, box.height / ih);
+    const w = iw * scale, h = ih * scale;
+    return { left: box.left + (box.width - w) / 2, top: box.top + (box.height - h) / 2, width: w, height: h };
+  }
+
+  function drawGaze(g) {
+    if (!g.valid) {
+      els.gaze.hidden = true;
+      return;
+    }
+    const r = imageRect();
+    const v = els.view.getBoundingClientRect();
+    els.gaze.style.left = (r.left - v.left + g.x * r.width).toFixed(1) + "px";
+    els.gaze.style.top = (r.top - v.top + g.y * r.height).toFixed(1) + "px";
+    els.gaze.hidden = false;
+  }
+
+  // -- the WebSocket, reopened when it drops ------------------------------------------------------
+  let ws = null;
+  let retryMs = 500;
+  function openSocket() {
+    const proto = location.protocol === "https:" ? "wss:" : "ws:";
+    ws = new WebSocket(proto + "//" + location.host + "/ws");
+    ws.binaryType = "blob";
+    ws.onopen = () => {
+      retryMs = 500;
+      setText(els.displayLink, "display: live", "");
+    };
+    ws.onmessage = (ev) => {
+      if (typeof ev.data !== "string") {
+        showFrame(ev.data);
+        return;
+      }
+      let msg;
+      try {
+        msg = JSON.parse(ev.data);
+      } catch (e) {
+        return;
+      }
+      if (msg.type === "status") drawStatus(msg);
+      else if (msg.type === "gaze") drawGaze(msg);
+    };
+    ws.onclose = () => {
+      setText(els.displayLink, "display: connection to the server lost, retrying…", "bad");
+      setTimeout(openSocket, retryMs);
+      retryMs = Math.min(5000, retryMs * 2);
+    };
+  }
+  openSocket();
+
+  // -- the mouse as gaze, ~60 Hz at most ----------------------------------------------------------
+  let pending = null;
+  let lastSent = 0;
+  let timer = null;
+  let gazeSent = 0;
+  function sendGaze() {
+    timer = null;
+    if (!pending) return;
+    const p = pending;
+    pending = null;
+    lastSent = performance.now();
+    const msg = { type: "gaze", x: p.x, y: p.y };
+    if (ws && ws.readyState === WebSocket.OPEN) {
+      ws.send(JSON.stringify(msg));
+    } else {
+      fetch("/api/gaze", { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ x: p.x, y: p.y }) }).catch(() => {});
+    }
+    gazeSent += 1;
+    els.view.dataset.gazeSent = String(gazeSent);
+  }
+  els.view.addEventListener("mousemove", (ev) => {
+    const r = imageRect();
+    if (r.width <= 0 || r.height <= 0) return;
+    const x = (ev.clientX - r.left) / r.width;
+    const y = (ev.clientY - r.top) / r.height;
+    if (x < 0 || x > 1 || y < 0 || y > 1) return; // outside the image itself
+    pending = { x: x, y: y };
+    const wait = GAZE_PERIOD_MS - (performance.now() - lastSent);
+    if (wait <= 0) sendGaze();
+    else if (timer === null) timer = setTimeout(sendGaze, wait);
+  });
+
+  // -- the clinician's buttons --------------------------------------------------------------------
+  async function post(path, body, label) {
+    setText(els.result, label + "…", "");
+    try {
+      const r = await fetch(path, { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) });
+      const j = await r.json();
+      const t = new Date().toLocaleTimeString();
+      setText(els.result, r.ok ? label + " sent " + t : label + " FAILED: " + (j.error || r.status), r.ok ? "ok" : "bad");
+    } catch (e) {
+      setText(els.result, label + " FAILED: no answer from the display server", "bad");
+    }
+  }
+  els.arm.addEventListener("click", () => post("/api/arm", { source: "clinician button" }, "ARM"));
+  els.stop.addEventListener("click", () => post("/api/stop", { reason: "STOP pressed on the display" }, "STOP"));
+  document.addEventListener("keydown", (ev) => {
+    if (ev.key === "Escape") post("/api/stop", { reason: "Esc pressed on the display" }, "STOP");
+  });
+  window.addEventListener("resize", () => {
+    if (lastStatus && lastStatus.gaze) drawGaze(lastStatus.gaze);
+  });
+})();
