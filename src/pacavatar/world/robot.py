@@ -49,6 +49,7 @@ CLIFF_SENSOR_BEARINGS_DEG = (65.0, 20.0, -20.0, -65.0)
 """Cliff sensors (left, front-left, front-right, right) on the front rim."""
 LIGHT_BUMP_BEARINGS_DEG = (72.0, 42.0, 12.0, -12.0, -42.0, -72.0)
 """Light-bump IR sensors L, FL, CL, CR, FR, R (packets 46-51), looking radially out."""
+_CLIFF_BEARINGS_RAD = np.radians(np.array(CLIFF_SENSOR_BEARINGS_DEG))  # a constant to numba
 
 
 @dataclass(frozen=True)
@@ -144,15 +145,7 @@ def _spot_bits(x, y, th, spots, p):
     c = math.cos(th)
     sn = math.sin(th)
     for k in range(4):
-        if k == 0:
-            bdeg = 65.0
-        elif k == 1:
-            bdeg = 20.0
-        elif k == 2:
-            bdeg = -20.0
-        else:
-            bdeg = -65.0
-        b = math.radians(bdeg) + th
+        b = _CLIFF_BEARINGS_RAD[k] + th
         sx = x + p[P_CLIFF_R] * math.cos(b)
         sy = y + p[P_CLIFF_R] * math.sin(b)
         for j in range(spots.shape[0]):
