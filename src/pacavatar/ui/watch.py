@@ -1,0 +1,278 @@
+"""``pacavatar watch``: a simulated session paced to the wall clock, shown on the display.
+
+    pacavatar watch [--profile NAME] [--seed N] [--duration S] [--port P] [--speed X] [--gaze sim|mouse]
+
+The lockstep session (``nodes/session.py``) runs in a background thread with a ``DisplayHub``
+subscribed to its bus, and the display is served on ``http://127.0.0.1:P/`` so a clinician can
+watch a simulated patient go through the calibration and drive along the red line, and press ARM
+and STOP. ``--speed X`` runs X simulated seconds per wall second (default 1, real time).
+
+Pacing (``PacedSession``): the session advances its world with ``world.step(dt)`` just before its
+clock moves to the next task's time, so the step is wrapped: before the world is stepped to
+simulated time ``t``, the thread waits until the wall clock reaches ``wall0 + (t - t0) / X``. If the
+simulation cannot keep up (a slow machine), it runs as fast as it can; once it is more than
+``max_lag_s`` behind, the reference is moved so it does not sprint afterwards to catch up.
+
+The page's requests reach the session on the session's own thread (the bus is single-threaded):
+ARM and STOP are queued and published on ``control`` before the next world step, as the live
+operator does. With ``--gaze mouse`` the mouse over the camera view stands in for the eye tracker
+(``MouseGaze``): its points are stamped on the session clock and published by the operator node on
+``operator/gaze`` like the simulated patient's gaze would be.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import queue
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pacavatar.bus import keys
+from pacavatar.config import SessionConfig, SystemConfig
+from pacavatar.msgs import Event
+from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
+
+__all__ = ["PacedSession", "WatchConfig", "main", "phase_durations"]
+
+log = logging.getLogger(__name__)
+
+EXIT_BAD_INPUT = 2
+
+
+@dataclass(frozen=True, slots=True)
+class WatchConfig:
+    speed: float = 1.0  # simulated seconds per wall second
+    host: str = "127.0.0.1"
+    port: int = 8080
+    max_lag_s: float = 0.5  # behind the wall clock by more than this -> stop trying to catch up
+    gaze: str = "sim"  # "sim": the simulated patient's gaze; "mouse": the mouse over the view
+    info_period_s: float = 1.0  # how often (simulated) the clinician panel's figures are refreshed
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speed) and 0 < self.speed <= 100):
+            raise ValueError(f"speed must be in (0, 100], got {self.speed}")
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port must be in 0..65535, got {self.port}")
+        if not self.max_lag_s > 0:
+            raise ValueError(f"max_lag_s must be > 0, got {self.max_lag_s}")
+        if self.gaze not in ("sim", "mouse"):
+            raise ValueError(f"gaze must be 'sim' or 'mouse', got {self.gaze!r}")
+
+
+def phase_durations(sc: SessionConfig) -> tuple[tuple[str, float], ...]:
+    """How long each calibration phase of the session's script lasts (``Session`` runs
+    empty, neutral, forward, back, left, right, 1 s of settling, then drive to the end)."""
+    lean = tuple((p, sc.calib_lean_s) for p in ("forward", "back", "left", "right"))
+    calib = sc.calib_empty_s + sc.calib_neutral_s + 4 * sc.calib_lean_s + 1.0
+    return (("empty", sc.calib_empty_s), ("neutral", sc.calib_neutral_s), *lean, ("drive", max(0.0, sc.duration_s - calib)))
+
+
+class _Stopped(Exception):
+    """Raised inside the session loop to end a watched session early."""
+
+
+class PacedSession:
+    """A ``Session`` whose simulated time tracks the wall clock times ``speed``, feeding ``hub``.
+
+    ``start()`` runs it on a background thread, ``stop()`` ends it early (the session's own
+    ``finally`` disconnects the devices), ``join()`` waits for the end; ``result`` is the
+    ``SessionResult`` of a session that ran to its end (None if stopped or failed; ``error``
+    then holds the exception, if any).
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        hub: DisplayHub,
+        config: WatchConfig | None = None,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config or WatchConfig()
+        self.session = session
+        self.hub = hub
+        self._wall = wall
+        self._stop = threading.Event()
+        self._requests: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+        self._wall0: float | None = None
+        self._sim0 = 0.0
+        self._next_info_s = 0.0
+        self.lag_resyncs = 0
+        self.result: Any = None
+        self.error: BaseException | None = None
+        self.mouse: Any = None
+        # -- wiring: the hub hears everything; page requests queue for the session thread --------
+        session.bus.subscribe_all(hub.on_message)
+        session.bus.subscribe(keys.EVENTS, self._on_event)
+        on_gaze = None
+        if self.config.gaze == "mouse":
+            from pacavatar.devices.gaze.mouse import MouseGaze
+
+            self.mouse = MouseGaze(clock=session.clock)
+            session.operator.gaze = self.mouse  # the operator node connects and reads it
+            on_gaze = self.mouse.push
+        hub.connect_requests(on_arm=self._queue_arm, on_stop=self._queue_stop, on_gaze=on_gaze)
+        hub.set_link("local", None, "one process: the simulated robot and operator share a bus")
+        sc = session.config.session
+        hub.set_session_info(profile=sc.profile, seed=sc.seed, duration_s=sc.duration_s, speed=self.config.speed, gaze=self.config.gaze, state="starting")
+        self._real_step = session.world.step
+        session.world.step = self._paced_step  # an instance attribute shadows World.step
+
+    # -- requests from the page (server thread) -------------------------------------------------
+    def _queue_arm(self, source: str) -> None:
+        self._requests.put({"request": "arm", "source": source})
+
+    def _queue_stop(self, reason: str) -> None:
+        self._requests.put({"request": "disarm", "reason": reason})
+
+    def _drain_requests(self, t_s: float) -> None:
+        """Publish the queued requests on ``control`` (session thread)."""
+        while True:
+            try:
+                req = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            self.session.bus.publish(keys.CONTROL, {"t_s": t_s, **req})
+
+    def _on_event(self, topic: str, ev: Any) -> None:
+        if isinstance(ev, Event) and ev.kind == "operator.calibrated":
+            self.hub.set_calibration(self.session.operator.calibration)
+
+    # -- pacing (session thread) ----------------------------------------------------------------
+    def _paced_step(self, dt_s: float) -> None:
+        now_s = self.session.clock.now()
+        target_s = now_s + dt_s
+        self._drain_requests(now_s)
+        wall = self._wall()
+        if self._wall0 is None:
+            self._wall0, self._sim0 = wall, now_s
+        due = self._wall0 + (target_s - self._sim0) / self.config.speed
+        delay = due - wall
+        if delay > 0:
+            if self._stop.wait(delay):
+                raise _Stopped
+        elif -delay > self.config.max_lag_s:
+            # Too slow to keep up: track the wall clock from here instead of sprinting later.
+            self._wall0 = wall - (target_s - self._sim0) / self.config.speed
+            self.lag_resyncs += 1
+        if self._stop.is_set():
+            raise _Stopped
+        if target_s >= self._next_info_s:
+            self._next_info_s = target_s + self.config.info_period_s
+            elapsed = wall - self._wall0
+            self.hub.set_session_info(state="running", sim_s=round(target_s, 1), lag_resyncs=self.lag_resyncs, real_time_x=round((target_s - self._sim0) / elapsed, 2) if elapsed > 0 else None)
+        self._real_step(dt_s)
+
+    # -- running --------------------------------------------------------------------------------
+    def run(self) -> Any:
+        """Run the session here (blocking) until its end or ``stop()``."""
+        try:
+            self.result = self.session.run()
+            self.hub.set_session_info(state="ended")
+        except _Stopped:
+            self.hub.set_session_info(state="stopped")
+            log.info("watched session stopped at %.2f s", self.session.clock.now())
+        except Exception as exc:  # a failing session must not take the display down with it
+            self.error = exc
+            self.hub.set_session_info(state=f"failed: {type(exc).__name__}: {exc}")
+            log.exception("watched session failed")
+        return self.result
+
+    def start(self) -> PacedSession:
+        self._thread = threading.Thread(target=self.run, name="watched-session", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def join(self, timeout_s: float | None = None) -> bool:
+        """Wait for the session thread; True once it has finished."""
+        if self._thread is None:
+            return True
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+
+def _parser() -> argparse.ArgumentParser:
+    d = WatchConfig()
+    p = argparse.ArgumentParser(prog="pacavatar watch", description="Watch a simulated session on the operator's display, paced to the wall clock.")
+    p.add_argument("--profile", default=None, metavar="NAME", help="patient profile name or TOML file (default healthy)")
+    p.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (default 0)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 180)")
+    p.add_argument("--port", type=int, default=d.port, metavar="P", help=f"port on 127.0.0.1 (default {d.port}; 0 picks a free one)")
+    p.add_argument("--speed", type=float, default=d.speed, metavar="X", help="simulated seconds per wall second (default 1)")
+    p.add_argument("--gaze", choices=("sim", "mouse"), default=d.gaze, help="gaze from the simulated patient (default) or the mouse over the view")
+    p.add_argument("--config", default=None, metavar="FILE", help="a TOML file overriding any config field")
+    p.add_argument("--exit-at-end", action="store_true", help="stop serving when the session ends (default: serve until Ctrl-C)")
+    return p
+
+
+def _bad(msg: str) -> int:
+    print(f"pacavatar watch: error: {msg}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def build(args: argparse.Namespace) -> tuple[SystemConfig, WatchConfig]:
+    """Config from the command line; raises ValueError (ConfigError, ProfileError...) on bad input."""
+    from pacavatar.config import load_config
+    from pacavatar.world.patient import load_profile
+    from pacavatar.world.scenario import load_scenario
+
+    watch = WatchConfig(speed=args.speed, port=args.port, gaze=args.gaze)
+    o: dict[str, Any] = {}
+    for name, key in (("duration", "duration_s"), ("seed", "seed"), ("profile", "profile")):
+        v = getattr(args, name)
+        if v is not None:
+            o[key] = v
+    if watch.gaze == "mouse":
+        o["gaze"] = "none"  # no simulated gaze: the mouse feeds the operator node instead
+    cfg = load_config(args.config, {"session": o} if o else {})
+    load_profile(cfg.session.profile)
+    load_scenario(cfg.session.scenario or None)
+    return cfg, watch
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``pacavatar watch ...``; returns the exit code (2 on bad input)."""
+    args = _parser().parse_args(argv)
+    try:
+        cfg, watch = build(args)
+    except (ValueError, OSError) as exc:  # ConfigError, ProfileError, ScenarioError are ValueErrors
+        return _bad(str(exc))
+    from pacavatar.nodes.session import Session
+    from pacavatar.ui.server import ServerThread, create_app
+
+    hub = DisplayHub(DisplayHubConfig(phase_durations_s=phase_durations(cfg.session)))
+    paced = PacedSession(Session(cfg), hub, watch)
+    server = ServerThread(create_app(hub), watch.host, watch.port)
+    try:
+        server.start()
+    except (RuntimeError, TimeoutError, OSError) as exc:
+        print(f"pacavatar watch: error: cannot serve on {watch.host}:{watch.port} ({exc})", file=sys.stderr)
+        return 1
+    print(f"display: {server.url}  (session: {cfg.session.profile}, seed {cfg.session.seed}, {cfg.session.duration_s:.0f} s at {watch.speed:g}x; Ctrl-C to quit)", flush=True)
+    paced.start()
+    try:
+        paced.join()
+        if paced.error is not None:
+            print(f"pacavatar watch: the session failed: {paced.error}", file=sys.stderr)
+        if not args.exit_at_end:
+            threading.Event().wait()  # keep showing the end of the session until Ctrl-C
+    except KeyboardInterrupt:
+        pass
+    finally:
+        paced.stop()
+        paced.join(5.0)
+        server.stop()
+    return 1 if paced.error is not None else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
