@@ -1,0 +1,269 @@
+"""DisplayHub: fed from a real bus with real messages, thread-safe, requests through callbacks."""
+
+import json
+import threading
+
+import numpy as np
+import pytest
+import simplejpeg
+
+from pacavatar.bus import keys
+from pacavatar.bus.local import LocalBus
+from pacavatar.msgs import BaseMode, BaseState, BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
+from pacavatar.perceive.pressure import OperatorCalibration
+from pacavatar.ui.hub import PHASE_INSTRUCTIONS, DisplayHub, DisplayHubConfig
+
+
+def jpeg(value: int, w: int = 32, h: int = 24) -> bytes:
+    return simplejpeg.encode_jpeg(np.full((h, w, 3), value, np.uint8), 90, "RGB")
+
+
+def base_state(t_s: float, **kw) -> BaseState:
+    fields = dict(
+        t_s=t_s, mode=int(BaseMode.SAFE), bump_left=False, bump_right=False, wheel_drop_left=False, wheel_drop_right=False,
+        cliffs=(False, False, False, False), left_encoder=0, right_encoder=0, voltage_mv=15200, current_ma=-300,
+        battery_charge_mah=1348, battery_capacity_mah=2696,
+    )
+    fields.update(kw)
+    return BaseState(**fields)
+
+
+@pytest.fixture
+def fed():
+    bus = LocalBus()
+    hub = DisplayHub(DisplayHubConfig(phase_durations_s=(("neutral", 4.0), ("forward", 2.5))))
+    bus.subscribe_all(hub.on_message)
+    return bus, hub
+
+
+def test_empty_hub_status_is_json_and_says_nothing_yet():
+    s = DisplayHub().status()
+    json.dumps(s, allow_nan=False)
+    assert s["camera"] is None and s["cog"] is None and s["belt"] is None and s["phase"] is None
+    assert s["safety"]["armed"] is False and s["safety"]["summary"].startswith("STOPPED")
+    assert s["link"]["state"] == "unknown"
+    assert DisplayHub().frame() is None
+
+
+def test_frames_keep_the_latest_jpeg_and_count(fed):
+    bus, hub = fed
+    for k in range(5):
+        bus.publish(keys.CAMERA_IMAGE, CameraFrame(t_s=k / 15, width=32, height=24, jpeg=jpeg(40 * k), seq=k))
+    seq, data = hub.frame()
+    assert seq == 5 and hub.frame_seq == 5
+    assert data == jpeg(160)
+    cam = hub.status()["camera"]
+    assert cam["width"] == 32 and cam["camera_seq"] == 4
+    assert cam["fps"] == pytest.approx(15.0)
+
+
+def test_raw_only_frames_are_counted_not_encoded(fed):
+    bus, hub = fed
+    bus.publish(keys.CAMERA_IMAGE, CameraFrame(t_s=0.0, width=4, height=4, rgb=np.zeros((4, 4, 3), np.uint8)))
+    assert hub.frame() is None
+    assert hub.status()["errors"]["frames_without_jpeg"] == 1
+
+
+def test_cog_lean_uses_the_calibration_before_the_dead_zone(fed):
+    bus, hub = fed
+    cal = OperatorCalibration(neutral_x_m=0.01, neutral_y_m=-0.02, range_right_m=0.05, range_left_m=0.04, range_forward_m=0.06, range_back_m=0.05, dead_zone=0.12)
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=1.0, x_m=0.03, y_m=-0.05, total_load=300.0, nx=0.3, ny=-0.5))
+    before = hub.status()["cog"]
+    assert before["calibrated"] is False
+    assert before["lean_x"] == pytest.approx(0.03 / 0.08) and before["lean_y"] == pytest.approx(-0.05 / 0.08)
+    hub.set_calibration(cal)
+    c = hub.status()["cog"]
+    assert c["calibrated"] is True and c["dead_zone"] == pytest.approx(0.12)
+    assert c["lean_x"] == pytest.approx((0.03 - 0.01) / 0.05)  # to the right: range_right
+    assert c["lean_y"] == pytest.approx((-0.05 + 0.02) / 0.05)  # back: range_back
+    assert c["nx"] == pytest.approx(0.3) and c["ny"] == pytest.approx(-0.5)
+
+
+def test_calibration_from_event_data(fed):
+    bus, hub = fed
+    data = dict(neutral_x_m=0.0, neutral_y_m=0.0, range_right_m=0.1, range_left_m=0.1, range_forward_m=0.1, range_back_m=0.1, dead_zone=0.2)
+    bus.publish(keys.EVENTS, Event(t_s=2.0, kind="operator.calibrated", detail="...", source="operator", data=data))
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=2.0, x_m=0.05, y_m=0.0, total_load=1.0))
+    c = hub.status()["cog"]
+    assert c["calibrated"] and c["dead_zone"] == pytest.approx(0.2) and c["lean_x"] == pytest.approx(0.5)
+
+
+def test_lean_is_clipped_to_the_circle(fed):
+    bus, hub = fed
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=1.0, x_m=-1.0, y_m=5.0, total_load=1.0, valid=False))
+    c = hub.status()["cog"]
+    assert c["lean_x"] == -1.0 and c["lean_y"] == 1.0 and c["valid"] is False
+
+
+def test_phase_instruction_and_progress_follow_the_session_clock(fed):
+    bus, hub = fed
+    bus.publish(keys.EVENTS, Event(t_s=1.0, kind="operator.phase", detail="neutral", source="operator"))
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=2.0, x_m=0.0, y_m=0.0, total_load=1.0))
+    p = hub.status()["phase"]
+    assert p["instruction"] == PHASE_INSTRUCTIONS["neutral"][0] == "Sit relaxed"
+    assert p["step"] == 2 and p["steps"] == 6 and p["show"] is True
+    assert p["progress"] == pytest.approx(1.0 / 4.0)
+    bus.publish(keys.EVENTS, Event(t_s=5.0, kind="operator.phase", detail="forward", source="operator"))
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=9.0, x_m=0.0, y_m=0.0, total_load=1.0))
+    p = hub.status()["phase"]
+    assert p["instruction"] == "Lean forward" and "comfortable" in p["detail"]
+    assert p["progress"] == 1.0  # clipped at the end of the phase
+    # a phase whose length nobody gave: no progress bar, still the words
+    hub.begin_phase("left", None, t_s=10.0)
+    p = hub.status()["phase"]
+    assert p["instruction"] == "Lean to your left" and p["progress"] is None
+
+
+def test_drive_banner_shows_briefly(fed):
+    bus, hub = fed
+    bus.publish(keys.EVENTS, Event(t_s=16.0, kind="operator.phase", detail="drive", source="operator"))
+    assert hub.status()["phase"]["show"] is True and hub.status()["phase"]["calibrating"] is False
+    bus.publish(keys.BASE_ODOM, Odometry(t_s=16.0 + hub.config.drive_banner_s + 0.1, x_m=0, y_m=0, theta_rad=0, v_mps=0.2, omega_radps=-0.1))
+    s = hub.status()
+    assert s["phase"]["show"] is False
+    assert s["motion"]["v_mps"] == pytest.approx(0.2) and s["motion"]["omega_radps"] == pytest.approx(-0.1)
+
+
+def test_safety_follows_the_safety_layer_events_and_base_flags(fed):
+    bus, hub = fed
+    bus.publish(keys.EVENTS, Event(t_s=1.0, kind="safety.armed", source="safety"))
+    assert hub.status()["safety"]["summary"] == "ARMED"
+    bus.publish(keys.EVENTS, Event(t_s=2.0, kind="safety.bump_stop", detail="bumper pressed", source="safety"))
+    bus.publish(keys.BASE_STATE, base_state(2.0, bump_left=True))
+    s = hub.status()["safety"]
+    assert s["armed"] and s["bump_latched"] and s["bumper_pressed"] and "bump" in s["summary"]
+    bus.publish(keys.EVENTS, Event(t_s=2.5, kind="safety.bump_released", source="safety"))
+    bus.publish(keys.BASE_STATE, base_state(2.5, cliffs=(False, True, False, False)))
+    s = hub.status()["safety"]
+    assert not s["bump_latched"] and s["cliff"] and "cliff" in s["summary"]
+    bus.publish(keys.EVENTS, Event(t_s=3.0, kind="safety.stop", detail="watchdog: no command for 300 ms", source="safety"))
+    bus.publish(keys.BASE_STATE, base_state(3.0, wheel_drop_right=True))
+    s = hub.status()["safety"]
+    assert not s["armed"] and s["reason"] == "watchdog: no command for 300 ms" and s["wheel_drop"]
+    assert s["summary"] == "STOPPED: watchdog: no command for 300 ms"
+
+
+def test_set_safety_from_a_live_runner_replaces_the_events(fed):
+    bus, hub = fed
+    bus.publish(keys.EVENTS, Event(t_s=1.0, kind="safety.armed", source="safety"))
+    hub.set_safety(armed=False, reason="operator liveliness lost")
+    s = hub.status()["safety"]
+    assert s["armed"] is False and s["reason"] == "operator liveliness lost" and s["source"] == "robot"
+
+
+def test_base_battery_and_mode(fed):
+    bus, hub = fed
+    bus.publish(keys.BASE_STATE, base_state(1.0))
+    b = hub.status()["base"]
+    assert b["mode"] == "SAFE" and b["battery_pct"] == pytest.approx(50.0) and b["voltage_v"] == pytest.approx(15.2)
+    bus.publish(keys.BASE_STATE, base_state(1.1, mode=7, battery_capacity_mah=0))
+    b = hub.status()["base"]
+    assert b["mode"] == "unknown (7)" and b["battery_pct"] is None
+
+
+def test_belt_gaze_events_and_counts(fed):
+    bus, hub = fed
+    bus.publish(keys.BELT_PATTERN, BeltPattern(t_s=1.0, intensities=np.array([255, 0, 0, 0, 0, 0, 0, 90], np.uint8)))
+    bus.publish(keys.OPERATOR_GAZE, GazeSample(t_s=1.0, x=0.25, y=0.75))
+    for k in range(30):
+        bus.publish(keys.EVENTS, Event(t_s=1.0 + k, kind="world.collision", detail=str(k)))
+    s = hub.status()
+    assert s["belt"]["intensities"] == [255, 0, 0, 0, 0, 0, 0, 90]
+    assert len(s["events"]) == hub.config.max_events and s["events"][0]["detail"] == "29"  # newest first
+    assert s["event_counts"]["world.collision"] == 30
+    # the gaze is 29 s old by now: not drawn
+    assert s["gaze"] is None
+    bus.publish(keys.OPERATOR_GAZE, GazeSample(t_s=30.1, x=0.25, y=0.75))
+    g = hub.status()["gaze"]
+    assert g == {"seq": 2, "t_s": 30.1, "x": 0.25, "y": 0.75, "valid": True, "source": "bus"}
+
+
+def test_wrong_payload_on_a_known_topic_is_counted_not_raised(fed):
+    bus, hub = fed
+    bus.publish(keys.OPERATOR_COG, {"not": "a cog"})
+    bus.publish(keys.LIDAR_SCAN, object())  # a topic the display does not show: ignored quietly
+    assert bus.handler_errors == 0
+    assert hub.status()["errors"]["ignored_messages"] == 1
+
+
+def test_non_finite_values_become_null():
+    hub = DisplayHub()
+    hub.on_message(keys.OPERATOR_COG, CenterOfGravity(t_s=0.5, x_m=float("nan"), y_m=0.0, total_load=float("inf")))
+    hub.set_link("connected", float("nan"))
+    s = hub.status()
+    json.dumps(s, allow_nan=False)
+    assert s["cog"]["x_m"] is None and s["cog"]["total_load"] is None and s["link"]["rtt_ms"] is None
+
+
+def test_link_state_goes_lost_when_reports_stop():
+    now = [100.0]
+    hub = DisplayHub(DisplayHubConfig(link_stale_ms=500.0), wall=lambda: now[0])
+    hub.set_link("connected", 12.5)
+    assert hub.status()["link"] == {"state": "connected", "rtt_ms": 12.5, "detail": "", "age_s": 0.0}
+    now[0] += 0.6
+    link = hub.status()["link"]
+    assert link["state"] == "lost" and "no link report" in link["detail"]
+    hub.set_link("local")
+    now[0] += 100.0
+    assert hub.status()["link"]["state"] == "local"  # one process: nothing to go stale
+    with pytest.raises(ValueError):
+        hub.set_link("maybe")
+
+
+def test_requests_reach_callbacks_and_failures_are_counted():
+    got = []
+    hub = DisplayHub(on_arm=lambda src: got.append(("arm", src)))
+    assert hub.request_arm("clinician") is True
+    assert hub.request_stop("why") is False  # nobody listens yet
+    hub.connect_requests(on_stop=lambda r: got.append(("stop", r)), on_gaze=lambda x, y: got.append(("gaze", x, y)))
+    assert hub.request_stop("why") is True
+    assert hub.push_gaze(0.5, 0.25) is True
+    assert got == [("arm", "clinician"), ("stop", "why"), ("gaze", 0.5, 0.25)]
+
+    def broken(_):
+        raise RuntimeError("queue full")
+
+    hub.connect_requests(on_arm=broken)
+    assert hub.request_arm() is False
+    s = hub.status()
+    assert s["requests"]["arm"] == 2 and s["requests"]["stop"] == 2 and s["requests"]["gaze"] == 1
+    assert s["errors"]["callback_errors"] == 1
+    assert s["requests"]["last"]["kind"] == "arm"
+    with pytest.raises(ValueError):
+        hub.push_gaze(float("nan"), 0.0)
+
+
+def test_concurrent_feeding_and_reading_stays_consistent():
+    hub = DisplayHub()
+    n = 400
+    frames = [jpeg(k % 250) for k in range(8)]
+    errors = []
+
+    def feed():
+        for k in range(n):
+            hub.on_message(keys.CAMERA_IMAGE, CameraFrame(t_s=k * 0.01, width=32, height=24, jpeg=frames[k % 8], seq=k))
+            hub.on_message(keys.OPERATOR_COG, CenterOfGravity(t_s=k * 0.01, x_m=0.0, y_m=0.0, total_load=1.0))
+            hub.on_message(keys.EVENTS, Event(t_s=k * 0.01, kind="x"))
+
+    def read():
+        try:
+            last = 0
+            for _ in range(n):
+                s = hub.status()
+                json.dumps(s, allow_nan=False)
+                f = hub.frame()
+                if f is not None:
+                    assert f[0] >= last and f[1] in frames
+                    last = f[0]
+                hub.push_gaze(0.1, 0.2)
+        except Exception as exc:  # surfaced below: a thread's assertion must fail the test
+            errors.append(exc)
+
+    threads = [threading.Thread(target=feed), threading.Thread(target=feed), threading.Thread(target=read), threading.Thread(target=read)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    s = hub.status()
+    assert hub.frame_seq == 2 * n and s["event_counts"]["x"] == 2 * n and s["requests"]["gaze"] == 2 * n
