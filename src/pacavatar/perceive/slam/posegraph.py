@@ -93,8 +93,10 @@ class PoseGraph:
         r, _ = self._residuals(self.poses(), self._arrays())
         return float(np.sum(r * r))
 
-    def optimize(self, iterations: int = 10, tolerance: float = 1e-6) -> int:
-        """Gauss-Newton (Levenberg-damped) iterations; returns the number run."""
+    def optimize(self, iterations: int = 10, tolerance: float = 1e-5, min_step: float = 1e-4) -> int:
+        """Gauss-Newton (Levenberg-damped) iterations until the cost changes by less than
+        ``tolerance`` (relative) or no pose moves more than ``min_step`` (m or rad); returns the
+        number run."""
         if not self.constraints or self.n_poses < 2:
             return 0
         X = self.poses()
@@ -161,7 +163,7 @@ class PoseGraph:
             X[:, 2] = (X[:, 2] + math.pi) % (2 * math.pi) - math.pi
             step = float(np.max(np.abs(dx))) if dx.size else 0.0
             cost = float(rr @ rr)
-            if prev is not None and abs(prev - cost) <= tolerance * max(prev, 1e-12) and step < 1e-5:
+            if step < min_step or (prev is not None and abs(prev - cost) <= tolerance * max(prev, 1e-12)):
                 break
             prev = cost
         for k in range(n):

@@ -92,7 +92,8 @@ class SlamConfig:
     loop_pyramid_levels: int = 7
     loop_cache_submaps: int = 12
     optimize_every_n_nodes: int = 20
-    optimize_iterations: int = 8
+    optimize_every_fraction: float = 0.1  # long runs: optimise every 10 % of the nodes (bounded total cost)
+    optimize_iterations: int = 5
     # map rendering
     map_rerender_shift_m: float = 0.05
 
@@ -212,7 +213,8 @@ class Slam:
                 self._search_loops(node_id)
             # Step 6: optimisation after new loop constraints.
             self._nodes_since_opt += 1
-            if self._pending_loops and self._nodes_since_opt >= c.optimize_every_n_nodes:
+            interval = max(c.optimize_every_n_nodes, int(c.optimize_every_fraction * len(self._nodes)))
+            if self._pending_loops and self._nodes_since_opt >= interval:
                 self.optimize()
         self._updates.append((scan.t_s, ref_id, rel))
         self._times_ms.append((time.thread_time() - t0) * 1e3)
