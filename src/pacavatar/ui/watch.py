@@ -83,7 +83,8 @@ class PacedSession:
     ``start()`` runs it on a background thread, ``stop()`` ends it early (the session's own
     ``finally`` disconnects the devices), ``join()`` waits for the end; ``result`` is the
     ``SessionResult`` of a session that ran to its end (None if stopped or failed; ``error``
-    then holds the exception, if any).
+    then holds the exception, if any). ``wall`` (seconds) and ``wait(seconds) -> stopped`` are the
+    wall clock and the pause; tests give fakes.
     """
 
     def __init__(
@@ -92,12 +93,14 @@ class PacedSession:
         hub: DisplayHub,
         config: WatchConfig | None = None,
         wall: Callable[[], float] = time.monotonic,
+        wait: Callable[[float], bool] | None = None,
     ) -> None:
         self.config = config or WatchConfig()
         self.session = session
         self.hub = hub
         self._wall = wall
         self._stop = threading.Event()
+        self._wait = wait if wait is not None else self._stop.wait  # (seconds) -> True if stopped
         self._requests: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
         self._wall0: float | None = None
@@ -155,7 +158,7 @@ class PacedSession:
         due = self._wall0 + (target_s - self._sim0) / self.config.speed
         delay = due - wall
         if delay > 0:
-            if self._stop.wait(delay):
+            if self._wait(delay):
                 raise _Stopped
         elif -delay > self.config.max_lag_s:
             # Too slow to keep up: track the wall clock from here instead of sprinting later.

@@ -1,0 +1,196 @@
+"""pacavatar watch: the simulated session paced to a (fake or real) wall clock behind the display."""
+
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from pacavatar.bus import keys
+from pacavatar.config import SessionConfig, SystemConfig
+from pacavatar.msgs import Event, GazeSample
+from pacavatar.nodes.session import Session
+from pacavatar.ui import watch
+from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
+from pacavatar.ui.server import create_app
+from pacavatar.ui.watch import PacedSession, WatchConfig, phase_durations
+
+
+def light(duration_s: float, **kw) -> SystemConfig:
+    """A session cheap enough for a test: direct simulation, no SLAM, no cognition."""
+    return SystemConfig(session=SessionConfig(duration_s=duration_s, devices="sim", run_slam=False, run_cognition=False, **kw))
+
+
+class FakeWall:
+    """A wall clock that moves only when the pacer waits (and when a test says so)."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+        self.waits: list[float] = []
+        self.on_wait = None
+
+    def __call__(self) -> float:
+        return self.now
+
+    def wait(self, dt: float) -> bool:
+        self.waits.append(dt)
+        self.now += dt
+        if self.on_wait is not None:
+            self.on_wait()
+        return False
+
+
+def paced(cfg: SystemConfig, speed: float, hub: DisplayHub | None = None, gaze: str = "sim"):
+    wall = FakeWall()
+    session = Session(cfg)
+    hub = hub or DisplayHub(DisplayHubConfig(phase_durations_s=phase_durations(cfg.session)))
+    p = PacedSession(session, hub, WatchConfig(speed=speed, gaze=gaze), wall=wall, wait=wall.wait)
+    return p, session, hub, wall
+
+
+def test_phase_durations_match_the_session_script():
+    cfg = light(40.0, calib_neutral_s=3.0, calib_lean_s=2.0)
+    script = Session(cfg)._calibration_script()
+    want = {phase: dur for _, phase, dur in script if phase != "settle"}
+    assert dict(phase_durations(cfg.session)) == pytest.approx(want)
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 4.0])
+def test_simulated_time_tracks_the_wall_clock_times_speed(speed):
+    cfg = light(3.0)
+    p, session, hub, wall = paced(cfg, speed)
+    seen = []
+    real_step = p._real_step
+
+    def spy(dt):
+        seen.append((session.clock.now() + dt, wall.now))
+        real_step(dt)
+
+    p._real_step = spy
+    t0 = wall.now
+    assert p.run() is not None and p.error is None
+    # at every world step the wall clock had reached the step's simulated time / speed
+    # (the pacer takes its reference at simulated time 0, when the first step is asked for)
+    assert len(seen) > 100
+    for sim_s, wall_s in seen:
+        assert wall_s - t0 == pytest.approx(sim_s / speed, abs=1e-6)
+    assert wall.now - t0 == pytest.approx(3.0 / speed, abs=1e-6)
+    assert p.lag_resyncs == 0
+    assert hub.status()["session"]["state"] == "ended"
+
+
+def test_a_slow_simulation_does_not_sprint_to_catch_up():
+    cfg = light(2.0)
+    p, session, hub, wall = paced(cfg, 1.0)
+    real_step = p._real_step
+    stalls = []
+
+    def stalling_step(dt):
+        if not stalls and session.clock.now() >= 0.5:
+            stalls.append(session.clock.now())
+            wall.now += 3.0  # the machine froze for 3 s of wall time
+        real_step(dt)
+
+    p._real_step = stalling_step
+    p.run()
+    assert p.lag_resyncs == 1
+    # after the stall it went back to waiting between steps (paced), not running flat out
+    waits_after = [w for w in wall.waits[len(wall.waits) // 2 :] if w > 0]
+    assert len(waits_after) > 10
+    assert wall.now - 1000.0 == pytest.approx(2.0 + 3.0, abs=0.1)
+
+
+def test_arm_and_stop_from_the_page_reach_the_robot_on_the_session_thread():
+    cfg = light(9.0, calib_neutral_s=1.0, calib_lean_s=1.0)  # the script arms when driving starts (7 s)
+    p, session, hub, wall = paced(cfg, 1.0)
+    events: list[Event] = []
+    session.bus.subscribe(keys.EVENTS, lambda _t, ev: events.append(ev))
+    done = set()
+
+    def clinician():
+        t = session.clock.now()
+        if t >= 7.5 and "stop" not in done:
+            done.add("stop")
+            assert hub.request_stop("clinician pressed STOP")
+        if t >= 8.0 and "arm" not in done:
+            done.add("arm")
+            assert hub.request_arm("clinician")
+
+    wall.on_wait = clinician
+    p.run()
+    stops = [e for e in events if e.kind == "safety.stop"]
+    arms = [e for e in events if e.kind == "safety.armed"]
+    assert [e.detail for e in stops] == ["clinician pressed STOP"]
+    assert 7.5 <= stops[0].t_s <= 7.55
+    assert len(arms) == 2 and arms[0].t_s == pytest.approx(7.0, abs=0.1) and 8.0 <= arms[1].t_s <= 8.05  # the script's arm, then the clinician's
+    s = hub.status()
+    assert s["safety"]["armed"] is True and s["event_counts"]["safety.stop"] == 1
+    assert s["cog"]["calibrated"] is True  # the calibration reached the lean indicator
+
+
+def test_mouse_gaze_goes_through_the_operator_node_onto_the_bus():
+    cfg = light(3.0)
+    p, session, hub, wall = paced(cfg, 1.0, gaze="mouse")
+    seen: list[GazeSample] = []
+    session.bus.subscribe(keys.OPERATOR_GAZE, lambda _t, g: seen.append(g))
+    pushed = []
+
+    def mouse():
+        t = session.clock.now()
+        if t >= 1.0 and not pushed:
+            pushed.append(t)
+            assert hub.push_gaze(0.3, 0.7)
+
+    wall.on_wait = mouse
+    p.run()
+    assert [(g.x, g.y) for g in seen] == [(0.3, 0.7)]
+    assert seen[0].t_s == pytest.approx(pushed[0], abs=0.02)  # stamped on the session clock
+    assert hub.status()["requests"]["gaze"] == 1
+
+
+def test_sim_gaze_mode_says_the_mouse_is_not_used():
+    p, session, hub, wall = paced(light(1.0), 1.0)
+    assert hub.push_gaze(0.5, 0.5) is False
+
+
+def test_threaded_watch_serves_and_stops_promptly():
+    cfg = light(600.0)
+    hub = DisplayHub(DisplayHubConfig(phase_durations_s=phase_durations(cfg.session)))
+    p = PacedSession(Session(cfg), hub, WatchConfig(speed=1.0)).start()
+    client = TestClient(create_app(hub))
+    deadline = time.monotonic() + 10.0
+    while client.get("/api/status").json()["camera"] is None:
+        assert time.monotonic() < deadline, "no camera frame reached the display"
+        time.sleep(0.05)
+    s = client.get("/api/status").json()
+    assert s["link"]["state"] == "local" and s["session"]["speed"] == 1.0
+    assert s["phase"]["name"] == "empty" and s["phase"]["instruction"] == "Please wait"
+    t0 = time.monotonic()
+    p.stop()
+    assert p.join(5.0), "the session thread did not stop"
+    assert time.monotonic() - t0 < 2.0
+    assert p.result is None and p.error is None
+    assert hub.status()["session"]["state"] == "stopped"
+    assert hub.status()["t_s"] < 5.0  # paced: nowhere near the 600 s it would reach flat out
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--speed", "0"], "speed"),
+        (["--speed", "nan"], "speed"),
+        (["--port", "70000"], "port"),
+        (["--profile", "no-such-patient"], "no-such-patient"),
+        (["--duration", "-5"], "duration_s"),
+    ],
+)
+def test_bad_command_lines_give_one_line_and_exit_2(capsys, argv, words):
+    assert watch.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("pacavatar watch: error:") and words in err
+
+
+def test_main_runs_a_short_session_to_its_end(capsys):
+    rc = watch.main(["--port", "0", "--duration", "1.5", "--speed", "10", "--exit-at-end", "--seed", "3"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert out.startswith("display: http://127.0.0.1:") and "seed 3" in out
