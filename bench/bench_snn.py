@@ -8,7 +8,8 @@ values below 1e-20 flushed to zero; a constant per-neuron bias h_ext_i ~ U(0, 0.
 that the run is deterministic and both simulators see the same input; weights w_ji ~ U(-1, 1) *
 0.3 / sqrt(k) (k = fan-in), dense (no self-connections) or 10 % sparse. With Hebbian learning
 (the outstar rule (H1) of ``learn/hebbian.py``, all synapses plastic, eta 0.01, w_max =
-0.3 / sqrt(k)). Activity settles near 1 % of the neurons per step.
+0.1 / k, so that learning cannot make the network run away). Activity settles near 1 % of the
+neurons per step.
 
 Each pacavatar run is checked against a plain numpy transcription of the equations over its first
 steps (same spikes, step by step); Brian2's total spike count is printed next to ours (the model
@@ -60,8 +61,10 @@ def make_model(n: int, density: float, seed: int = 0) -> dict[str, np.ndarray]:
         pre, post = pre[keep], post[keep]
         k = max(1.0, n * density)
     w = rng.uniform(-1.0, 1.0, pre.size) * 0.3 / np.sqrt(k)
+    # w_max = 0.1 / k: even with every input at full PSP the learnt drive (0.1 per step) cannot
+    # hold a neuron above threshold, so learning cannot make the network run away
     return {"bias": bias, "pre": pre.astype(np.int64), "post": post.astype(np.int64), "w": w,
-            "w_max": np.array(0.3 / np.sqrt(k))}  # fmt: skip
+            "w_max": np.array(0.1 / k)}  # fmt: skip
 
 
 # --- the plain numpy reference (same equations as tests/learn/test_snn.py) ----------------
@@ -255,7 +258,9 @@ def main() -> None:
         for hebbian in (False, True):
             dense_10k = n >= 10_000 and density >= 1.0
             n_steps = steps // 10 if dense_10k else steps
-            check = 0 if n >= 10_000 else min(n_steps, 2000 if n <= 100 else 300)
+            check = min(n_steps, 2000 if n <= 100 else 300 if n <= 1000 else 30)
+            if dense_10k:
+                check = 0  # the reference would need the 10^8 synapses as a scipy matrix
             impl_rows = []
             for kind in ("dense",) if density >= 1.0 else ("CSR",):
                 rate, spikes, same = run_ours(model, n, kind == "dense", hebbian, n_steps, check)
