@@ -1,0 +1,226 @@
+"""The display end to end in Debian's Chromium (headless, driven by Playwright).
+
+A hub fed with real messages is served by uvicorn on 127.0.0.1 (ephemeral port) in a thread; the
+page must show the camera frames as they change, the status texts, send ARM and STOP to the
+callbacks, send the mouse over the view as gaze points (at most ~60 Hz), and draw a gaze marker
+where gaze data says. The screenshot goes to the test's tmp dir (or ``$PACAVATAR_SCREENSHOT_DIR``).
+
+CI installs Chromium with ``scripts/ci_browser_setup.sh``; never ``playwright install``.
+"""
+
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import simplejpeg
+from playwright.sync_api import sync_playwright
+
+from pacavatar.bus import keys
+from pacavatar.msgs import BaseMode, BaseState, BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
+from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
+from pacavatar.ui.server import ServerThread, create_app
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+pytestmark = [
+    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} is absent (install it with scripts/ci_browser_setup.sh)"),
+    pytest.mark.slow,
+]
+
+W, H = 320, 240
+
+
+def frame_jpeg(rgb: tuple[int, int, int]) -> bytes:
+    img = np.empty((H, W, 3), np.uint8)
+    img[:] = rgb
+    img[H // 2 - 10 : H // 2 + 10, :, :] = 255  # a white band, so it is a picture, not a fill
+    return simplejpeg.encode_jpeg(img, 90, "RGB")
+
+
+class Calls:
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.arm: list[str] = []
+        self.stop: list[str] = []
+        self.gaze: list[tuple[float, float, float]] = []  # (wall s, x, y)
+
+    def on_gaze(self, x: float, y: float) -> None:
+        with self.lock:
+            self.gaze.append((time.monotonic(), x, y))
+
+
+def wait_until(pred, timeout_s: float = 5.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def feed(hub: DisplayHub) -> None:
+    t = 5.2
+    hub.on_message(keys.EVENTS, Event(t_s=5.0, kind="operator.phase", detail="forward", source="operator"))
+    hub.on_message(keys.EVENTS, Event(t_s=5.0, kind="safety.armed", source="safety"))
+    hub.on_message(keys.OPERATOR_COG, CenterOfGravity(t_s=t, x_m=0.02, y_m=0.05, total_load=900.0))
+    hub.on_message(keys.BELT_PATTERN, BeltPattern(t_s=t, intensities=np.array([255, 128, 0, 0, 0, 0, 0, 128], np.uint8)))
+    hub.on_message(keys.BASE_ODOM, Odometry(t_s=t, x_m=0.0, y_m=0.0, theta_rad=0.0, v_mps=0.25, omega_radps=0.0))
+    hub.on_message(
+        keys.BASE_STATE,
+        BaseState(
+            t_s=t, mode=int(BaseMode.SAFE), bump_left=False, bump_right=False, wheel_drop_left=False, wheel_drop_right=False,
+            cliffs=(False, False, False, False), left_encoder=0, right_encoder=0, voltage_mv=15800, current_ma=-400,
+            battery_charge_mah=2022, battery_capacity_mah=2696,
+        ),
+    )
+    hub.set_link("connected", 42.0)
+    hub.set_session_info(profile="healthy", seed=0)
+
+
+@pytest.fixture
+def served():
+    calls = Calls()
+    hub = DisplayHub(
+        DisplayHubConfig(phase_durations_s=(("forward", 2.5),), link_stale_ms=60_000.0),
+        on_arm=lambda s: calls.arm.append(s),
+        on_stop=lambda r: calls.stop.append(r),
+        on_gaze=calls.on_gaze,
+    )
+    feed(hub)
+    hub.on_message(keys.CAMERA_IMAGE, CameraFrame(t_s=5.2, width=W, height=H, jpeg=frame_jpeg((200, 20, 20)), seq=1))
+    server = ServerThread(create_app(hub)).start()
+    yield hub, server, calls
+    server.stop()
+
+
+@pytest.fixture
+def page():
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        pg = browser.new_page(viewport={"width": 1600, "height": 900})
+        yield pg
+        browser.close()
+
+
+CENTRE_PIXEL = """() => {
+  const img = document.getElementById('camera');
+  const c = document.createElement('canvas');
+  c.width = img.naturalWidth; c.height = img.naturalHeight;
+  const g = c.getContext('2d');
+  g.drawImage(img, 0, 0);
+  return Array.from(g.getImageData(10, 10, 1, 1).data.slice(0, 3));
+}"""
+
+
+def image_rect(page) -> dict:
+    """Where the image itself sits inside its element (object-fit: contain)."""
+    box = page.locator("#camera").bounding_box()
+    scale = min(box["width"] / W, box["height"] / H)
+    w, h = W * scale, H * scale
+    return {"x": box["x"] + (box["width"] - w) / 2, "y": box["y"] + (box["height"] - h) / 2, "width": w, "height": h}
+
+
+def test_display_in_chromium(served, page, tmp_path):
+    hub, server, calls = served
+    page.goto(server.url)
+
+    # -- the camera view shows the frames as they come ------------------------------------------
+    page.wait_for_function("() => Number(document.getElementById('camera').dataset.frames || 0) >= 1", timeout=10_000)
+    r, g, b = page.evaluate(CENTRE_PIXEL)
+    assert r > 150 and g < 80 and b < 80, (r, g, b)
+    assert page.locator("#no-camera").is_hidden()
+    hub.on_message(keys.CAMERA_IMAGE, CameraFrame(t_s=5.3, width=W, height=H, jpeg=frame_jpeg((20, 20, 200)), seq=2))
+    page.wait_for_function("() => Number(document.getElementById('camera').dataset.frames) >= 2", timeout=5_000)
+    r, g, b = page.evaluate(CENTRE_PIXEL)
+    assert b > 150 and r < 80, (r, g, b)
+
+    # -- the status texts -----------------------------------------------------------------------
+    page.wait_for_function("() => document.getElementById('rtt').textContent === '42 ms'", timeout=5_000)
+    assert page.locator("#safety").inner_text() == "ARMED"
+    assert page.locator("#link").inner_text() == "connected"
+    assert page.locator("#instruction-big").inner_text() == "Lean forward"
+    assert "comfortable" in page.locator("#instruction-small").inner_text()
+    assert page.locator("#instruction-step").inner_text() == "Calibration 3 of 6"
+    assert page.locator("#speed").inner_text() == "0.25 m/s"
+    assert page.locator("#battery").inner_text().startswith("75 %")
+    assert page.locator("#base").inner_text() == "SAFE"
+    assert page.locator("#belt [data-motor='0']").get_attribute("data-intensity") == "255"
+    assert page.locator("#belt [data-motor='2']").get_attribute("data-intensity") == "0"
+    assert "safety.armed" in page.locator("#events").inner_text()
+    # the lean dot: x 0.02 / 0.08 to the right, y 0.05 / 0.08 forward (up on the screen)
+    assert float(page.locator("#cog-dot").get_attribute("cx")) == pytest.approx(25.0, abs=0.1)
+    assert float(page.locator("#cog-dot").get_attribute("cy")) == pytest.approx(-62.5, abs=0.1)
+
+    # -- the safety state changes on the page when the robot stops ------------------------------
+    hub.on_message(keys.EVENTS, Event(t_s=5.4, kind="safety.stop", detail="bumper pressed", source="safety"))
+    page.wait_for_function("() => document.getElementById('safety').textContent === 'STOPPED'", timeout=5_000)
+    assert page.locator("#safety-reason").inner_text() == "bumper pressed"
+
+    # -- a gaze marker where gaze data says -----------------------------------------------------
+    assert page.locator("#gaze-marker").is_hidden()
+    hub.on_message(keys.OPERATOR_GAZE, GazeSample(t_s=5.45, x=0.75, y=0.25))
+    page.wait_for_selector("#gaze-marker", state="visible", timeout=5_000)
+    rect = image_rect(page)
+    mk = page.locator("#gaze-marker").bounding_box()
+    assert mk["x"] + mk["width"] / 2 == pytest.approx(rect["x"] + 0.75 * rect["width"], abs=3)
+    assert mk["y"] + mk["height"] / 2 == pytest.approx(rect["y"] + 0.25 * rect["height"], abs=3)
+
+    shots = Path(os.environ.get("PACAVATAR_SCREENSHOT_DIR", tmp_path))
+    shots.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(shots / "display.png"))
+
+    # -- ARM and STOP reach the callbacks -------------------------------------------------------
+    page.click("#arm")
+    wait_until(lambda: calls.arm == ["clinician button"], what="the arm callback")
+    page.wait_for_function("() => document.getElementById('request-result').textContent.startsWith('ARM sent')", timeout=5_000)
+    page.click("#stop")
+    wait_until(lambda: calls.stop == ["STOP pressed on the display"], what="the stop callback")
+    page.keyboard.press("Escape")
+    wait_until(lambda: len(calls.stop) == 2, what="the stop from the Esc key")
+
+    # -- the mouse over the view is sent as gaze ------------------------------------------------
+    rect = image_rect(page)
+    page.mouse.move(rect["x"] + 0.1 * rect["width"], rect["y"] + 0.1 * rect["height"])
+    page.mouse.move(rect["x"] + 0.25 * rect["width"], rect["y"] + 0.5 * rect["height"], steps=30)
+
+    def last_is(x: float, y: float) -> bool:
+        with calls.lock:
+            return bool(calls.gaze) and abs(calls.gaze[-1][1] - x) < 0.003 and abs(calls.gaze[-1][2] - y) < 0.003
+
+    wait_until(lambda: last_is(0.25, 0.5), what="the mouse's last point")
+    with calls.lock:
+        pts = list(calls.gaze)
+    assert len(pts) >= 3
+    assert all(0.0 <= p[1] <= 1.0 and 0.0 <= p[2] <= 1.0 for p in pts)
+
+    # -- throttled to ~60 Hz: 300 moves in one go give one point now and the last one later -----
+    n = len(pts)
+    page.evaluate(
+        """([x0, y0, w, h]) => {
+          const view = document.getElementById('view');
+          for (let i = 1; i <= 300; i++) {
+            const f = i / 300;
+            view.dispatchEvent(new MouseEvent('mousemove', {clientX: x0 + (0.3 + 0.4 * f) * w, clientY: y0 + 0.6 * h, bubbles: true}));
+          }
+        }""",
+        [rect["x"], rect["y"], rect["width"], rect["height"]],
+    )
+    wait_until(lambda: last_is(0.7, 0.6), what="the trailing point of a burst")
+    time.sleep(0.1)
+    with calls.lock:
+        burst = calls.gaze[n:]
+    assert 1 <= len(burst) <= 2, f"{len(burst)} gaze points for one burst of 300 moves: not throttled"
+
+    # outside the picture itself (the letterbox) nothing is sent
+    n = len(calls.gaze)
+    box = page.locator("#camera").bounding_box()
+    if rect["y"] - box["y"] > 4:
+        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + 2)
+    else:
+        page.mouse.move(box["x"] + 2, box["y"] + box["height"] / 2)
+    time.sleep(0.1)
+    assert len(calls.gaze) == n
+    assert hub.status()["errors"]["bad_requests"] == 0
