@@ -314,6 +314,20 @@ class RobotRunner:
             node.on_message(topic, msg)
         return False
 
+    def _drive_now(self, now: float) -> None:
+        """A fresh command goes to the wheels at once, through the same safety layer.
+
+        The full tick (``RobotNode.tick_control``) first decodes and publishes the base's sensor
+        frames; between ticks a new command skips that, so its latency is the safety check and the
+        serial write. Bumps, cliffs and wheel drops still reach the safety layer on every tick
+        (50 Hz), as in the lockstep session.
+        """
+        node = self.node
+        sent = node.base.drive_pwm(node.safety.output(now))
+        self._publish(keys.BASE_CMD_SENT, sent)
+        for ev in node.safety.events():
+            self._publish(keys.EVENTS, ev)
+
     def run(self, stop: threading.Event | None = None) -> int:
         stop = stop if stop is not None else threading.Event()
         c = self.cfg
@@ -358,11 +372,13 @@ class RobotRunner:
                     self._connect_devices(now)
                 due = now >= next_control
                 armed = node.safety.state.armed
-                if got_cmd or due or (armed and now >= self._last_cmd_rx_s + watchdog_s):
-                    if self._device_ok.get("base"):
-                        node.tick_control()
-                    if due:
-                        next_control += period * max(1, math.floor((now - next_control) / period) + 1)
+                if self._device_ok.get("base"):
+                    if due or (armed and now >= self._last_cmd_rx_s + watchdog_s):
+                        node.tick_control()  # read the base, safety, drive: the full 50 Hz tick
+                    elif got_cmd:
+                        self._drive_now(now)
+                if due:
+                    next_control += period * max(1, math.floor((now - next_control) / period) + 1)
                 if now >= next_lidar:
                     if self._device_ok.get("lidar"):
                         node.tick_lidar()
@@ -462,6 +478,7 @@ class OperatorRunner:
         self.arm_pending = False
         self._arm_next_s = 0.0
         self._mat_frame = False
+        self._deferred: list[tuple[str, Any]] | None = None
         self._script: list[tuple[float, str, float]] = []
         self._script_i = 0
         self._status: dict[str, Any] = {}
@@ -577,7 +594,10 @@ class OperatorRunner:
         elif topic == keys.MAT_PRESSURE:
             self._mat_frame = True
         self.recorder.on_message(topic, msg)
-        self.bus.publish(topic, msg)
+        if self._deferred is not None and topic in (keys.MAT_PRESSURE, keys.OPERATOR_COG):
+            self._deferred.append((topic, msg))
+        else:
+            self.bus.publish(topic, msg)
 
     def _on_pong(self, topic: str, msg: Any) -> None:
         now = self.clock.wall()
@@ -670,11 +690,15 @@ class OperatorRunner:
                     self._handle(topic, msg, now)
                 self._run_script(now)
                 self._mat_frame = False
+                self._deferred = []
                 if mat_ok:
-                    node.tick_mat()
+                    node.tick_mat()  # frames and centres of gravity wait in _deferred ...
                 if self._mat_frame or now >= next_control:  # a command follows every mattress frame
                     node.tick_control()
                     next_control = now + control_period
+                deferred, self._deferred = self._deferred, None
+                for topic, msg in deferred:  # ... and leave after the command
+                    self.bus.publish(topic, msg)
                 if now >= next_ping:
                     self._ping_n += 1
                     self.counters["pings"] += 1
