@@ -45,21 +45,20 @@ def _neurons(ext, h, psp, ref, fired, S, dpsp, fired_idx, p, out):
     """Equations (15)-(17) and (19) for every neuron; returns the number of spikes.
 
     On return ``fired`` holds this step's spikes, ``fired_idx[:n_fired]`` their indices,
-    ``dpsp[j] = 1 - gamma_psp psp_j(t-1)`` for the fired neurons, and ``S`` has been decayed by
-    gamma_psp (the part of eq. 18's update that does not depend on the spikes).
+    ``dpsp[j] = 1 - gamma_psp psp_j(t-1)`` (used for the fired neurons), and ``S`` has been
+    decayed by gamma_psp (the part of eq. 18's update that does not depend on the spikes).
     """
     gamma = p[P_GAMMA]
     gamma_psp = p[P_GAMMA_PSP]
     gamma_ref = p[P_GAMMA_REF]
     q = p[P_Q]
     eps = p[P_FLUSH]
-    n_fired = 0
+    ref_set = -p[P_REF_MAGNITUDE]
+    # one branch-free pass (selects only, so the compiler can vectorise it) ...
     for i in range(h.shape[0]):
+        was_fired = fired[i]
         # eq. (19), read causally: the refractory term entering h_i(t) was set by p_i(t-1)
-        if fired[i]:
-            r = -p[P_REF_MAGNITUDE]
-        else:
-            r = _flush(gamma_ref * ref[i], eps)
+        r = ref_set if was_fired else _flush(gamma_ref * ref[i], eps)
         ref[i] = r
         # eq. (18): h_syn_i(t) = sum_{j != i} w_ji psp_j(t-1), carried in S_i
         syn = S[i]
@@ -72,15 +71,16 @@ def _neurons(ext, h, psp, ref, fired, S, dpsp, fired_idx, p, out):
         fired[i] = spike
         # eq. (17): psp_i(t) = 1 if fired else gamma_psp psp_i(t-1)
         decayed = gamma_psp * psp[i]
-        if spike:
-            dpsp[i] = 1.0 - decayed
-            psp[i] = 1.0
-            fired_idx[n_fired] = i
-            n_fired += 1
-        else:
-            psp[i] = _flush(decayed, eps)
+        dpsp[i] = 1.0 - decayed
+        psp[i] = 1.0 if spike else _flush(decayed, eps)
         # the spike-independent part of S_i(t) = gamma_psp S_i(t-1) + ...
         S[i] = _flush(gamma_psp * syn, eps)
+    # ... then the indices of this step's spikes
+    n_fired = 0
+    for i in range(h.shape[0]):
+        if out[i]:
+            fired_idx[n_fired] = i
+            n_fired += 1
     return n_fired
 
 
