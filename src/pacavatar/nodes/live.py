@@ -408,7 +408,10 @@ class RobotRunner:
 
 def _foxglove(port: int, recorder: Any) -> Any:
     """A Foxglove live WebSocket server showing what the recorder logs (its context), or None."""
-    if port <= 0 or not isinstance(recorder, McapRecorder):
+    if port <= 0:
+        return None
+    if not isinstance(recorder, McapRecorder):
+        log.warning("--foxglove shows what is recorded: give --record FILE.mcap too")
         return None
     import foxglove
 

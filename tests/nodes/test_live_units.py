@@ -1,0 +1,99 @@
+"""The live runners' pieces that need no second process: clocks, link view, config, message handling."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from pacavatar.bus import keys
+from pacavatar.config import ConfigError
+from pacavatar.msgs import WheelCommand
+from pacavatar.nodes.live import OperatorRunner, RobotRunner, WallSimClock, _LinkView, operator_main, robot_main
+from pacavatar.nodes.live_config import OperatorLiveConfig, RobotLiveConfig, load_live_config, parse_device
+
+
+def test_wall_sim_clock_follows_the_wall_and_holds_between_syncs() -> None:
+    c = WallSimClock()
+    a = c.sync()
+    time.sleep(0.02)
+    assert c.now() == a  # one loop iteration sees one time
+    b = c.sync()
+    assert 0.015 <= b - a <= 0.5
+
+
+def test_link_view_takes_the_offset_of_the_least_delayed_probe() -> None:
+    lv = _LinkView()
+    true_offset = 12.5  # robot clock = operator clock + 12.5 s
+    # (send time, outbound delay, return delay): asymmetric delays bias the estimate by half their difference
+    for t, up, down in ((0.0, 0.010, 0.002), (0.1, 0.0005, 0.0005), (0.2, 0.030, 0.001)):
+        lv.pong({"t_op_s": t, "t_robot_s": t + up + true_offset, "boot_id": "b1"}, now=t + up + down)
+    assert lv.offset_s == pytest.approx(true_offset, abs=1e-9)
+    assert lv.rtts_ms == pytest.approx([12.0, 1.0, 31.0])
+    assert lv.robot_restarts == 0
+    lv.pong({"t_op_s": 1.0, "t_robot_s": 1.001 + 3.0, "boot_id": "b2"}, now=1.002)  # a new robot, a new clock
+    assert lv.robot_restarts == 1 and lv.offset_s == pytest.approx(3.0, abs=1e-3)
+
+
+def test_link_state() -> None:
+    lv = _LinkView()
+    assert lv.state(10.0) == "down"
+    lv.robot_alive = True
+    assert lv.state(10.0) == "degraded"
+    lv.pong({"t_op_s": 9.9, "t_robot_s": 9.9, "boot_id": "x"}, now=9.91)
+    assert lv.state(10.0) == "up"
+    assert lv.state(11.5) == "degraded"  # no pong for more than a second
+
+
+def test_toml_then_command_line(tmp_path: Path) -> None:
+    f = tmp_path / "live.toml"
+    f.write_text('[link]\navatar_id = "a7"\nconnect = "tcp/10.0.0.2:7447"\n[operator]\nbelt = "none"\narm_on_start = true\n[robot]\nbase = "create2:/dev/ttyUSB0"\n')
+    op = load_live_config(OperatorLiveConfig, f, {"link.connect": "tcp/127.0.0.1:1", "mat": None}, "operator")
+    assert op.link.avatar_id == "a7" and op.link.connect == "tcp/127.0.0.1:1" and op.arm_on_start and op.mat == "sim"
+    rb = load_live_config(RobotLiveConfig, f, {}, "robot")
+    assert rb.base == "create2:/dev/ttyUSB0" and rb.link.bus_config("robot").connect == ("tcp/10.0.0.2:7447",)
+    with pytest.raises(ConfigError, match="unknown config field"):
+        f.write_text("[robot]\nbse = 'sim'\n")
+        load_live_config(RobotLiveConfig, f, {}, "robot")
+
+
+def test_bad_devices_and_missing_certificates_are_config_errors(tmp_path: Path, capsys) -> None:
+    with pytest.raises(ConfigError, match="needs a port"):
+        parse_device("create2", ("create2", "sim"), "base")
+    with pytest.raises(ConfigError, match="expected one of"):
+        RobotLiveConfig(lidar="hokuyo:/dev/x")
+    assert robot_main(["--base", "roomba:/dev/x"]) == 2
+    assert "robot.base" in capsys.readouterr().err
+    assert operator_main(["--tls", str(tmp_path)]) == 2
+    assert "ca.pem is missing" in capsys.readouterr().err
+
+
+def test_robot_refuses_arming_without_a_live_operator_and_counts_wrong_types() -> None:
+    r = RobotRunner(RobotLiveConfig(lidar="none", camera="none"))
+    r.build()
+    node = r.node
+    assert not r._handle(keys.CONTROL, {"t_s": 0.0, "request": "arm"}, 0.0)
+    assert r.counters["arm_refused"] == 1 and not node.safety.state.armed
+    r.operator_alive = True
+    r._handle(keys.CONTROL, {"t_s": 0.0, "request": "arm"}, 0.0)
+    assert node.safety.state.armed
+    assert not r._handle(keys.BASE_CMD, {"t_s": 0.0}, 0.0)
+    assert r.counters["wrong_type"] == 1
+    assert r._handle(keys.BASE_CMD, WheelCommand(t_s=0.0, seq=1, right_pwm=50, left_pwm=50), 0.01)
+    r._publish = lambda topic, msg: None  # no bus in this test
+    r._handle("_alive", False, 0.02)  # liveliness lost: stop at once
+    assert not node.safety.state.armed and node.safety.state.reason == "operator liveliness lost"
+
+
+def test_operator_stamps_commands_in_the_robot_clock_and_holds_them_until_synced() -> None:
+    op = OperatorRunner(OperatorLiveConfig(http=""))
+    sent: list[tuple[str, object]] = []
+    op.bus.publish = lambda topic, msg: sent.append((topic, msg))  # type: ignore[method-assign]
+    op._publish(keys.BASE_CMD, WheelCommand(t_s=1.0, seq=3, right_pwm=10, left_pwm=10))
+    assert sent == [] and op.counters["commands_unsynced"] == 1
+    op.link.offset_s = 100.0
+    op._publish(keys.BASE_CMD, WheelCommand(t_s=1.0, seq=3, right_pwm=10, left_pwm=10))
+    (topic, cmd), = sent
+    assert topic == keys.BASE_CMD and cmd.t_s == pytest.approx(101.0) and cmd.seq == op.seq_base + 3
+    assert op.seq_base > 10**15  # microseconds since the epoch: a restarted operator's commands are newer
