@@ -123,7 +123,7 @@ class PacedSession:
         hub.connect_requests(on_arm=self._queue_arm, on_stop=self._queue_stop, on_gaze=on_gaze)
         hub.set_link("local", None, "one process: the simulated robot and operator share a bus")
         sc = session.config.session
-        hub.set_session_info(profile=sc.profile, seed=sc.seed, duration_s=sc.duration_s, speed=self.config.speed, gaze=self.config.gaze, state="starting")
+        hub.set_session_info(profile=sc.profile, seed=sc.seed, speed=self.config.speed, gaze=self.config.gaze, state="starting")
         self._real_step = session.world.step
         session.world.step = self._paced_step  # an instance attribute shadows World.step
 
@@ -169,7 +169,10 @@ class PacedSession:
         if target_s >= self._next_info_s:
             self._next_info_s = target_s + self.config.info_period_s
             elapsed = wall - self._wall0
-            self.hub.set_session_info(state="running", sim_s=round(target_s, 1), lag_resyncs=self.lag_resyncs, real_time_x=round((target_s - self._sim0) / elapsed, 2) if elapsed > 0 else None)
+            info: dict[str, Any] = {"state": "running", "real_time_x": round((target_s - self._sim0) / elapsed, 2) if elapsed > 0 else None}
+            if self.lag_resyncs:
+                info["lag_resyncs"] = self.lag_resyncs  # shown only once the machine fell behind
+            self.hub.set_session_info(**info)
         self._real_step(dt_s)
 
     # -- running --------------------------------------------------------------------------------
