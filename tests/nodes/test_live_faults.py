@@ -113,6 +113,8 @@ class Rig:
         os.symlink(self.base_pty.path, self.base_link)
         self.source = LeanSource()
         self.mat_pty = PtyEmulator(FSR16Emulator(self.source))
+        self.mat_link = tmp / "fsr16"
+        os.symlink(self.mat_pty.path, self.mat_link)
         self.calib = tmp / "calibration.json"
         self.calib.write_text(json.dumps({"mat": {"offsets": [0.0] * 16}, "operator": {"dead_zone": 0.05}}))
         self.procs: dict[str, subprocess.Popen] = {}
@@ -130,7 +132,7 @@ class Rig:
         target = self.proxy.port if self.proxy is not None else self.port
         self.procs["operator"] = _spawn(
             self.tmp / "operator.log",
-            "operator", "--connect", f"tcp/127.0.0.1:{target}", "--mat", f"fsr16:{self.mat_pty.path}", "--calibration", str(self.calib),
+            "operator", "--connect", f"tcp/127.0.0.1:{target}", "--mat", f"fsr16:{self.mat_link}", "--calibration", str(self.calib),
             "--no-sensitivity", "--arm-on-start", "--http", f"127.0.0.1:{self.http_port}", *extra,
         )
 
@@ -295,7 +297,8 @@ def test_operator_frozen_robot_stops_and_stays_stopped(rig: Rig) -> None:
     time.sleep(1.0)  # the thawed operator sends commands again: the robot must wait for a re-arm
     assert not rig.spy.moving_since(t_cont)
     status = rig.operator_status()
-    assert status["robot"]["armed"] is False and "watchdog" in status["robot"]["reason"] or "liveliness" in status["robot"]["reason"]
+    assert status["robot"]["armed"] is False
+    assert "watchdog" in status["robot"]["reason"] or "liveliness" in status["robot"]["reason"]
 
 
 @pytest.mark.slow
@@ -388,3 +391,26 @@ def test_garbage_on_the_bus_is_rejected_and_counted(rig: Rig) -> None:
     assert rig.status["counters"]["wrong_type"] >= 1
     assert rig.status["armed"] is True  # still driving: garbage neither crashed nor stopped it
     assert rig.spy.is_moving() and rig.spy.moving_since(t0)
+
+
+@pytest.mark.slow
+def test_mattress_unplugged_operator_keeps_running_robot_stops_and_waits(rig: Rig) -> None:
+    rig.start_robot()
+    rig.start_operator()
+    rig.wait_driving()
+    t_pull = time.monotonic()
+    rig.mat_pty.close()  # the mattress cable is pulled: the operator must not drive on its last lean
+    rig.mat_link.unlink()
+    _assert_stopped_within(rig.spy, t_pull)
+    st = rig.operator_status()
+    assert st["mat_stale"] is True and rig.procs["operator"].poll() is None
+    assert st["robot"]["armed"] is False and "mattress" in st["robot"]["reason"]
+    rig.mat_pty = PtyEmulator(FSR16Emulator(rig.source))  # plugged back in
+    os.symlink(rig.mat_pty.path, rig.mat_link)
+    wait_for(lambda: rig.operator_status()["mat_stale"] is False, 8.0, "the mattress to reconnect")
+    assert rig.operator_status()["mat"]["reconnects"] >= 1
+    t_back = time.monotonic()
+    time.sleep(0.5)
+    assert not rig.spy.moving_since(t_back), "drove on the re-plugged mattress without a re-arm"
+    rig.post("/arm")
+    wait_for(lambda: rig.spy.is_moving(), 3.0, "the robot to drive after the re-arm")

@@ -482,6 +482,8 @@ class OperatorRunner:
         self._arm_next_s = 0.0
         self._mat_frame = False
         self._deferred: list[tuple[str, Any]] | None = None
+        self._last_frame_s = 0.0
+        self.mat_stale = False
         self._script: list[tuple[float, str, float]] = []
         self._script_i = 0
         self._status: dict[str, Any] = {}
@@ -574,6 +576,7 @@ class OperatorRunner:
                 continue
             self.node.begin_phase(phase, dur)
             if phase == "drive":
+                self._last_frame_s = max(self._last_frame_s, now)
                 if self.patient is not None and self.node.calibration is not None:
                     self.patient.learn_interface(self.node.calibration.dead_zone)
                 if self.cfg.save_calibration and not self.cfg.calibration_file:
@@ -644,6 +647,7 @@ class OperatorRunner:
         st["phase"] = node.phase
         st["calibrated"] = node.calibration is not None
         st["arm_pending"] = self.arm_pending
+        st["mat_stale"] = self.mat_stale
         st["counters"] = dict(self.counters)
         st["bus"] = self.bus.stats()
         st["mat"] = node.mat.stats()
@@ -696,7 +700,14 @@ class OperatorRunner:
                 self._deferred = []
                 if mat_ok:
                     node.tick_mat()  # frames and centres of gravity wait in _deferred ...
-                if self._mat_frame or now >= next_control:  # a command follows every mattress frame
+                if self._mat_frame:
+                    self._last_frame_s = now
+                    if self.mat_stale:
+                        self.mat_stale = False
+                        self._publish(keys.EVENTS, Event(t_s=now, kind="operator.mat_fresh", detail="mattress frames again: re-arm to drive", source="operator"))
+                elif node.phase == "drive" and not self.mat_stale and now - self._last_frame_s > c.mat_stale_ms / 1000.0:
+                    self._mat_went_stale(now)
+                if (self._mat_frame or now >= next_control) and not self.mat_stale:  # a command follows every frame
                     node.tick_control()
                     next_control = now + control_period
                 deferred, self._deferred = self._deferred, None
@@ -714,6 +725,21 @@ class OperatorRunner:
         finally:
             self._shutdown(fox)
         return 0
+
+    def _mat_went_stale(self, now: float) -> None:
+        """No mattress frame for ``mat_stale_ms``: stop commanding and disarm the robot.
+
+        The operator node would keep turning its last centre of gravity into commands; a pulled
+        mattress cable must not leave the robot driving on the last lean. The robot waits for an
+        explicit re-arm once frames are back.
+        """
+        self.mat_stale = True
+        self.arm_pending = False
+        detail = f"no mattress frame for {self.cfg.mat_stale_ms:.0f} ms"
+        log.warning("%s: disarming the robot", detail)
+        self._publish(keys.EVENTS, Event(t_s=now, kind="operator.mat_stale", detail=detail, source="operator"))
+        off = self.link.offset_s or 0.0
+        self.bus.publish(keys.CONTROL, {"t_s": now + off, "request": "disarm", "reason": f"operator: {detail}"})
 
     def _connect_devices(self, now: float, mat_ok: bool, belt_ok: bool) -> tuple[bool, bool]:
         node = self.node

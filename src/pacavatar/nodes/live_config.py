@@ -144,6 +144,7 @@ class OperatorLiveConfig:
     ping_rate_hz: float = 10.0  # round-trip / clock-offset probes
     sensitivity: bool = True  # sensitivity control (off: plain equation (1))
     poll_interval_ms: float = 0.5  # how often the serial devices are read
+    mat_stale_ms: float = 100.0  # no mattress frame this long while driving: stop and disarm
     http: str = "127.0.0.1:8780"  # the display's status/arm endpoint; "" = off
     record_path: str = ""
     summary_path: str = ""
