@@ -97,3 +97,32 @@ def test_operator_stamps_commands_in_the_robot_clock_and_holds_them_until_synced
     (topic, cmd), = sent
     assert topic == keys.BASE_CMD and cmd.t_s == pytest.approx(101.0) and cmd.seq == op.seq_base + 3
     assert op.seq_base > 10**15  # microseconds since the epoch: a restarted operator's commands are newer
+
+
+def test_robot_records_and_serves_foxglove_live(tmp_path: Path) -> None:
+    import socket
+    import threading
+
+    from pacavatar.nodes.live_config import LinkConfig
+    from pacavatar.record.reader import ReadStats, read_messages
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        fox_port = s.getsockname()[1]
+    mcap = tmp_path / "robot.mcap"
+    r = RobotRunner(RobotLiveConfig(link=LinkConfig(listen=""), lidar="none", camera="none", record_path=str(mcap), foxglove_port=fox_port, duration_s=1.5))
+    t = threading.Thread(target=r.run, daemon=True)
+    t.start()
+    connected = False
+    for _ in range(100):
+        try:
+            with socket.create_connection(("127.0.0.1", fox_port), timeout=0.2):
+                connected = True
+                break
+        except OSError:
+            time.sleep(0.02)
+    t.join(timeout=10)
+    assert connected, "no Foxglove live server on the port"
+    st = ReadStats()
+    list(read_messages(mcap, stats=st))
+    assert st.per_topic.get(keys.BASE_CMD_SENT, 0) > 30 and st.per_topic.get(keys.BASE_STATE, 0) > 30
