@@ -91,6 +91,14 @@ class SlamConfig:
     loop_candidates_per_node: int = 2
     loop_pyramid_levels: int = 7
     loop_cache_submaps: int = 12
+    # wide loop search: rarer, farther, a bigger window and a stricter score (large drift).
+    # Off by default: on the Radish logs whose loops stay open (acapulco, freiburg-campus,
+    # infinite-corridor) it found no correct extra closure and made infinite-corridor worse.
+    loop_wide_every_n_nodes: int = 0
+    loop_wide_distance_m: float = 25.0
+    loop_wide_window_m: float = 8.0
+    loop_wide_window_deg: float = 30.0
+    loop_wide_min_score: float = 0.62
     optimize_every_n_nodes: int = 20
     optimize_every_fraction: float = 0.1  # long runs: optimise every 10 % of the nodes (bounded total cost)
     optimize_iterations: int = 5
@@ -134,6 +142,7 @@ class Slam:
         self._nodes_since_opt = 0
         self._pending_loops = 0
         self._rr = 0
+        self._rr_wide = 0
         self._last_score = 0.0
         self._times_ms: list[float] = []
         self._render: LogOddsGrid | None = None
@@ -379,27 +388,31 @@ class Slam:
         c = self.config
         node = self._nodes[nid]
         pose = self._graph.pose(node.graph_index)
-        cands = []
+        near, wide = [], []
         newest_excluded = self._active[0].index - 1  # the submap just finished overlaps the active ones
         for sm in self._submaps:
             if not sm.finished or sm.index >= newest_excluded:
                 continue
             xy = sm.node_xy_world(self._graph)
-            if np.min(np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1])) <= c.loop_search_distance_m:
-                cands.append(sm)
-        if not cands:
-            return
-        k = min(c.loop_candidates_per_node, len(cands))
-        picks = [cands[(self._rr + i) % len(cands)] for i in range(k)]
-        self._rr += k
-        for sm in picks:
+            d = float(np.min(np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1])))
+            if d <= c.loop_search_distance_m:
+                near.append(sm)
+            if d <= c.loop_wide_distance_m:
+                wide.append(sm)
+        jobs = []
+        if near:
+            k = min(c.loop_candidates_per_node, len(near))
+            jobs += [(near[(self._rr + i) % len(near)], c.loop_window_m, c.loop_window_deg, c.loop_min_score) for i in range(k)]
+            self._rr += k
+        if wide and c.loop_wide_every_n_nodes > 0 and nid % c.loop_wide_every_n_nodes == 0:
+            jobs.append((wide[self._rr_wide % len(wide)], c.loop_wide_window_m, c.loop_wide_window_deg, c.loop_wide_min_score))
+            self._rr_wide += 1
+        for sm, window_m, window_deg, min_score in jobs:
             self._n_loop_searches += 1
             sm_pose = self._graph.pose(sm.graph_index)
             guess = relative(sm_pose, pose)
             pre = self._precomputed(sm)
-            res = matcher.branch_and_bound_match(
-                pre, node.match_pts, guess, c.loop_window_m, math.radians(c.loop_window_deg), c.loop_min_score
-            )
+            res = matcher.branch_and_bound_match(pre, node.match_pts, guess, window_m, math.radians(window_deg), min_score)
             if res is None:
                 continue
             ref = matcher.refine(sm.match_float(), sm.match_origin_xy, sm.grid.resolution_m, node.match_pts, res.pose,
