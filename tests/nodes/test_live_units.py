@@ -76,13 +76,14 @@ def test_robot_refuses_arming_without_a_live_operator_and_counts_wrong_types() -
     assert not r._handle(keys.CONTROL, {"t_s": 0.0, "request": "arm"}, 0.0)
     assert r.counters["arm_refused"] == 1 and not node.safety.state.armed
     r.operator_alive = True
-    r._handle(keys.CONTROL, {"t_s": 0.0, "request": "arm"}, 0.0)
+    r._handle(keys.CONTROL, {"t_s": 5.0, "request": "arm"}, 5.0)
     assert node.safety.state.armed
+    assert r._last_cmd_rx_s == 5.0  # the loop's watchdog deadline starts at the arming (no busy wait)
     assert not r._handle(keys.BASE_CMD, {"t_s": 0.0}, 0.0)
     assert r.counters["wrong_type"] == 1
-    assert r._handle(keys.BASE_CMD, WheelCommand(t_s=0.0, seq=1, right_pwm=50, left_pwm=50), 0.01)
+    assert r._handle(keys.BASE_CMD, WheelCommand(t_s=5.0, seq=1, right_pwm=50, left_pwm=50), 5.01)
     r._publish = lambda topic, msg: None  # no bus in this test
-    r._handle("_alive", False, 0.02)  # liveliness lost: stop at once
+    r._handle("_alive", False, 5.02)  # liveliness lost: stop at once
     assert not node.safety.state.armed and node.safety.state.reason == "operator liveliness lost"
 
 

@@ -308,9 +308,12 @@ class RobotRunner:
             if not isinstance(msg, dict):
                 self.counters["wrong_type"] += 1
                 return False
-            if msg.get("request") == "arm" and not self.operator_alive:
-                self.counters["arm_refused"] += 1
-                return False
+            if msg.get("request") == "arm":
+                if not self.operator_alive:
+                    self.counters["arm_refused"] += 1
+                    return False
+                if not node.safety.state.armed:
+                    self._last_cmd_rx_s = now  # the safety layer's watchdog counts from the arming too
             node.on_message(topic, msg)
         return False
 
