@@ -278,8 +278,11 @@ def main() -> None:
             for impl, rate, spikes, same in impl_rows:
                 rows.append((label, "yes" if hebbian else "no", impl, rate, spikes, same, note))
             print(f"done: {label} hebbian={hebbian}", file=sys.stderr)
-    rows.append(("platform", "yes", "CognitivePlatform 180 s @ 50 Hz", f"{platform_session_cpu_s():.3f} s CPU", "", "", "9,000 steps"))
-    head = ("network", "Hebbian", "implementation", "steps/s (CPU)", "spikes", "= numpy reference", "run")
+    session_cpu_s = platform_session_cpu_s()
+    rows.append(("platform", "yes", "CognitivePlatform 180 s @ 50 Hz",
+                 f"{session_cpu_s:.3f} s CPU", "", "", "9,000 steps"))  # fmt: skip
+    head = ("network", "Hebbian", "implementation", "steps/s (CPU)", "spikes",
+            "= numpy reference", "run")  # fmt: skip
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
     print("Spike response network (eqs. 15-19); rates per second of CPU time on a shared machine")
     print("  ".join(h.ljust(w) for h, w in zip(head, widths)))

@@ -20,10 +20,10 @@ Weights are ``w_ji`` from presynaptic ``j`` to postsynaptic ``i``; the dense mat
 rows are presynaptic-major (``W[j, i] = w_ji``). Self-connections are dropped (eq. 18: j != i).
 With Hebbian learning (``hebbian.py``) a dense network treats every pair of a plastic group pair
 as a synapse (initially zero weight is allowed); a sparse network keeps its structure and learns
-on its existing synapses only. Neurons have stable integer ids (never reused) and a group (``hebbian.PERCEPTUAL``,
-``hebbian.ACTION``...); the per-neuron arrays (``h``, ``psp``, ``ref``, spikes, rows and columns
-of ``weights``) are in ascending id order, so they shift when a neuron is removed and grow at the
-end when one is added.
+on its existing synapses only. Neurons have stable integer ids (never reused) and a group
+(``hebbian.PERCEPTUAL``, ``hebbian.ACTION``...); the per-neuron arrays (``h``, ``psp``, ``ref``,
+spikes, rows and columns of ``weights``) are in ascending id order, so they shift when a neuron
+is removed and grow at the end when one is added.
 
 Quick use::
 
