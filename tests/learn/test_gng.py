@@ -321,3 +321,20 @@ def test_initial_units_are_never_drawn_from_non_finite_samples() -> None:
         assert gng.n_nodes == 2 and np.all(np.isfinite(gng.nodes))
     with pytest.raises(ValueError, match="index 0"):
         GrowingNeuralGas(CFG).partial_fit(np.full((3, 2), np.inf))
+
+
+@pytest.mark.parametrize("per_sample", [False, True])
+def test_a_full_event_buffer_never_processes_a_sample_twice(per_sample: bool) -> None:
+    # fill the event buffer to just below the kernel's reserve, then learn one sample: the
+    # kernel refuses it, Python drains the events and the sample is learnt exactly once
+    rng = np.random.default_rng(13)
+    cfg = GNGConfig(max_nodes=10, lambda_steps=2, a_max=1, utility_k=0.5)
+    gng = GrowingNeuralGas(cfg, seed=0).partial_fit(rng.random((50, 2)))
+    gng.drain_events()
+    from pacavatar.learn import _gng_kernels as k
+
+    gng._I[k.I_N_EVENTS] = gng._I[k.I_EVENT_CAP] - (2 * cfg.max_nodes + 4) + 1
+    seen = gng.n_samples_seen
+    x = rng.random(2)
+    gng.partial_fit(x if per_sample else x[None, :])
+    assert gng.n_samples_seen == seen + 1

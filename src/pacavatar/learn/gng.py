@@ -212,7 +212,9 @@ class GrowingNeuralGas:
             if self._fast_dim == X.shape[0] and X.flags.c_contiguous:
                 # per-sample fast path: one small numba entry point
                 if _k.fit_one(X, self._F, self._G, self._I) == 0:
-                    self._after_stop(X[None, :], 0)
+                    self._after_stop(X[None, :], 0)  # drains the event buffer, or raises
+                    if _k.fit_one(X, self._F, self._G, self._I) == 0:
+                        raise RuntimeError("GNG kernel refused a sample with an empty event buffer")
                 return self
             X = X.reshape(1, -1)
         if X.ndim != 2:
@@ -257,14 +259,12 @@ class GrowingNeuralGas:
         return X[1:]
 
     def _after_stop(self, X: np.ndarray, done: int) -> int:
-        """Handle an early stop of the kernel at sample ``done``; returns samples to skip."""
+        """Handle an early stop of the kernel at sample ``done``: drain the event buffer (the
+        caller then resumes at ``done``) or raise for a non-finite sample. Returns 0."""
         assert self._I is not None
         reason = int(self._I[_k.I_STOP])
         if reason == _k.STOP_EVENTS_FULL:
             self._collect_events()
-            if X.shape[0] == 1 and X.ndim == 2 and done == 0:
-                if _k.fit_batch(X, self._F, self._G, self._I) != 1:
-                    raise RuntimeError("GNG kernel refused a sample with an empty event buffer")
             return 0
         if reason == _k.STOP_NONFINITE:
             raise ValueError(f"non-finite sample at index {done}: {X[done]}")
