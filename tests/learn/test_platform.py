@@ -152,3 +152,11 @@ def test_a_place_revisited_with_a_new_lean_forgets_the_old_one() -> None:
             cog.step(k * 0.02, here, lean)
         p = cog.predict(here)
         assert np.hypot(p.nx - lean[0], p.ny - lean[1]) < 0.15, (lean, p)
+
+
+def test_non_finite_place_or_lean_counts_as_unknown(trained: CognitivePlatform) -> None:
+    w_before = trained.snn.weights
+    s = trained.step(2000.0, np.array([np.nan, 1.0]), np.array([0.0, np.inf]))
+    assert s.active_perceptual.size == 0 and s.active_action.size == 0
+    assert s.prediction.confidence == 0.0
+    np.testing.assert_array_equal(trained.snn.weights, w_before)

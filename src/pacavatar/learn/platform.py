@@ -275,6 +275,7 @@ class CognitivePlatform:
 
         ``robot_xy_m`` is the robot's place (world metres) or None if unknown; ``cog_nxy`` the
         operator's current lean (normalised) or None when not teleoperating (no learning then).
+        Non-finite values count as None.
         """
         c = self.config
         snn = self.snn
@@ -291,6 +292,10 @@ class CognitivePlatform:
         # 3. external input h_ext of eq. (15): place and lean encodings
         robot = None if robot_xy_m is None else np.asarray(robot_xy_m, dtype=np.float64)
         lean = None if cog_nxy is None else np.asarray(cog_nxy, dtype=np.float64)
+        if robot is not None and not np.all(np.isfinite(robot)):
+            robot = None  # place unknown
+        if lean is not None and not np.all(np.isfinite(lean)):
+            lean = None  # no usable lean: treated as not teleoperating
         p_rows, p_act = self._perc.encode(robot, c.place_k, c.place_sigma_m)
         a_rows, a_act = self._act.encode(lean, c.lean_k, c.lean_sigma)
         h_ext = np.zeros(snn.n_neurons)
