@@ -71,6 +71,16 @@ def test_json_body_is_the_recordings_json_form() -> None:
     assert name == JSON_SCHEMAS[keys.BASE_CMD]["title"]  # the same schema name as the MCAP channel
 
 
+def test_dicts_carry_the_recordings_schema_name_where_there_is_one() -> None:
+    from pacavatar.record.schemas import JSON_SCHEMAS
+
+    sens = {"t_s": 1.0, "gain": 0.8, "dead_zone": 0.1, "smoothing": 0.2, "mode": "adaptive"}
+    name, back = decode(encode(keys.OPERATOR_SENSITIVITY, sens))
+    assert name == JSON_SCHEMAS[keys.OPERATOR_SENSITIVITY]["title"] and back == sens
+    name, _ = decode(encode(keys.CONTROL, {"t_s": 0.0, "request": "arm"}))
+    assert name == "pacavatar.dict.control.v1"
+
+
 def test_version_and_crc_are_checked() -> None:
     frame = bytearray(encode(keys.BASE_CMD, msgs.WheelCommand(0.0, 1, 2, 3)))
     future = bytearray(frame)

@@ -71,9 +71,15 @@ _DATACLASS_NAMES = {schema_name(n): n for n in schemas.MESSAGE_TYPES}
 _DICT_PREFIX = "pacavatar.dict."
 
 
+_DICT_SCHEMAS = {topic: sch["title"] for topic, sch in schemas.JSON_SCHEMAS.items() if sch["title"] not in _DATACLASS_NAMES}
+"""Dict-shaped messages the recordings already name (``operator/sensitivity`` -> ``pacavatar.Sensitivity.v1``)."""
+_DICT_NAMES = frozenset(_DICT_SCHEMAS.values())
+
+
 def _dict_schema(topic: str) -> str:
-    """Schema name of a plain-dict message on ``topic`` (``control`` -> ``pacavatar.dict.control.v1``)."""
-    return f"{_DICT_PREFIX}{topic.replace('/', '.')}{_V}"
+    """Schema name of a plain-dict message on ``topic``: the recordings' name if they have one,
+    else ``pacavatar.dict.<topic>.v1`` (``control`` -> ``pacavatar.dict.control.v1``)."""
+    return _DICT_SCHEMAS.get(topic) or f"{_DICT_PREFIX}{topic.replace('/', '.')}{_V}"
 
 
 def _frame(kind: int, name: str, body: bytes) -> bytes:
@@ -200,7 +206,7 @@ def _decode_body(kind: int, name: str, body: memoryview) -> Any:
             obj = json.loads(bytes(body))
         except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
             raise CodecError(f"{name}: body is not JSON: {exc}") from None
-        if name.startswith(_DICT_PREFIX) and name.endswith(_V):
+        if name in _DICT_NAMES or (name.startswith(_DICT_PREFIX) and name.endswith(_V)):
             if not isinstance(obj, dict):
                 raise CodecError(f"{name}: expected a JSON object")
             return obj
