@@ -396,14 +396,19 @@ class Slam:
             xy = sm.node_xy_world(self._graph)
             d = float(np.min(np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1])))
             if d <= c.loop_search_distance_m:
-                near.append(sm)
+                near.append((d, sm))
             if d <= c.loop_wide_distance_m:
                 wide.append(sm)
         jobs = []
         if near:
-            k = min(c.loop_candidates_per_node, len(near))
-            jobs += [(near[(self._rr + i) % len(near)], c.loop_window_m, c.loop_window_deg, c.loop_min_score) for i in range(k)]
-            self._rr += k
+            # the nearest submap first (a revisit), then others in turn (round robin)
+            nearest = min(near, key=lambda ds: ds[0])[1]
+            picks = [nearest]
+            others = [sm for _, sm in near if sm is not nearest]
+            for i in range(min(c.loop_candidates_per_node - 1, len(others))):
+                picks.append(others[(self._rr + i) % len(others)])
+            self._rr += max(len(picks) - 1, 0)
+            jobs += [(sm, c.loop_window_m, c.loop_window_deg, c.loop_min_score) for sm in picks]
         if wide and c.loop_wide_every_n_nodes > 0 and nid % c.loop_wide_every_n_nodes == 0:
             jobs.append((wide[self._rr_wide % len(wide)], c.loop_wide_window_m, c.loop_wide_window_deg, c.loop_wide_min_score))
             self._rr_wide += 1
