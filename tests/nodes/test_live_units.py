@@ -127,3 +127,11 @@ def test_robot_records_and_serves_foxglove_live(tmp_path: Path) -> None:
     st = ReadStats()
     list(read_messages(mcap, stats=st))
     assert st.per_topic.get(keys.BASE_CMD_SENT, 0) > 30 and st.per_topic.get(keys.BASE_STATE, 0) > 30
+
+
+def test_entry_points_reject_bad_input(capsys) -> None:
+    from pacavatar.nodes.live import live_demo_main, main
+
+    assert live_demo_main(["--live", "--duration", "0"]) == 2
+    assert main(["fly"]) == 2
+    assert "usage" in capsys.readouterr().err
