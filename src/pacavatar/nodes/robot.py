@@ -7,6 +7,7 @@ reaches the wheels, and it stops the base when commands go stale.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -16,11 +17,57 @@ from pacavatar.devices.camera.base import Camera
 from pacavatar.devices.lidar.base import Lidar
 from pacavatar.devices.mobile_base.base import MobileBase
 from pacavatar.devices.mobile_base.create2_codec import EncoderOdometry
-from pacavatar.msgs import BaseState, Event, SlamMap, WheelCommand
+from pacavatar.msgs import BaseState, Event, Odometry, Pose2D, SlamMap, WheelCommand
 
 __all__ = ["RobotNode"]
 
 Publish = Callable[[str, Any], None]
+
+
+class SlamGate:
+    """A motion filter in front of SLAM: a scan is matched only once the base has moved
+    ``min_travel_m`` or turned ``min_turn_deg`` since the last matched scan, or ``max_interval_s``
+    has passed (Cartographer's motion filter, applied to matching as well as insertion). Between
+    matches the pose is the last corrected pose composed with the odometry since then.
+
+    The avatar moves ~1-2 cm per scan at line-tracing speeds, so most scans add nothing the next
+    one will not; matching them all cost ~30 ms per simulated second.
+    """
+
+    def __init__(self, min_travel_m: float = 0.04, min_turn_deg: float = 3.0, max_interval_s: float = 1.0) -> None:
+        self.min_travel_m = min_travel_m
+        self.min_turn_rad = math.radians(min_turn_deg)
+        self.max_interval_s = max_interval_s
+        self._pose: Pose2D | None = None
+        self._odom: Odometry | None = None
+        self.matched_scans = 0
+        self.predicted_scans = 0
+
+    def due(self, t_s: float, odom: Odometry) -> bool:
+        o = self._odom
+        if o is None or self._pose is None:
+            return True
+        dth = abs(math.atan2(math.sin(odom.theta_rad - o.theta_rad), math.cos(odom.theta_rad - o.theta_rad)))
+        return (
+            math.hypot(odom.x_m - o.x_m, odom.y_m - o.y_m) >= self.min_travel_m
+            or dth >= self.min_turn_rad
+            or t_s - self._pose.t_s >= self.max_interval_s
+        )
+
+    def matched(self, pose: Pose2D, odom: Odometry) -> None:
+        self._pose, self._odom = pose, odom
+        self.matched_scans += 1
+
+    def predict(self, t_s: float, odom: Odometry) -> Pose2D:
+        """The last corrected pose composed with the odometry increment since it."""
+        p, o = self._pose, self._odom
+        assert p is not None and o is not None
+        c, s_ = math.cos(o.theta_rad), math.sin(o.theta_rad)
+        dx, dy = odom.x_m - o.x_m, odom.y_m - o.y_m
+        lx, ly = c * dx + s_ * dy, -s_ * dx + c * dy  # increment in the old odometry frame
+        cp, sp = math.cos(p.theta_rad), math.sin(p.theta_rad)
+        self.predicted_scans += 1
+        return Pose2D(t_s=t_s, x_m=p.x_m + cp * lx - sp * ly, y_m=p.y_m + sp * lx + cp * ly, theta_rad=p.theta_rad + (odom.theta_rad - o.theta_rad))
 
 
 class RobotNode:
@@ -34,6 +81,7 @@ class RobotNode:
         safety: SafetyConfig = SafetyConfig(),
         slam: Any = None,
         map_period_s: float = 2.0,
+        slam_gate: "SlamGate | None" = None,
     ) -> None:
         self.base = base
         self.lidar = lidar
@@ -47,6 +95,7 @@ class RobotNode:
         self.map_period_s = map_period_s
         self._last_map_t = float("-inf")
         self._last_odom = None
+        self.slam_gate = slam_gate if slam_gate is not None else SlamGate()
         self._last_sent: tuple[int, int] | None = None
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -95,7 +144,13 @@ class RobotNode:
         for scan in self.lidar.read():
             self.publish(keys.LIDAR_SCAN, scan)
             if self.slam is not None and self._last_odom is not None:
-                self.publish(keys.SLAM_POSE, self.slam.update(scan, self._last_odom))
+                odom = self._last_odom
+                if self.slam_gate.due(scan.t_s, odom):
+                    pose = self.slam.update(scan, odom)
+                    self.slam_gate.matched(pose, odom)
+                else:
+                    pose = self.slam_gate.predict(scan.t_s, odom)
+                self.publish(keys.SLAM_POSE, pose)
                 if scan.t_s - self._last_map_t >= self.map_period_s:
                     self._last_map_t = scan.t_s
                     self.publish(keys.SLAM_MAP, SlamMap(t_s=scan.t_s, grid=self.slam.occupancy()))
