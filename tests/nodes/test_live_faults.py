@@ -414,3 +414,20 @@ def test_mattress_unplugged_operator_keeps_running_robot_stops_and_waits(rig: Ri
     assert not rig.spy.moving_since(t_back), "drove on the re-plugged mattress without a re-arm"
     rig.post("/arm")
     wait_for(lambda: rig.spy.is_moving(), 3.0, "the robot to drive after the re-arm")
+
+
+@pytest.mark.slow
+def test_bump_and_wheel_drop_stop_the_robot_and_are_reported(rig: Rig) -> None:
+    rig.start_robot()
+    rig.start_operator()
+    rig.wait_driving()
+    t_bump = time.monotonic()
+    rig.spy.body.set_faults(bump_left=True)  # the Create 2 reports its left bumper pressed
+    # the robot stops within one control tick or two of the sensor frame (15 ms stream, 50 Hz tick)
+    _assert_stopped_within(rig.spy, t_bump, limit_s=0.1)
+    wait_for(lambda: rig.operator_status()["robot"]["bump_latched"] is True, 2.0, "the operator to show the bump")
+    rig.spy.body.set_faults()
+    t_drop = time.monotonic()
+    rig.spy.body.set_faults(wheel_drop_right=True)
+    wait_for(lambda: (r := rig.operator_status()["robot"])["armed"] is False and r["reason"] == "wheel drop", 2.0, "a wheel drop to disarm")
+    assert not rig.spy.moving_since(t_drop + 0.1)
