@@ -267,3 +267,22 @@ def test_concurrent_feeding_and_reading_stays_consistent():
     assert errors == []
     s = hub.status()
     assert hub.frame_seq == 2 * n and s["event_counts"]["x"] == 2 * n and s["requests"]["gaze"] == 2 * n
+
+
+def test_update_listeners_hear_new_frames_and_gaze_and_can_be_removed(fed):
+    bus, hub = fed
+    heard = []
+    remove = hub.add_update_listener(lambda: heard.append(hub.frame_seq))
+
+    def broken():
+        raise RuntimeError("loop closed")
+
+    hub.add_update_listener(broken)
+    bus.publish(keys.CAMERA_IMAGE, CameraFrame(t_s=0.0, width=32, height=24, jpeg=jpeg(1)))
+    bus.publish(keys.OPERATOR_GAZE, GazeSample(t_s=0.0, x=0.5, y=0.5))
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=0.0, x_m=0.0, y_m=0.0, total_load=1.0))  # not a push
+    assert heard == [1, 1]
+    assert hub.status()["errors"]["listener_errors"] == 2 and bus.handler_errors == 0
+    remove()
+    bus.publish(keys.CAMERA_IMAGE, CameraFrame(t_s=0.1, width=32, height=24, jpeg=jpeg(2)))
+    assert heard == [1, 1]

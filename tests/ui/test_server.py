@@ -1,6 +1,7 @@
 """The display server through FastAPI's TestClient: shapes, callbacks, frames, bad requests."""
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -187,4 +188,26 @@ def test_server_config_is_checked():
     with pytest.raises(ValueError):
         DisplayServerConfig(status_rate_hz=0)
     with pytest.raises(ValueError):
-        DisplayServerConfig(poll_rate_hz=-1)
+        DisplayServerConfig(status_rate_hz=1000)
+
+
+def test_websocket_gaze_pushes_are_rate_limited_but_the_newest_arrives():
+    hub = DisplayHub()
+    rate = 20.0
+    client = TestClient(create_app(hub, DisplayServerConfig(gaze_push_rate_hz=rate)))
+    with client.websocket_connect("/ws") as ws:
+        ws.receive()  # the first status: the loop runs
+        t0 = time.monotonic()
+        for k in range(200):  # 200 samples at about 400 Hz, far above any tracker's rate
+            hub.on_message(keys.OPERATOR_GAZE, GazeSample(t_s=k * 1e-4, x=k / 200, y=0.5))
+            time.sleep(0.0025)  # pacing the producer
+        t1 = time.monotonic()
+        gazes = []
+        while not gazes or gazes[-1]["x"] != 199 / 200:
+            msg = ws.receive()
+            if msg.get("text") is not None and json.loads(msg["text"])["type"] == "gaze":
+                gazes.append(json.loads(msg["text"]))
+            assert time.monotonic() - t0 < 5.0, "the newest gaze point never came"
+        t2 = time.monotonic()
+    assert len(gazes) <= (t2 - t0) * rate + 2, f"{len(gazes)} gaze pushes in {t2 - t0:.2f} s"
+    assert t2 - t1 < 0.5  # the trailing point came within a few push periods

@@ -170,6 +170,8 @@ class DisplayHub:
         self._callback_errors = 0
         self._bad_requests: dict[str, int] = {}
         self._ignored_messages = 0
+        self._listeners: list[Callable[[], None]] = []
+        self._listener_errors = 0
 
     # -- wiring ---------------------------------------------------------------------------------
     def connect_requests(self, on_arm: OnArm | None = None, on_stop: OnStop | None = None, on_gaze: OnGaze | None = None) -> None:
@@ -181,6 +183,28 @@ class DisplayHub:
                 self._on_stop = on_stop
             if on_gaze is not None:
                 self._on_gaze = on_gaze
+
+    def add_update_listener(self, fn: Callable[[], None]) -> Callable[[], None]:
+        """Call ``fn()`` (on the feeding thread, outside the lock) whenever a new camera frame or
+        gaze point arrives, so a server can push it at once instead of polling. Returns a function
+        that removes the listener. ``fn`` must be quick and must not block."""
+        with self._lock:
+            self._listeners = [*self._listeners, fn]
+
+        def remove() -> None:
+            with self._lock:
+                self._listeners = [f for f in self._listeners if f is not fn]
+
+        return remove
+
+    def _notify(self) -> None:
+        for fn in self._listeners:  # a copy-on-write list: safe to iterate without the lock
+            try:
+                fn()
+            except Exception:
+                log.exception("display update listener %r failed", fn)
+                with self._lock:
+                    self._listener_errors += 1
 
     # -- bus input ------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
@@ -209,6 +233,7 @@ class DisplayHub:
                 self._gaze_source = "bus"
                 self._gaze_seq += 1
                 self._tick(msg.t_s)
+            self._notify()
         elif topic == keys.EVENTS and isinstance(msg, Event):
             self._on_event(msg)
         elif topic in (keys.CAMERA_IMAGE, keys.OPERATOR_COG, keys.BELT_PATTERN, keys.BASE_ODOM, keys.BASE_STATE, keys.OPERATOR_GAZE, keys.EVENTS):
@@ -233,6 +258,7 @@ class DisplayHub:
             self._frame_meta = {"t_s": frame.t_s, "width": frame.width, "height": frame.height, "camera_seq": frame.seq}
             self._frame_times.append(frame.t_s)
             self._tick(frame.t_s)
+        self._notify()
 
     def _on_event(self, ev: Event) -> None:
         with self._lock:
@@ -409,6 +435,7 @@ class DisplayHub:
                     "bad_requests": sum(self._bad_requests.values()),
                     "bad_requests_by_endpoint": dict(self._bad_requests),
                     "callback_errors": self._callback_errors,
+                    "listener_errors": self._listener_errors,
                     "ignored_messages": self._ignored_messages,
                     "frames_without_jpeg": self._frames_without_jpeg,
                 },

@@ -50,16 +50,16 @@ GAZE_MIN, GAZE_MAX = -1.0, 2.0  # gaze may fall outside the view (gaze.md), but 
 
 @dataclass(frozen=True, slots=True)
 class DisplayServerConfig:
-    status_rate_hz: float = 10.0  # status pushes on the WebSocket
-    poll_rate_hz: float = 60.0  # how often the WebSocket looks for a new frame or gaze point
+    status_rate_hz: float = 10.0  # status pushes on the WebSocket (frames go at once)
+    gaze_push_rate_hz: float = 30.0  # gaze marker updates at most this often (trackers give 90 Hz)
     max_body_bytes: int = 4096  # larger request bodies are refused (413)
     max_text_chars: int = 200  # longest "source" / "reason" string taken
 
     def __post_init__(self) -> None:
         if not 0 < self.status_rate_hz <= 100:
             raise ValueError(f"status_rate_hz must be in (0, 100], got {self.status_rate_hz}")
-        if not 0 < self.poll_rate_hz <= 1000:
-            raise ValueError(f"poll_rate_hz must be in (0, 1000], got {self.poll_rate_hz}")
+        if not 0 < self.gaze_push_rate_hz <= 1000:
+            raise ValueError(f"gaze_push_rate_hz must be in (0, 1000], got {self.gaze_push_rate_hz}")
 
 
 class BadRequest(Exception):
@@ -210,27 +210,50 @@ def create_app(hub: DisplayHub, config: DisplayServerConfig | None = None) -> Fa
 
 
 async def _send_loop(socket: WebSocket, hub: DisplayHub, cfg: DisplayServerConfig, receiver: asyncio.Task) -> None:
+    """Status every 1/status_rate_hz; each new frame as soon as the hub has it (the hub's update
+    listener wakes this loop from the feeding thread); the newest gaze point at most
+    ``gaze_push_rate_hz``. A slow page gets the newest frame when it is ready for one: frames in
+    between are skipped, never queued."""
     loop = asyncio.get_running_loop()
+    wake = asyncio.Event()
+
+    def on_update() -> None:  # on the feeding thread
+        with contextlib.suppress(RuntimeError):  # the loop is closing: nothing left to wake
+            loop.call_soon_threadsafe(wake.set)
+
+    remove = hub.add_update_listener(on_update)
+    receiver.add_done_callback(lambda _t: wake.set())
     status_period = 1.0 / cfg.status_rate_hz
-    poll_period = 1.0 / cfg.poll_rate_hz
+    gaze_period = 1.0 / cfg.gaze_push_rate_hz
     sent_frame = -1
     sent_gaze = -1
     next_status = loop.time()
-    while not receiver.done():
-        now = loop.time()
-        if now >= next_status:
-            await socket.send_text(json.dumps({"type": "status", **hub.status()}, allow_nan=False, default=_json_default))
-            next_status = now + status_period
-        f = hub.frame()
-        if f is not None and f[0] != sent_frame:
-            sent_frame = f[0]
-            await socket.send_bytes(f[1])
-        if hub.gaze_seq != sent_gaze:
-            sent_gaze = hub.gaze_seq
-            g = hub.gaze()
-            if g is not None:
-                await socket.send_text(json.dumps({"type": "gaze", **g}))
-        await asyncio.sleep(poll_period)
+    next_gaze = loop.time()
+    try:
+        while not receiver.done():
+            wake.clear()  # before looking: an update from now on wakes the wait below
+            now = loop.time()
+            if now >= next_status:
+                await socket.send_text(json.dumps({"type": "status", **hub.status()}, allow_nan=False, default=_json_default))
+                next_status = now + status_period
+            f = hub.frame()
+            if f is not None and f[0] != sent_frame:
+                sent_frame = f[0]
+                await socket.send_bytes(f[1])
+            wake_at = next_status
+            if hub.gaze_seq != sent_gaze:
+                if loop.time() >= next_gaze:
+                    sent_gaze = hub.gaze_seq
+                    next_gaze = loop.time() + gaze_period
+                    g = hub.gaze()
+                    if g is not None:
+                        await socket.send_text(json.dumps({"type": "gaze", **g}))
+                else:
+                    wake_at = min(wake_at, next_gaze)  # a newer gaze point waits for its turn
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(wake.wait(), max(0.0, wake_at - loop.time()))
+    finally:
+        remove()
 
 
 def _json_default(o: Any) -> Any:
