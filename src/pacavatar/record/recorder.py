@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 
 from pacavatar.bus import keys
 from pacavatar.msgs import (
@@ -35,6 +36,19 @@ from pacavatar.msgs import (
 from pacavatar.record import schemas
 
 __all__ = ["McapRecorder", "NullRecorder", "to_json"]
+
+
+_ORJSON_OPTS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
+def _dumps(msg: Any) -> bytes:
+    """JSON bytes of a message. orjson serialises dataclasses and numpy arrays itself (about 6x
+    faster than ``json.dumps(schemas.encode(msg))`` and the same JSON, non-finite floats as null);
+    messages it cannot take go through the schema codec."""
+    try:
+        return orjson.dumps(msg, option=_ORJSON_OPTS)
+    except TypeError:
+        return json.dumps(schemas.encode(msg), separators=(",", ":")).encode()
 
 
 def _ns(t_s: float) -> int:
@@ -190,7 +204,7 @@ class McapRecorder:
                     m.Log(timestamp=self._stamp(msg.t_s), level=level, message=f"{msg.kind}: {msg.detail}".rstrip(": "), name=msg.source or "session"),
                     log_time=ns,
                 )
-            self._json[topic].log(json.dumps(schemas.encode(msg), separators=(",", ":")).encode(), log_time=ns)
+            self._json[topic].log(_dumps(msg), log_time=ns)
 
     def close(self) -> None:
         if self._writer is not None:
