@@ -24,6 +24,16 @@ or to ``connect_requests``. The callbacks run on the server's thread: hand the r
 thread that owns the bus (a queue, ``MouseGaze.push``, the live operator's ``request_arm``), do not
 publish from them. A callback that raises is logged and counted, and the request reports failure.
 
+Mounting it (a live operator program, or ``ui/watch.py`` for a simulated session)::
+
+    hub = DisplayHub()
+    bus.subscribe_all(hub.on_message)
+    hub.connect_requests(on_arm=lambda source: operator.request_arm(),
+                         on_stop=lambda reason: inbox.put(("disarm", reason)),
+                         on_gaze=mouse_gaze.push)
+    server = ServerThread(create_app(hub), "127.0.0.1", 8080).start()   # ui/server.py
+    # at the status rate: hub.set_link("connected", rtt_ms); hub.set_safety(armed, reason, ...)
+
 Thread-safety: every method may be called from any thread; one lock guards the state and
 ``status()`` returns a fresh JSON-ready snapshot. Times: ``t_s`` fields are on the session clock
 (the messages' own stamps); the hub's notion of "now" is the newest stamp it has seen, so phase
