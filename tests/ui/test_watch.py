@@ -194,3 +194,14 @@ def test_main_runs_a_short_session_to_its_end(capsys):
     out = capsys.readouterr().out
     assert rc == 0
     assert out.startswith("display: http://127.0.0.1:") and "seed 3" in out
+
+
+def test_a_port_in_use_is_one_clear_error(capsys):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert watch.main(["--port", str(port), "--duration", "1", "--exit-at-end"]) == 1
+    assert f"cannot serve on 127.0.0.1:{port}" in capsys.readouterr().err

@@ -28,6 +28,7 @@ import contextlib
 import json
 import logging
 import math
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -295,6 +296,8 @@ class ServerThread:
         self._config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws="websockets-sansio", lifespan="off", access_log=False)
         self._server = uvicorn.Server(self._config)
         self._thread: threading.Thread | None = None
+        self._sock: socket.socket | None = None
+        self._failure: BaseException | None = None
         self.host = host
         self.port = port
 
@@ -303,23 +306,42 @@ class ServerThread:
         return f"http://{self.host}:{self.port}/"
 
     def start(self, timeout_s: float = 10.0) -> ServerThread:
-        self._thread = threading.Thread(target=self._server.run, name="display-server", daemon=True)
+        """Bind (here, so a port in use raises ``OSError`` in the caller) and serve in a thread."""
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((self.host, self.port))
+        except OSError:
+            sock.close()
+            raise
+        self.port = int(sock.getsockname()[1])
+        self._sock = sock
+        self._thread = threading.Thread(target=self._run, name="display-server", daemon=True)
         self._thread.start()
-        # Wait for the server's own flag (uvicorn sets ``started`` once its sockets listen).
+        # Wait for the server's own flag (uvicorn sets ``started`` once it listens).
         deadline = time.monotonic() + timeout_s
         while not self._server.started:
             if not self._thread.is_alive():
-                raise RuntimeError(f"the display server did not start on {self.host}:{self.port}")
+                self.stop()
+                raise RuntimeError(f"the display server did not start on {self.host}:{self.port}: {self._failure}")
             if time.monotonic() > deadline:
                 self.stop()
                 raise TimeoutError(f"the display server did not start on {self.host}:{self.port} in {timeout_s} s")
             time.sleep(0.01)
-        sock = self._server.servers[0].sockets[0]
-        self.port = int(sock.getsockname()[1])
         return self
+
+    def _run(self) -> None:
+        try:
+            self._server.run(sockets=[self._sock])
+        except BaseException as exc:  # uvicorn ends with SystemExit when it cannot start
+            self._failure = exc
+            log.error("display server stopped: %r", exc)
 
     def stop(self, timeout_s: float = 5.0) -> None:
         self._server.should_exit = True
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None

@@ -261,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.start()
     except (RuntimeError, TimeoutError, OSError) as exc:
-        print(f"pacavatar watch: error: cannot serve on {watch.host}:{watch.port} ({exc})", file=sys.stderr)
+        print(f"pacavatar watch: error: cannot serve on {watch.host}:{watch.port} ({exc.strerror if isinstance(exc, OSError) and exc.strerror else exc})", file=sys.stderr)
         return 1
     print(f"display: {server.url}  (session: {cfg.session.profile}, seed {cfg.session.seed}, {cfg.session.duration_s:.0f} s at {watch.speed:g}x; Ctrl-C to quit)", flush=True)
     paced.start()
