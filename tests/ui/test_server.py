@@ -211,3 +211,16 @@ def test_websocket_gaze_pushes_are_rate_limited_but_the_newest_arrives():
         t2 = time.monotonic()
     assert len(gazes) <= (t2 - t0) * rate + 2, f"{len(gazes)} gaze pushes in {t2 - t0:.2f} s"
     assert t2 - t1 < 0.5  # the trailing point came within a few push periods
+
+
+def test_a_huge_streamed_body_is_refused_without_buffering_it(setup):
+    hub, client, calls = setup
+
+    def chunks():
+        for _ in range(1000):
+            yield b"x" * 1024  # 1 MiB, no content-length: the server must stop reading early
+
+    r = client.post("/api/gaze", content=chunks())
+    assert r.status_code == 413 and "larger than" in r.json()["error"]
+    r = client.post("/api/stop", content=chunks())
+    assert r.status_code == 200 and "body ignored" in r.json()["warning"] and len(calls.stop) == 1

@@ -93,6 +93,19 @@ def _parse_json_object(body: bytes, max_bytes: int, required: bool) -> dict[str,
     return obj
 
 
+async def _read_body(request: Request, max_bytes: int) -> bytes:
+    """The body, read only up to ``max_bytes`` (a larger one is refused, not buffered)."""
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > max_bytes:
+        raise BadRequest(413, f"body of {declared} bytes is larger than {max_bytes}")
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > max_bytes:
+            raise BadRequest(413, f"body is larger than {max_bytes} bytes")
+    return bytes(body)
+
+
 def _text_field(obj: dict[str, Any], name: str, default: str, max_chars: int) -> str:
     v = obj.get(name, default)
     if not isinstance(v, str):
@@ -161,7 +174,7 @@ def create_app(hub: DisplayHub, config: DisplayServerConfig | None = None) -> Fa
 
     @app.post("/api/arm")
     async def arm(request: Request) -> JSONResponse:
-        obj = _parse_json_object(await request.body(), cfg.max_body_bytes, required=False)
+        obj = _parse_json_object(await _read_body(request, cfg.max_body_bytes), cfg.max_body_bytes, required=False)
         source = _text_field(obj, "source", "display", cfg.max_text_chars)
         ok = hub.request_arm(source)
         if not ok:
@@ -174,7 +187,7 @@ def create_app(hub: DisplayHub, config: DisplayServerConfig | None = None) -> Fa
         warning = None
         reason = "stop pressed on the display"
         try:
-            obj = _parse_json_object(await request.body(), cfg.max_body_bytes, required=False)
+            obj = _parse_json_object(await _read_body(request, cfg.max_body_bytes), cfg.max_body_bytes, required=False)
             reason = _text_field(obj, "reason", reason, cfg.max_text_chars)
         except BadRequest as exc:
             hub.note_bad_request(request.url.path)
@@ -190,7 +203,7 @@ def create_app(hub: DisplayHub, config: DisplayServerConfig | None = None) -> Fa
 
     @app.post("/api/gaze")
     async def gaze(request: Request) -> JSONResponse:
-        obj = _parse_json_object(await request.body(), cfg.max_body_bytes, required=True)
+        obj = _parse_json_object(await _read_body(request, cfg.max_body_bytes), cfg.max_body_bytes, required=True)
         x, y = parse_gaze(obj)
         return JSONResponse({"ok": hub.push_gaze(x, y)})
 
