@@ -431,3 +431,29 @@ def test_bump_and_wheel_drop_stop_the_robot_and_are_reported(rig: Rig) -> None:
     rig.spy.body.set_faults(wheel_drop_right=True)
     wait_for(lambda: (r := rig.operator_status()["robot"])["armed"] is False and r["reason"] == "wheel drop", 2.0, "a wheel drop to disarm")
     assert not rig.spy.moving_since(t_drop + 0.1)
+
+
+@pytest.mark.slow
+def test_display_page_shows_the_link_and_its_stop_and_arm_buttons_reach_the_robot(rig: Rig) -> None:
+    display_port = free_port()
+    rig.start_robot()
+    rig.start_operator("--display", f"127.0.0.1:{display_port}")
+    rig.wait_driving()
+    base = f"http://127.0.0.1:{display_port}"
+
+    def page_status() -> dict:
+        with urllib.request.urlopen(base + "/api/status", timeout=1.0) as r:
+            return json.loads(r.read())
+
+    def press(path: str) -> None:
+        req = urllib.request.Request(base + path, data=b"{}", method="POST", headers={"Content-Type": "application/json"})
+        with urllib.request.urlopen(req, timeout=1.0) as r:
+            assert json.loads(r.read())["ok"] is True
+
+    wait_for(lambda: page_status()["link"]["state"] == "connected" and page_status()["link"]["rtt_ms"] is not None, 3.0, "the page to show the link")
+    t_stop = time.monotonic()
+    press("/api/stop")
+    _assert_stopped_within(rig.spy, t_stop)
+    wait_for(lambda: page_status()["safety"]["armed"] is False, 2.0, "the page to show the robot disarmed")
+    press("/api/arm")
+    wait_for(lambda: rig.spy.is_moving(), 3.0, "the robot to drive after the page's arm button")

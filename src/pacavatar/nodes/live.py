@@ -485,6 +485,8 @@ class OperatorRunner:
         self._arm_next_s = 0.0
         self._mat_frame = False
         self._deferred: list[tuple[str, Any]] | None = None
+        self.hub: Any = None  # ui.hub.DisplayHub when the display runs
+        self._display: Any = None
         self._last_frame_s = 0.0
         self.mat_stale = False
         self._script: list[tuple[float, str, float]] = []
@@ -597,16 +599,42 @@ class OperatorRunner:
                 return
             wire = WheelCommand(t_s=msg.t_s + off, seq=self.seq_base + msg.seq, right_pwm=msg.right_pwm, left_pwm=msg.left_pwm)
             self.counters["commands_sent"] += 1
-            self.recorder.on_message(topic, replace(wire, t_s=msg.t_s))  # recorded on this program's clock
+            self._seen(topic, replace(wire, t_s=msg.t_s))  # recorded on this program's clock
             self.bus.publish(topic, wire)
             return
         elif topic == keys.MAT_PRESSURE:
             self._mat_frame = True
-        self.recorder.on_message(topic, msg)
+        self._seen(topic, msg)
         if self._deferred is not None and topic in (keys.MAT_PRESSURE, keys.OPERATOR_COG):
             self._deferred.append((topic, msg))
         else:
             self.bus.publish(topic, msg)
+
+    def _seen(self, topic: str, msg: Any) -> None:
+        """Everything this program publishes or receives: to the recording and the display."""
+        self.recorder.on_message(topic, msg)
+        if self.hub is not None:
+            self.hub.on_message(topic, msg)
+
+    def _start_display(self, spec: str) -> None:
+        """The operator's display (``ui/``): its page's arm/stop buttons reach the robot through
+        this runner's loop; the link state, round trip and the robot's safety state feed it."""
+        from pacavatar.ui.hub import DisplayHub
+        from pacavatar.ui.server import ServerThread, create_app
+
+        host, _, port = spec.rpartition(":")
+        self.hub = DisplayHub()
+        self.hub.connect_requests(on_arm=lambda source: self.request_arm(), on_stop=lambda reason: self.inbox.put("_http", "disarm"))
+        self._display = ServerThread(create_app(self.hub), host or "127.0.0.1", int(port)).start()
+        log.info("operator display on %s", self._display.url)
+
+    def _feed_display(self, st: dict[str, Any]) -> None:
+        hub = self.hub
+        link = {"up": "connected", "degraded": "lost", "down": "lost"}[st["link"]]
+        hub.set_link(link, st["rtt_ms"], detail=f"link {st['link']}, robot restarts {st['robot_restarts']}")
+        robot = st["robot"]
+        if robot.get("armed") is not None:
+            hub.set_safety(bool(robot["armed"]), str(robot.get("reason", "")), bool(robot.get("bump_latched")), bool(robot.get("cliff")))
 
     def _on_pong(self, topic: str, msg: Any) -> None:
         now = self.clock.wall()
@@ -674,6 +702,8 @@ class OperatorRunner:
             self.bus.subscribe(topic, self.inbox.put)
         if c.http:
             self._start_http(c.http)
+        if c.display:
+            self._start_display(c.display)
         t0 = self.clock.sync()
         mat_ok = belt_ok = False
         next_retry = t0
@@ -724,6 +754,8 @@ class OperatorRunner:
                 self._arm_step(now)
                 if now >= next_status:
                     self._status = self.status()
+                    if self.hub is not None:
+                        self._feed_display(self._status)
                     next_status = now + 0.1
         finally:
             self._shutdown(fox)
@@ -776,7 +808,7 @@ class OperatorRunner:
                 self.arm_pending = False
                 self.bus.publish(keys.CONTROL, {"t_s": now, "request": "disarm", "reason": "operator request"})
             return
-        self.recorder.on_message(topic, msg)
+        self._seen(topic, msg)
         if topic == keys.BASE_ODOM:
             node.on_message(topic, msg)
         elif topic == keys.CAMERA_IMAGE and isinstance(msg, CameraFrame) and self.patient is not None and msg.jpeg is not None:
@@ -851,6 +883,8 @@ class OperatorRunner:
         if self._http is not None:
             self._http.shutdown()
             self._http.server_close()
+        if self._display is not None:
+            self._display.stop()
         if fox is not None:
             fox.stop()
         if self.cfg.summary_path:
@@ -933,7 +967,8 @@ def operator_main(argv: list[str] | None = None) -> int:
     p.add_argument("--arm-on-start", action="store_true", default=None, dest="arm_on_start", help="arm once the link is up and calibration is done")
     p.add_argument("--calibration", metavar="FILE.json", dest="calibration_file", help="skip the calibration and use this one")
     p.add_argument("--save-calibration", metavar="FILE.json", dest="save_calibration", help="save the calibration when done")
-    p.add_argument("--http", metavar="HOST:PORT", help="display status/arm endpoint (default 127.0.0.1:8780; '' = off)")
+    p.add_argument("--http", metavar="HOST:PORT", help="JSON status/arm endpoint (default 127.0.0.1:8780; '' = off)")
+    p.add_argument("--display", metavar="HOST:PORT", help="the operator's display page (ui/), e.g. 127.0.0.1:8080 (default off)")
     p.add_argument("--no-sensitivity", action="store_false", default=None, dest="sensitivity", help="plain equation (1), no sensitivity control")
     _link_args(p)
     args = p.parse_args(argv)
@@ -942,7 +977,7 @@ def operator_main(argv: list[str] | None = None) -> int:
         cfg = load_live_config(
             OperatorLiveConfig,
             args.config,
-            _overrides(args, ("mat", "belt", "gaze", "profile", "arm_on_start", "calibration_file", "save_calibration", "http", "sensitivity", "record_path", "summary_path", "foxglove_port", "duration_s", "seed", "scenario")),
+            _overrides(args, ("mat", "belt", "gaze", "profile", "arm_on_start", "calibration_file", "save_calibration", "http", "display", "sensitivity", "record_path", "summary_path", "foxglove_port", "duration_s", "seed", "scenario")),
             "operator",
         )
         runner = OperatorRunner(cfg)

@@ -145,7 +145,8 @@ class OperatorLiveConfig:
     sensitivity: bool = True  # sensitivity control (off: plain equation (1))
     poll_interval_ms: float = 0.5  # how often the serial devices are read
     mat_stale_ms: float = 100.0  # no mattress frame this long while driving: stop and disarm
-    http: str = "127.0.0.1:8780"  # the display's status/arm endpoint; "" = off
+    http: str = "127.0.0.1:8780"  # JSON status (GET /status) and arm/disarm (POST); "" = off
+    display: str = ""  # the display page (ui/, FastAPI) on HOST:PORT; "" = off
     record_path: str = ""
     summary_path: str = ""
     foxglove_port: int = 0
