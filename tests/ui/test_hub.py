@@ -286,3 +286,13 @@ def test_update_listeners_hear_new_frames_and_gaze_and_can_be_removed(fed):
     remove()
     bus.publish(keys.CAMERA_IMAGE, CameraFrame(t_s=0.1, width=32, height=24, jpeg=jpeg(2)))
     assert heard == [1, 1]
+
+
+def test_a_phase_event_carrying_its_duration_wins_over_the_config(fed):
+    bus, hub = fed  # the config says neutral lasts 4 s
+    bus.publish(keys.EVENTS, Event(t_s=1.0, kind="operator.phase", detail="neutral", data={"duration_s": 2.0}))
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=2.0, x_m=0.0, y_m=0.0, total_load=1.0))
+    assert hub.status()["phase"]["progress"] == pytest.approx(0.5)
+    bus.publish(keys.EVENTS, Event(t_s=2.0, kind="operator.phase", detail="neutral", data={"duration_s": "long"}))
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=3.0, x_m=0.0, y_m=0.0, total_load=1.0))
+    assert hub.status()["phase"]["progress"] == pytest.approx(0.25)  # not a number: the config's 4 s

@@ -277,7 +277,11 @@ class DisplayHub:
             self._event_counts[ev.kind] = self._event_counts.get(ev.kind, 0) + 1
             kind = ev.kind
             if kind == "operator.phase":
-                self._begin_phase_locked(ev.detail, self._durations.get(ev.detail), ev.t_s)
+                # the event's own duration if it carries one, else the one the runner gave
+                d = ev.data.get("duration_s") if isinstance(ev.data, dict) else None
+                if isinstance(d, bool) or not isinstance(d, (int, float)):
+                    d = self._durations.get(ev.detail)
+                self._begin_phase_locked(ev.detail, d, ev.t_s)
             elif kind == "operator.calibrated":
                 cal = self._calibration_from_data(ev.data)
                 if cal is not None:
