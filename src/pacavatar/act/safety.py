@@ -69,6 +69,8 @@ class SafetyLayer:
     def disarm(self, t_s: float, reason: str) -> None:
         if self.state.armed:
             self._event(t_s, "safety.stop", reason)
+        elif reason != self.state.reason:
+            self._event(t_s, "safety.still_stopped", reason)  # a new reason while already stopped
         self.state.armed = False
         self.state.reason = reason
 

@@ -8,6 +8,7 @@ interface behave as plain equation (1).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
@@ -116,7 +117,7 @@ class OperatorNode:
         self.phase = phase
         self._phase_t0 = t
         self._phase_len = duration_s
-        self.publish(keys.EVENTS, Event(t_s=t, kind="operator.phase", detail=phase, source="operator"))
+        self.publish(keys.EVENTS, Event(t_s=t, kind="operator.phase", detail=phase, source="operator", data={"duration_s": float(duration_s)}))
 
     def _finish_calibration(self, t: float) -> None:
         self.calibration = self._calib.finish()
@@ -133,7 +134,7 @@ class OperatorNode:
                     f"dead zone {c.dead_zone:.2f}"
                 ),
                 source="operator",
-                data={k: float(v) for k, v in c.__dict__.items()} if hasattr(c, "__dict__") else {},
+                data=dataclasses.asdict(c),
             ),
         )
 
