@@ -78,7 +78,9 @@ def test_dicts_carry_the_recordings_schema_name_where_there_is_one() -> None:
     name, back = decode(encode(keys.OPERATOR_SENSITIVITY, sens))
     assert name == JSON_SCHEMAS[keys.OPERATOR_SENSITIVITY]["title"] and back == sens
     name, _ = decode(encode(keys.CONTROL, {"t_s": 0.0, "request": "arm"}))
-    assert name == "pacavatar.dict.control.v1"
+    assert name == JSON_SCHEMAS[keys.CONTROL]["title"] == "pacavatar.ControlRequest.v1"
+    name, _ = decode(encode("test/extra", {"t_s": 0.0}))  # a topic with no recorded schema
+    assert name == "pacavatar.dict.test.extra.v1"
 
 
 def test_version_and_crc_are_checked() -> None:

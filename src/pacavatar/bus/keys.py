@@ -28,6 +28,10 @@ COGNITION = "cognition/state"
 EVENTS = "events"
 TF = "tf"
 CONTROL = "control"  # arm / disarm requests
+ALIVE = "alive"  # liveliness tokens: alive/robot, alive/operator
+LINK_STATUS = "robot/status"  # the robot's safety state and link view, 10 Hz
+TIME_PING = "link/ping"  # operator -> robot: {"t_op_s", "n"}
+TIME_PONG = "link/pong"  # robot -> operator: {"t_op_s", "n", "t_robot_s"}
 
 TOPICS = (
     MAT_PRESSURE,
@@ -50,6 +54,9 @@ TOPICS = (
     EVENTS,
     TF,
     CONTROL,
+    LINK_STATUS,
+    TIME_PING,
+    TIME_PONG,
 )
 
 

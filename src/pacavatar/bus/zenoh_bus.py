@@ -41,10 +41,7 @@ log = logging.getLogger(__name__)
 Handler = Callable[[str, Any], None]
 
 # Topics the live runners add to bus/keys.py's (relative, under the avatar prefix).
-ALIVE = "alive"  # liveliness tokens: alive/robot, alive/operator
-LINK_STATUS = "robot/status"  # the robot's safety state and link view, 10 Hz
-TIME_PING = "link/ping"  # operator -> robot: {"t_op_s", "n"}
-TIME_PONG = "link/pong"  # robot -> operator: {"t_op_s", "n", "t_robot_s"}
+ALIVE, LINK_STATUS, TIME_PING, TIME_PONG = keys.ALIVE, keys.LINK_STATUS, keys.TIME_PING, keys.TIME_PONG  # re-exported
 
 _REALTIME_TOPICS = frozenset({keys.BASE_CMD, keys.CONTROL, TIME_PING, TIME_PONG, LINK_STATUS})
 _DROPPABLE_TOPICS = frozenset({keys.CAMERA_IMAGE, keys.LIDAR_SCAN, keys.SLAM_MAP})

@@ -325,11 +325,7 @@ class RobotRunner:
         serial write. Bumps, cliffs and wheel drops still reach the safety layer on every tick
         (50 Hz), as in the lockstep session.
         """
-        node = self.node
-        sent = node.base.drive_pwm(node.safety.output(now))
-        self._publish(keys.BASE_CMD_SENT, sent)
-        for ev in node.safety.events():
-            self._publish(keys.EVENTS, ev)
+        self.node.tick_command()
 
     def run(self, stop: threading.Event | None = None) -> int:
         stop = stop if stop is not None else threading.Event()

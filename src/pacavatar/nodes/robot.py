@@ -138,6 +138,15 @@ class RobotNode:
         self.publish(keys.BASE_CMD_SENT, sent)
         self._flush_events()
 
+    def tick_command(self) -> None:
+        """Send a fresh command to the wheels at once, through the same safety layer, without
+        reading the base first (the live runner calls it between control ticks; bumps, cliffs and
+        wheel drops still reach the safety layer on every ``tick_control``)."""
+        sent = self.base.drive_pwm(self.safety.output(self.clock()))
+        self.publish(keys.BASE_CMD_SENT, sent)
+        for ev in self.safety.events():
+            self.publish(keys.EVENTS, ev)
+
     def tick_lidar(self) -> None:
         if self.lidar is None:
             return

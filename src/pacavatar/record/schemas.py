@@ -210,6 +210,10 @@ JSON_SCHEMAS: dict[str, dict] = {
     keys.OPERATOR_GAZE: _schema("GazeSample", {"t_s": _NUM, "x": _NUM, "y": _NUM, "valid": _BOOL}, ["t_s", "x", "y"]),
     keys.LINE_OBSERVATION: _schema("LineObservation", {"t_s": _NUM, "visible": _BOOL, "lateral_m": _NUM, "heading_rad": _NUM}, ["t_s", "visible"]),
     keys.COGNITION: _schema("CognitionState", {"t_s": _NUM}, ["t_s"]),
+    keys.CONTROL: _schema("ControlRequest", {"t_s": _NUM, "request": {"enum": ["arm", "disarm"]}, "reason": _STR}, ["t_s", "request"]),
+    keys.LINK_STATUS: _schema("RobotStatus", {"t_s": _NUM}, []),
+    keys.TIME_PING: _schema("TimePing", {"t_op_s": _NUM, "n": _INT}, ["t_op_s", "n"]),
+    keys.TIME_PONG: _schema("TimePong", {"t_op_s": _NUM, "n": _INT, "t_robot_s": _NUM}, ["t_op_s", "n", "t_robot_s"]),
 }
 
 # The message type recorded on each JSON topic (for the reader).
