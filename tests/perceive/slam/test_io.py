@@ -190,7 +190,6 @@ def test_reader_survives_garbage_and_recovers_intact_lines(tmp_path: Path, garba
 
 
 def test_mcap_recording_is_read_through_the_session_reader(tmp_path: Path) -> None:
-    pytest.importorskip("mcap_protobuf", reason="the session reader needs mcap-protobuf-support")
     from pacavatar import msgs
     from pacavatar.bus import keys
     from pacavatar.record.recorder import McapRecorder
