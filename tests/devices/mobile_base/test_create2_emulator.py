@@ -364,7 +364,8 @@ def test_random_host_bytes_never_break_the_emulator(chunks: list[bytes], mode: i
     assert emu.mode in tuple(BaseMode)
     # Whatever came before, Start + Sensors is understood once any pending command has its data
     # bytes (the longest, a Song of N = 255, takes 512) and the zero padding (no opcode) is skipped.
-    emu.receive(bytes(520) + bytes([oi.Opcode.START]) + oi.encode_sensors(35), clock.now())
+    # The random bytes may have started a stream: pause it, so the reply is the last byte out.
+    emu.receive(bytes(520) + oi.encode_pause_resume(False) + bytes([oi.Opcode.START]) + oi.encode_sensors(35), clock.now())
     assert emu.poll(clock.now())[-1:] == bytes([BaseMode.PASSIVE])
 
 
