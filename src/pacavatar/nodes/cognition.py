@@ -46,7 +46,8 @@ class CognitionNode:
         self.samples_per_map = samples_per_map
         self.place: np.ndarray | None = None
         self.snapshot_times_s = sorted(snapshot_times_s)
-        self.snapshots: list[tuple[float, dict[str, np.ndarray], np.ndarray | None]] = []
+        # (t_s, platform snapshot, robot place, the map it was learning from then)
+        self.snapshots: list[tuple[float, dict[str, np.ndarray], np.ndarray | None, SlamMap | None]] = []
         self.publish = publish
         self.trace: list[tuple[float, float, float, float, int, int]] = []  # t, pred nx, ny, conf, n_perc, n_act
         self._world_fed = 0.0
@@ -86,7 +87,7 @@ class CognitionNode:
         return CognitivePlatform.prediction(state)
 
     def take_snapshot(self, t_s: float) -> None:
-        self.snapshots.append((t_s, self.platform.snapshot(), None if self.place is None else self.place.copy()))
+        self.snapshots.append((t_s, self.platform.snapshot(), None if self.place is None else self.place.copy(), self._last_map))
 
     @property
     def last_map(self) -> SlamMap | None:

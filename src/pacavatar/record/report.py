@@ -25,7 +25,9 @@ Figure = Callable[[Any], None]  # draws into a matplotlib Figure
 
 def _png(fig) -> str:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    # a layout engine instead of bbox_inches="tight", which draws every figure twice
+    fig.set_layout_engine("tight")
+    fig.savefig(buf, format="png", dpi=90)
     import matplotlib.pyplot as plt
 
     plt.close(fig)
@@ -180,6 +182,15 @@ def _slam_figures(result: Any, plt) -> list[tuple[str, str]]:
     return [("SLAM", _png(fig))]
 
 
+def _edges(ax, nodes: np.ndarray, edges: np.ndarray) -> None:
+    """A graph's edges as one LineCollection (one artist, not one per edge)."""
+    from matplotlib.collections import LineCollection
+
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    if len(e) and len(nodes):
+        ax.add_collection(LineCollection(np.stack([nodes[e[:, 0]], nodes[e[:, 1]]], axis=1), colors="#2a2", linewidths=0.7))
+
+
 def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
     cog = result.cognition
     if cog is None or not getattr(cog, "snapshots", None):
@@ -192,19 +203,18 @@ def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
 
     # Fig. 10: the perceptual GNG on the map, with the robot, at several moments.
     fig, axs = plt.subplots(1, len(snaps), figsize=(4.2 * len(snaps), 4.2), squeeze=False)
-    for ax, (t, snap, place) in zip(axs[0], snaps):
+    for ax, (t, snap, place, smap) in zip(axs[0], snaps):
         nodes = snap["perceptual_nodes"]
         if cog.map_source == "slam":
-            if cog.last_map is not None:
-                img, tr = _grid_extent(cog.last_map.grid, start)
+            if smap is not None:  # the map as it was at that moment: it grows with exploration
+                img, tr = _grid_extent(smap.grid, start)
                 hh, ww = img.shape[:2]
                 ax.imshow(img, origin="lower", extent=(0, ww, 0, hh), transform=tr + ax.transData, interpolation="nearest", alpha=0.6)
             nodes = to_world(np.c_[np.zeros(len(nodes)), nodes, np.zeros(len(nodes))], start)[:, 1:3] if len(nodes) else nodes
             place = None if place is None else to_world(np.array([[0.0, place[0], place[1], 0.0]]), start)[0, 1:3]
         else:
             _room(ax, m.scenario)
-        for a, b in snap["perceptual_edges"]:
-            ax.plot(nodes[[a, b], 0], nodes[[a, b], 1], color="#2a2", lw=0.7)
+        _edges(ax, nodes, snap["perceptual_edges"])
         if len(nodes):
             ax.plot(nodes[:, 0], nodes[:, 1], "o", color="#2a2", ms=3)
         if place is not None:
@@ -220,13 +230,12 @@ def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
     # Fig. 11: the action GNG in centre-of-gravity space.
     C = m.cog_array()
     fig, axs = plt.subplots(1, len(snaps), figsize=(3.6 * len(snaps), 3.6), squeeze=False)
-    for ax, (t, snap, _place) in zip(axs[0], snaps):
+    for ax, (t, snap, _place, _map) in zip(axs[0], snaps):
         sel = (C[:, 0] <= t) & (C[:, 0] >= (m.drive_t0 or 0)) & (C[:, 5] > 0) if len(C) else np.zeros(0, bool)
         if sel.any():
             ax.plot(C[sel, 3], C[sel, 4], ",", color="#999", alpha=0.4)
         nodes = snap["action_nodes"]
-        for a, b in snap["action_edges"]:
-            ax.plot(nodes[[a, b], 0], nodes[[a, b], 1], color="#2a2", lw=0.7)
+        _edges(ax, nodes, snap["action_edges"])
         if len(nodes):
             ax.plot(nodes[:, 0], nodes[:, 1], "o", color="#2a2", ms=3)
         ax.set_xlim(-1.05, 1.05)
@@ -239,7 +248,7 @@ def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
     out.append(("Action GNG (Fig. 11)", _png(fig)))
 
     # The spike raster and the association weights, at the end.
-    t_end, snap, _ = snaps[-1]
+    t_end, snap, _, _ = snaps[-1]
     rt, rid = snap["raster_t_s"], snap["raster_neuron_id"]
     ids = snap["neuron_ids"]
     groups = snap["neuron_groups"]
