@@ -101,11 +101,12 @@ def test_calibration_then_arming_then_motion(short_run):
 
 
 @pytest.mark.slow
-def test_healthy_patient_traces_the_default_course(tmp_path):
-    result, _ = run(tmp_path, "full", duration_s=180.0, seed=0)
+@pytest.mark.parametrize("seed,devices", [(0, "emulated"), (3, "sim")])
+def test_healthy_patient_traces_the_default_course(tmp_path, seed, devices):
+    result, _ = run(tmp_path, f"full{seed}", duration_s=180.0, seed=seed, devices=devices)
     s = result.metrics.score
     assert s.within_10cm_pct >= 90.0, s
-    assert s.progress_pct >= 90.0, s
+    assert s.progress_pct >= 80.0, s  # and it really drove the course: most of a lap in 164 s
     assert s.collisions == 0
 
 

@@ -12,9 +12,13 @@ sessions reuse it to score line tracing from the real webcam. Steps:
    part of the course further away.
 3. **Ground points**: the tracked centres go through the camera model
    (``perceive/camera_model.py``) to the floor, in the robot frame (x forward, y left).
-4. **Line pose**: a least-squares line through the nearest ``fit_length_m`` of ground points
-   gives the line's lateral offset at the robot's centre (``lateral_m``, left positive) and its
-   heading relative to the robot (``heading_rad``, counter-clockwise positive).
+4. **Line pose**: a least-squares quadratic ``y = a + b x + c x^2`` through the nearest
+   ``fit_length_m`` of ground points gives the line's lateral offset at the robot's centre
+   (``lateral_m = a``, left positive), its heading relative to the robot (``heading_rad =
+   atan(b)``, counter-clockwise positive) and its curvature (``curvature_1pm``). A straight-line
+   fit is not enough: the camera sees the line only from ~0.25 m ahead, and on a 1 m curve a line
+   fitted there and extrapolated back to the robot is ~5 cm off toward the outside of the curve —
+   an operator steering by it drifts outward in every curve.
 """
 
 from __future__ import annotations
@@ -36,8 +40,9 @@ class LineDetectorConfig:
     min_run_px: int = 2
     max_jump_px: int = 30
     max_gap_rows: int = 8
-    fit_length_m: float = 0.35
+    fit_length_m: float = 0.45
     min_points: int = 4
+    min_quadratic_span_m: float = 0.15  # shorter visible stretches get a straight-line fit
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,6 +53,7 @@ class LineObservation:
     points_px: np.ndarray  # (k, 2) u, v pixels
     lateral_m: float = math.nan
     heading_rad: float = math.nan
+    curvature_1pm: float = 0.0
 
     def point_at_distance(self, d_m: float) -> tuple[float, float] | None:
         """The tracked ground point whose distance from the robot is nearest ``d_m`` (or the
@@ -142,10 +148,20 @@ class LineDetector:
         if near.sum() < 3:
             near[: min(3, len(pts))] = True
         x, y = pts[near, 0], pts[near, 1]
-        if np.ptp(x) < 1e-3:
+        span = float(np.ptp(x))
+        quad = 0.0
+        if span < 1e-3:
             slope, icpt = 0.0, float(y.mean())
+        elif span >= cfg.min_quadratic_span_m and len(x) >= 6:
+            quad, slope, icpt = np.polyfit(x, y, 2)
         else:
             slope, icpt = np.polyfit(x, y, 1)
         return LineObservation(
-            t_s=t_s, visible=True, points_ground=pts, points_px=px, lateral_m=float(icpt), heading_rad=float(math.atan(slope))
+            t_s=t_s,
+            visible=True,
+            points_ground=pts,
+            points_px=px,
+            lateral_m=float(icpt),
+            heading_rad=float(math.atan(slope)),
+            curvature_1pm=float(2.0 * quad / (1.0 + slope * slope) ** 1.5),
         )

@@ -5,7 +5,9 @@ What it does, at each step, the way a person would:
 * **Sees** the camera frame the display shows (the JPEG, decoded), finds the red line in it with
   ``perceive/line.py`` — never the world's ground truth — and **decides** where to go: a pursuit
   point on the line ``lookahead_m`` ahead, the curvature that reaches it, a speed that drops in
-  sharp curves, and a search turn toward where the line was last seen if it is lost.
+  sharp curves, and a search turn toward where the line was last seen if it is lost. By default
+  the steering follows the line's bend, its heading and its offset as seen in the image
+  (``STEERING = "lateral"``); pure pursuit is the alternative.
 * Turns that wish into a **lean** through what they have learned of the interface (equation (1)
   inverted, with a personal ``steering_gain_error``), clipped to their own, possibly asymmetric,
   **range of motion**, which shrinks with **fatigue**.
@@ -230,6 +232,17 @@ class Patient:
     ``drive``).
     """
 
+    # How a practised operator steers (per metre of lateral offset, per metre-second of its
+    # integral, its leak time, and the slowing per unit of curvature): their corrections on top
+    # of pure pursuit.
+    LATERAL_GAIN = 1.5
+    INTEGRAL_GAIN = 0.6
+    INTEGRAL_LEAK_S = 4.0
+    CURVE_SLOWING = 0.35
+    STEERING = "lateral"  # "lateral" (line bend + heading + offset) or "pursuit" (pure pursuit)
+    HEADING_GAIN = 10.0  # 1/m per rad
+    OFFSET_GAIN = 22.0  # 1/m^2
+
     def __init__(
         self,
         profile: PatientProfile,
@@ -340,16 +353,22 @@ class Patient:
         assert target is not None
         x, y = target
         d2 = max(1e-4, x * x + y * y)
-        kappa = 2.0 * y / d2  # pure pursuit curvature to the look-ahead point
-        # People also correct a standing offset from the line, slowly (a leaky integral).
         dt = 0.0 if self._last_obs_t is None else min(0.2, obs.t_s - self._last_obs_t)
         self._last_obs_t = obs.t_s
         lat = obs.lateral_m if math.isfinite(obs.lateral_m) else 0.0
-        self._lat_integral = self._lat_integral * math.exp(-dt / 4.0) + lat * dt
-        kappa += 1.5 * lat + 0.6 * self._lat_integral
+        self._lat_integral = self._lat_integral * math.exp(-dt / self.INTEGRAL_LEAK_S) + lat * dt
+        if self.STEERING == "lateral" and math.isfinite(obs.heading_rad):
+            # Follow the line's bend, turn toward its direction, and close the offset:
+            # kappa = kappa_line + k_h * heading + k_y * lateral (critically damped over ~0.3 m).
+            kappa = obs.curvature_1pm + self.HEADING_GAIN * obs.heading_rad + self.OFFSET_GAIN * lat
+        else:
+            kappa = 2.0 * y / d2  # pure pursuit curvature to the look-ahead point
+            kappa += self.LATERAL_GAIN * lat
+        # People also correct a standing offset from the line, slowly (a leaky integral).
+        kappa += self.INTEGRAL_GAIN * self._lat_integral
         self._last_side = 1.0 if y >= 0 else -1.0
         # Slow down in sharp curves.
-        slow = 1.0 / (1.0 + 0.35 * abs(kappa))
+        slow = 1.0 / (1.0 + self.CURVE_SLOWING * abs(kappa))
         v = p.cruise_speed_mps * max(0.25, slow)
         if x < 0.15:  # the line is right under the camera's lower edge: creep
             v *= 0.5
