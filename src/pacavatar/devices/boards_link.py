@@ -201,3 +201,15 @@ class BoardLink:
 
     def counts(self) -> dict[str, int]:
         return self.decoder.counts()
+
+
+def check_link_config(cfg, name: str, positive_ms: tuple[str, ...] = ()) -> None:
+    """The checks both board drivers' configs share: timeouts and backoffs > 0 (the common ones
+    plus ``positive_ms``), retries >= 0, and a backoff ceiling at least the initial backoff."""
+    for field_name in ("answer_timeout_ms", "silence_timeout_ms", "reconnect_backoff_ms", "reconnect_backoff_max_ms", *positive_ms):
+        if getattr(cfg, field_name) <= 0:
+            raise ValueError(f"{name}.{field_name} must be > 0, got {getattr(cfg, field_name)}")
+    if cfg.answer_retries < 0:
+        raise ValueError(f"{name}.answer_retries must be >= 0")
+    if cfg.reconnect_backoff_max_ms < cfg.reconnect_backoff_ms:
+        raise ValueError(f"{name}.reconnect_backoff_max_ms must be >= reconnect_backoff_ms")

@@ -23,7 +23,7 @@ from pacavatar.devices.base import DeviceError
 from pacavatar.devices.belt.base import Belt
 from pacavatar.devices.belt.sim import clip_pattern
 from pacavatar.devices.boards_codec import N_BELT_MOTORS, Ack, ErrorFrame, GetInfo, Info, SetVibration, Start, Stop
-from pacavatar.devices.boards_link import Backoff, BoardLink
+from pacavatar.devices.boards_link import Backoff, BoardLink, check_link_config
 from pacavatar.devices.transport import SerialLike
 from pacavatar.msgs import BeltPattern
 
@@ -46,19 +46,7 @@ class VIB8Config:
     reconnect_backoff_max_ms: int = 2000
 
     def __post_init__(self) -> None:
-        for name in (
-            "answer_timeout_ms",
-            "ack_timeout_ms",
-            "silence_timeout_ms",
-            "reconnect_backoff_ms",
-            "reconnect_backoff_max_ms",
-        ):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"VIB8Config.{name} must be > 0, got {getattr(self, name)}")
-        if self.answer_retries < 0:
-            raise ValueError("VIB8Config.answer_retries must be >= 0")
-        if self.reconnect_backoff_max_ms < self.reconnect_backoff_ms:
-            raise ValueError("VIB8Config.reconnect_backoff_max_ms must be >= reconnect_backoff_ms")
+        check_link_config(self, "VIB8Config", ("ack_timeout_ms",))
 
 
 _CLOSED, _READY, _LOST, _HANDSHAKE = "closed", "ready", "lost", "handshake"

@@ -36,7 +36,7 @@ from pacavatar.devices.boards_codec import (
     Start,
     Stop,
 )
-from pacavatar.devices.boards_link import Backoff, BoardLink
+from pacavatar.devices.boards_link import Backoff, BoardLink, check_link_config
 from pacavatar.devices.pressure_mat.base import PressureMat
 from pacavatar.devices.transport import SerialLike
 from pacavatar.msgs import PressureFrame
@@ -68,13 +68,7 @@ class FSR16Config:
     def __post_init__(self) -> None:
         if not RATE_MIN_HZ <= self.rate_hz <= RATE_MAX_HZ:
             raise ValueError(f"FSR16 rate_hz must be {RATE_MIN_HZ}..{RATE_MAX_HZ}, got {self.rate_hz}")
-        for name in ("answer_timeout_ms", "silence_timeout_ms", "reconnect_backoff_ms", "reconnect_backoff_max_ms"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"FSR16Config.{name} must be > 0, got {getattr(self, name)}")
-        if self.answer_retries < 0:
-            raise ValueError("FSR16Config.answer_retries must be >= 0")
-        if self.reconnect_backoff_max_ms < self.reconnect_backoff_ms:
-            raise ValueError("FSR16Config.reconnect_backoff_max_ms must be >= reconnect_backoff_ms")
+        check_link_config(self, "FSR16Config")
 
 
 _CLOSED, _STREAMING, _LOST, _HANDSHAKE = "closed", "streaming", "lost", "handshake"
