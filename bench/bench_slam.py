@@ -62,7 +62,7 @@ from pacavatar.perceive.slam.metrics import (
 from pacavatar.perceive.slam.testing import loop_world_walls, make_scan, room_walls
 
 HERE = Path(__file__).resolve().parent
-DATA = Path("/work/shared/datasets")
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "datasets"  # ../shared/datasets beside the clone
 RADISH = DATA / "radish-corrected"
 INTEL_RELATIONS = DATA / "intel-lab" / "intel.relations"
 INTEL_OFFSET_S = 976052857.337284

@@ -16,7 +16,8 @@ from pacavatar.perceive.slam.io import read_log, read_trajectory
 from pacavatar.perceive.slam.metrics import relations_from_trajectory, relative_pose_errors
 from pacavatar.perceive.slam.testing import raycast, room_walls
 
-DATASETS = Path("/work/shared/datasets/radish-corrected")
+# the datasets live beside the clone, in ../shared/datasets (CI lays shared/ there)
+DATASETS = Path(__file__).resolve().parents[3].parent / "shared" / "datasets" / "radish-corrected"
 
 
 def _synthetic_log(path: Path, n: int = 40) -> list[str]:
