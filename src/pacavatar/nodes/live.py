@@ -557,9 +557,7 @@ class OperatorRunner:
         except (OSError, KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"operator.calibration_file: {path}: {exc}") from None
         node = self.node
-        node.cog.set_mat_calibration(mat)
-        node.calibration = op
-        node.cog.operator = op
+        node.load_calibration(mat, op)
 
     def _save_calibration(self, path: str) -> None:
         node = self.node

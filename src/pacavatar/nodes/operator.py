@@ -21,7 +21,7 @@ from pacavatar.bus import keys
 from pacavatar.devices.belt.base import Belt
 from pacavatar.devices.pressure_mat.base import PressureMat
 from pacavatar.msgs import CenterOfGravity, Event, Odometry
-from pacavatar.perceive.pressure import CalibrationRecorder, CogEstimator, OperatorCalibration
+from pacavatar.perceive.pressure import CalibrationRecorder, CogEstimator, MatCalibration, OperatorCalibration
 
 __all__ = ["OperatorNode", "NullCognition", "IdentitySensitivity"]
 
@@ -118,6 +118,12 @@ class OperatorNode:
         self._phase_t0 = t
         self._phase_len = duration_s
         self.publish(keys.EVENTS, Event(t_s=t, kind="operator.phase", detail=phase, source="operator", data={"duration_s": float(duration_s)}))
+
+    def load_calibration(self, mat: MatCalibration, operator: OperatorCalibration) -> None:
+        """Use a saved calibration (a returning operator) instead of running the calibration."""
+        self.cog.set_mat_calibration(mat)
+        self.calibration = operator
+        self.cog.operator = operator
 
     def _finish_calibration(self, t: float) -> None:
         self.calibration = self._calib.finish()
