@@ -213,3 +213,15 @@ def check_link_config(cfg, name: str, positive_ms: tuple[str, ...] = ()) -> None
         raise ValueError(f"{name}.answer_retries must be >= 0")
     if cfg.reconnect_backoff_max_ms < cfg.reconnect_backoff_ms:
         raise ValueError(f"{name}.reconnect_backoff_max_ms must be >= reconnect_backoff_ms")
+
+
+def link_from_config(port, config, what: str) -> tuple["BoardLink", Backoff]:
+    """The link and reconnect backoff both board drivers build from their config."""
+    link = BoardLink(
+        port,
+        baudrate=config.baudrate,
+        what=what,
+        answer_timeout_ms=config.answer_timeout_ms,
+        answer_retries=config.answer_retries,
+    )
+    return link, Backoff(config.reconnect_backoff_ms, config.reconnect_backoff_max_ms)

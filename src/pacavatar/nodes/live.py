@@ -930,6 +930,25 @@ def _bad(msg: str) -> int:
     return EXIT_BAD_INPUT
 
 
+_COMMON_OVERRIDES = ("record_path", "summary_path", "foxglove_port", "duration_s", "seed", "scenario")
+
+
+def _run_program(p: argparse.ArgumentParser, argv: list[str] | None, cfg_cls: type, runner_cls: type, own: tuple[str, ...], section: str) -> int:
+    """What both programs do after declaring their options: config, build, run until a signal."""
+    _link_args(p)
+    args = p.parse_args(argv)
+    _setup_logging(args.verbose)
+    try:
+        cfg = load_live_config(cfg_cls, args.config, _overrides(args, own + _COMMON_OVERRIDES), section)
+        runner = runner_cls(cfg)
+        runner.build()
+    except ConfigError as exc:
+        return _bad(str(exc))
+    stop = threading.Event()
+    _install_signals(stop)
+    return runner.run(stop)
+
+
 def robot_main(argv: list[str] | None = None) -> int:
     """``pacavatar robot ...``: the robot's program."""
     p = argparse.ArgumentParser(prog="pacavatar robot", description="The robot node: Create 2, G4, camera, safety layer, over Zenoh.")
@@ -937,18 +956,7 @@ def robot_main(argv: list[str] | None = None) -> int:
     p.add_argument("--lidar", metavar="g4:URL|sim|none", help="laser scanner (default sim)")
     p.add_argument("--camera", metavar="opencv:N|sim|none", help="camera (default sim)")
     p.add_argument("--slam", action="store_true", default=None, dest="run_slam", help="run SLAM on the robot")
-    _link_args(p)
-    args = p.parse_args(argv)
-    _setup_logging(args.verbose)
-    try:
-        cfg = load_live_config(RobotLiveConfig, args.config, _overrides(args, ("base", "lidar", "camera", "run_slam", "record_path", "summary_path", "foxglove_port", "duration_s", "seed", "scenario")), "robot")
-        runner = RobotRunner(cfg)
-        runner.build()
-    except ConfigError as exc:
-        return _bad(str(exc))
-    stop = threading.Event()
-    _install_signals(stop)
-    return runner.run(stop)
+    return _run_program(p, argv, RobotLiveConfig, RobotRunner, ("base", "lidar", "camera", "run_slam"), "robot")
 
 
 def operator_main(argv: list[str] | None = None) -> int:
@@ -964,23 +972,14 @@ def operator_main(argv: list[str] | None = None) -> int:
     p.add_argument("--http", metavar="HOST:PORT", help="JSON status/arm endpoint (default 127.0.0.1:8780; '' = off)")
     p.add_argument("--display", metavar="HOST:PORT", help="the operator's display page (ui/), e.g. 127.0.0.1:8080 (default off)")
     p.add_argument("--no-sensitivity", action="store_false", default=None, dest="sensitivity", help="plain equation (1), no sensitivity control")
-    _link_args(p)
-    args = p.parse_args(argv)
-    _setup_logging(args.verbose)
-    try:
-        cfg = load_live_config(
-            OperatorLiveConfig,
-            args.config,
-            _overrides(args, ("mat", "belt", "gaze", "profile", "arm_on_start", "calibration_file", "save_calibration", "http", "display", "sensitivity", "record_path", "summary_path", "foxglove_port", "duration_s", "seed", "scenario")),
-            "operator",
-        )
-        runner = OperatorRunner(cfg)
-        runner.build()
-    except ConfigError as exc:
-        return _bad(str(exc))
-    stop = threading.Event()
-    _install_signals(stop)
-    return runner.run(stop)
+    return _run_program(
+        p,
+        argv,
+        OperatorLiveConfig,
+        OperatorRunner,
+        ("mat", "belt", "gaze", "profile", "arm_on_start", "calibration_file", "save_calibration", "http", "display", "sensitivity"),
+        "operator",
+    )
 
 
 def certs_main(argv: list[str] | None = None) -> int:

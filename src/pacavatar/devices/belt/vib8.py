@@ -23,7 +23,7 @@ from pacavatar.devices.base import DeviceError
 from pacavatar.devices.belt.base import Belt
 from pacavatar.devices.belt.sim import clip_pattern
 from pacavatar.devices.boards_codec import N_BELT_MOTORS, Ack, ErrorFrame, GetInfo, Info, SetVibration, Start, Stop
-from pacavatar.devices.boards_link import Backoff, BoardLink, check_link_config
+from pacavatar.devices.boards_link import check_link_config, link_from_config
 from pacavatar.devices.transport import SerialLike
 from pacavatar.msgs import BeltPattern
 
@@ -59,14 +59,7 @@ class VIB8Belt(Belt):
         super().__init__()
         self.config = config
         self.clock: Clock = clock if clock is not None else WallClock()
-        self._link = BoardLink(
-            port,
-            baudrate=config.baudrate,
-            what="belt (VIB8)",
-            answer_timeout_ms=config.answer_timeout_ms,
-            answer_retries=config.answer_retries,
-        )
-        self._backoff = Backoff(config.reconnect_backoff_ms, config.reconnect_backoff_max_ms)
+        self._link, self._backoff = link_from_config(port, config, "belt (VIB8)")
         self._state = _CLOSED
         self._info: dict = {}
         self._pending: dict[int, float] = {}  # seq of SET_VIBRATION -> host time sent

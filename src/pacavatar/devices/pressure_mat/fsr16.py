@@ -36,7 +36,7 @@ from pacavatar.devices.boards_codec import (
     Start,
     Stop,
 )
-from pacavatar.devices.boards_link import Backoff, BoardLink, check_link_config
+from pacavatar.devices.boards_link import check_link_config, link_from_config
 from pacavatar.devices.pressure_mat.base import PressureMat
 from pacavatar.devices.transport import SerialLike
 from pacavatar.msgs import PressureFrame
@@ -81,14 +81,7 @@ class FSR16Mat(PressureMat):
         super().__init__()
         self.config = config
         self.clock: Clock = clock if clock is not None else WallClock()
-        self._link = BoardLink(
-            port,
-            baudrate=config.baudrate,
-            what="mattress (FSR16)",
-            answer_timeout_ms=config.answer_timeout_ms,
-            answer_retries=config.answer_retries,
-        )
-        self._backoff = Backoff(config.reconnect_backoff_ms, config.reconnect_backoff_max_ms)
+        self._link, self._backoff = link_from_config(port, config, "mattress (FSR16)")
         self._state = _CLOSED
         self._info: dict = {}
         self._retry_at_s = 0.0
