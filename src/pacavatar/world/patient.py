@@ -287,31 +287,20 @@ class Patient:
 
     # -- drawing a person --------------------------------------------------------------------------
     def _draw(self, p: PatientProfile) -> PatientParams:
-        u = lambda r: float(self.rng.uniform(r[0], r[1])) if r[1] > r[0] else float(r[0])  # noqa: E731
-        return PatientParams(
-            weight_kg=u(p.weight_kg),
-            reaction_delay_s=u(p.reaction_delay_s),
-            posture_time_constant_s=u(p.posture_time_constant_s),
-            rom_forward_m=u(p.rom_forward_m),
-            rom_back_m=u(p.rom_back_m),
-            rom_left_m=u(p.rom_left_m),
-            rom_right_m=u(p.rom_right_m),
-            tremor_freq_hz=u(p.tremor_freq_hz),
-            tremor_amp_m=u(p.tremor_amp_m),
-            tremor_bandwidth_hz=u(p.tremor_bandwidth_hz),
-            tremor_type=p.tremor_type,
-            tremor_direction_rad=float(self.rng.uniform(0, math.pi)),
-            sway_rms_m=u(p.sway_rms_m),
-            sway_time_constant_s=u(p.sway_time_constant_s),
-            fatigue_rom_loss_per_min=u(p.fatigue_rom_loss_per_min),
-            fatigue_tremor_gain_per_min=u(p.fatigue_tremor_gain_per_min),
-            steering_gain_error=u(p.steering_gain_error),
-            cruise_speed_mps=u(p.cruise_speed_mps),
-            lookahead_m=u(p.lookahead_m),
-            weak_side=p.weak_side,
-            weak_side_factor=u(p.weak_side_factor),
-            neutral_shift_m=u(p.neutral_shift_m),
-        )
+        """One value from each range, in the profile's field order (the tremor's direction right
+        after its type), so a seed always gives the same person."""
+        kw: dict[str, Any] = {}
+        for f in dataclasses.fields(PatientProfile):
+            v = getattr(p, f.name)
+            if f.name in ("name", "description"):
+                continue
+            if isinstance(v, tuple):
+                kw[f.name] = float(self.rng.uniform(v[0], v[1])) if v[1] > v[0] else float(v[0])
+            else:
+                kw[f.name] = v
+            if f.name == "tremor_type":
+                kw["tremor_direction_rad"] = float(self.rng.uniform(0, math.pi))
+        return PatientParams(**kw)
 
     # -- what the session tells it --------------------------------------------------------------
     def instruct(self, phase: str) -> None:
