@@ -9,7 +9,6 @@ interface behave as plain equation (1).
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -88,7 +87,6 @@ class OperatorNode:
         self.calibration: OperatorCalibration | None = None
         self.last_cog: CenterOfGravity | None = None
         self.last_odom: Odometry | None = None
-        self._odom_prev: Odometry | None = None
         self._v = 0.0
         self._w = 0.0
         self.robot_xy: np.ndarray | None = None
@@ -147,18 +145,11 @@ class OperatorNode:
     # -- bus inputs -------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
         if topic == keys.BASE_ODOM and isinstance(msg, Odometry):
-            prev = self.last_odom
+            # The odometry already carries the base's speed and turn rate (averaged over 100 ms
+            # by the encoder odometry); the belt shows those.
             self.last_odom = msg
-            if prev is not None and msg.t_s > prev.t_s:
-                dt = msg.t_s - prev.t_s
-                dth = math.atan2(math.sin(msg.theta_rad - prev.theta_rad), math.cos(msg.theta_rad - prev.theta_rad))
-                v = math.hypot(msg.x_m - prev.x_m, msg.y_m - prev.y_m) / dt
-                # sign of v: along the heading or against it
-                if (msg.x_m - prev.x_m) * math.cos(prev.theta_rad) + (msg.y_m - prev.y_m) * math.sin(prev.theta_rad) < 0:
-                    v = -v
-                a = 0.3  # smooth the finite differences a little
-                self._v += a * (v - self._v)
-                self._w += a * (dth / dt - self._w)
+            self._v = msg.v_mps
+            self._w = msg.omega_radps
 
     # -- ticks ------------------------------------------------------------------------------------
     def tick_mat(self) -> None:
