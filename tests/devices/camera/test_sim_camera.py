@@ -7,7 +7,7 @@ import pytest
 import simplejpeg
 
 from pacavatar.clock import SimClock
-from pacavatar.devices.camera.check import CameraCheckError, check_camera
+from pacavatar.devices.camera.check import ConformanceError, check_camera
 from pacavatar.devices.camera.sim import SimCamera, SimCameraConfig
 
 
@@ -95,7 +95,7 @@ def test_check_catches_a_camera_that_repeats_frames():
             self._last = f or getattr(self, "_last", None)
             return self._last
 
-    with pytest.raises(CameraCheckError, match="twice"):
+    with pytest.raises(ConformanceError, match="twice"):
         check_camera(Repeating(gradient, clock), clock.advance)
 
 
@@ -109,13 +109,13 @@ def test_check_catches_a_frame_whose_size_lies():
             f = super().read()
             return None if f is None else dataclasses.replace(f, width=f.width + 1)
 
-    with pytest.raises(CameraCheckError, match="JPEG is 64x48, frame says 65x48"):
+    with pytest.raises(ConformanceError, match="JPEG is 64x48, frame says 65x48"):
         check_camera(Lying(gradient, clock), clock.advance)
 
 
 def test_check_catches_too_few_frames():
     clock = SimClock()  # never advanced: only the frame at t = 0 is due
-    with pytest.raises(CameraCheckError, match="only 1 frames"):
+    with pytest.raises(ConformanceError, match="only 1 frames"):
         check_camera(SimCamera(gradient, clock), lambda dt: None, min_frames=2)
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from pacavatar.clock import SimClock
 from pacavatar.devices.gaze.base import GazeSource
-from pacavatar.devices.gaze.check import GazeCheckError, check_gaze
+from pacavatar.devices.gaze.check import ConformanceError, check_gaze
 from pacavatar.msgs import GazeSample
 
 
@@ -61,7 +61,7 @@ def test_a_good_source_passes_and_is_disconnected():
 )
 def test_broken_sources_are_caught(reads, stats, msg):
     src = Scripted(reads, stats)
-    with pytest.raises(GazeCheckError, match=msg):
+    with pytest.raises(ConformanceError, match=msg):
         run(src)
     assert src.disconnects >= 1  # the check still disconnects what it connected
 
@@ -71,12 +71,12 @@ def test_a_source_that_returns_a_tuple_is_caught():
         def read(self):
             return (s(0.0),)
 
-    with pytest.raises(GazeCheckError, match="not a list"):
+    with pytest.raises(ConformanceError, match="not a list"):
         run(TupleSource([]))
 
 
 def test_not_a_gaze_source():
-    with pytest.raises(GazeCheckError, match="not a GazeSource"):
+    with pytest.raises(ConformanceError, match="not a GazeSource"):
         check_gaze(object(), lambda dt: None)  # type: ignore[arg-type]
 
 
@@ -84,5 +84,5 @@ def test_sim_clock_advance_is_what_moves_time():
     from pacavatar.devices.gaze.sim import SimGaze
 
     clock = SimClock()
-    with pytest.raises(GazeCheckError, match="only 1 samples"):
+    with pytest.raises(ConformanceError, match="only 1 samples"):
         check_gaze(SimGaze(lambda t: (0.5, 0.5), clock), lambda dt: None, min_samples=2)

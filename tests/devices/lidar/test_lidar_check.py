@@ -11,7 +11,7 @@ import pytest
 
 from pacavatar.clock import SimClock
 from pacavatar.devices.lidar.base import Lidar
-from pacavatar.devices.lidar.check import LidarCheckError, check_lidar
+from pacavatar.devices.lidar.check import ConformanceError, check_lidar
 from pacavatar.devices.lidar.g4 import G4Config, G4Lidar
 from pacavatar.devices.lidar.g4_emulator import G4Emulator, StaticRoomBody
 from pacavatar.devices.lidar.sim import SimLidar
@@ -98,5 +98,5 @@ def test_fake_lidar_passes_when_nothing_is_broken():
 )
 def test_check_catches_broken_lidars(broken, message):
     clock = SimClock()
-    with pytest.raises(LidarCheckError, match=message):
+    with pytest.raises(ConformanceError, match=message):
         check_lidar(FakeLidar(clock, **broken), clock.advance)

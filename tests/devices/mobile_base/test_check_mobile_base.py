@@ -8,7 +8,7 @@ import time
 import pytest
 
 from pacavatar.clock import SimClock
-from pacavatar.devices.mobile_base.check import MobileBaseCheckError, check_mobile_base
+from pacavatar.devices.mobile_base.check import ConformanceError, check_mobile_base
 from pacavatar.devices.mobile_base.create2 import Create2Base
 from pacavatar.devices.mobile_base.create2_emulator import Create2Emulator, StandaloneBody
 from pacavatar.devices.mobile_base.sim import SimMobileBase
@@ -85,6 +85,6 @@ class StopDoesNothing(SimMobileBase):
 def test_checker_rejects_broken_bases(cls, rule: str) -> None:
     clock = SimClock()
     base = cls(StandaloneBody(clock.now), clock)
-    with pytest.raises(MobileBaseCheckError, match=rule.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ConformanceError, match=rule.replace("(", r"\(").replace(")", r"\)")):
         check_mobile_base(base, clock.advance)
     assert not base.connected  # the checker disconnects even when a rule fails

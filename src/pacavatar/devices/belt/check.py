@@ -16,8 +16,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from pacavatar.devices._conformance import ConformanceError, check_events, check_stats
+from pacavatar.devices._conformance import require as _require
 from pacavatar.devices.belt.base import Belt
-from pacavatar.devices.pressure_mat.check import ConformanceError, _check_events, _check_stats, _require
 from pacavatar.msgs import N_BELT, BeltPattern
 
 __all__ = ["ConformanceError", "check_belt"]
@@ -85,8 +86,8 @@ def check_belt(
         if motors is not None:
             now = np.asarray(motors())
             _require(not now.any(), f"motors still on {now.tolist()} after the ttl ran out")
-        _check_events(belt.events())
-        _check_stats(stats0, belt.stats())
+        check_events(belt.events())
+        check_stats(stats0, belt.stats())
         # leave something on, so that disconnect has to switch it off
         belt.send(BeltPattern(0.0, levels, ttl_ms=5000))
         advance(0.02)

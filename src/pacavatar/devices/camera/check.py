@@ -15,19 +15,12 @@ from collections.abc import Callable
 import numpy as np
 import simplejpeg
 
-from pacavatar.devices._conformance import check_events, check_stats_grow, require
+from pacavatar.devices._conformance import ConformanceError, check_events, check_stats
+from pacavatar.devices._conformance import require as _require
 from pacavatar.devices.camera.base import Camera
 from pacavatar.msgs import CameraFrame
 
-__all__ = ["CameraCheckError", "check_camera"]
-
-
-class CameraCheckError(AssertionError):
-    """A camera broke a promise of the ``Camera`` interface."""
-
-
-def _require(cond: bool, what: str) -> None:
-    require(cond, what, CameraCheckError)
+__all__ = ["ConformanceError", "check_camera"]
 
 
 def _check_frame(f: CameraFrame) -> None:
@@ -59,7 +52,7 @@ def check_camera(
     _require(isinstance(cam, Camera), f"{type(cam).__name__} is not a Camera")
     cam.connect()
     try:
-        stats = check_stats_grow({}, cam.stats(), CameraCheckError)
+        stats = check_stats({}, cam.stats())
         last_seq = -math.inf
         last_t = -math.inf
         frames = nones = n_events = 0
@@ -77,8 +70,8 @@ def check_camera(
                 _require(math.isfinite(f.t_s) and f.t_s >= last_t, f"frame time {f.t_s} after {last_t}")
                 last_seq, last_t = f.seq, f.t_s
                 frames += 1
-            n_events += check_events(cam, CameraCheckError)
-            stats = check_stats_grow(stats, cam.stats(), CameraCheckError)
+            n_events += check_events(cam.events())
+            stats = check_stats(stats, cam.stats())
         _require(frames >= min_frames, f"only {frames} frames in {duration_s} s (wanted {min_frames})")
     finally:
         cam.disconnect()

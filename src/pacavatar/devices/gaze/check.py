@@ -4,7 +4,7 @@
 ``SimClock``, push samples, or wait for a server), and checks what the ``GazeSource`` interface
 promises: lists of ``GazeSample``, oldest first and never repeating, finite normalised positions
 for valid samples, counters that only grow, events as ``Event``, a ``disconnect`` that can be
-called twice. It raises ``GazeCheckError`` naming the broken promise, and returns a summary.
+called twice. It raises ``ConformanceError`` naming the broken promise, and returns a summary.
 """
 
 from __future__ import annotations
@@ -12,19 +12,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from pacavatar.devices._conformance import check_events, check_stats_grow, require
+from pacavatar.devices._conformance import ConformanceError, check_events, check_stats
+from pacavatar.devices._conformance import require as _require
 from pacavatar.devices.gaze.base import GazeSource
 from pacavatar.msgs import GazeSample
 
-__all__ = ["GazeCheckError", "check_gaze"]
-
-
-class GazeCheckError(AssertionError):
-    """A gaze source broke a promise of the ``GazeSource`` interface."""
-
-
-def _require(cond: bool, what: str) -> None:
-    require(cond, what, GazeCheckError)
+__all__ = ["ConformanceError", "check_gaze"]
 
 
 def check_gaze(
@@ -43,7 +36,7 @@ def check_gaze(
     try:
         last_t = -math.inf
         n = n_valid = reads = n_events = 0
-        stats = check_stats_grow({}, src.stats(), GazeCheckError)
+        stats = check_stats({}, src.stats())
         t_spent = 0.0
         while t_spent < duration_s - 1e-12:
             advance(step_s)
@@ -67,8 +60,8 @@ def check_gaze(
                     )
                     n_valid += 1
                 n += 1
-            n_events += check_events(src, GazeCheckError)
-            stats = check_stats_grow(stats, src.stats(), GazeCheckError)
+            n_events += check_events(src.events())
+            stats = check_stats(stats, src.stats())
         _require(n >= min_samples, f"only {n} samples in {duration_s} s (wanted at least {min_samples})")
         _require(n_valid > 0, "no valid sample at all")
     finally:

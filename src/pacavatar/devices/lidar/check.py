@@ -8,7 +8,7 @@ Run it on the simulated lidar and on the real driver against its emulator::
     check_lidar(G4Lidar(pty.path), time.sleep, now=time.monotonic)   # emulator on a pty
 
 ``advance(dt_s)`` moves time forward (a simulated clock, or ``time.sleep`` for wall time).
-It raises :class:`LidarCheckError` with a sentence naming the first broken rule.
+It raises :class:`ConformanceError` with a sentence naming the first broken rule.
 """
 
 from __future__ import annotations
@@ -19,17 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pacavatar.devices._conformance import ConformanceError, check_stats
+from pacavatar.devices._conformance import fail as _fail
 from pacavatar.devices.lidar.base import Lidar
 from pacavatar.msgs import LaserScan
 
-__all__ = ["GAUGES", "LidarCheckError", "LidarCheckReport", "check_lidar", "check_scan"]
+__all__ = ["GAUGES", "ConformanceError", "LidarCheckReport", "check_lidar", "check_scan"]
 
 GAUGES = frozenset({"revolutions_per_s", "points_per_scan"})
 """``stats()`` keys that are readings, not counters: they may go down."""
-
-
-class LidarCheckError(AssertionError):
-    """A lidar broke a rule of the interface."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,10 +37,6 @@ class LidarCheckReport:
     measured_rate_hz: float
     n_bins: int
     finite_fraction: float
-
-
-def _fail(msg: str) -> None:
-    raise LidarCheckError(msg)
 
 
 def check_scan(scan: LaserScan, i: int = 0) -> None:
@@ -135,13 +129,7 @@ def check_lidar(
     if finite < min_finite_fraction:
         _fail(f"only {finite:.0%} of ranges are finite (expected >= {min_finite_fraction:.0%})")
 
-    for key, v0 in stats0.items():
-        if key in GAUGES:
-            continue
-        if key not in stats1:
-            _fail(f"stats() lost the key {key!r}")
-        if stats1[key] < v0:
-            _fail(f"stats()[{key!r}] went down from {v0} to {stats1[key]}: counters only grow")
+    check_stats(stats0, stats1, GAUGES)
     if not any(stats1[k] > stats0.get(k, 0) for k in stats1 if k not in GAUGES):
         _fail(f"no stats() counter grew while {len(scans)} scans arrived: {stats1}")
 

@@ -9,7 +9,7 @@
 ``advance(dt_s)`` moves time (and the world) forward by ``dt_s`` seconds between steps: a
 ``SimClock.advance`` in lockstep, ``time.sleep`` against a real-time emulator or robot. The check
 drives the base, so run it only where the wheels may turn (an emulator, or a robot on blocks).
-It raises :class:`MobileBaseCheckError` naming the first rule broken, and returns a summary.
+It raises :class:`ConformanceError` naming the first rule broken, and returns a summary.
 
 Rules: ``connect()`` works; ``read()`` returns a list of ``BaseState`` with non-decreasing
 ``t_s`` (within and across calls) at the stream rate, in Safe or Full after connect;
@@ -23,20 +23,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from pacavatar.devices._conformance import ConformanceError, check_events, check_stats
+from pacavatar.devices._conformance import require as _require
 from pacavatar.devices.mobile_base.base import MobileBase
 from pacavatar.devices.mobile_base.create2_codec import wrap_int16
-from pacavatar.msgs import BaseMode, BaseState, Event, WheelCommand
+from pacavatar.msgs import BaseMode, BaseState, WheelCommand
 
-__all__ = ["MobileBaseCheckError", "check_mobile_base"]
-
-
-class MobileBaseCheckError(AssertionError):
-    """A MobileBase broke one of the rules of :func:`check_mobile_base`."""
-
-
-def _require(ok: bool, rule: str) -> None:
-    if not ok:
-        raise MobileBaseCheckError(rule)
+__all__ = ["ConformanceError", "check_mobile_base"]
 
 
 def check_mobile_base(
@@ -55,8 +48,7 @@ def check_mobile_base(
     summary: dict[str, object] = {"implementation": type(base).__name__}
     base.connect()
     try:
-        stats0 = base.stats()
-        _check_stats_shape(stats0)
+        stats0 = check_stats({}, base.stats())
         last_t = float("-inf")
         all_states: list[BaseState] = []
 
@@ -142,14 +134,8 @@ def check_mobile_base(
 
         # 6. events are Events; stats only grow
         events = base.events()
-        _require(isinstance(events, list), "events() must return a list")
-        for ev in events:
-            _require(isinstance(ev, Event), f"events() returned a {type(ev).__name__}, not an Event")
-        stats1 = base.stats()
-        _check_stats_shape(stats1)
-        for key, value in stats0.items():
-            _require(key in stats1, f"stats() lost the counter {key!r}")
-            _require(stats1[key] >= value, f"stats()[{key!r}] went down from {value} to {stats1[key]}")
+        check_events(events)
+        check_stats(stats0, base.stats())
         summary["states"] = len(all_states)
         summary["events"] = [ev.kind for ev in events]
     finally:
@@ -159,11 +145,3 @@ def check_mobile_base(
     after_disconnect = base.read()
     _require(isinstance(after_disconnect, list), "read() after disconnect() must return a list")
     return summary
-
-
-def _check_stats_shape(stats: object) -> None:
-    if not isinstance(stats, dict):
-        raise MobileBaseCheckError(f"stats() returned {type(stats).__name__}, not a dict")
-    for key, value in stats.items():
-        _require(isinstance(key, str), f"stats() key {key!r} is not a str")
-        _require(isinstance(value, int) and not isinstance(value, bool), f"stats()[{key!r}] = {value!r} is not an int")

@@ -11,26 +11,19 @@ frame and counter, disconnects twice, reads after disconnecting, and connects ag
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 
 import numpy as np
 
+from pacavatar.devices._conformance import ConformanceError, check_events, check_stats
+from pacavatar.devices._conformance import require as _require
 from pacavatar.devices.pressure_mat.base import PressureMat
-from pacavatar.msgs import N_FSR, Event, PressureFrame
+from pacavatar.msgs import N_FSR, PressureFrame
 
 __all__ = ["ConformanceError", "check_pressure_mat"]
 
 RATE_MIN_HZ = 10
 RATE_MAX_HZ = 200
-
-
-class ConformanceError(AssertionError):
-    """A device broke its interface's contract; the message says which rule."""
-
-
-def _require(ok: bool, rule: str) -> None:
-    if not ok:
-        raise ConformanceError(rule)
 
 
 def _expected_rate(mat: PressureMat) -> float | None:
@@ -64,22 +57,6 @@ def _check_order(frames: list[PressureFrame]) -> None:
             b.board_time_us > a.board_time_us,
             f"board_time_us must increase (wraps unwrapped): {b.board_time_us} after {a.board_time_us}",
         )
-
-
-def _check_stats(before: Mapping[str, float], after: Mapping[str, float]) -> None:
-    for d in (before, after):
-        _require(isinstance(d, dict), "stats() must return a dict")
-        for k, v in d.items():
-            _require(isinstance(k, str) and isinstance(v, int), f"stats() must map str to int, got {k!r}: {v!r}")
-    for k, v in before.items():
-        _require(k in after, f"stats() key {k!r} disappeared")
-        _require(after[k] >= v, f"stats()[{k!r}] went down from {v} to {after[k]}: counters only grow")
-
-
-def _check_events(events) -> None:
-    _require(isinstance(events, list), "events() must return a list")
-    for e in events:
-        _require(isinstance(e, Event), f"events() must return Events, got {type(e).__name__}")
 
 
 def check_pressure_mat(
@@ -116,8 +93,8 @@ def check_pressure_mat(
         again = mat.read()
         _check_frames(again, "on a second read")
         _require(all(f.seq > frames[-1].seq for f in again), "read() returned a frame it had already returned")
-        _check_events(mat.events())
-        _check_stats(stats0, mat.stats())
+        check_events(mat.events())
+        check_stats(stats0, mat.stats())
     finally:
         mat.disconnect()
     mat.disconnect()  # idempotent
