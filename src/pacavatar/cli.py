@@ -238,6 +238,24 @@ def _forward(module: str, argv: list[str]) -> int:
     return int(importlib.import_module(module).main(argv) or 0)
 
 
+def _with_patient(cmd: str, argv: list[str]) -> int:
+    """``watch``, ``operator`` and ``experiment`` with the clinic's hook: ``--patient ID --db URL``
+    record their sessions (issue 12; the programs sit below the clinic or beside it and take a hook)."""
+    from pacavatar.clinic.hooks import ExperimentRecording, PatientRecording
+
+    if cmd == "watch":
+        from pacavatar.nodes import watch
+
+        return watch.main(argv, hook=PatientRecording("watch"))
+    if cmd == "operator":
+        from pacavatar.nodes import live
+
+        return int(live.operator_main(argv, hook=PatientRecording("operator", needs_recording=True)) or 0)
+    from pacavatar.experiment.cli import main as experiment_main
+
+    return experiment_main(argv, hook=ExperimentRecording())
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
@@ -246,22 +264,20 @@ def main(argv: list[str] | None = None) -> int:
         return _forward("pacavatar.devices.probe", argv[2:])
     if argv and argv[0] == "slam":
         return _forward("pacavatar.nodes.slam_cli", argv[1:])
-    if argv and argv[0] == "experiment":
-        return _forward("pacavatar.experiment", argv[1:])
+    if argv and argv[0] in ("watch", "operator", "experiment"):  # with the clinic's --patient/--db (issue 12)
+        return _with_patient(argv[0], argv[1:])
     if argv and argv[0] == "recover":
         return _forward("pacavatar.record.recover", argv[1:])
     if argv and argv[0] in ("patients", "clinic"):  # issue 12
         return _forward(f"pacavatar.clinic.{'cli' if argv[0] == 'patients' else 'web'}", argv[1:])
     if argv and argv[0] == "export":
         return _forward("pacavatar.record.ros2", argv[1:])
-    if argv and argv[0] == "watch":  # nodes.watch with the clinic's --patient/--db (issue 12)
-        return _forward("pacavatar.clinic.watch", argv[1:])
     if argv and argv[0] == "certs":
         return certs_main(argv[1:])
-    if argv and argv[0] in ("robot", "operator"):
+    if argv and argv[0] == "robot":
         from pacavatar.nodes import live
 
-        return int(getattr(live, f"{argv[0]}_main")(argv[1:]) or 0)
+        return int(live.robot_main(argv[1:]) or 0)
     if argv and argv[0] == "demo" and "--live" in argv[1:]:
         from pacavatar.nodes import live
 

@@ -105,3 +105,84 @@ def _sim_config(tmp_path):
     p = tmp_path / "sim.toml"
     p.write_text('[session]\ndevices = "sim"\nrun_cognition = false\n')
     return p
+
+
+# -- operator and experiment (the clinic's hook, cli.py) ---------------------------------------------
+def test_operator_and_experiment_check_the_patient_before_anything_runs(tmp_path, capsys):
+    bad = tmp_path / "bad.db"
+    bad.write_bytes(b"x" * 4096)
+    rec = tmp_path / "op.mcap"
+    damaged = ["--patient", "p1", "--db", f"sqlite:///{bad}"]
+    assert cli.main(["operator", "--http", "", "--record", str(rec), *damaged]) == 2
+    assert cli.main(["operator", "--http", "", "--patient", "p1", "--db", f"sqlite:///{tmp_path / 'c.db'}"]) == 2
+    out = tmp_path / "exp"
+    assert cli.main(["experiment", "--profiles", "healthy", "--modes", "off", "--out", str(out), *damaged]) == 2
+    assert cli.main(["experiment", "--profiles", "healthy", "--out", str(out), "--patient", "not ok!"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 4 and all(line.startswith("pacavatar") for line in err)
+    assert "--patient needs --record" in err[1] and "not ok!" in err[3]
+    assert bad.read_bytes() == b"x" * 4096 and not rec.exists() and not out.exists()
+    assert not (tmp_path / "c.db").exists()
+
+
+def test_phase_cues_of_a_live_recording_count_once_and_an_open_phase_has_no_duration():
+    from pacavatar.msgs import Event
+    from pacavatar.record.tremor import phases_from_events
+
+    ev = [Event(t_s=1.0, kind="operator.phase", detail="neutral", data={"duration_s": 4.0})] * 2
+    ev += [Event(t_s=5.0, kind="operator.phase", detail="drive", data={"duration_s": None})] * 2
+    (n, d) = phases_from_events(ev)
+    assert n == (1.0, "neutral", 4.0) and d[:2] == (5.0, "drive") and d[2] != d[2]  # NaN
+
+
+@pytest.mark.slow
+def test_operator_records_its_session_for_the_patient(tmp_path, capsys):
+    u = f"sqlite:///{tmp_path / 'c.db'}"
+    rec = tmp_path / "op.mcap"
+    args = ["operator", "--duration", "18", "--http", "", "--no-cognition", "--record", str(rec)]
+    assert cli.main([*args, "--patient", "op1", "--db", u]) == 0, capsys.readouterr().err
+    assert "patient:   op1, session 1" in capsys.readouterr().out
+    eng = db.open_db(u)
+    (r,) = store.patient_sessions(eng, "op1")
+    assert r.source == "operator" and r.recording_path == str(rec.resolve()) and 17 < r.duration_s < 40
+    assert r.calibration["range_forward_m"] > 0  # the operator.calibrated event of the recording
+    rom = r.estimates["rom_forward_m"]["value"]
+    assert rom == pytest.approx(r.calibration["range_forward_m"], rel=0.15)
+    assert 0.1 < r.estimates["reaction_time_s"]["value"] < 0.6
+    eng.dispose()
+
+
+@pytest.mark.slow
+def test_experiment_records_every_session_one_patient_per_profile(tmp_path, capsys):
+    u = f"sqlite:///{tmp_path / 'c.db'}"
+    rc = cli.main(
+        [
+            "experiment",
+            "--profiles",
+            "healthy",
+            "--seeds",
+            "1",
+            "--modes",
+            "off",
+            "--sessions",
+            "2",
+            "--duration",
+            "20",
+            "--jobs",
+            "1",
+            "--out",
+            str(tmp_path / "exp"),
+            "--no-progress",
+            "--patient",
+            "ex",
+            "--db",
+            u,
+        ]
+    )
+    assert rc == 0, capsys.readouterr().err
+    eng = db.open_db(u)
+    rows = store.patient_sessions(eng, "ex-healthy")
+    assert [r.source for r in rows] == ["experiment", "experiment"]
+    assert all(r.profile == "healthy" and r.duration_s == 20 for r in rows)
+    assert all(r.estimates["rom_forward_m"]["value"] > 0 for r in rows)
+    eng.dispose()

@@ -144,17 +144,20 @@ class SessionData:
         from pacavatar.record.reader import read_messages
 
         cog: list[tuple[float, ...]] = []
-        phases: list[tuple[float, str, float]] = []
+        cues: list[Any] = []
         cal: dict[str, Any] = {}
         for topic, msg in read_messages(path, topics=[keys.OPERATOR_COG, keys.EVENTS]):
             if topic == keys.OPERATOR_COG:
                 cog.append((msg.t_s, msg.x_m, msg.y_m, msg.nx, msg.ny, float(msg.valid)))
             elif getattr(msg, "kind", "") == "operator.phase":
-                phases += phases_from_events([msg])
+                cues.append(msg)
             elif getattr(msg, "kind", "") == "operator.calibrated":
                 cal = dict(msg.data or {})
         return SessionData(
-            cog=np.asarray(cog, dtype=float).reshape(-1, 6), phases=phases, mat_rate_hz=mat_rate_hz, calibration=cal
+            cog=np.asarray(cog, dtype=float).reshape(-1, 6),
+            phases=phases_from_events(cues),
+            mat_rate_hz=mat_rate_hz,
+            calibration=cal,
         )
 
     def end(self) -> float:

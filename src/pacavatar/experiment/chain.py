@@ -20,8 +20,9 @@ import inspect
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -131,6 +132,7 @@ class Chain:
     scenario: str = ""
     lowpass_cutoffs_hz: tuple[float, ...] = ()  # mode "lowpass": the cutoff of each session
     model_root: str = ""  # keep the model folder under this folder ("" = a temporary folder)
+    on_result: Callable[[Any], object] | None = field(default=None, compare=False)  # each SessionResult, in the worker
 
     @property
     def key(self) -> tuple[str, int, str]:
@@ -246,6 +248,8 @@ def run_chain(chain: Chain) -> list[dict[str, Any]]:
             session = Session(cfg, mcap_path=None, sensitivity=sens, **extra)
             start_nodes = _model_nodes(session)
             result = session.run()
+            if chain.on_result is not None:  # the clinic's --patient: the session into its database
+                chain.on_result(result)
             rows.append(
                 _row(chain, k, session, result, sens, start_nodes, time.perf_counter() - w0, time.process_time() - c0)
             )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime as _dt
+import functools
 import hashlib
 import importlib
 import io
@@ -15,6 +16,7 @@ import shlex
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -129,7 +131,9 @@ class Plan:
         scenario: str = "",
         model_root: str = "",
         ablation_seeds: int | None = None,
+        on_result: Callable[[Any], object] | None = None,
     ) -> None:
+        self.on_result = on_result  # called with each finished session, in its worker (the clinic's --patient)
         self.profiles, self.seeds, self.modes, self.sessions = profiles, seeds, modes, sessions
         self.duration_s, self.scenario, self.model_root = duration_s, scenario, model_root
         self.ablation_seeds = seeds if ablation_seeds is None else min(seeds, ablation_seeds)
@@ -137,7 +141,9 @@ class Plan:
         self._full_resolved: dict[str, int] = dict.fromkeys(profiles, 0)
 
     def chain(self, profile: str, seed: int, mode: str, cutoffs: tuple[float, ...] = ()) -> Chain:
-        return Chain(profile, seed, mode, self.sessions, self.duration_s, self.scenario, cutoffs, self.model_root)
+        return Chain(
+            profile, seed, mode, self.sessions, self.duration_s, self.scenario, cutoffs, self.model_root, self.on_result
+        )
 
     def seeds_of(self, mode: str) -> int:
         return self.ablation_seeds if mode in ABLATIONS else self.seeds
@@ -406,17 +412,23 @@ def _from_run(args: argparse.Namespace, argv: list[str]) -> int:
     return 1 if meta.get("failures") else 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, hook: Any = None) -> int:
+    """``pacavatar experiment ...``; ``hook`` (a ``nodes.hooks.SessionHook``: the clinic's
+    ``--patient``, issue 12) adds its options, checks them, and takes each finished session in
+    the worker that ran it."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _parser()
+    if hook is not None:
+        hook.add_arguments(parser)
     try:
-        args = _parser().parse_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a bad option (2, one line from cliargs.ArgumentParser)
         return int(exc.code or 0)
     if args.from_run:
         return _from_run(args, argv)
     progress = {"done": 0, "total": 0}
     try:
-        return _run(args, argv, progress)
+        return _run(args, argv, progress, hook)
     except KeyboardInterrupt:
         print(
             f"{PROG}: cancelled after {progress['done']} of {progress['total']} sessions; nothing written",
@@ -425,9 +437,11 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int]) -> int:
+def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], hook: Any = None) -> int:
     try:
         profiles, modes = _validate(args)
+        if hook is not None and (err := hook.check(args)) is not None:
+            raise ExperimentError(err)
         if args.backend == "process":
             _preload()
         backend = make_backend(args.backend, args.jobs, args.ray_address)
@@ -435,8 +449,17 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int]) ->
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     version = code_version()
+    on_result = functools.partial(hook.finished, args) if hook is not None else None
     plan = Plan(
-        profiles, args.seeds, modes, args.sessions, args.duration, args.scenario, args.models, args.ablation_seeds
+        profiles,
+        args.seeds,
+        modes,
+        args.sessions,
+        args.duration,
+        args.scenario,
+        args.models,
+        args.ablation_seeds,
+        on_result,
     )
     progress["total"] = plan.total_sessions
     from tqdm import tqdm

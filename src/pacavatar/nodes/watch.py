@@ -31,13 +31,14 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 from pacavatar.bus import keys
 from pacavatar.cliargs import ArgumentParser
 from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.msgs import ControlRequest, Event, EventKind
 from pacavatar.nodes.assembly import CalibrationScript
+from pacavatar.nodes.hooks import SessionHook  # the clinic's --patient/--db (issue 12)
 from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
 
 __all__ = ["PacedSession", "SessionHook", "WatchConfig", "main", "phase_durations"]
@@ -268,18 +269,6 @@ def build(args: argparse.Namespace) -> tuple[SystemConfig, WatchConfig]:
     load_profile(cfg.session.profile)
     load_scenario(cfg.session.scenario or None)
     return cfg, watch
-
-
-class SessionHook(Protocol):
-    """What a program above ``nodes`` adds to ``watch`` (``clinic/watch.py``: ``--patient/--db``)."""
-
-    def add_arguments(self, p: argparse.ArgumentParser) -> None: ...
-
-    def check(self, args: argparse.Namespace) -> str | None:
-        """Before anything runs: the one-line error that stops the program, or None."""
-
-    def finished(self, args: argparse.Namespace, result: Any) -> str | None:
-        """After a session that ran to its end: a line to print, or None."""
 
 
 def main(argv: list[str] | None = None, hook: SessionHook | None = None) -> int:

@@ -52,12 +52,18 @@ Phase = tuple[float, str, float]  # (t_s, phase name, duration_s) of an operator
 
 
 def phases_from_events(events: Iterable[Any]) -> list[Phase]:
-    """The calibration's and session's phase cues from ``operator.phase`` events (``msgs.Event``)."""
-    return [
-        (float(e.t_s), str(e.detail), float((e.data or {}).get("duration_s", math.nan)))
-        for e in events
-        if e.kind == "operator.phase"
-    ]
+    """The calibration's and session's phase cues from ``operator.phase`` events (``msgs.Event``).
+    A phase without an end (a live program drives until it is stopped: its duration is recorded
+    as null) has duration NaN, like one with none. A cue seen twice (a live program records its
+    own events as published and again as received on the bus) counts once."""
+    out: list[Phase] = []
+    for e in events:
+        if e.kind == "operator.phase":
+            d = (e.data or {}).get("duration_s")
+            cue = (float(e.t_s), str(e.detail), math.nan if d is None else float(d))
+            if not out or out[-1][:2] != cue[:2]:
+                out.append(cue)
+    return out
 
 
 def phase_span(phases: Sequence[Phase], name: str, end_s: float) -> tuple[float, float] | None:

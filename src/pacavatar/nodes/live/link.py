@@ -29,6 +29,7 @@ from pacavatar.clock import SimClock
 from pacavatar.config import ConfigError
 from pacavatar.devices.connector import DeviceConnector
 from pacavatar.msgs import Event
+from pacavatar.nodes.hooks import ProgramResult, SessionHook
 from pacavatar.nodes.live_config import check_files, load_live_config, startup_error
 from pacavatar.record.recorder import McapRecorder, NullRecorder
 
@@ -341,16 +342,20 @@ def run_program(
     runner_cls: type,
     own: tuple[str, ...],
     section: str,
+    hook: SessionHook | None = None,
 ) -> int:
     """What both programs do after declaring their options: config, build, run until a signal.
 
     ``own`` names the options' destinations, which are the config's fields (``session.seed`` for
     a field of an embedded section). Before anything is built, ``security.program_checks`` refuses
     an open link or web page (one line, exit 2) and, with ``--insecure``, starts the warning that
-    repeats every minute while the program runs."""
+    repeats every minute while the program runs. A ``hook`` (the clinic's ``--patient``) adds its
+    options, checks them before anything is built and takes the recording of a run that ended."""
     from pacavatar.security import program_checks
 
     _link_args(p)
+    if hook is not None:
+        hook.add_arguments(p)
     args = p.parse_args(argv)
     level = logging.WARNING if args.verbose == 0 else logging.INFO if args.verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -361,6 +366,8 @@ def run_program(
     try:
         cfg = load_live_config(cfg_cls, args.config, overrides, section)
         check_files(cfg)
+        if hook is not None and (err := hook.check(args)) is not None:
+            raise ConfigError(err)
         warner = program_checks(cfg, section)  # no open link or page without --insecure
         runner = runner_cls(cfg)
         runner.build()
@@ -371,7 +378,13 @@ def run_program(
     stop = threading.Event()
     _install_signals(stop)
     try:
-        return int(runner.run(stop))
+        t0 = time.monotonic()
+        rc = int(runner.run(stop))
+        if hook is not None and rc == 0 and runner.started:
+            done = ProgramResult(mcap_path=cfg.record_path, config=cfg, wall_s=time.monotonic() - t0)
+            if (line := hook.finished(args, done)) is not None:
+                print(line, flush=True)
+        return rc
     except ConfigError as exc:  # bad input found while starting (the HTTP server, the calibration)
         return bad_input(str(exc))
     except Exception as exc:  # a start-up failure (port in use...): one line; run() has closed everything

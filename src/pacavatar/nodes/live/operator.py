@@ -54,6 +54,7 @@ from pacavatar.nodes.assembly import (
     save_operator_model,
     warm_up_cognition,
 )
+from pacavatar.nodes.hooks import SessionHook
 from pacavatar.nodes.live.link import (
     DeviceKeeper,
     Inbox,
@@ -709,8 +710,8 @@ class OperatorRunner:
             write_summary(self.cfg.summary_path, summary)
 
 
-def operator_main(argv: list[str] | None = None) -> int:
-    """``pacavatar operator ...``: the operator's program."""
+def operator_main(argv: list[str] | None = None, hook: SessionHook | None = None) -> int:
+    """``pacavatar operator ...``: the operator's program (``hook``: the clinic's ``--patient``, issue 12)."""
     p = ArgumentParser(
         prog="pacavatar operator", description="The operator node: mattress, belt, equation (1), over Zenoh."
     )
@@ -790,4 +791,4 @@ def operator_main(argv: list[str] | None = None) -> int:
         "http_token_file",
         "operator_name",
     )
-    return run_program(p, argv, OperatorLiveConfig, OperatorRunner, (*own, "session.run_cognition"), "operator")
+    return run_program(p, argv, OperatorLiveConfig, OperatorRunner, (*own, "session.run_cognition"), "operator", hook)
