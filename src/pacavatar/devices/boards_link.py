@@ -1,6 +1,10 @@
-"""The host end of one FSR16/VIB8 board link: port, frame decoder, request/answer, reconnect backoff.
+"""The host end of one FSR16/VIB8 board link: port, frame decoder, request/answer, and the one
+connect / lose / reconnect state machine with its backoff.
 
-Both board drivers (``pressure_mat/fsr16.py``, ``belt/vib8.py``) use one :class:`BoardLink`. It
+Both board drivers (``pressure_mat/fsr16.py``, ``belt/vib8.py``) use one :class:`BoardLink` for the
+frames and one :class:`BoardConnection` for its state: closed, up, lost (waiting out the backoff)
+or in a reconnect handshake (sent, not yet answered). What differs between the boards (the
+handshake's frames, what counts as silence) the driver passes in. A :class:`BoardLink`
 never opens a port in its constructor. Ownership: a port given as a path or pyserial URL is opened
 and closed here; a serial-like object given by the caller is used as it is, never closed (the
 caller owns it), and re-opened with its own ``open()`` after a loss if it has one.
@@ -14,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 
 from pacavatar.devices.backoff import Backoff, check_backoff
 from pacavatar.devices.base import DeviceError, DeviceTimeout
@@ -30,7 +35,7 @@ from pacavatar.devices.boards_codec import (
 )
 from pacavatar.devices.transport import SerialLike, open_port
 
-__all__ = ["BoardLink", "Backoff"]
+__all__ = ["Backoff", "BoardConnection", "BoardLink", "LinkState"]
 
 log = logging.getLogger(__name__)
 
@@ -204,13 +209,148 @@ def check_link_config(cfg, name: str, positive_ms: tuple[str, ...] = ()) -> None
     check_backoff(name, cfg.reconnect_backoff_ms, cfg.reconnect_backoff_max_ms)
 
 
-def link_from_config(port, config, what: str) -> tuple[BoardLink, Backoff]:
-    """The link and reconnect backoff both board drivers build from their config."""
-    link = BoardLink(
+def link_from_config(port, config, what: str) -> BoardLink:
+    """The link both board drivers build from their config."""
+    return BoardLink(
         port,
         baudrate=config.baudrate,
         what=what,
         answer_timeout_ms=config.answer_timeout_ms,
         answer_retries=config.answer_retries,
     )
-    return link, Backoff(config.reconnect_backoff_ms, config.reconnect_backoff_max_ms)
+
+
+class LinkState:
+    """The states of a :class:`BoardConnection`."""
+
+    CLOSED = "closed"  # not connected (before connect(), after disconnect())
+    UP = "up"  # the board answers (the mattress streams, the belt takes patterns)
+    LOST = "lost"  # the port or the board went away: retry when the backoff has passed
+    HANDSHAKE = "handshake"  # re-opened, the handshake sent, its answers not all seen yet
+
+
+Emit = Callable[..., None]  # Device._emit(t_s, kind, detail)
+
+
+class BoardConnection:
+    """The connect / lose / reconnect state machine of one board (both board drivers use it).
+
+    ``connect`` opens the port and runs the driver's blocking handshake; ``lose`` closes it, emits
+    ``<kind>.port_lost`` if the board was up and schedules a retry after the backoff; when
+    ``due``, ``try_reconnect`` re-opens it and sends the driver's handshake without waiting (the
+    driver checks the answers as they arrive and calls ``reconnected``, which emits
+    ``<kind>.reconnected``), and ``handshake_overdue`` says when they did not come in time. The
+    counters ``port_lost``, ``reconnect_attempts`` and ``reconnects`` only grow.
+    """
+
+    def __init__(self, link: BoardLink, config, *, kind: str, name: str, emit: Emit) -> None:
+        self.link = link
+        self.kind = kind  # the events' prefix: "mat", "belt"
+        self.name = name  # in the log: "mattress", "belt"
+        self._emit = emit
+        self.backoff = Backoff(config.reconnect_backoff_ms, config.reconnect_backoff_max_ms)
+        self.handshake_timeout_s = config.answer_timeout_ms / 1000.0
+        self.state = LinkState.CLOSED
+        self.retry_at_s = 0.0
+        self.handshake_deadline_s = 0.0
+        self.last_rx_s = 0.0
+        self.port_lost = 0
+        self.reconnect_attempts = 0
+        self.reconnects = 0
+
+    @property
+    def up(self) -> bool:
+        return self.state == LinkState.UP
+
+    def connect(self, now: float, handshake: Callable[[BoardLink], object]) -> bool:
+        """Open the port and run ``handshake(link)`` (blocking requests); False if already
+        connected. Raises :class:`DeviceError` / :class:`DeviceTimeout` naming the board."""
+        if self.state != LinkState.CLOSED:
+            return False
+        link = self.link
+        try:
+            link.open()
+        except OSError as exc:
+            raise DeviceError(f"{link.what}: cannot open {link.port_name}: {exc}") from exc
+        try:
+            handshake(link)
+        except DeviceError:
+            link.close()
+            raise
+        self.state = LinkState.UP
+        self.last_rx_s = now
+        return True
+
+    def disconnect(self, goodbye: Callable[[BoardLink], object]) -> bool:
+        """``goodbye(link)`` if the port is open (its failure is logged), then release the port.
+        Idempotent; never raises; False if it was closed already."""
+        if self.state == LinkState.CLOSED:
+            return False
+        if self.link.is_open and self.state in (LinkState.UP, LinkState.HANDSHAKE):
+            try:
+                goodbye(self.link)
+            except (OSError, DeviceError) as exc:
+                log.warning("%s: %s", self.name, exc)
+        self.link.close()
+        self.state = LinkState.CLOSED
+        return True
+
+    def received(self, now: float) -> None:
+        """Bytes came from the board at ``now``."""
+        self.last_rx_s = now
+
+    def silent_ms(self, now: float) -> float:
+        return (now - self.last_rx_s) * 1000.0
+
+    def due(self, now: float) -> bool:
+        """Lost, and the backoff has passed (with a float tolerance on a ``SimClock``)."""
+        return self.state == LinkState.LOST and now + 1e-9 >= self.retry_at_s
+
+    def try_reconnect(self, now: float, send_handshake: Callable[[BoardLink], object]) -> bool:
+        """Re-open the port and ``send_handshake(link)`` (sends only, never waits): True when it is
+        in the handshake; after a failure the next attempt waits a longer backoff."""
+        self.reconnect_attempts += 1
+        link = self.link
+        try:
+            link.open()
+            send_handshake(link)
+        except OSError as exc:
+            link.close()
+            self.retry_at_s = now + self.backoff.next_delay_s()
+            log.debug("%s reopen failed: %s", self.name, exc)
+            return False
+        self.state = LinkState.HANDSHAKE
+        self.handshake_deadline_s = now + self.handshake_timeout_s
+        self.last_rx_s = now
+        return True
+
+    def handshake_overdue(self, now: float) -> bool:
+        return self.state == LinkState.HANDSHAKE and now > self.handshake_deadline_s
+
+    def reconnected(self, now: float, detail: str) -> None:
+        """The handshake was answered: up again (``<kind>.reconnected``), the backoff from the start."""
+        self.state = LinkState.UP
+        self.reconnects += 1
+        self.backoff.reset()
+        self._emit(now, f"{self.kind}.reconnected", detail)
+        log.info("%s reconnected on %s", self.name, self.link.port_name)
+
+    def lose(self, now: float, detail: str) -> None:
+        """The port failed or the board went quiet: close, retry after the backoff."""
+        was = self.state
+        self.link.close()
+        self.state = LinkState.LOST
+        self.retry_at_s = now + self.backoff.next_delay_s()
+        if was == LinkState.UP:
+            self.port_lost += 1
+            self._emit(now, f"{self.kind}.port_lost", detail)
+            log.warning("%s on %s lost: %s", self.name, self.link.port_name, detail)
+        else:
+            log.debug("%s reconnect failed: %s", self.name, detail)
+
+    def stats(self) -> dict[str, int]:
+        return {
+            "port_lost": self.port_lost,
+            "reconnect_attempts": self.reconnect_attempts,
+            "reconnects": self.reconnects,
+        }

@@ -23,7 +23,7 @@ from pacavatar.devices.base import DeviceError
 from pacavatar.devices.belt.base import Belt
 from pacavatar.devices.belt.sim import clip_pattern
 from pacavatar.devices.boards_codec import N_BELT_MOTORS, Ack, ErrorFrame, GetInfo, Info, SetVibration, Start, Stop
-from pacavatar.devices.boards_link import check_link_config, link_from_config
+from pacavatar.devices.boards_link import BoardConnection, BoardLink, LinkState, check_link_config, link_from_config
 from pacavatar.devices.transport import SerialLike
 from pacavatar.msgs import BeltPattern
 
@@ -49,9 +49,6 @@ class VIB8Config:
         check_link_config(self, "VIB8Config", ("ack_timeout_ms",))
 
 
-_CLOSED, _READY, _LOST, _HANDSHAKE = "closed", "ready", "lost", "handshake"
-
-
 class VIB8Belt(Belt):
     """The VIB8 board over a serial port (path, pyserial URL or serial-like object)."""
 
@@ -59,73 +56,53 @@ class VIB8Belt(Belt):
         super().__init__()
         self.config = config
         self.clock: Clock = clock if clock is not None else WallClock()
-        self._link, self._backoff = link_from_config(port, config, "belt (VIB8)")
-        self._state = _CLOSED
+        self._link = link_from_config(port, config, "belt (VIB8)")
+        self._conn = BoardConnection(self._link, config, kind="belt", name="belt", emit=self._emit)
         self._info: dict = {}
         self._pending: dict[int, float] = {}  # seq of SET_VIBRATION -> host time sent
-        self._retry_at_s = 0.0
-        self._handshake_deadline_s = 0.0
-        self._last_rx_s = 0.0
         self._missing_run = False
-        # counters (only grow)
+        # counters (only grow; the connection's are in self._conn)
         self._sent = 0
         self._unsent = 0
         self._acks = 0
         self._acks_missing = 0
         self._board_errors = 0
-        self._port_lost = 0
-        self._reconnect_attempts = 0
-        self._reconnects = 0
 
     # --- lifecycle -----------------------------------------------------------------------------
 
     def connect(self) -> None:
         """Open the port and check the board is a VIB8 (:class:`DeviceTimeout`/:class:`DeviceError`)."""
-        if self._state != _CLOSED:
-            return
-        link = self._link
-        try:
-            link.open()
-        except OSError as exc:
-            raise DeviceError(f"belt (VIB8): cannot open {link.port_name}: {exc}") from exc
-        try:
-            info = link.request(GetInfo, name="GET_INFO")
-            assert isinstance(info, Info)
-            self._info = link.check_info(info, "vib8")
-        except DeviceError:
-            link.close()
-            raise
-        self._state = _READY
-        self._last_rx_s = self.clock.now()
-        log.info("belt connected on %s: %s", link.port_name, self._info)
+        if self._conn.connect(self.clock.now(), self._handshake):
+            log.info("belt connected on %s: %s", self._link.port_name, self._info)
+
+    def _handshake(self, link: BoardLink) -> None:
+        info = link.request(GetInfo, name="GET_INFO")
+        assert isinstance(info, Info)
+        self._info = link.check_info(info, "vib8")
+
+    @staticmethod
+    def _goodbye(link: BoardLink) -> None:
+        link.send(SetVibration, (0,) * N_BELT_MOTORS, 1)
+        link.request(Stop, name="STOP")
 
     def disconnect(self) -> None:
         """All motors off, then STOP, then release the port. Idempotent; never raises."""
-        if self._state == _CLOSED:
-            return
-        link = self._link
-        if link.is_open:
-            try:
-                link.send(SetVibration, (0,) * N_BELT_MOTORS, 1)
-                link.request(Stop, name="STOP")
-            except (OSError, DeviceError) as exc:
-                log.warning("belt: %s", exc)
-        link.close()
-        self._pending.clear()
-        self._state = _CLOSED
+        if self._conn.disconnect(self._goodbye):
+            self._pending.clear()
 
     # --- commands ------------------------------------------------------------------------------
 
     def send(self, pattern: BeltPattern) -> BeltPattern:
         """Send ``pattern`` as SET_VIBRATION; returns it as sent (clipped). Never blocks or raises."""
         sent = clip_pattern(pattern)
-        if self._state == _CLOSED:
+        conn = self._conn
+        if conn.state == LinkState.CLOSED:
             self._unsent += 1
             return sent
         now = self.clock.now()
-        if self._state == _LOST and now + 1e-9 >= self._retry_at_s:  # (float tolerance on a SimClock)
-            self._try_reconnect(now)
-        if self._state == _LOST:
+        if conn.due(now):
+            conn.try_reconnect(now, lambda link: link.send(GetInfo))
+        if conn.state == LinkState.LOST:
             self._unsent += 1
             return sent
         try:
@@ -141,7 +118,7 @@ class VIB8Belt(Belt):
 
     def ping(self) -> bool:
         """Probe the board with START (no effect on the motors): True if it ACKs within the timeout."""
-        if self._state not in (_READY, _HANDSHAKE) or not self._link.is_open:
+        if self._conn.state not in (LinkState.UP, LinkState.HANDSHAKE) or not self._link.is_open:
             return False
         try:
             self._link.request(Start, name="START (ping)")
@@ -153,13 +130,14 @@ class VIB8Belt(Belt):
     # --- answers -------------------------------------------------------------------------------
 
     def _service(self, now: float) -> None:
+        conn = self._conn
         try:
             frames = self._link.read_frames()
         except OSError as exc:
             self._lose(now, f"read failed: {exc}")
             return
         if frames:
-            self._last_rx_s = now
+            conn.received(now)
         acked = False
         for f in frames:
             if isinstance(f, Ack):
@@ -172,17 +150,13 @@ class VIB8Belt(Belt):
                 self._emit(
                     now, "belt.board_error", f"board answered ERROR {f.code} to seq {f.offending_seq}", code=f.code
                 )
-            elif isinstance(f, Info) and self._state == _HANDSHAKE:
+            elif isinstance(f, Info) and conn.state == LinkState.HANDSHAKE:
                 try:
                     self._info = self._link.check_info(f, "vib8")
                 except DeviceError as exc:
                     self._lose(now, str(exc))
                     return
-                self._state = _READY
-                self._reconnects += 1
-                self._backoff.reset()
-                self._emit(now, "belt.reconnected", f"belt answering again on {self._link.port_name}")
-                log.info("belt reconnected on %s", self._link.port_name)
+                conn.reconnected(now, f"belt answering again on {self._link.port_name}")
         # ACKs not seen in time are missing (counted, never waited for)
         limit_s = self.config.ack_timeout_ms / 1000.0
         late = [seq for seq, t in self._pending.items() if now - t > limit_s]
@@ -197,41 +171,20 @@ class VIB8Belt(Belt):
                 )
         elif acked:
             self._missing_run = False
-        if self._state == _HANDSHAKE and now > self._handshake_deadline_s:
+        if conn.handshake_overdue(now):
             self._lose(now, "no INFO after reconnecting")
-        elif late and (now - self._last_rx_s) * 1000.0 > self.config.silence_timeout_ms:
+        elif late and conn.silent_ms(now) > self.config.silence_timeout_ms:
             self._lose(now, f"no answer for {self.config.silence_timeout_ms} ms")
 
     def _lose(self, now: float, detail: str) -> None:
-        was = self._state
-        self._link.close()
-        self._pending.clear()
-        self._state = _LOST
-        self._retry_at_s = now + self._backoff.next_delay_s()
-        if was == _READY:
-            self._port_lost += 1
-            self._emit(now, "belt.port_lost", detail)
-            log.warning("belt on %s lost: %s", self._link.port_name, detail)
-
-    def _try_reconnect(self, now: float) -> None:
-        self._reconnect_attempts += 1
-        try:
-            self._link.open()
-            self._link.send(GetInfo)
-        except OSError as exc:
-            self._link.close()
-            self._retry_at_s = now + self._backoff.next_delay_s()
-            log.debug("belt reopen failed: %s", exc)
-            return
-        self._state = _HANDSHAKE
-        self._handshake_deadline_s = now + self.config.answer_timeout_ms / 1000.0
-        self._last_rx_s = now
+        self._pending.clear()  # their ACKs will not come
+        self._conn.lose(now, detail)
 
     # --- what the belt is ----------------------------------------------------------------------
 
     @property
     def connected(self) -> bool:
-        return self._state == _READY
+        return self._conn.up
 
     def identity(self) -> dict:
         """The board's INFO (``board``, ``fw``, ``channels``) and the port."""
@@ -250,7 +203,5 @@ class VIB8Belt(Belt):
             "dropped": c["dropped"],
             **{k: v for k, v in c.items() if k.startswith("dropped_")},
             "lost": c["lost"],
-            "port_lost": self._port_lost,
-            "reconnect_attempts": self._reconnect_attempts,
-            "reconnects": self._reconnects,
+            **self._conn.stats(),
         }

@@ -36,7 +36,7 @@ from pacavatar.devices.boards_codec import (
     Start,
     Stop,
 )
-from pacavatar.devices.boards_link import check_link_config, link_from_config
+from pacavatar.devices.boards_link import BoardConnection, BoardLink, LinkState, check_link_config, link_from_config
 from pacavatar.devices.pressure_mat.base import PressureMat
 from pacavatar.devices.transport import SerialLike
 from pacavatar.msgs import PressureFrame
@@ -71,9 +71,6 @@ class FSR16Config:
         check_link_config(self, "FSR16Config")
 
 
-_CLOSED, _STREAMING, _LOST, _HANDSHAKE = "closed", "streaming", "lost", "handshake"
-
-
 class FSR16Mat(PressureMat):
     """The FSR16 board over a serial port (path, pyserial URL or serial-like object)."""
 
@@ -81,18 +78,12 @@ class FSR16Mat(PressureMat):
         super().__init__()
         self.config = config
         self.clock: Clock = clock if clock is not None else WallClock()
-        self._link, self._backoff = link_from_config(port, config, "mattress (FSR16)")
-        self._state = _CLOSED
+        self._link = link_from_config(port, config, "mattress (FSR16)")
+        self._conn = BoardConnection(self._link, config, kind="mat", name="mattress", emit=self._emit)
         self._info: dict = {}
-        self._retry_at_s = 0.0
-        self._handshake_deadline_s = 0.0
         self._start_seq = -1
-        self._last_rx_s = 0.0
-        # counters (only grow)
+        # counters (only grow; the connection's are in self._conn)
         self._samples = 0
-        self._reconnects = 0
-        self._reconnect_attempts = 0
-        self._port_lost = 0
         self._board_errors = 0
         # time and seq unwrapping
         self._raw_board_us: int | None = None
@@ -111,60 +102,42 @@ class FSR16Mat(PressureMat):
         Raises :class:`DeviceTimeout` / :class:`DeviceError` (naming the mattress) when the board
         does not answer, answers with ERROR, or is not an FSR16.
         """
-        if self._state != _CLOSED:
-            return
-        link = self._link
-        try:
-            link.open()
-        except OSError as exc:
-            raise DeviceError(f"mattress (FSR16): cannot open {link.port_name}: {exc}") from exc
-        try:
-            info = link.request(GetInfo, name="GET_INFO")
-            assert isinstance(info, Info)
-            self._info = link.check_info(info, "fsr16")
-            link.request(SetRate, self.config.rate_hz, name=f"SET_RATE {self.config.rate_hz} Hz")
-            link.request(Start, name="START")
-        except DeviceError:
-            link.close()
-            raise
+        now = self.clock.now()
+        if self._conn.connect(now, self._handshake):
+            self._rebase(now)
+            log.info("mattress connected on %s: %s", self._link.port_name, self._info)
+
+    def _handshake(self, link: BoardLink) -> None:
+        info = link.request(GetInfo, name="GET_INFO")
+        assert isinstance(info, Info)
+        self._info = link.check_info(info, "fsr16")
+        link.request(SetRate, self.config.rate_hz, name=f"SET_RATE {self.config.rate_hz} Hz")
+        link.request(Start, name="START")
         link.backlog = [f for f in link.backlog if isinstance(f, Sample)]
-        self._state = _STREAMING
-        self._last_rx_s = self.clock.now()
-        self._rebase(self._last_rx_s)
-        log.info("mattress connected on %s: %s", link.port_name, self._info)
 
     def disconnect(self) -> None:
         """STOP the stream and release the port. Idempotent; never raises."""
-        if self._state == _CLOSED:
-            return
-        link = self._link
-        if link.is_open and self._state in (_STREAMING, _HANDSHAKE):
-            try:
-                link.request(Stop, name="STOP")
-            except DeviceError as exc:
-                log.warning("%s", exc)
-        link.close()
-        self._state = _CLOSED
+        self._conn.disconnect(lambda link: link.request(Stop, name="STOP"))
 
     # --- reading -------------------------------------------------------------------------------
 
     def read(self) -> list[PressureFrame]:
         """PressureFrames received since the last call, oldest first. Non-blocking; never raises."""
-        state = self._state
-        if state == _CLOSED:
+        conn = self._conn
+        if conn.state == LinkState.CLOSED:
             return []
         now = self.clock.now()
-        if state == _LOST:
-            if now + 1e-9 >= self._retry_at_s:  # (float tolerance on a SimClock)
-                self._try_reconnect(now)
+        if conn.state == LinkState.LOST:
+            if conn.due(now) and conn.try_reconnect(now, self._send_handshake):
+                self._rebase(now)
             return []
         try:
             frames = self._link.read_frames()
         except OSError as exc:
-            self._lose(now, f"read failed: {exc}")
+            conn.lose(now, f"read failed: {exc}")
             return []
         if frames:
-            self._last_rx_s = now
+            conn.received(now)
         samples: list[Sample] = []
         for f in frames:
             if type(f) is Sample:
@@ -172,29 +145,27 @@ class FSR16Mat(PressureMat):
             else:
                 self._control_frame(f, now)
         out = self._to_pressure_frames(samples, now) if samples else []
-        if self._state == _HANDSHAKE and now > self._handshake_deadline_s:
-            self._lose(now, "no answer to the reconnect handshake")
-        elif self._state == _STREAMING and (now - self._last_rx_s) * 1000.0 > self.config.silence_timeout_ms:
-            self._lose(now, f"no data for {self.config.silence_timeout_ms} ms")
+        if conn.handshake_overdue(now):
+            conn.lose(now, "no answer to the reconnect handshake")
+        elif conn.up and conn.silent_ms(now) > self.config.silence_timeout_ms:
+            conn.lose(now, f"no data for {self.config.silence_timeout_ms} ms")
         return out
 
     def _control_frame(self, f, now: float) -> None:
+        conn = self._conn
+        in_handshake = conn.state == LinkState.HANDSHAKE
         if isinstance(f, ErrorFrame):
             self._board_errors += 1
             self._emit(now, "mat.board_error", f"board answered ERROR {f.code} to seq {f.offending_seq}", code=f.code)
-            if self._state == _HANDSHAKE:
-                self._lose(now, f"board refused the reconnect handshake (ERROR {f.code})")
-        elif isinstance(f, Info) and self._state == _HANDSHAKE:
+            if in_handshake:
+                conn.lose(now, f"board refused the reconnect handshake (ERROR {f.code})")
+        elif isinstance(f, Info) and in_handshake:
             try:
                 self._info = self._link.check_info(f, "fsr16")
             except DeviceError as exc:
-                self._lose(now, str(exc))
-        elif isinstance(f, Ack) and self._state == _HANDSHAKE and f.acked_seq == self._start_seq:
-            self._state = _STREAMING
-            self._reconnects += 1
-            self._backoff.reset()
-            self._emit(now, "mat.reconnected", f"mattress streaming again on {self._link.port_name}")
-            log.info("mattress reconnected on %s", self._link.port_name)
+                conn.lose(now, str(exc))
+        elif isinstance(f, Ack) and in_handshake and f.acked_seq == self._start_seq:
+            conn.reconnected(now, f"mattress streaming again on {self._link.port_name}")
 
     def _to_pressure_frames(self, samples: list[Sample], now: float) -> list[PressureFrame]:
         # unwrap the u32 board time and the u8 seq
@@ -234,36 +205,11 @@ class FSR16Mat(PressureMat):
 
     # --- losing and finding the board again ----------------------------------------------------
 
-    def _lose(self, now: float, detail: str) -> None:
-        was = self._state
-        self._link.close()
-        self._state = _LOST
-        self._retry_at_s = now + self._backoff.next_delay_s()
-        if was == _STREAMING:
-            self._port_lost += 1
-            self._emit(now, "mat.port_lost", detail)
-            log.warning("mattress on %s lost: %s", self._link.port_name, detail)
-        else:
-            log.debug("mattress reconnect failed: %s", detail)
-
-    def _try_reconnect(self, now: float) -> None:
-        self._reconnect_attempts += 1
-        link = self._link
-        try:
-            link.open()
-            # pipelined handshake: the answers are checked by read() as they arrive
-            link.send(GetInfo)
-            link.send(SetRate, self.config.rate_hz)
-            self._start_seq = link.send(Start)
-        except OSError as exc:
-            link.close()
-            self._retry_at_s = now + self._backoff.next_delay_s()
-            log.debug("mattress reopen failed: %s", exc)
-            return
-        self._state = _HANDSHAKE
-        self._handshake_deadline_s = now + self.config.answer_timeout_ms / 1000.0
-        self._last_rx_s = now
-        self._rebase(now)
+    def _send_handshake(self, link: BoardLink) -> None:
+        """The reconnect handshake, pipelined: ``read()`` checks the answers as they arrive."""
+        link.send(GetInfo)
+        link.send(SetRate, self.config.rate_hz)
+        self._start_seq = link.send(Start)
 
     def _rebase(self, now: float) -> None:
         """A new connection: the board may have rebooted, so board time, seq and offset restart
@@ -279,7 +225,7 @@ class FSR16Mat(PressureMat):
 
     @property
     def connected(self) -> bool:
-        return self._state == _STREAMING
+        return self._conn.up
 
     def identity(self) -> dict:
         """The board's INFO (``board``, ``fw``, ``channels``, ``adc_bits``, ``rate_hz``) and the port."""
@@ -295,7 +241,5 @@ class FSR16Mat(PressureMat):
             **{k: v for k, v in c.items() if k.startswith("dropped_")},
             "lost": c["lost"],
             "board_errors": self._board_errors,
-            "port_lost": self._port_lost,
-            "reconnect_attempts": self._reconnect_attempts,
-            "reconnects": self._reconnects,
+            **self._conn.stats(),
         }
