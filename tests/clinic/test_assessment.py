@@ -81,3 +81,36 @@ def test_the_validation_profiles_are_fixed_values():
         for k, v in prof.to_dict().items():
             if isinstance(v, list):
                 assert v[0] == v[1], f"{Path(p).name}: {k} is a range"
+
+
+@pytest.mark.slow  # 40 synthetic sessions assessed, ~10 s of CPU
+def test_range_of_motion_reference_averages_the_slow_sway_over_every_neutral_stretch(monkeypatch):
+    """A slow postural sway (Ornstein-Uhlenbeck, 4 mm RMS, 1.5 s) offsets a reference taken from the
+    neutral phase alone by about its RMS; the reference over every stretch the cues hold an axis at
+    neutral carries less, so the ranges of motion come closer to the truth. Without sway both agree."""
+    from tests.clinic.conftest import synthetic_session
+
+    rom = (0.045, 0.032, 0.03, 0.04)
+    keys = ("rom_forward_m", "rom_back_m", "rom_left_m", "rom_right_m")
+
+    def errors(sway_m: float) -> np.ndarray:
+        out = []
+        for seed in range(10):
+            data = synthetic_session(seed=seed, drive_s=5.0, rom=rom, sway_m=0.0)
+            rng = np.random.default_rng(100 + seed)
+            a = np.exp(-0.01 / 1.5)
+            sway = np.zeros((len(data.cog), 2))
+            for i in range(1, len(sway)):
+                sway[i] = a * sway[i - 1] + sway_m * np.sqrt(1 - a * a) * rng.standard_normal(2)
+            data.cog[:, 1:3] += sway
+            est = assessment.assess(data, seed=seed)
+            out += [est[k].value / true - 1 for k, true in zip(keys, rom)]
+        return np.asarray(out)
+
+    new, still = errors(0.004), errors(0.0)
+    with monkeypatch.context() as m:  # the neutral phase alone, as before
+        m.setattr(assessment, "_neutral_reference", lambda data, fits, axis: None)
+        old, still_old = errors(0.004), errors(0.0)
+    assert np.abs(still).max() < 0.01 and np.abs(still_old).max() < 0.01
+    rms_new, rms_old = np.sqrt(np.mean(new**2)), np.sqrt(np.mean(old**2))
+    assert rms_new < 0.95 * rms_old, (rms_new, rms_old)

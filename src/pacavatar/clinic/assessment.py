@@ -280,6 +280,53 @@ def _fit_cues(data: SessionData, neutral: np.ndarray, rng: np.random.Generator) 
     return fits
 
 
+# Where each cue puts the posture on each axis (x, y); the session asks for neutral once the last
+# lean is over (its settle step), until driving.
+_CUE_TARGET = {"neutral": (0, 0), "forward": (0, 1), "back": (0, -1), "left": (-1, 0), "right": (1, 0)}
+_SETTLED_AFTER_TAU = 3.0  # a movement on an axis is over (95 %) three time constants after its onset
+
+
+def _neutral_reference(data: SessionData, fits: list[CueFit], axis: int) -> float | None:
+    """The neutral posture on ``axis``: the mean CoG over every stretch of the calibration in which
+    the cue holds that axis at neutral (the neutral phase but its first 0.5 s, the leans along the
+    other axis, the settling after the last lean), each from where a movement on this axis has
+    ended (the cue's dead time plus three time constants of the lean it leaves).
+
+    The range of motion is the position reached minus this. The postural sway is slow (a time
+    constant of 1.5-2 s), so a reference from the neutral phase alone (3.5 s, held once and
+    seconds before some of the leans) carries about the sway's RMS, which comes out in opposite
+    directions in the two leans of an axis; over three to four times as much data, some of it
+    between the leans, it carries less (docs/assessment.md)."""
+    by_phase = {cf.phase: cf for cf in fits}
+    stretches: list[np.ndarray] = []
+    prev = None
+    cues = [(t, p, d) for t, p, d in data.phases if p in _CUE_TARGET]
+    drive = data.phase_span("drive")
+    for i, (t_cue, phase, dur) in enumerate(cues):
+        t_next = cues[i + 1][0] if i + 1 < len(cues) else (drive[0] if drive else data.end())
+        t_end = min(t_next, t_cue + dur) if math.isfinite(dur) else t_next
+        windows = []
+        if _CUE_TARGET[phase][axis] == 0:
+            if phase == "neutral":
+                start = t_cue + 0.5
+            elif prev is not None and _CUE_TARGET[prev][axis] != 0:  # leaving a lean on this axis
+                left = by_phase.get(prev)
+                here = by_phase.get(phase)
+                dead = here.d_s if here is not None else (left.d_s if left is not None else 0.3)
+                start = t_cue + dead + _SETTLED_AFTER_TAU * (left.tau_s if left is not None else 0.5)
+            else:
+                start = t_cue
+            windows.append((start, t_end))
+        if phase == "right" and t_end < t_next and _CUE_TARGET["right"][axis] == 0:
+            windows.append((t_end, t_next))  # the settling after the last lean: back to neutral
+        for a, b in windows:
+            S = data.seated(a, b)
+            if len(S) >= 10:
+                stretches.append(S[:, 1 + axis])
+        prev = phase
+    return float(np.mean(np.concatenate(stretches))) if stretches else None
+
+
 # -- sway, steering consistency -----------------------------------------------------------------------
 def _sway(data: SessionData, rng: np.random.Generator) -> Estimate:
     from scipy.signal import butter, sosfiltfilt
@@ -350,6 +397,9 @@ def assess(data: SessionData, settle_fraction: float = 0.45, seed: int = 0) -> d
     # carries an offset of about the sway's RMS, which a residual bootstrap cannot see. The CI adds
     # two independent such offsets (parametric part of the bootstrap).
     sway_sd = float(sway.value) if sway.value is not None else 0.0
+    refs = [0.0, 0.0]
+    if neutral is not None:
+        refs = [r if (r := _neutral_reference(data, fits, ax)) is not None else float(neutral[ax]) for ax in (0, 1)]
     for phase, key in (
         ("forward", "rom_forward_m"),
         ("back", "rom_back_m"),
@@ -361,11 +411,10 @@ def assess(data: SessionData, settle_fraction: float = 0.45, seed: int = 0) -> d
             est[key] = _missing(key, "no cued lean")
             continue
         axis, sign = CUE_AXIS[phase]
-        boot = sign * (cf.boot_reached - neutral[axis]) + rng.normal(
-            0.0, math.sqrt(2.0) * sway_sd, len(cf.boot_reached)
-        )
+        ref = refs[axis]
+        boot = sign * (cf.boot_reached - ref) + rng.normal(0.0, math.sqrt(2.0) * sway_sd, len(cf.boot_reached))
         note = "" if cf.completed else "still moving at the end of the lean: the position reached, not the asymptote"
-        est[key] = Estimate(sign * (cf.reached - neutral[axis]), _ci(boot), "m", note)
+        est[key] = Estimate(sign * (cf.reached - ref), _ci(boot), "m", note)
     if fits:
         d = np.array([cf.d_s for cf in fits])
         B = np.stack([cf.boot_d for cf in fits])  # (cues, boot)

@@ -271,7 +271,7 @@ has the code, `src/pacavatar/record/tremor.py` the tremor test (the session repo
 | key | unit | estimator | 95 % CI |
 |---|---|---|---|
 | `reaction_time_s` | s | from the calibration the session already runs (no extra step, no change to its script): the display cues each lean (forward, back, left, right); per cue the CoG along the cued axis is fitted by least squares with a dead time `d` then a first-order approach, `c + A (1 - exp(-(t - t_cue - d)/tau))`. The reaction time is the mean `d` over the cues (cue to movement onset) | moving-block bootstrap of each fit's residuals, resampled over the cues |
-| `rom_forward_m`, `rom_back_m`, `rom_left_m`, `rom_right_m` | m | the same fits: the position reached (`c + A`) minus the neutral posture (median CoG of the neutral phase) | the residual bootstrap |
+| `rom_forward_m`, `rom_back_m`, `rom_left_m`, `rom_right_m` | m | the same fits: the position reached (`c + A`) minus the neutral posture on that axis: the mean CoG over every stretch of the calibration the cues hold the axis at neutral (the neutral phase but its first 0.5 s, the leans along the other axis, the settling after the last lean), each from the end of a movement on the axis (dead time + 3 time constants) | the residual bootstrap, plus two sway offsets |
 | `tremor_hz`, `tremor_amplitude_m` (and per axis `tremor_amplitude_x_m`, `tremor_amplitude_y_m`) | Hz, m | averaged Hann periodograms (2.56 s windows, linear detrend) per axis over the neutral phase and the driving — the voluntary-movement spectrum. Frequency: the excess-power centroid within ±0.6 Hz of the peak; amplitude: `sqrt(2 · excess power within ±1 Hz)` per axis (the peak amplitude of the equivalent sinusoid), combined as `sqrt(ax² + ay²)` | bootstrap over the windows |
 | `sway_rms_m` | m | per-axis RMS of the CoG about its mean over the neutral phase (all but its first 0.5 s), low-passed at 2 Hz so a tremor is not counted as sway | moving-block bootstrap |
 | `steering_consistency` | 1 | a growing neural gas (the action GNG of the cognitive platform, 20 units) learns the first half of the driving leans `(nx, ny)`; consistency is `1 − RMS quantisation error / RMS spread` of the second half: 1 when the later leans are the repertoire learnt earlier, 0 when no better than their mean | bootstrap over 1 s blocks |
@@ -299,11 +299,16 @@ median; against a fitted background it is ×1-2 and not called a tremor.
 DOC_TAIL = """
 ## What limits each estimate
 
-* **Range of motion: the postural sway.** Each full lean is held once (2.5 s) and the neutral
-  posture is measured once (3.5 s). A sway of RMS σ with a time constant of 1.5-2 s, longer than
-  the plateau, displaces each of those positions by about σ, so their difference carries about
-  √2 σ: 4-6 mm for the 3-4 mm sway of the pathological profiles, more than 10 % of a 4-5 cm range
-  (with no sway the estimates match the instrument truth to within 1 %). The 95 % CI includes this
+* **Range of motion: the postural sway.** Each full lean is held once (2.5 s). A sway of RMS σ
+  with a time constant of 1.5-2 s, longer than the plateau, displaces the position reached by
+  about 0.9 σ: 3.5 mm for the 4 mm sway of the pathological profiles, 10 % of a 3.5 cm range (with
+  no sway the estimates match the instrument truth to within 1 %). The misses came in pairs of
+  opposite sign along one axis (left low and right high, or forward and back): the neutral
+  reference, measured once in the 3.5 s neutral phase, carried its own sway offset into both. The
+  reference is now the mean over every stretch that holds the axis at neutral (8-10 s, some of it
+  between the leans): over 24 calibrations (6 profiles × seeds 0-3) the RMS error of the ranges of
+  motion fell from 6.2 % to 5.2 % and the misses of the 10 % goal from 12 to 10 of 96 (seeds 0-1,
+  the table's sessions: 7 to 4 of 48). The 95 % CI includes this
   term (from the measured sway), so a miss shows as a wide interval rather than a confident wrong
   number. Holding each lean twice would divide it by √2; that is a change to the calibration
   script, which another part of the project owns.
