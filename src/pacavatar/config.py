@@ -8,12 +8,9 @@ into every recording (``to_dict`` / ``to_toml``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import tomllib
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +20,7 @@ from pacavatar.act.belt import BeltConfig
 from pacavatar.act.drive import DriveConfig
 from pacavatar.act.safety import SafetyConfig
 from pacavatar.act.sensitivity import SensitivityConfig
+from pacavatar.dataconf import ConfigError, from_dict, to_dict
 from pacavatar.learn.platform import CognitionConfig
 from pacavatar.perceive.line import LineDetectorConfig
 from pacavatar.perceive.slam.slam import SlamConfig
@@ -43,10 +41,6 @@ __all__ = [
 
 MAX_SESSION_S = 3600.0  # a simulated session is at most an hour (the paper's sessions are 3 minutes)
 MAX_SEED = 2**63 - 1  # seeds are written into config.toml, whose integers are 64-bit
-
-
-class ConfigError(ValueError):
-    """A bad configuration value; the message names the field."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,85 +112,6 @@ class SystemConfig:
     sensitivity: SensitivityConfig = field(default_factory=SensitivityConfig)
     cognition: CognitionConfig = field(default_factory=CognitionConfig)
     slam: SlamConfig = field(default_factory=SlamConfig)
-
-
-def _hints(cls: type) -> dict[str, Any]:
-    import sys
-
-    mod = sys.modules[cls.__module__]
-    return typing.get_type_hints(cls, vars(mod))
-
-
-def _coerce(value: Any, tp: Any, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where} must be a table, got {value!r}")
-        return from_dict(tp, value, where)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where} must be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where} must be an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where} must be a number, got {value!r}")
-        return float(value)
-    if typing.get_origin(tp) is typing.Literal:
-        if value not in typing.get_args(tp):
-            raise ConfigError(f"{where} = {value!r} must be one of {', '.join(map(repr, typing.get_args(tp)))}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where} must be a string, got {value!r}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list):
-            raise ConfigError(f"{where} must be a list, got {value!r}")
-        args = typing.get_args(tp)
-        inner = args[0] if args else float
-        return tuple(_coerce(v, inner, f"{where}[{i}]") for i, v in enumerate(value))
-    if origin in (types.UnionType, typing.Union):
-        for a in typing.get_args(tp):
-            if a is type(None) and value is None:
-                return None
-            try:
-                return _coerce(value, a, where)
-            except ConfigError:
-                continue
-        raise ConfigError(f"{where} has the wrong type: {value!r}")
-    return value
-
-
-def from_dict(cls: type, data: dict, where: str = "") -> Any:
-    """Build the dataclass ``cls`` from ``data``, over its defaults; errors name the field."""
-    hints = _hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in names:
-            path = f"{where}.{key}" if where else key
-            raise ConfigError(f"unknown config field {path!r}")
-    kw = {}
-    for key, value in data.items():
-        path = f"{where}.{key}" if where else key
-        kw[key] = _coerce(value, hints[key], path)
-    try:
-        return cls(**kw)
-    except ConfigError:
-        raise
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(f"{where or cls.__name__}: {exc}") from None
-
-
-def to_dict(obj: Any) -> Any:
-    if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, tuple):
-        return [to_dict(v) for v in obj]
-    return obj
 
 
 def to_toml(obj: Any) -> str:

@@ -143,7 +143,7 @@ GOOD = Path(__file__).resolve().parents[2] / "src/pacavatar/world/scenarios/defa
             "scenario.toml: line.rgb = [205, 28, 360] is out of range 0..255",
         ),
         (('kind = "cliff"', 'kind = "hole"'), "scenario.toml: spots[0].kind = 'hole' is not one of cliff, wheel_drop"),
-        (("noise_sigma_m = 0.01", "noise_sigm = 0.01"), "scenario.toml: unknown field lidar.noise_sigm"),
+        (("noise_sigma_m = 0.01", "noise_sigm = 0.01"), "scenario.toml: unknown config field 'lidar.noise_sigm'"),
         (("{ straight_m = 0.45 },", "{ straight_m = 0.25 },"), "scenario.toml: line.segments do not close"),
         (("width_px = 320", "width_px = 320.5"), "scenario.toml: camera.width_px must be an integer, got float 320.5"),
         (

@@ -3,7 +3,8 @@
 ``load_scenario(None)`` reads the packaged ``scenarios/default.toml`` (a course like the paper's
 Figs. 8-9); ``load_scenario(path)`` reads a file; ``parse_scenario(dict, source=...)`` validates an
 already-parsed table. Every problem raises ``ScenarioError`` (a ``ValueError``) whose one-line
-message names the file and the field path, e.g.
+message names the file and the field path (the tables are parsed by ``dataconf.from_dict``, the
+one parser of the configuration, with the ranges in the fields), e.g.
 ``scenario.toml: lidar.scan_frequency_hz = 20 is out of range 5..12``.
 
 TOML layout (all lengths in metres, angles in degrees, colours as ``[r, g, b]`` 0..255)::
@@ -31,13 +32,15 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
+from pacavatar.dataconf import ConfigError, bounded, bounds, from_dict
 from pacavatar.perceive.camera_model import CameraModelConfig
 from pacavatar.world.geometry import Line, min_distance_to_map, points_in_polygon
 
@@ -107,31 +110,31 @@ class Spot:
 
 @dataclass(frozen=True)
 class LidarSettings:
-    scan_frequency_hz: float = 7.0
-    sample_rate_hz: float = 9000.0
-    range_min_m: float = 0.28
-    range_max_m: float = 16.0
-    noise_sigma_m: float = 0.01
-    invalid_probability: float = 0.005
-    glancing_incidence_deg: float = 80.0
-    dark_reflectivity: float = 0.15
-    dark_dropout_probability: float = 0.5
-    mount_x_m: float = 0.0
-    mount_y_m: float = 0.0
-    mount_yaw_deg: float = 0.0
+    scan_frequency_hz: float = bounded(7.0, 5, 12)
+    sample_rate_hz: float = bounded(9000.0, 4000, 9000)
+    range_min_m: float = bounded(0.28, 0.05, 1.0)
+    range_max_m: float = bounded(16.0, 1.0, 16.0)
+    noise_sigma_m: float = bounded(0.01, 0.0, 0.2)
+    invalid_probability: float = bounded(0.005, 0, 0.5)
+    glancing_incidence_deg: float = bounded(80.0, 30, 90)
+    dark_reflectivity: float = bounded(0.15, 0, 1)
+    dark_dropout_probability: float = bounded(0.5, 0, 1)
+    mount_x_m: float = bounded(0.0, -0.2, 0.2)
+    mount_y_m: float = bounded(0.0, -0.2, 0.2)
+    mount_yaw_deg: float = bounded(0.0, -180, 180)
 
 
 @dataclass(frozen=True)
 class CameraSettings:
-    width_px: int = 320
-    height_px: int = 240
-    hfov_deg: float = 70.0
-    height_m: float = 0.30
-    tilt_down_deg: float = 35.0
-    forward_offset_m: float = 0.10
-    frame_rate_hz: float = 15.0
-    noise_sigma_dn: float = 3.0
-    vignetting: float = 0.35
+    width_px: int = bounded(320, 16, 1920)
+    height_px: int = bounded(240, 16, 1080)
+    hfov_deg: float = bounded(70.0, 20, 120)
+    height_m: float = bounded(0.30, 0.05, 2.0)
+    tilt_down_deg: float = bounded(35.0, 0, 80)
+    forward_offset_m: float = bounded(0.10, -0.2, 0.3)
+    frame_rate_hz: float = bounded(15.0, 1, 60)
+    noise_sigma_dn: float = bounded(3.0, 0, 50)
+    vignetting: float = bounded(0.35, 0, 0.9)
 
     def model_config(self) -> CameraModelConfig:
         return CameraModelConfig(
@@ -146,8 +149,8 @@ class CameraSettings:
 
 @dataclass(frozen=True)
 class RobotSettings:
-    encoder_slip_sigma: float = 0.01
-    battery_start_voltage_v: float = 16.0
+    encoder_slip_sigma: float = bounded(0.01, 0, 0.2)
+    battery_start_voltage_v: float = bounded(16.0, 12.0, 17.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,105 +224,82 @@ class Scenario:
 
 
 # ---------------------------------------------------------------------------------------------
-# validation helpers
+# the file's tables, parsed by ``dataconf.from_dict`` (types and ranges in the fields)
 
-_MISSING = object()
-
-
-class _Reader:
-    """Reads one TOML table, checking types and ranges and naming the field path on error."""
-
-    def __init__(self, table: Any, path: str, source: str) -> None:
-        self.source = source
-        self.path = path
-        if not isinstance(table, dict):
-            raise self.error(f"{path or 'scenario'} must be a table, got {type(table).__name__}")
-        self.table = table
-        self.used: set[str] = set()
-
-    def error(self, msg: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {msg}")
-
-    def _p(self, key: str) -> str:
-        return f"{self.path}.{key}" if self.path else key
-
-    def raw(self, key: str, default: Any = _MISSING) -> Any:
-        self.used.add(key)
-        if key not in self.table:
-            if default is _MISSING:
-                raise self.error(f"{self._p(key)} is missing")
-            return default
-        return self.table[key]
-
-    def number(self, key: str, default: Any = _MISSING, lo: float | None = None, hi: float | None = None) -> float:
-        v = self.raw(key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(f"{self._p(key)} must be a number, got {type(v).__name__} {v!r}")
-        if not math.isfinite(v):
-            raise self.error(f"{self._p(key)} = {v!r} must be finite")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.error(f"{self._p(key)} = {v!r} is out of range {_fmt(lo)}..{_fmt(hi)}")
-        return float(v)
-
-    def integer(self, key: str, default: Any = _MISSING, lo: int | None = None, hi: int | None = None) -> int:
-        v = self.raw(key, default)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(f"{self._p(key)} must be an integer, got {type(v).__name__} {v!r}")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.error(f"{self._p(key)} = {v!r} is out of range {_fmt(lo)}..{_fmt(hi)}")
-        return int(v)
-
-    def string(self, key: str, default: Any = _MISSING, choices: tuple[str, ...] = ()) -> str:
-        v = self.raw(key, default)
-        if not isinstance(v, str):
-            raise self.error(f"{self._p(key)} must be a string, got {type(v).__name__} {v!r}")
-        if choices and v not in choices:
-            raise self.error(f"{self._p(key)} = {v!r} is not one of {', '.join(choices)}")
-        return v
-
-    def rgb(self, key: str, default: Any = _MISSING) -> tuple[int, int, int]:
-        v = self.raw(key, default)
-        if (
-            not isinstance(v, (list, tuple))
-            or len(v) != 3
-            or not all(isinstance(c, int) and not isinstance(c, bool) for c in v)
-        ):
-            raise self.error(f"{self._p(key)} must be [r, g, b] integers, got {v!r}")
-        if not all(0 <= c <= 255 for c in v):
-            raise self.error(f"{self._p(key)} = {list(v)!r} is out of range 0..255")
-        return (int(v[0]), int(v[1]), int(v[2]))
-
-    def points(self, key: str, min_points: int, default: Any = _MISSING) -> np.ndarray:
-        v = self.raw(key, default)
-        ok = isinstance(v, list) and all(
-            isinstance(p, list)
-            and len(p) == 2
-            and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in p)
-            for p in v
-        )
-        if not ok:
-            raise self.error(f"{self._p(key)} must be a list of [x, y] numbers")
-        if len(v) < min_points:
-            raise self.error(f"{self._p(key)} needs at least {min_points} points, got {len(v)}")
-        arr = np.array(v, dtype=np.float64)
-        if not np.all(np.isfinite(arr)):
-            raise self.error(f"{self._p(key)} must be finite numbers")
-        return arr
-
-    def sub(self, key: str, optional: bool = False) -> _Reader:
-        v = self.raw(key, {} if optional else _MISSING)
-        return _Reader(v, self._p(key), self.source)
-
-    def finish(self) -> None:
-        extra = sorted(set(self.table) - self.used)
-        if extra:
-            raise self.error(f"unknown field {self._p(extra[0])}")
+RGB = tuple[int, int, int]
+XY = tuple[float, float]
 
 
-def _fmt(x: float | None) -> str:
-    if x is None:
-        return ""
-    return f"{x:g}"
+def _rgb(default: RGB) -> Any:
+    return field(default=default, metadata=bounds(0, 255))
+
+
+@dataclass(frozen=True)
+class _Room:
+    walls: tuple[XY, ...] = field(metadata=bounds(min_len=3))
+    wall_rgb: RGB = _rgb((205, 200, 190))
+    wall_height_m: float = bounded(2.5, 0.1, 10.0)
+    floor_rgb: RGB = _rgb((170, 130, 90))
+    floor_texture: Literal["boards", "tiles", "plain"] = "boards"
+    texture_seed: int = bounded(0, 0, 2**31 - 1)
+
+
+@dataclass(frozen=True)
+class _Obstacle:
+    kind: Literal["polygon", "circle"]
+    name: str = ""
+    rgb: RGB = _rgb((120, 90, 60))
+    height_m: float = bounded(0.75, 0.01, 10.0)
+    lidar_reflectivity: float = bounded(0.6, 0.0, 1.0)
+    points: tuple[XY, ...] | None = field(default=None, metadata=bounds(min_len=3))  # a polygon
+    center: XY | None = None  # a circle
+    radius_m: float | None = bounded(None, 0.01, 10.0)
+
+
+@dataclass(frozen=True)
+class _Segment:
+    straight_m: float | None = bounded(None, 0.001, 100.0)
+    arc_radius_m: float | None = bounded(None, 0.1, 100.0)
+    arc_angle_deg: float | None = bounded(None, -360.0, 360.0)
+
+
+@dataclass(frozen=True)
+class _Line:
+    width_m: float = bounded(0.05, 0.01, 0.3)
+    rgb: RGB = _rgb((200, 30, 35))
+    points: tuple[XY, ...] | None = field(default=None, metadata=bounds(min_len=3))
+    start: tuple[float, float, float] | None = None  # x_m, y_m, heading_deg
+    segments: tuple[_Segment, ...] | None = None
+
+
+@dataclass(frozen=True)
+class _Start:
+    x_m: float
+    y_m: float
+    theta_deg: float
+
+
+@dataclass(frozen=True)
+class _Spot:
+    kind: Literal["cliff", "wheel_drop"]
+    x_m: float
+    y_m: float
+    radius_m: float = field(metadata=bounds(0.02, 2.0))
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class _ScenarioFile:
+    name: str
+    room: _Room
+    line: _Line
+    description: str = ""
+    obstacles: tuple[_Obstacle, ...] = ()
+    start: _Start | None = None
+    spots: tuple[_Spot, ...] = ()
+    lidar: LidarSettings = field(default_factory=LidarSettings)
+    camera: CameraSettings = field(default_factory=CameraSettings)
+    robot: RobotSettings = field(default_factory=RobotSettings)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -327,7 +307,7 @@ def _fmt(x: float | None) -> str:
 
 
 def _expand_primitives(
-    start: tuple[float, float, float], segments: list[Any], reader: _Reader
+    start: tuple[float, float, float], segments: tuple[_Segment, ...], bad: Callable[[str], ScenarioError]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Expand straight runs and arcs from ``start = (x, y, heading_rad)`` into a dense polyline
     (spacing <= LINE_SPACING_M) and the exact curvature (1/m, + = left) at each point.
@@ -339,22 +319,27 @@ def _expand_primitives(
     pts = [(x, y)]
     curv: list[float] = []
     for k, prim in enumerate(segments):
-        pr = _Reader(prim, f"{reader.path}.segments[{k}]", reader.source)
-        if "straight_m" in prim:
-            length = pr.number("straight_m", lo=0.001, hi=100.0)
-            pr.finish()
+        where = f"line.segments[{k}]"
+        if (prim.straight_m is None) == (prim.arc_radius_m is None):
+            raise bad(f"{where} must have straight_m or arc_radius_m (one of them)")
+        if prim.straight_m is not None:
+            if prim.arc_angle_deg is not None:
+                raise bad(f"unknown field {where}.arc_angle_deg (a straight run)")
+            length = prim.straight_m
             n = max(1, math.ceil(length / LINE_SPACING_M))
             for i in range(1, n + 1):
                 s = length * i / n
                 pts.append((x + s * math.cos(h), y + s * math.sin(h)))
                 curv.append(0.0)
             x, y = pts[-1]
-        elif "arc_radius_m" in prim:
-            r = pr.number("arc_radius_m", lo=0.1, hi=100.0)
-            a = math.radians(pr.number("arc_angle_deg", lo=-360.0, hi=360.0))
-            pr.finish()
+        else:
+            r = prim.arc_radius_m
+            assert r is not None
+            if prim.arc_angle_deg is None:
+                raise bad(f"{where}.arc_angle_deg is missing")
+            a = math.radians(prim.arc_angle_deg)
             if a == 0.0:
-                raise reader.error(f"{pr.path}.arc_angle_deg must not be 0")
+                raise bad(f"{where}.arc_angle_deg must not be 0")
             sgn = 1.0 if a > 0 else -1.0
             cx = x - sgn * r * math.sin(h)
             cy = y + sgn * r * math.cos(h)
@@ -365,14 +350,12 @@ def _expand_primitives(
                 curv.append(sgn / r)
             x, y = pts[-1]
             h = h + a
-        else:
-            raise reader.error(f"{pr.path} must have straight_m or arc_radius_m")
     # closure: back at the start, facing the start heading
     gap = math.hypot(x - start[0], y - start[1])
     dh = math.degrees(abs(math.remainder(h - start[2], 2 * math.pi)))
     if gap > LINE_CLOSURE_TOLERANCE_M or dh > LINE_CLOSURE_TOLERANCE_DEG:
-        raise reader.error(
-            f"{reader.path}.segments do not close: they end at ({x:.3f}, {y:.3f}) heading "
+        raise bad(
+            f"line.segments do not close: they end at ({x:.3f}, {y:.3f}) heading "
             f"{math.degrees(h):.1f} deg, {gap:.3f} m and {dh:.1f} deg from the start"
         )
     arr = np.array(pts[:-1], dtype=np.float64)  # the last point is the first again
@@ -382,18 +365,16 @@ def _expand_primitives(
     return arr, k_arr
 
 
-def _parse_line(r: _Reader) -> tuple[Line, tuple[int, int, int], tuple[float, float, float]]:
-    width = r.number("width_m", 0.05, lo=0.01, hi=0.3)
-    rgb = r.rgb("rgb", [200, 30, 35])
-    has_pts = "points" in r.table
-    has_seg = "segments" in r.table
-    if has_pts == has_seg:
-        raise r.error(f"{r.path} needs exactly one of points or segments")
-    if has_pts:
-        pts = r.points("points", 3)
+def _build_line(spec: _Line, bad: Callable[[str], ScenarioError]) -> tuple[Line, tuple[float, float, float]]:
+    if (spec.points is None) == (spec.segments is None):
+        raise bad("line needs exactly one of points or segments")
+    if spec.points is not None:
+        if spec.start is not None:
+            raise bad("unknown field line.start (a line of points starts at its first point)")
+        pts = np.array(spec.points, dtype=np.float64)
         d = np.hypot(*(np.roll(pts, -1, axis=0) - pts).T)
         if np.any(d <= 1e-9):
-            raise r.error(f"{r.path}.points has repeated consecutive points")
+            raise bad("line.points has repeated consecutive points")
         # resample to the dense spacing so projections and curvature are smooth enough
         dense = []
         for i in range(len(pts)):
@@ -401,26 +382,34 @@ def _parse_line(r: _Reader) -> tuple[Line, tuple[int, int, int], tuple[float, fl
             n = max(1, math.ceil(d[i] / LINE_SPACING_M))
             for k in range(n):
                 dense.append(pts[i] + (pts[j] - pts[i]) * k / n)
-        arr = np.array(dense)
-        line = Line(arr, width_m=width)
         h0 = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0])
-        start = (float(pts[0, 0]), float(pts[0, 1]), h0)
-    else:
-        st = r.raw("start")
-        if (
-            not isinstance(st, list)
-            or len(st) != 3
-            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in st)
-        ):
-            raise r.error(f"{r.path}.start must be [x_m, y_m, heading_deg]")
-        start = (float(st[0]), float(st[1]), math.radians(float(st[2])))
-        segs = r.raw("segments")
-        if not isinstance(segs, list) or not segs:
-            raise r.error(f"{r.path}.segments must be a non-empty list of tables")
-        arr, curv = _expand_primitives(start, segs, r)
-        line = Line(arr, width_m=width, curvature_1pm=curv)
-    r.finish()
-    return line, rgb, start
+        return Line(np.array(dense), width_m=spec.width_m), (float(pts[0, 0]), float(pts[0, 1]), h0)
+    assert spec.segments is not None
+    if spec.start is None:
+        raise bad("line.start is missing: segments start at [x_m, y_m, heading_deg]")
+    if not spec.segments:
+        raise bad("line.segments must be a non-empty list of tables")
+    start = (spec.start[0], spec.start[1], math.radians(spec.start[2]))
+    arr, curv = _expand_primitives(start, spec.segments, bad)
+    return Line(arr, width_m=spec.width_m, curvature_1pm=curv), start
+
+
+def _build_obstacle(k: int, o: _Obstacle, bad: Callable[[str], ScenarioError]) -> PolygonObstacle | CircleObstacle:
+    where = f"obstacles[{k}]"
+    name = o.name or f"{o.kind}{k}"
+    if o.kind == "polygon":
+        if o.points is None:
+            raise bad(f"{where}.points is missing")
+        if o.center is not None or o.radius_m is not None:
+            raise bad(f"unknown field {where}.{'center' if o.center is not None else 'radius_m'} (a polygon)")
+        return PolygonObstacle(name, o.points, o.rgb, o.height_m, o.lidar_reflectivity)
+    if o.points is not None:
+        raise bad(f"unknown field {where}.points (a circle)")
+    if o.center is None:
+        raise bad(f"{where}.center is missing")
+    if o.radius_m is None:
+        raise bad(f"{where}.radius_m is missing")
+    return CircleObstacle(name, o.center[0], o.center[1], o.radius_m, o.rgb, o.height_m, o.lidar_reflectivity)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -429,112 +418,23 @@ def _parse_line(r: _Reader) -> tuple[Line, tuple[int, int, int], tuple[float, fl
 
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     """Validate a parsed TOML table into a ``Scenario`` (``ScenarioError`` naming the field)."""
-    top = _Reader(data, "", source)
-    name = top.string("name")
-    description = top.string("description", "")
 
-    room = top.sub("room")
-    walls = room.points("walls", 3)
-    wall_rgb = room.rgb("wall_rgb", [205, 200, 190])
-    wall_height = room.number("wall_height_m", 2.5, lo=0.1, hi=10.0)
-    floor_rgb = room.rgb("floor_rgb", [170, 130, 90])
-    floor_texture = room.string("floor_texture", "boards", choices=("boards", "tiles", "plain"))
-    texture_seed = room.integer("texture_seed", 0, lo=0, hi=2**31 - 1)
-    room.finish()
+    def bad(msg: str) -> ScenarioError:
+        return ScenarioError(f"{source}: {msg}")
 
-    obstacles: list[PolygonObstacle | CircleObstacle] = []
-    obs_list = top.raw("obstacles", [])
-    if not isinstance(obs_list, list):
-        raise top.error("obstacles must be an array of tables ([[obstacles]])")
-    for k, ob in enumerate(obs_list):
-        o = _Reader(ob, f"obstacles[{k}]", source)
-        kind = o.string("kind", choices=("polygon", "circle"))
-        oname = o.string("name", f"{kind}{k}")
-        rgb = o.rgb("rgb", [120, 90, 60])
-        height = o.number("height_m", 0.75, lo=0.01, hi=10.0)
-        refl = o.number("lidar_reflectivity", 0.6, lo=0.0, hi=1.0)
-        if kind == "polygon":
-            pts = o.points("points", 3)
-            obstacles.append(PolygonObstacle(oname, tuple(map(tuple, pts.tolist())), rgb, height, refl))
-        else:
-            c = o.raw("center")
-            if (
-                not isinstance(c, list)
-                or len(c) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in c)
-            ):
-                raise o.error(f"obstacles[{k}].center must be [x, y]")
-            rad = o.number("radius_m", lo=0.01, hi=10.0)
-            obstacles.append(CircleObstacle(oname, float(c[0]), float(c[1]), rad, rgb, height, refl))
-        o.finish()
-
-    line, line_rgb, line_start = _parse_line(top.sub("line"))
-
-    st = top.sub("start", optional=True)
-    if st.table:
-        start = (st.number("x_m"), st.number("y_m"), math.radians(st.number("theta_deg")))
-    else:
-        start = line_start
-    st.finish()
-
-    spots: list[Spot] = []
-    spot_list = top.raw("spots", [])
-    if not isinstance(spot_list, list):
-        raise top.error("spots must be an array of tables ([[spots]])")
-    for k, sp in enumerate(spot_list):
-        s = _Reader(sp, f"spots[{k}]", source)
-        spots.append(
-            Spot(
-                kind=s.string("kind", choices=("cliff", "wheel_drop")),
-                x_m=s.number("x_m"),
-                y_m=s.number("y_m"),
-                radius_m=s.number("radius_m", lo=0.02, hi=2.0),
-                note=s.string("note", ""),
-            )
-        )
-        s.finish()
-
-    li = top.sub("lidar", optional=True)
-    d = LidarSettings()
-    lidar = LidarSettings(
-        scan_frequency_hz=li.number("scan_frequency_hz", d.scan_frequency_hz, lo=5, hi=12),
-        sample_rate_hz=li.number("sample_rate_hz", d.sample_rate_hz, lo=4000, hi=9000),
-        range_min_m=li.number("range_min_m", d.range_min_m, lo=0.05, hi=1.0),
-        range_max_m=li.number("range_max_m", d.range_max_m, lo=1.0, hi=16.0),
-        noise_sigma_m=li.number("noise_sigma_m", d.noise_sigma_m, lo=0.0, hi=0.2),
-        invalid_probability=li.number("invalid_probability", d.invalid_probability, lo=0, hi=0.5),
-        glancing_incidence_deg=li.number("glancing_incidence_deg", d.glancing_incidence_deg, lo=30, hi=90),
-        dark_reflectivity=li.number("dark_reflectivity", d.dark_reflectivity, lo=0, hi=1),
-        dark_dropout_probability=li.number("dark_dropout_probability", d.dark_dropout_probability, lo=0, hi=1),
-        mount_x_m=li.number("mount_x_m", d.mount_x_m, lo=-0.2, hi=0.2),
-        mount_y_m=li.number("mount_y_m", d.mount_y_m, lo=-0.2, hi=0.2),
-        mount_yaw_deg=li.number("mount_yaw_deg", d.mount_yaw_deg, lo=-180, hi=180),
-    )
-    li.finish()
-
-    ca = top.sub("camera", optional=True)
-    c0 = CameraSettings()
-    camera = CameraSettings(
-        width_px=ca.integer("width_px", c0.width_px, lo=16, hi=1920),
-        height_px=ca.integer("height_px", c0.height_px, lo=16, hi=1080),
-        hfov_deg=ca.number("hfov_deg", c0.hfov_deg, lo=20, hi=120),
-        height_m=ca.number("height_m", c0.height_m, lo=0.05, hi=2.0),
-        tilt_down_deg=ca.number("tilt_down_deg", c0.tilt_down_deg, lo=0, hi=80),
-        forward_offset_m=ca.number("forward_offset_m", c0.forward_offset_m, lo=-0.2, hi=0.3),
-        frame_rate_hz=ca.number("frame_rate_hz", c0.frame_rate_hz, lo=1, hi=60),
-        noise_sigma_dn=ca.number("noise_sigma_dn", c0.noise_sigma_dn, lo=0, hi=50),
-        vignetting=ca.number("vignetting", c0.vignetting, lo=0, hi=0.9),
-    )
-    ca.finish()
-
-    ro = top.sub("robot", optional=True)
-    r0 = RobotSettings()
-    robot = RobotSettings(
-        encoder_slip_sigma=ro.number("encoder_slip_sigma", r0.encoder_slip_sigma, lo=0, hi=0.2),
-        battery_start_voltage_v=ro.number("battery_start_voltage_v", r0.battery_start_voltage_v, lo=12.0, hi=17.0),
-    )
-    ro.finish()
-    top.finish()
+    if not isinstance(data, dict):
+        raise bad(f"scenario must be a table, got {type(data).__name__}")
+    try:
+        spec: _ScenarioFile = from_dict(_ScenarioFile, data)
+    except ConfigError as exc:
+        raise bad(str(exc)) from None
+    room = spec.room
+    walls = np.array(room.walls, dtype=np.float64)
+    obstacles = [_build_obstacle(k, o, bad) for k, o in enumerate(spec.obstacles)]
+    line, line_start = _build_line(spec.line, bad)
+    st = spec.start
+    start = (st.x_m, st.y_m, math.radians(st.theta_deg)) if st is not None else line_start
+    spots = [Spot(kind=s.kind, x_m=s.x_m, y_m=s.y_m, radius_m=s.radius_m, note=s.note) for s in spec.spots]
 
     # map arrays: material 0 = walls, material k+1 = obstacle k
     seg_rows: list[list[float]] = []
@@ -546,15 +446,15 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         seg_mat.append(0)
     cir_rows: list[list[float]] = []
     cir_mat: list[int] = []
-    mat_rgb = [wall_rgb]
-    mat_h = [wall_height]
+    mat_rgb = [room.wall_rgb]
+    mat_h = [room.wall_height_m]
     mat_refl = [0.7]
     for k, ob in enumerate(obstacles):
         mat_rgb.append(ob.rgb)
         mat_h.append(ob.height_m)
         mat_refl.append(ob.lidar_reflectivity)
         if isinstance(ob, PolygonObstacle):
-            poly = ob.points  # a tuple of (x, y), not the parser's arrays named pts above
+            poly = ob.points
             for i in range(len(poly)):
                 j = (i + 1) % len(poly)
                 seg_rows.append([poly[i][0], poly[i][1], poly[j][0], poly[j][1]])
@@ -566,23 +466,23 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     circles = np.array(cir_rows, dtype=np.float64).reshape(-1, 3)
 
     scen = Scenario(
-        name=name,
-        description=description,
+        name=spec.name,
+        description=spec.description,
         source=source,
         walls=walls,
-        wall_rgb=wall_rgb,
-        wall_height_m=wall_height,
-        floor_rgb=floor_rgb,
-        floor_texture=floor_texture,
-        texture_seed=texture_seed,
+        wall_rgb=room.wall_rgb,
+        wall_height_m=room.wall_height_m,
+        floor_rgb=room.floor_rgb,
+        floor_texture=room.floor_texture,
+        texture_seed=room.texture_seed,
         obstacles=tuple(obstacles),
         line=line,
-        line_rgb=line_rgb,
+        line_rgb=spec.line.rgb,
         start_xy_theta=start,
         spots=tuple(spots),
-        lidar=lidar,
-        camera=camera,
-        robot=robot,
+        lidar=spec.lidar,
+        camera=spec.camera,
+        robot=spec.robot,
         segments=segments,
         circles=circles,
         materials=np.array(seg_mat + cir_mat, dtype=np.int64),
