@@ -30,7 +30,17 @@ class PatientRecording:
         self.needs_recording = needs_recording
 
     def add_arguments(self, p: argparse.ArgumentParser) -> None:
-        add_db_arguments(p)
+        if not self.needs_recording:
+            add_db_arguments(p)
+            return
+        p.add_argument(
+            "--patient",
+            default=None,
+            metavar="ID",
+            help="record the session for this patient in the clinic database (with --record: the estimates "
+            "come from the recording)",
+        )
+        add_db_arguments(p, patient=False)
 
     def check(self, args: argparse.Namespace) -> str | None:
         if not args.patient:
