@@ -2,8 +2,8 @@
 programs call.
 
 ``record_session(db_url, patient_id, ...)`` is the one entry point a program that ran a session
-calls to record it (``demo``, ``watch``, and for ``operator``/``experiment`` the lead wires the same
-call): it computes the ability estimates once, from the session's metrics or its recording, and
+calls to record it (``demo``; ``watch``, ``operator`` and ``experiment`` through ``clinic/hooks.py``):
+it computes the ability estimates once, from the session's metrics or its recording, and
 stores them with who, when, scenario, settings, calibration, metrics and the paths.
 """
 

@@ -261,8 +261,8 @@ def _commit() -> str:
 
 DOC_HEAD = """# Ability estimates: what they are and how well they recover known truth
 
-Each recorded session (`pacavatar demo --patient ID`, `watch --patient ID`, and the lead's
-`record_session` hook for `operator`/`experiment`) gets these estimates, computed once when it is
+Each recorded session (`pacavatar demo|watch --patient ID`, `operator --patient ID --record FILE`,
+`experiment --patient ID`, one patient per profile) gets these estimates, computed once when it is
 recorded and stored with it in the clinic database (`pacavatar patients assess ID [--json]`).
 All come from what the mattress measured (the centre of gravity of the 16 FSR loads, metres; x to
 the operator's right, y forward) and the calibration's cue times; `src/pacavatar/clinic/assessment.py`
