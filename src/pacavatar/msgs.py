@@ -370,6 +370,9 @@ class EventKind:
     LEASE_TAKEN_OVER = "lease.taken_over"
     LEASE_RELEASED = "lease.released"
     MODEL_LOADED = "model.loaded"  # the operator's model went into the parts (nodes/model_store.py)
+    DWELL = "ui.dwell"  # a display target activated by gaze dwell (ui/dwell.py; detail: the target)
+    TARGET_CLICK = "ui.click"  # a display target clicked by the clinician (detail: the target)
+    LOOK_AWAY = "ui.look_away"  # the operator looked away from the display while driving: a stop
     PORT_LOST = "port_lost"  # the <what> of a device whose port vanished
     SAFETY_PREFIX = "safety."
 

@@ -48,7 +48,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -67,8 +67,9 @@ from pacavatar.msgs import (
     OperatorCalibration,
     Phase,
 )
+from pacavatar.ui.dwell import LOOK_AWAY, Activation, DwellConfig, DwellMachine, DwellTarget, Rect, display_to_camera
 
-__all__ = ["DisplayHub", "DisplayHubConfig", "PHASE_INSTRUCTIONS", "PHASE_ORDER"]
+__all__ = ["DisplayHub", "DisplayHubConfig", "DisplayLayout", "PHASE_INSTRUCTIONS", "PHASE_ORDER", "default_layout"]
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +91,48 @@ PHASE_INSTRUCTIONS: dict[str, tuple[str, str]] = {
 OnArm = Callable[[str], Any]
 OnStop = Callable[[str], Any]
 OnGaze = Callable[[float, float], Any]
+OnNext = Callable[[str], Any]
+OnClutch = Callable[[bool], Any]
+OnMode = Callable[[str], Any]
+OnWaypoint = Callable[[float, float], Any]
+
+MODES = ("lean", "waypoint")
+"""The drive modes: leaning (equation (1)) or gaze waypoints on the camera view's floor."""
+
+
+# -- the display layout: dwell targets and the camera view (ui/dwell.py) -------------------------
+@dataclass(frozen=True, slots=True)
+class DisplayLayout:
+    """Where things are on the display, normalised to the whole page (gaze's coordinates): the
+    camera view and the dwell targets. The page draws them from ``status()["dwell"]["layout"]``."""
+
+    camera: Rect
+    targets: tuple[DwellTarget, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "camera": self.camera.to_dict(),
+            "targets": [
+                {"name": t.name, "label": t.label, "rect": t.rect.to_dict(), "point": t.point} for t in self.targets
+            ],
+        }
+
+
+def default_layout() -> DisplayLayout:
+    """A 16:9 display: the camera view (4:3) top left, the status column to its right, and a row
+    of five large targets along the bottom (each about 100 x 50 mm on a 24-inch display, far larger
+    than the eye tracker's error): NEXT, ARM, the rest/drive clutch, the mode switch, STOP (at the
+    right end, red). In waypoint mode the camera view's floor (its lower 55 %) is a point target."""
+    cam = Rect(0.01, 0.015, 0.585, 0.78)  # 0.585 * 16 / (0.78 * 9) = 4 / 3
+    y, h, gap = 0.815, 0.17, 0.01
+    w = (0.98 - 4 * gap) / 5
+    names = (("next", "NEXT"), ("arm", "ARM"), ("clutch", "REST"), ("mode", "WAYPOINTS"), ("stop", "STOP"))
+    targets = [DwellTarget(n, Rect(0.01 + k * (w + gap), y, w, h), label) for k, (n, label) in enumerate(names)]
+    floor = DwellTarget("floor", Rect(cam.x, cam.y + 0.45 * cam.h, cam.w, 0.55 * cam.h), "", point=True)
+    return DisplayLayout(camera=cam, targets=(*targets, floor))
+
+
+# -- end of the display layout -------------------------------------------------------------------
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +145,9 @@ class DisplayHubConfig:
     drive_banner_s: float = 3.0  # how long "Ready to drive" stays after the calibration
     fps_window_frames: int = 30  # camera frames over which the frame rate is measured
     phase_durations_s: tuple[tuple[str, float], ...] = ()  # (phase, seconds) when the runner knows them
+    gaze_operates: bool = True  # gaze samples dwell on the targets (False: a gaze that is not the patient's)
+    dwell: DwellConfig = field(default_factory=DwellConfig)
+    layout: DisplayLayout = field(default_factory=default_layout)
 
     def __post_init__(self) -> None:
         if self.max_events < 1:
@@ -195,12 +241,24 @@ class DisplayHub:
         self._ignored_messages = 0
         self._listeners: list[Callable[[], None]] = []
         self._listener_errors = 0
+        self._init_dwell()
 
     # -- wiring ---------------------------------------------------------------------------------
     def connect_requests(
-        self, on_arm: OnArm | None = None, on_stop: OnStop | None = None, on_gaze: OnGaze | None = None
+        self,
+        on_arm: OnArm | None = None,
+        on_stop: OnStop | None = None,
+        on_gaze: OnGaze | None = None,
+        on_next: OnNext | None = None,
+        on_clutch: OnClutch | None = None,
+        on_mode: OnMode | None = None,
+        on_waypoint: OnWaypoint | None = None,
     ) -> None:
-        """Set (or replace) the callbacks that carry the page's requests; None leaves one as is."""
+        """Set (or replace) the callbacks that carry the page's requests; None leaves one as is.
+        ``on_next(source)`` ends the calibration phase now, ``on_clutch(drive)`` rest (False) or
+        drive (True), ``on_mode(mode)`` one of ``MODES``, ``on_waypoint(u, v)`` a dwell on the
+        floor in normalised camera image coordinates. All run on the calling (server or bus)
+        thread: queue them to the owning thread."""
         with self._lock:
             if on_arm is not None:
                 self._on_arm = on_arm
@@ -208,6 +266,14 @@ class DisplayHub:
                 self._on_stop = on_stop
             if on_gaze is not None:
                 self._on_gaze = on_gaze
+            if on_next is not None:
+                self._on_next = on_next
+            if on_clutch is not None:
+                self._on_clutch = on_clutch
+            if on_mode is not None:
+                self._on_mode = on_mode
+            if on_waypoint is not None:
+                self._on_waypoint = on_waypoint
 
     def connect_takeover(self, on_takeover: Callable[[str], Any]) -> None:
         """The callback of the page's TAKE OVER button (a live operator asks the robot for the
@@ -264,7 +330,10 @@ class DisplayHub:
                 self._gaze_source = "bus"
                 self._gaze_seq += 1
                 self._tick(msg.t_s)
+                acts = self._dwell_step_locked(msg)
+            self._dwell_dispatch(acts, EventKind.DWELL)
             self._notify()
+            return
         elif topic == keys.EVENTS and isinstance(msg, Event):
             self._on_event(msg)
         elif topic in (
@@ -278,6 +347,12 @@ class DisplayHub:
         ):
             with self._lock:
                 self._ignored_messages += 1  # a known topic with an unexpected payload
+            return
+        else:
+            return
+        with self._lock:
+            acts = self._dwell_step_locked(None)  # time passed: gaze loss, look-away
+        self._dwell_dispatch(acts, EventKind.DWELL)
 
     def _tick(self, t_s: float) -> None:
         """Advance the hub's "now" (the newest session stamp seen). Call with the lock held."""
@@ -530,6 +605,7 @@ class DisplayHub:
                     "link": self._link_locked(),
                     "control": None if self._control is None else dict(self._control),
                     "gaze": self._gaze_locked(),
+                    "dwell": self._dwell_locked(),
                     "events": [
                         {"t_s": e.t_s, "kind": e.kind, "detail": e.detail, "source": e.source} for e in self._events
                     ],
@@ -665,3 +741,179 @@ class DisplayHub:
             link["state"] = "lost"
             link["detail"] = f"no link report for {age:.1f} s"
         return link
+
+    # -- dwell targets: the display operated by gaze (ui/dwell.py) ---------------------------------
+    def _init_dwell(self) -> None:
+        cfg = self.config
+        self._layout = cfg.layout
+        self._dwell = DwellMachine(cfg.layout.targets, cfg.dwell)
+        self._on_next: OnNext | None = None
+        self._on_clutch: OnClutch | None = None
+        self._on_mode: OnMode | None = None
+        self._on_waypoint: OnWaypoint | None = None
+        self._clutch_drive = True
+        self._mode = MODES[0]
+        self._pending_events: list[Event] = []
+        self._waypoint: dict[str, Any] | None = None
+        self._requests.update({"next": 0, "clutch": 0, "mode": 0, "waypoint": 0})
+
+    def _armed_locked(self) -> bool:
+        if self._external_safety is not None:
+            return bool(self._external_safety["armed"])
+        return self._armed
+
+    def _dwell_enable_locked(self) -> None:
+        """Which targets are live now: NEXT while calibrating, the floor in waypoint mode, ARM
+        while stopped; the look-away stop while armed with the clutch in drive. Lock held."""
+        m = self._dwell
+        names = m.targets
+        if "next" in names:
+            m.set_enabled("next", self._phase in PHASE_ORDER)
+        if "floor" in names:
+            m.set_enabled("floor", self._mode == "waypoint")
+        if "arm" in names:
+            m.set_enabled("arm", not self._armed_locked())
+        m.set_driving(self._armed_locked() and self._clutch_drive, self._now_s)
+
+    def _dwell_step_locked(self, g: GazeSample | None) -> list[Activation]:
+        """Advance the dwell state to the hub's now (with the sample ``g``). Lock held."""
+        m = self._dwell
+        self._dwell_enable_locked()
+        if not self.config.gaze_operates:
+            return []
+        if g is None:
+            return m.step(self._now_s)
+        return m.step(g.t_s, g.x, g.y, g.valid)
+
+    def _dwell_dispatch(self, acts: list[Activation], kind: str) -> None:
+        """Carry out activations (outside the lock): the callbacks, and an event for the bus."""
+        for a in acts:
+            self._activate(a.name, kind, a.x, a.y, a.t_s, a.dwell_ms)
+
+    def _activate(self, name: str, kind: str, x: float, y: float, t_s: float, dwell_ms: float) -> bool:
+        data: dict[str, Any] = {"x": x, "y": y}
+        if kind == EventKind.DWELL:
+            data["dwell_ms"] = dwell_ms
+        how = "dwell" if kind == EventKind.DWELL else "click"
+        detail = name
+        if name == LOOK_AWAY:
+            kind, detail = EventKind.LOOK_AWAY, "looked away from the display while driving"
+            ok = self.request_stop(detail)
+        elif name == "stop":
+            ok = self.request_stop(f"STOP by {how} on the display")
+        elif name == "arm":
+            ok = self.request_arm(f"display {how}")
+        elif name == "next":
+            ok = self.request_next(f"display {how}")
+        elif name == "clutch":
+            with self._lock:
+                drive = not self._clutch_drive
+            ok = self.request_clutch(drive)
+            detail = f"clutch {'drive' if drive else 'rest'}"
+        elif name == "mode":
+            with self._lock:
+                mode = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
+            ok = self.request_mode(mode)
+            detail = f"mode {mode}"
+        elif name == "floor":
+            with self._lock:
+                uv = display_to_camera(x, y, self._layout.camera)
+            ok = uv is not None and self.request_waypoint(*uv)
+            if uv is not None:
+                data.update(u=uv[0], v=uv[1])
+        else:
+            return False
+        with self._lock:
+            self._pending_events.append(
+                Event(t_s=t_s, kind=kind, detail=detail, source="display", data={**data, "delivered": ok})
+            )
+        return ok
+
+    def take_events(self) -> list[Event]:
+        """The display's own events since the last call (target activations by dwell or click,
+        look-away stops), for the runner to publish on ``events`` from the bus's thread."""
+        with self._lock:
+            out, self._pending_events = self._pending_events, []
+        return out
+
+    def request_target(self, name: str, x: float | None = None, y: float | None = None) -> bool:
+        """The clinician clicked a target of the layout (``floor`` at display point ``x, y``).
+        Unknown names raise KeyError; a disabled target does nothing (False)."""
+        with self._lock:
+            if name not in self._dwell.targets:
+                raise KeyError(f"no display target {name!r}")
+            self._dwell_enable_locked()  # the enabled states of now
+            enabled = self._dwell.enabled(name)
+            t = self._now_s
+            if x is None or y is None:
+                r = self._dwell.targets[name].rect
+                x, y = r.x + r.w / 2, r.y + r.h / 2
+        if not enabled:
+            return False
+        return self._activate(name, EventKind.TARGET_CLICK, float(x), float(y), t, 0.0)
+
+    def request_next(self, source: str = "display") -> bool:
+        """End the current calibration phase now ("ready / next")."""
+        with self._lock:
+            self._requests["next"] += 1
+            self._last_request = {"kind": "next", "source": source, "wall_s": self._wall(), "t_s": self._now_s}
+            cb = self._on_next
+        return self._call(cb, source)
+
+    def request_clutch(self, drive: bool) -> bool:
+        """The rest/drive clutch: in rest (False) leaning does nothing. The hub shows what was
+        asked for once a listener took it."""
+        with self._lock:
+            self._requests["clutch"] += 1
+            self._last_request = {"kind": "clutch", "source": "drive" if drive else "rest", "wall_s": self._wall()}
+            cb = self._on_clutch
+        ok = self._call(cb, bool(drive))
+        if ok:
+            with self._lock:
+                self._clutch_drive = bool(drive)
+        return ok
+
+    def request_mode(self, mode: str) -> bool:
+        """Switch the drive mode (``lean`` or ``waypoint``)."""
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        with self._lock:
+            self._requests["mode"] += 1
+            self._last_request = {"kind": "mode", "source": mode, "wall_s": self._wall(), "t_s": self._now_s}
+            cb = self._on_mode
+        ok = self._call(cb, mode)
+        if ok:
+            with self._lock:
+                self._mode = mode
+        return ok
+
+    def request_waypoint(self, u: float, v: float) -> bool:
+        """A waypoint on the floor, in normalised camera image coordinates."""
+        u, v = float(u), float(v)
+        if not (math.isfinite(u) and math.isfinite(v) and 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0):
+            raise ValueError(f"a waypoint must be within the camera image (0..1), got ({u}, {v})")
+        with self._lock:
+            self._requests["waypoint"] += 1
+            self._last_request = {"kind": "waypoint", "source": "display", "wall_s": self._wall(), "t_s": self._now_s}
+            self._waypoint = {"u": u, "v": v, "t_s": self._now_s}
+            cb = self._on_waypoint
+        return self._call(cb, u, v)
+
+    def _dwell_locked(self) -> dict[str, Any]:
+        m = self._dwell
+        snap = m.snapshot()
+        return {
+            "operates": self.config.gaze_operates,
+            "pointer_gaze": self._on_gaze is not None,  # the page's pointer is the gaze (watch --gaze mouse)
+            "layout": self._layout.to_dict(),
+            "enabled": {n: m.enabled(n) for n in m.targets},
+            "dwell_ms": {n: m.dwell_ms(n) for n in m.targets},
+            "lock_on_ms": m.config.lock_on_ms,
+            "seen": m.samples > 0,
+            "clutch": "drive" if self._clutch_drive else "rest",
+            "mode": self._mode,
+            "waypoint": None if self._waypoint is None else dict(self._waypoint),
+            **snap,
+        }
+
+    # -- end of the dwell targets ------------------------------------------------------------------
