@@ -370,6 +370,7 @@ class EventKind:
     LEASE_TAKEN_OVER = "lease.taken_over"
     LEASE_RELEASED = "lease.released"
     MODEL_LOADED = "model.loaded"  # the operator's model went into the parts (nodes/model_store.py)
+    OPERATOR_CLUTCH = "operator.clutch"  # the rest/drive clutch changed (detail: rest | drive)
     DWELL = "ui.dwell"  # a display target activated by gaze dwell (ui/dwell.py; detail: the target)
     TARGET_CLICK = "ui.click"  # a display target clicked by the clinician (detail: the target)
     LOOK_AWAY = "ui.look_away"  # the operator looked away from the display while driving: a stop

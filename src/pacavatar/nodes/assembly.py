@@ -107,6 +107,26 @@ class CalibrationScript:
             self._i += 1
         return out
 
+    def request_next(self, now_s: float) -> bool:
+        """End the current calibration phase now ("ready / next" on the display): the later steps
+        move earlier by the time saved, driving still ends when it would have. True if a phase
+        ended (False before the first step, while settling or driving)."""
+        i = self._i
+        if i == 0 or i >= len(self.steps) or self.steps[i - 1].phase not in Phase.CALIBRATION:
+            return False
+        shift = self.steps[i].t_s - now_s
+        if shift <= 0:
+            return False
+        steps = list(self.steps)
+        for k in range(i, len(steps)):
+            st = steps[k]
+            last = k == len(steps) - 1 and st.phase == Phase.DRIVE
+            steps[k] = ScriptStep(st.t_s - shift, st.phase, st.duration_s + shift if last else st.duration_s)
+        cur = steps[i - 1]
+        steps[i - 1] = ScriptStep(cur.t_s, cur.phase, now_s - cur.t_s)
+        self.steps = tuple(steps)
+        return True
+
     def durations(self) -> tuple[tuple[str, float], ...]:
         """How long each phase the display shows lasts (settling belongs to no phase)."""
         return tuple((s.phase, max(0.0, s.duration_s)) for s in self.steps if s.phase != Phase.SETTLE)

@@ -138,6 +138,7 @@ class OperatorNode:
         self._v = 0.0
         self._w = 0.0
         self.robot_xy: np.ndarray | None = None
+        self.clutch_drive = True  # the rest/drive clutch (set_clutch): in rest, leaning commands zero
 
     def connect(self) -> None:
         self.mat.connect()
@@ -200,6 +201,24 @@ class OperatorNode:
             ),
         )
 
+    # -- the rest/drive clutch (dwell: the display's clutch target) ---------------------------------
+    def set_clutch(self, drive: bool) -> None:
+        """Rest (False): leaning commands zero while the robot stays armed, so the patient can move
+        on the mattress without driving; drive (True, the default): equation (1) as before. Call
+        from the bus's thread."""
+        drive = bool(drive)
+        if drive == self.clutch_drive:
+            return
+        self.clutch_drive = drive
+        self.publish(
+            keys.EVENTS,
+            Event(
+                t_s=self.clock(), kind=EventKind.OPERATOR_CLUTCH, detail="drive" if drive else "rest", source="operator"
+            ),
+        )
+
+    # -- end of the clutch -----------------------------------------------------------------------
+
     # -- bus inputs -------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
         if topic == keys.BASE_ODOM and isinstance(msg, Odometry):
@@ -238,6 +257,8 @@ class OperatorNode:
         if self.phase == Phase.DRIVE:
             if cog is None or not cog.valid:
                 cmd = self.mapper.stop(t)  # nobody on the mattress: ask for a stop
+            elif not self.clutch_drive:
+                cmd = self.mapper.stop(t)  # the clutch in rest: leaning does nothing
             else:
                 state = self.cognition.step(t, self.robot_xy, np.array([cog.nx, cog.ny]))
                 out = self.sensitivity.step(t, cog.nx, cog.ny, self.cognition.prediction(state))

@@ -15,9 +15,12 @@ simulation cannot keep up (a slow machine), it runs as fast as it can; once it i
 
 The page's requests reach the session on the session's own thread (the bus is single-threaded):
 ARM and STOP are queued and published on ``control`` before the next world step, as the live
-operator does. With ``--gaze mouse`` the mouse over the camera view stands in for the eye tracker
-(``MouseGaze``): its points are stamped on the session clock and published by the operator node on
-``operator/gaze`` like the simulated patient's gaze would be.
+operator does; NEXT ends the calibration phase (``CalibrationScript.request_next``), the clutch,
+mode and waypoint go to the operator node. With ``--gaze mouse`` the pointer over the page stands
+in for the eye tracker (``MouseGaze``; normalised to the whole page, as an eye tracker's gaze is to
+the display): its points are stamped on the session clock, published by the operator node on
+``operator/gaze`` like the simulated patient's gaze would be, and operate the display's dwell
+targets (``ui/dwell.py``) with no click.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from pacavatar.msgs import ControlRequest, Event, EventKind
 from pacavatar.nodes.assembly import CalibrationScript
 from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
 
-__all__ = ["PacedSession", "SessionHook", "WatchConfig", "main", "phase_durations"]
+__all__ = ["PacedSession", "SessionHook", "WatchConfig", "main", "make_hub", "phase_durations"]
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +75,15 @@ def phase_durations(sc: SessionConfig) -> tuple[tuple[str, float], ...]:
     return CalibrationScript.for_session(sc).durations()
 
 
+def make_hub(cfg: SystemConfig, watch: WatchConfig) -> DisplayHub:
+    """The display hub of a watched session: the script's phase durations; the gaze operates the
+    dwell targets only when it is the pointer's (``--gaze mouse``): the simulated patient's gaze
+    follows the line in the camera image and is not aimed at the display's controls."""
+    return DisplayHub(
+        DisplayHubConfig(phase_durations_s=phase_durations(cfg.session), gaze_operates=watch.gaze == "mouse")
+    )
+
+
 class _Stopped(Exception):
     """Raised inside the session loop to end a watched session early."""
 
@@ -100,7 +112,8 @@ class PacedSession:
         self._wall = wall
         self._stop = threading.Event()
         self._wait = wait if wait is not None else self._stop.wait  # (seconds) -> True if stopped
-        self._requests: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()
+        self._requests: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.handled: list[tuple[float, str, Any]] = []  # (session s, request, argument) carried out
         self._thread: threading.Thread | None = None
         self._wall0: float | None = None
         self._sim0 = 0.0
@@ -119,7 +132,15 @@ class PacedSession:
             self.mouse = MouseGaze(clock=session.clock)
             session.operator.gaze = self.mouse  # the operator node connects and reads it
             on_gaze = self.mouse.push
-        hub.connect_requests(on_arm=self._queue_arm, on_stop=self._queue_stop, on_gaze=on_gaze)
+        hub.connect_requests(
+            on_arm=self._queue_arm,
+            on_stop=self._queue_stop,
+            on_gaze=on_gaze,
+            on_next=lambda source: self._requests.put(("next", source)),
+            on_clutch=lambda drive: self._requests.put(("clutch", bool(drive))),
+            on_mode=lambda mode: self._requests.put(("mode", mode)),
+            on_waypoint=lambda u, v: self._requests.put(("waypoint", (float(u), float(v)))),
+        )
         hub.set_link("local", None, "one process: the simulated robot and operator share a bus")
         sc = session.config.session
         hub.set_session_info(
@@ -134,13 +155,31 @@ class PacedSession:
         self._requests.put((ControlRequest.DISARM, reason))
 
     def _drain_requests(self, t_s: float) -> None:
-        """Publish the queued requests on ``control`` (session thread)."""
+        """Carry out the queued requests on the session thread: ARM and STOP on ``control``, NEXT
+        on the calibration script, the clutch, mode and waypoint on the operator node; then the
+        display's own events (dwell and click activations) go on ``events``."""
         while True:
             try:
-                request, reason = self._requests.get_nowait()
+                request, arg = self._requests.get_nowait()
             except queue.Empty:
-                return
-            self.session.bus.publish(keys.CONTROL, ControlRequest(t_s, request, reason).to_dict())
+                break
+            self._carry_out(t_s, request, arg)
+        for ev in self.hub.take_events():
+            self.session.bus.publish(keys.EVENTS, ev)
+
+    def _carry_out(self, t_s: float, request: str, arg: Any) -> None:
+        op = self.session.operator
+        if request in (ControlRequest.ARM, ControlRequest.DISARM):
+            self.session.bus.publish(keys.CONTROL, ControlRequest(t_s, request, arg).to_dict())
+        elif request == "next":
+            arg = self.session.operator_side.script.request_next(t_s)  # True if a phase ended
+        elif request == "clutch":
+            op.set_clutch(arg)
+        elif request == "mode" and hasattr(op, "set_mode"):
+            op.set_mode(arg)  # the waypoint mode (act/waypoint.py) where the operator node has it
+        elif request == "waypoint" and hasattr(op, "set_waypoint"):
+            op.set_waypoint(*arg)
+        self.handled.append((t_s, request, arg))
 
     def _on_event(self, topic: str, ev: Any) -> None:
         if isinstance(ev, Event) and ev.kind == EventKind.OPERATOR_CALIBRATED:
@@ -298,7 +337,7 @@ def main(argv: list[str] | None = None, hook: SessionHook | None = None) -> int:
     from pacavatar.security import InsecureWarner, is_loopback_endpoint
     from pacavatar.ui.server import ServerThread, create_app
 
-    hub = DisplayHub(DisplayHubConfig(phase_durations_s=phase_durations(cfg.session)))
+    hub = make_hub(cfg, watch)
     paced = PacedSession(Session(cfg), hub, watch)
     server = ServerThread(create_app(hub), watch.host, watch.port)
     try:

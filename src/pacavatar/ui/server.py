@@ -12,8 +12,12 @@ Endpoints (all JSON unless said otherwise):
   still requested;
 * ``POST /api/takeover`` body optional ``{"source": str}``: the clinician takes control of the robot
   from whichever operator holds its lease (``on_takeover``; ``status()["control"]`` says who holds it);
-* ``POST /api/gaze`` body ``{"x": number, "y": number}``, normalised to the camera view ((0, 0)
-  top-left, (1, 1) bottom-right, finite, within -1..2): a mouse point for ``on_gaze``;
+* ``POST /api/gaze`` body ``{"x": number, "y": number}``, normalised to the whole page (the display,
+  as an eye tracker's gaze: (0, 0) top-left, (1, 1) bottom-right, finite, within -1..2): a pointer
+  point for ``on_gaze``;
+* ``POST /api/target`` body ``{"name": str[, "x": number, "y": number]}``: the clinician clicked a
+  dwell target of the layout (``status()["dwell"]["layout"]``; ``floor`` at display point x, y):
+  the same as a dwell on it (404 for an unknown target, 409 if it is not live now);
 * ``WebSocket /ws``: the server pushes the status as text (JSON ``{"type": "status", ...}``) at
   ``status_rate_hz``, each new camera frame once as a binary message (the JPEG bytes), and new gaze
   points as ``{"type": "gaze", ...}``; the page sends mouse points as ``{"type": "gaze", "x", "y"}``.
@@ -231,6 +235,30 @@ def create_app(hub: DisplayHub, config: DisplayServerConfig | None = None, guard
                 status_code=503,
             )
         return JSONResponse({"ok": True, "request": "takeover"})
+
+    # -- the display's dwell targets, clicked by the clinician (ui/dwell.py, DisplayHub.request_target)
+    @app.post("/api/target")
+    async def target(request: Request) -> JSONResponse:
+        obj = _parse_json_object(await _read_body(request, cfg.max_body_bytes), cfg.max_body_bytes, required=True)
+        name = obj.get("name")
+        if not isinstance(name, str) or not name:
+            raise BadRequest(422, "'name' must be the name of a display target")
+        x = y = None
+        if "x" in obj or "y" in obj:
+            x, y = parse_gaze(obj)
+        try:
+            ok = hub.request_target(name[: cfg.max_text_chars], x, y)
+        except KeyError:
+            raise BadRequest(404, f"no display target {name[: cfg.max_text_chars]!r}") from None
+        except ValueError as exc:  # a floor point outside the camera view
+            raise BadRequest(422, str(exc)) from None
+        if not ok:
+            return JSONResponse(
+                {"ok": False, "error": f"{name} was not carried out (not live now, or no listener)"}, status_code=409
+            )
+        return JSONResponse({"ok": True, "request": "target", "name": name})
+
+    # -- end of the dwell targets
 
     @app.post("/api/gaze")
     async def gaze(request: Request) -> JSONResponse:

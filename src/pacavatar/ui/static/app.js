@@ -1,9 +1,14 @@
 // The operator's display: plain browser JavaScript, no build step, nothing fetched from elsewhere.
 //
 // One WebSocket (/ws) brings the status (JSON text, ~10 Hz), camera frames (binary JPEG, at the
-// camera rate) and gaze points (JSON text); the page sends the mouse position over the camera view
-// on it as gaze points, normalised to the shown image ((0,0) top-left, (1,1) bottom-right), at
-// most ~60 Hz. ARM, STOP and TAKE OVER are JSON POSTs to /api/arm, /api/stop and /api/takeover.
+// camera rate) and gaze points (JSON text). Gaze is normalised to the whole page, the display
+// ((0,0) top-left, (1,1) bottom-right). When the server takes the pointer as the gaze
+// (status.dwell.pointer_gaze: `pacavatar watch --gaze mouse`) the page sends the pointer position
+// over the page at a steady ~50 Hz, as an eye tracker would, and never needs a click.
+// The dwell targets (ARM, STOP, the clutch, NEXT, the mode, the floor in waypoint mode) are drawn
+// from status.dwell.layout with their fill; the server decides activations (ui/dwell.py). A click
+// on a target (the clinician) is a JSON POST to /api/target. ARM, STOP and TAKE OVER of the
+// clinician panel are JSON POSTs to /api/arm, /api/stop and /api/takeover.
 //
 // The server (ui/webguard.py) refuses any request that does not come from this page: every POST
 // carries the per-run token the page was served with (<meta name="pacavatar-token">) in the
@@ -14,7 +19,7 @@
 
 (function () {
   const $ = (id) => document.getElementById(id);
-  const GAZE_PERIOD_MS = 1000 / 60;
+  const GAZE_PERIOD_MS = 20; // the pointer as gaze: ~50 Hz, steady like a tracker
   const N_BELT = 8;
 
   const els = {
@@ -26,7 +31,8 @@
     speed: $("speed"), turn: $("turn"), link: $("link"), rtt: $("rtt"), battery: $("battery"),
     base: $("base"), fps: $("fps"), events: $("events"), session: $("session"),
     arm: $("arm"), stop: $("stop"), result: $("request-result"), displayLink: $("display-link"),
-    control: $("control"), takeover: $("takeover"),
+    control: $("control"), takeover: $("takeover"), side: $("side"), targets: $("targets"),
+    gazeLost: $("gaze-lost"), waypoint: $("waypoint-marker"),
   };
 
   // -- the per-run token --------------------------------------------------------------------------
@@ -235,9 +241,10 @@
     }
     if (s.gaze) drawGaze(s.gaze);
     else els.gaze.hidden = true;
+    if (s.dwell) drawDwell(s.dwell);
   }
 
-  // -- the camera image and where the image sits in its box (object-fit: contain) -----------------
+  // -- the camera image (it fills the camera view's rectangle of the layout) ----------------------
   let frameUrl = null;
   let framesShown = 0;
   function showFrame(blob) {
@@ -252,24 +259,14 @@
     els.camera.src = url;
   }
 
-  function imageRect() {
-    const box = els.camera.getBoundingClientRect();
-    const iw = els.camera.naturalWidth, ih = els.camera.naturalHeight;
-    if (!iw || !ih) return box;
-    const scale = Math.min(box.width / iw, box.height / ih);
-    const w = iw * scale, h = ih * scale;
-    return { left: box.left + (box.width - w) / 2, top: box.top + (box.height - h) / 2, width: w, height: h };
-  }
-
   function drawGaze(g) {
     if (!g.valid) {
       els.gaze.hidden = true;
       return;
     }
-    const r = imageRect();
-    const v = els.view.getBoundingClientRect();
-    els.gaze.style.left = (r.left - v.left + g.x * r.width).toFixed(1) + "px";
-    els.gaze.style.top = (r.top - v.top + g.y * r.height).toFixed(1) + "px";
+    // display coordinates: the whole page
+    els.gaze.style.left = (g.x * window.innerWidth).toFixed(1) + "px";
+    els.gaze.style.top = (g.y * window.innerHeight).toFixed(1) + "px";
     els.gaze.hidden = false;
   }
 
@@ -306,37 +303,117 @@
   }
   openSocket();
 
-  // -- the mouse as gaze, ~60 Hz at most ----------------------------------------------------------
-  let pending = null;
-  let lastSent = 0;
-  let timer = null;
+  // -- the pointer as gaze: its position over the whole page, ~50 Hz while it is on the page ------
+  let pointer = null; // the latest position, display-normalised, or null when off the page
   let gazeSent = 0;
   function sendGaze() {
-    timer = null;
-    if (!pending) return;
-    const p = pending;
-    pending = null;
-    lastSent = performance.now();
-    const msg = { type: "gaze", x: p.x, y: p.y };
+    if (!pointer || !pointerGaze) return;
+    const msg = { type: "gaze", x: pointer.x, y: pointer.y };
     if (ws && ws.readyState === WebSocket.OPEN) {
       ws.send(JSON.stringify(msg));
     } else {
-      postJson("/api/gaze", { x: p.x, y: p.y }).catch(() => {});
+      postJson("/api/gaze", { x: pointer.x, y: pointer.y }).catch(() => {});
     }
     gazeSent += 1;
-    els.view.dataset.gazeSent = String(gazeSent);
+    document.body.dataset.gazeSent = String(gazeSent);
   }
-  els.view.addEventListener("mousemove", (ev) => {
-    const r = imageRect();
-    if (r.width <= 0 || r.height <= 0) return;
-    const x = (ev.clientX - r.left) / r.width;
-    const y = (ev.clientY - r.top) / r.height;
-    if (x < 0 || x > 1 || y < 0 || y > 1) return; // outside the image itself
-    pending = { x: x, y: y };
-    const wait = GAZE_PERIOD_MS - (performance.now() - lastSent);
-    if (wait <= 0) sendGaze();
-    else if (timer === null) timer = setTimeout(sendGaze, wait);
+  document.addEventListener("mousemove", (ev) => {
+    const w = window.innerWidth, h = window.innerHeight;
+    if (w <= 0 || h <= 0) return;
+    const x = ev.clientX / w, y = ev.clientY / h;
+    pointer = x < 0 || x > 1 || y < 0 || y > 1 ? null : { x: x, y: y };
   });
+  document.documentElement.addEventListener("mouseleave", () => {
+    pointer = null; // off the page: no samples, as a tracker that lost the eyes (the server sees gaze lost)
+  });
+  setInterval(sendGaze, GAZE_PERIOD_MS);
+
+  // -- the dwell targets (ui/dwell.py): drawn from the layout, fill from the server ------------------
+  let pointerGaze = false; // the server takes the pointer as the gaze
+  const targetEls = {};
+  let layoutKey = "";
+  function pct(v) {
+    return (100 * v).toFixed(3) + "%";
+  }
+  function place(el, r) {
+    el.style.left = pct(r.x);
+    el.style.top = pct(r.y);
+    el.style.width = pct(r.w);
+    el.style.height = pct(r.h);
+  }
+  function buildTargets(layout) {
+    els.targets.textContent = "";
+    for (const k of Object.keys(targetEls)) delete targetEls[k];
+    for (const t of layout.targets) {
+      const el = document.createElement("div");
+      el.className = "target" + (t.point ? " point" : "");
+      el.dataset.name = t.name;
+      el.id = "target-" + t.name;
+      const fill = document.createElement("div");
+      fill.className = "fill";
+      const big = document.createElement("div");
+      big.className = "big";
+      big.textContent = t.label;
+      const small = document.createElement("div");
+      small.className = "small";
+      el.append(fill, big, small);
+      place(el, t.rect);
+      el.addEventListener("click", (ev) => {
+        const body = { name: t.name };
+        if (t.point) Object.assign(body, { x: ev.clientX / window.innerWidth, y: ev.clientY / window.innerHeight });
+        post("/api/target", body, t.label || t.name);
+      });
+      els.targets.appendChild(el);
+      targetEls[t.name] = { el: el, fill: fill, big: big, small: small, point: t.point };
+    }
+    // the camera view where the layout puts it; the status column to its right, above the targets
+    const c = layout.camera;
+    place(els.view, c);
+    const right = c.x + c.w + 0.01;
+    place(els.side, { x: right, y: c.y, w: Math.max(0.05, 0.99 - right), h: c.h });
+    els.gazeLost.style.left = pct(c.x);
+    els.gazeLost.style.width = pct(c.w);
+  }
+  const TEXTS = {
+    clutch: (d) => (d.clutch === "drive" ? ["REST", "driving: look here to rest"] : ["DRIVE", "resting: leaning does nothing"]),
+    mode: (d) => (d.mode === "lean" ? ["WAYPOINTS", "now: lean to drive"] : ["LEAN", "now: look at the floor to go there"]),
+    next: () => ["NEXT", "ready: next step"],
+    arm: () => ["ARM", "start driving"],
+    stop: () => ["STOP", ""],
+  };
+  function drawDwell(d) {
+    pointerGaze = !!d.pointer_gaze;
+    const key = JSON.stringify(d.layout);
+    if (key !== layoutKey) {
+      layoutKey = key;
+      buildTargets(d.layout);
+    }
+    for (const [name, t] of Object.entries(targetEls)) {
+      const f = d.fill[name] || 0;
+      t.fill.style.height = (100 * f).toFixed(1) + "%";
+      t.el.dataset.fill = f.toFixed(3);
+      const cls = "target" + (t.point ? " point" : "") + (d.enabled[name] ? "" : " disabled") + (d.locked === name ? " locked" : "");
+      if (t.el.className !== cls) t.el.className = cls;
+      const tx = TEXTS[name];
+      if (tx) {
+        const [big, small] = tx(d);
+        setText(t.big, big);
+        setText(t.small, small);
+      }
+    }
+    document.body.dataset.clutch = d.clutch;
+    document.body.dataset.mode = d.mode;
+    els.gazeLost.hidden = !(d.operates && d.seen && d.gaze_lost);
+    if (d.waypoint && d.mode === "waypoint") {
+      els.waypoint.style.left = pct(d.waypoint.u);
+      els.waypoint.style.top = pct(d.waypoint.v);
+      els.waypoint.hidden = false;
+    } else {
+      els.waypoint.hidden = true;
+    }
+  }
+
+  // -- end of the dwell targets -------------------------------------------------------------------
 
   // -- the clinician's buttons --------------------------------------------------------------------
   async function post(path, body, label) {
