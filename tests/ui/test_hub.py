@@ -332,3 +332,137 @@ def test_a_phase_event_carrying_its_duration_wins_over_the_config(fed):
     bus.publish(keys.EVENTS, Event(t_s=2.0, kind="operator.phase", detail="neutral", data={"duration_s": "long"}))
     bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=3.0, x_m=0.0, y_m=0.0, total_load=1.0))
     assert hub.status()["phase"]["progress"] == pytest.approx(0.25)  # not a number: the config's 4 s
+
+
+# -- dwell targets (ui/dwell.py through the hub) --------------------------------------------------
+class Requests:
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def connect(self, hub: DisplayHub) -> None:
+        hub.connect_requests(
+            on_arm=lambda s: self.calls.append(("arm", s)),
+            on_stop=lambda r: self.calls.append(("stop", r)),
+            on_next=lambda s: self.calls.append(("next", s)),
+            on_clutch=lambda d: self.calls.append(("clutch", d)),
+            on_mode=lambda m: self.calls.append(("mode", m)),
+            on_waypoint=lambda u, v: self.calls.append(("waypoint", u, v)),
+        )
+
+
+def centre(hub: DisplayHub, name: str) -> tuple[float, float]:
+    t = next(t for t in hub.status()["dwell"]["layout"]["targets"] if t["name"] == name)
+    r = t["rect"]
+    return r["x"] + r["w"] / 2, r["y"] + r["h"] / 2
+
+
+def look(bus: LocalBus, t0: float, t1: float, x: float, y: float, valid: bool = True) -> float:
+    """Gaze at 90 Hz and the mattress at 100 Hz on the bus from t0 to t1 (as a session sends them)."""
+    n = int(round((t1 - t0) * 90))
+    for k in range(n):
+        t = t0 + k / 90
+        bus.publish(keys.OPERATOR_GAZE, GazeSample(t_s=t, x=x, y=y, valid=valid))
+    return t1
+
+
+def test_dwell_on_targets_calls_the_requests_and_queues_events(fed):
+    bus, hub = fed
+    req = Requests()
+    req.connect(hub)
+    bus.publish(keys.EVENTS, Event(t_s=0.0, kind="operator.phase", detail="neutral", source="operator"))
+    t = look(bus, 0.0, 1.5, *centre(hub, "next"))
+    assert req.calls == [("next", "display dwell")]
+    d = hub.status()["dwell"]
+    assert d["enabled"]["next"] and d["activations"] == 1
+    # the clutch toggles: rest, then (after leaving and coming back) drive
+    t = look(bus, t, t + 1.3, 0.3, 0.3)  # the camera view: no target, and the refractory passes
+    t = look(bus, t, t + 1.4, *centre(hub, "clutch"))
+    assert req.calls[-1] == ("clutch", False)
+    assert hub.status()["dwell"]["clutch"] == "rest"
+    t = look(bus, t, t + 1.0, 0.3, 0.3)  # away until the refractory time has passed
+    t = look(bus, t, t + 1.4, *centre(hub, "clutch"))
+    assert req.calls[-1] == ("clutch", True)
+    evs = hub.take_events()
+    assert [(e.kind, e.detail) for e in evs] == [
+        ("ui.dwell", "next"),
+        ("ui.dwell", "clutch rest"),
+        ("ui.dwell", "clutch drive"),
+    ]
+    assert all(e.source == "display" and e.data["delivered"] for e in evs)
+    assert hub.take_events() == []
+
+
+def test_stop_by_dwell_is_quicker_and_a_fill_is_shown(fed):
+    bus, hub = fed
+    req = Requests()
+    req.connect(hub)
+    look(bus, 0.0, 0.6, *centre(hub, "stop"))
+    d = hub.status()["dwell"]
+    assert d["locked"] == "stop" and 0.5 < d["fill"]["stop"] < 0.8  # (0.6 - 0.25) / 0.5 = 0.7
+    look(bus, 0.6, 0.8, *centre(hub, "stop"))
+    assert req.calls == [("stop", "STOP by dwell on the display")]
+
+
+def test_next_and_floor_are_live_only_when_they_mean_something(fed):
+    bus, hub = fed
+    req = Requests()
+    req.connect(hub)
+    bus.publish(keys.EVENTS, Event(t_s=0.0, kind="operator.phase", detail="drive", source="operator"))
+    t = look(bus, 0.0, 3.0, *centre(hub, "next"))
+    fx, fy = 0.3, 0.6  # on the camera view's floor
+    t = look(bus, t, t + 3.0, fx, fy)
+    assert req.calls == []  # NEXT after the calibration, the floor in lean mode: nothing
+    d = hub.status()["dwell"]
+    assert not d["enabled"]["next"] and not d["enabled"]["floor"]
+    t = look(bus, t, t + 1.5, *centre(hub, "mode"))
+    assert req.calls == [("mode", "waypoint")] and hub.status()["dwell"]["mode"] == "waypoint"
+    t = look(bus, t, t + 2.5, fx, fy)  # the refractory time, lock-on and dwell
+    assert req.calls[-1][0] == "waypoint"
+    cam = hub.status()["dwell"]["layout"]["camera"]
+    assert req.calls[-1][1] == pytest.approx((fx - cam["x"]) / cam["w"], abs=1e-6)
+    assert req.calls[-1][2] == pytest.approx((fy - cam["y"]) / cam["h"], abs=1e-6)
+    assert hub.status()["dwell"]["waypoint"]["u"] == pytest.approx(req.calls[-1][1])
+
+
+def test_gaze_lost_is_shown_and_looking_away_while_driving_stops(fed):
+    bus, hub = fed
+    req = Requests()
+    req.connect(hub)
+    look(bus, 0.0, 0.5, 0.3, 0.3)
+    assert hub.status()["dwell"]["gaze_lost"] is False
+    look(bus, 0.5, 0.8, float("nan"), float("nan"), valid=False)
+    assert hub.status()["dwell"]["gaze_lost"] is True
+    # not armed: looking away is allowed
+    look(bus, 0.8, 4.0, float("nan"), float("nan"), valid=False)
+    assert req.calls == []
+    bus.publish(keys.EVENTS, Event(t_s=4.0, kind="safety.armed", source="safety"))
+    look(bus, 4.0, 5.0, 0.3, 0.3)
+    # the eye tracker goes quiet; the mattress goes on (time passes on the hub)
+    for k in range(300):
+        bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=5.0 + k / 100, x_m=0.0, y_m=0.0, total_load=900.0))
+    assert req.calls == [("stop", "looked away from the display while driving")]
+    assert [e.kind for e in hub.take_events()] == ["ui.look_away"]
+    # in rest, the look-away does not stop (the patient is not driving)
+    hub.request_clutch(False)
+    look(bus, 8.0, 8.5, 0.3, 0.3)
+    look(bus, 8.5, 12.0, 0.5, 1.5)
+    assert req.calls[-1] == ("clutch", False)
+
+
+def test_gaze_that_does_not_operate_and_clicks_on_targets(fed):
+    bus, _ = fed
+    hub = DisplayHub(DisplayHubConfig(gaze_operates=False))
+    bus.subscribe_all(hub.on_message)
+    req = Requests()
+    req.connect(hub)
+    look(bus, 0.0, 3.0, *centre(hub, "stop"))
+    assert req.calls == [] and hub.status()["dwell"]["fill"]["stop"] == 0.0
+    # the clinician's click does the same as a dwell, and says so
+    assert hub.request_target("stop") is True
+    assert hub.request_target("mode") is True
+    assert hub.request_target("floor", 0.3, 0.6) is True
+    assert hub.request_target("next") is False  # not calibrating
+    with pytest.raises(KeyError):
+        hub.request_target("self_destruct")
+    assert [c[0] for c in req.calls] == ["stop", "mode", "waypoint"]
+    assert {e.kind for e in hub.take_events()} == {"ui.click"}
