@@ -125,7 +125,7 @@ def served():
 def page():
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        pg = browser.new_page(viewport={"width": 1600, "height": 900})
+        pg = browser.new_page(viewport=VIEW)
         yield pg
         browser.close()
 
@@ -140,12 +140,7 @@ CENTRE_PIXEL = """() => {
 }"""
 
 
-def image_rect(page) -> dict:
-    """Where the image itself sits inside its element (object-fit: contain)."""
-    box = page.locator("#camera").bounding_box()
-    scale = min(box["width"] / W, box["height"] / H)
-    w, h = W * scale, H * scale
-    return {"x": box["x"] + (box["width"] - w) / 2, "y": box["y"] + (box["height"] - h) / 2, "width": w, "height": h}
+VIEW = {"width": 1600, "height": 900}
 
 
 def test_display_in_chromium(served, page, tmp_path):
@@ -188,10 +183,20 @@ def test_display_in_chromium(served, page, tmp_path):
     assert page.locator("#gaze-marker").is_hidden()
     hub.on_message(keys.OPERATOR_GAZE, GazeSample(t_s=5.45, x=0.75, y=0.25))
     page.wait_for_selector("#gaze-marker", state="visible", timeout=5_000)
-    rect = image_rect(page)
-    mk = page.locator("#gaze-marker").bounding_box()
-    assert mk["x"] + mk["width"] / 2 == pytest.approx(rect["x"] + 0.75 * rect["width"], abs=3)
-    assert mk["y"] + mk["height"] / 2 == pytest.approx(rect["y"] + 0.25 * rect["height"], abs=3)
+    mk = page.locator("#gaze-marker").bounding_box()  # gaze is normalised to the whole page
+    assert mk["x"] + mk["width"] / 2 == pytest.approx(0.75 * VIEW["width"], abs=3)
+    assert mk["y"] + mk["height"] / 2 == pytest.approx(0.25 * VIEW["height"], abs=3)
+    # the camera view and the targets sit where the hub's layout says
+    lay = hub.status()["dwell"]["layout"]
+    box = page.locator("#view").bounding_box()
+    assert box["x"] == pytest.approx(lay["camera"]["x"] * VIEW["width"], abs=2)
+    assert box["width"] == pytest.approx(lay["camera"]["w"] * VIEW["width"], abs=2)
+    for t in lay["targets"]:
+        if t["point"]:
+            continue  # the floor shows only in waypoint mode
+        tb = page.locator(f"#target-{t['name']}").bounding_box()
+        assert tb["y"] == pytest.approx(t["rect"]["y"] * VIEW["height"], abs=2), t["name"]
+        assert tb["height"] > 100  # large targets
 
     shots = Path(os.environ.get("PACAVATAR_SCREENSHOT_DIR", tmp_path))
     shots.mkdir(parents=True, exist_ok=True)
@@ -208,49 +213,33 @@ def test_display_in_chromium(served, page, tmp_path):
     page.keyboard.press("Escape")
     wait_until(lambda: len(calls.stop) == 2, what="the stop from the Esc key")
 
-    # -- the mouse over the view is sent as gaze ------------------------------------------------
-    rect = image_rect(page)
-    page.mouse.move(rect["x"] + 0.1 * rect["width"], rect["y"] + 0.1 * rect["height"])
-    page.mouse.move(rect["x"] + 0.25 * rect["width"], rect["y"] + 0.5 * rect["height"], steps=30)
+    # -- the pointer over the whole page is sent as gaze, steadily, display-normalised -------------
+    page.mouse.move(0.1 * VIEW["width"], 0.1 * VIEW["height"])
+    page.mouse.move(0.25 * VIEW["width"], 0.5 * VIEW["height"], steps=30)
 
     def last_is(x: float, y: float) -> bool:
         with calls.lock:
             return bool(calls.gaze) and abs(calls.gaze[-1][1] - x) < 0.003 and abs(calls.gaze[-1][2] - y) < 0.003
 
-    wait_until(lambda: last_is(0.25, 0.5), what="the mouse's last point")
+    wait_until(lambda: last_is(0.25, 0.5), what="the pointer's last point")
+    page.mouse.move(0.9 * VIEW["width"], 0.95 * VIEW["height"])  # over the side column and the targets too
+    wait_until(lambda: last_is(0.9, 0.95), what="a point off the camera view")
+    # a pointer at rest is still a gaze: samples go on at a steady rate, at most ~60 Hz
     with calls.lock:
-        pts = list(calls.gaze)
-    assert len(pts) >= 3
-    assert all(0.0 <= p[1] <= 1.0 and 0.0 <= p[2] <= 1.0 for p in pts)
-
-    # -- throttled to ~60 Hz: 300 moves in one go give one point now and the last one later -----
-    n = len(pts)
-    page.evaluate(
-        """([x0, y0, w, h]) => {
-          const view = document.getElementById('view');
-          for (let i = 1; i <= 300; i++) {
-            const f = i / 300;
-            view.dispatchEvent(new MouseEvent('mousemove',
-              {clientX: x0 + (0.3 + 0.4 * f) * w, clientY: y0 + 0.6 * h, bubbles: true}));
-          }
-        }""",
-        [rect["x"], rect["y"], rect["width"], rect["height"]],
-    )
-    wait_until(lambda: last_is(0.7, 0.6), what="the trailing point of a burst")
+        n0 = len(calls.gaze)
+    time.sleep(1.0)
+    with calls.lock:
+        pts = calls.gaze[n0:]
+    assert 15 <= len(pts) <= 65, f"{len(pts)} gaze points in 1 s from a resting pointer"
+    assert all(abs(p[1] - 0.9) < 0.003 and abs(p[2] - 0.95) < 0.003 for p in pts)
+    # off the page: nothing is sent (the server sees the gaze lost)
+    page.mouse.move(0.5 * VIEW["width"], 0.5 * VIEW["height"])
+    page.evaluate("() => document.documentElement.dispatchEvent(new MouseEvent('mouseleave'))")
     time.sleep(0.1)
     with calls.lock:
-        burst = calls.gaze[n:]
-    assert 1 <= len(burst) <= 2, f"{len(burst)} gaze points for one burst of 300 moves: not throttled"
-
-    # outside the picture itself (the letterbox) nothing is sent
-    n = len(calls.gaze)
-    box = page.locator("#camera").bounding_box()
-    if rect["y"] - box["y"] > 4:
-        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + 2)
-    else:
-        page.mouse.move(box["x"] + 2, box["y"] + box["height"] / 2)
-    time.sleep(0.1)
-    assert len(calls.gaze) == n
+        n1 = len(calls.gaze)
+    time.sleep(0.4)
+    assert len(calls.gaze) == n1
     assert hub.status()["errors"]["bad_requests"] == 0
 
 
