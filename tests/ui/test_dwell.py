@@ -189,3 +189,12 @@ def test_display_to_camera():
     assert display_to_camera(0.05, 0.4, cam) is None
     assert display_to_camera(0.3, 0.7, cam) is None
     assert display_to_camera(math.nan, 0.4, cam) is None
+
+
+def test_a_blink_while_staring_does_not_activate_the_same_target_again():
+    m = machine()
+    assert [a.name for a in run(m, 0.0, 1.4, *CENTRE["arm"])] == ["arm"]
+    run(m, 1.4, 1.65, math.nan, math.nan, valid=False)  # a 250 ms blink: lost
+    assert run(m, 1.65, 6.0, *CENTRE["arm"]) == []  # still the same look: no second ARM
+    run(m, 6.0, 6.2, 0.5, 0.2)  # away and back: a new, deliberate dwell
+    assert [a.name for a in run(m, 6.2, 7.6, *CENTRE["arm"])] == ["arm"]

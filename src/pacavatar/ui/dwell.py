@@ -180,6 +180,7 @@ class DwellMachine:
         self.activations = 0
         self.samples = 0
         self.invalid_samples = 0
+        self.lost_episodes = 0  # times the gaze was lost after having been found
 
     # -- settings ---------------------------------------------------------------------------------
     def set_enabled(self, name: str, enabled: bool) -> None:
@@ -273,9 +274,9 @@ class DwellMachine:
     def _check_lost(self, t: float) -> None:
         if not self._lost and (t - self._last_valid_t) * 1000.0 > self.config.gaze_lost_ms:
             self._lost = True
+            self.lost_episodes += 1
         if self._lost:
-            self._reset()
-            self._spent = None
+            self._reset()  # (the target just activated stays spent: a blink is not leaving it)
 
     def _check_look_away(self, t: float, out: list[Activation]) -> None:
         if not self._driving or self._look_away_sent:
@@ -315,4 +316,5 @@ class DwellMachine:
             "driving": self._driving,
             "off_display_s": None if not math.isfinite(self._on_display_t) else max(0.0, t - self._on_display_t),
             "activations": self.activations,
+            "lost_episodes": self.lost_episodes,
         }
