@@ -241,6 +241,11 @@ class DisplayHub:
         self._ignored_messages = 0
         self._listeners: list[Callable[[], None]] = []
         self._listener_errors = 0
+        # the dwell targets' requests (connect_requests) and state (_init_dwell)
+        self._on_next: OnNext | None = None
+        self._on_clutch: OnClutch | None = None
+        self._on_mode: OnMode | None = None
+        self._on_waypoint: OnWaypoint | None = None
         self._init_dwell()
 
     # -- wiring ---------------------------------------------------------------------------------
@@ -747,10 +752,6 @@ class DisplayHub:
         cfg = self.config
         self._layout = cfg.layout
         self._dwell = DwellMachine(cfg.layout.targets, cfg.dwell)
-        self._on_next: OnNext | None = None
-        self._on_clutch: OnClutch | None = None
-        self._on_mode: OnMode | None = None
-        self._on_waypoint: OnWaypoint | None = None
         self._clutch_drive = True
         self._mode = MODES[0]
         self._pending_events: list[Event] = []
