@@ -112,7 +112,7 @@ def test_a_session_by_gaze_alone(watched, tmp_path):
         look_at_view()
         # -- the calibration, advanced by dwell on NEXT ------------------------------------------------
         wait(lambda: phase() == "neutral", 20.0, "the neutral phase")
-        sim_sleep(0.5)
+        sim_sleep(1.0)  # NEXT is taken once the posture has been sampled (45 % of 4 s, + 0.3 s)
         look_at("next")
         wait(lambda: phase() == "forward", T, "NEXT by dwell ending the neutral phase")
         assert page.evaluate("() => window.maxFill.next") > 0.2  # the fill grew on the page
@@ -122,6 +122,7 @@ def test_a_session_by_gaze_alone(watched, tmp_path):
         look_at_view()
         wait(lambda: phase() == "back", 5.0, "the back phase (timed)")
         t_back = hub.status()["t_s"]
+        sim_sleep(0.3)
         look_at("next")
         wait(lambda: phase() == "left", T, "NEXT by dwell ending the back phase")
         d = hub.status()["dwell"]

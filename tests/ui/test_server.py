@@ -308,3 +308,21 @@ def test_takeover_reaches_its_callback_and_the_holder_is_shown(setup):
     hub.set_control("alice@pc1", mine=False, me="bob@pc2", expires_in_s=1.5, refused=3)
     c = client.get("/api/status").json()["control"]
     assert c == {"holder": "alice@pc1", "mine": False, "me": "bob@pc2", "expires_in_s": 1.5, "refused": 3}
+
+
+def test_target_clicks_reach_the_hub_and_bad_ones_are_refused(setup):
+    hub, client, calls = setup
+    modes: list[str] = []
+    hub.connect_requests(on_mode=modes.append)
+    r = client.post("/api/target", json={"name": "stop"})
+    assert r.status_code == 200 and r.json()["ok"] is True
+    assert calls.stop == ["STOP by click on the display"]
+    assert client.post("/api/target", json={"name": "mode"}).status_code == 200
+    assert modes == ["waypoint"]
+    assert client.post("/api/target", json={"name": "next"}).status_code == 409  # not calibrating
+    assert client.post("/api/target", json={"name": "warp"}).status_code == 404
+    assert client.post("/api/target", json={"name": 3}).status_code == 422
+    assert client.post("/api/target", json={"name": "floor", "x": "left", "y": 0.5}).status_code == 422
+    assert client.post("/api/target", content=b"").status_code == 400
+    assert hub.status()["errors"]["bad_requests_by_endpoint"]["/api/target"] == 4
+    assert [e.kind for e in hub.take_events()] == ["ui.click", "ui.click"]

@@ -73,8 +73,13 @@ class CalibrationScript:
     ``due(now_s)`` hands out the steps whose time has come, each once.
     """
 
-    def __init__(self, steps: tuple[ScriptStep, ...]) -> None:
+    NEXT_AFTER_SETTLE_S = 0.3
+    """NEXT ends a posture phase only once the operator node has sampled the posture this long
+    (it samples from ``settle_fraction`` of the phase on): a calibration with no samples fails."""
+
+    def __init__(self, steps: tuple[ScriptStep, ...], settle_fraction: float = 0.0) -> None:
         self.steps = steps
+        self.settle_fraction = settle_fraction
         self._i = 0
 
     @classmethod
@@ -93,7 +98,7 @@ class CalibrationScript:
         t += SETTLE_S
         end = sc.duration_s if end_s is None else end_s
         steps.append(ScriptStep(t, Phase.DRIVE, end - t))
-        return cls(tuple(steps))
+        return cls(tuple(steps), sc.calib_settle_fraction)
 
     @classmethod
     def drive_only(cls, t0_s: float) -> CalibrationScript:
@@ -110,9 +115,14 @@ class CalibrationScript:
     def request_next(self, now_s: float) -> bool:
         """End the current calibration phase now ("ready / next" on the display): the later steps
         move earlier by the time saved, driving still ends when it would have. True if a phase
-        ended (False before the first step, while settling or driving)."""
+        ended (False before the first step, while settling or driving, or before the posture has
+        been sampled for ``NEXT_AFTER_SETTLE_S``)."""
         i = self._i
         if i == 0 or i >= len(self.steps) or self.steps[i - 1].phase not in Phase.CALIBRATION:
+            return False
+        cur = self.steps[i - 1]
+        settle = 0.0 if cur.phase == Phase.EMPTY else self.settle_fraction * cur.duration_s
+        if now_s - cur.t_s < settle + self.NEXT_AFTER_SETTLE_S:
             return False
         shift = self.steps[i].t_s - now_s
         if shift <= 0:
@@ -122,7 +132,6 @@ class CalibrationScript:
             st = steps[k]
             last = k == len(steps) - 1 and st.phase == Phase.DRIVE
             steps[k] = ScriptStep(st.t_s - shift, st.phase, st.duration_s + shift if last else st.duration_s)
-        cur = steps[i - 1]
         steps[i - 1] = ScriptStep(cur.t_s, cur.phase, now_s - cur.t_s)
         self.steps = tuple(steps)
         return True
