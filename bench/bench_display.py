@@ -15,6 +15,12 @@
    client's receipt (p50/p95). pacavatar sends only the latest frame (a slow page skips frames
    instead of queueing them).
 
+4. **Camera frame to the screen** (with ``--screen``, in Debian's Chromium through Playwright): the
+   page of ``ui/static`` served by the hub, frames published at 15 Hz; the latency from publish to
+   the page's ``<img>`` having loaded the frame (the page's wall clock and ours are the same
+   machine's). Whether the page has a map panel in this build is printed with it (issue 11's goal:
+   p95 <= 100 ms at 15 Hz with the map panel on).
+
 Loopback only; a few seconds per part.
 """
 
@@ -240,11 +246,79 @@ def foxglove_peer(fs_paced: list[bytes], fs_burst: list[bytes]) -> tuple[dict, d
     return results[0], results[1]
 
 
+# -- 4. frame to the screen in Chromium -----------------------------------------------------------
+CHROMIUM = "/usr/bin/chromium"
+
+# Which frame the page shows: the page makes an object URL of each frame's blob; the one shown when
+# its <img> loads is the latest made. Frames are told apart by their size (a comment pads each).
+INIT_JS = """
+const _made = URL.createObjectURL;
+URL.createObjectURL = (blob) => { window.lastSize = blob.size; return _made(blob); };
+"""
+SHOWN_JS = """() => {
+  window.shown = [];
+  const img = document.getElementById('camera');
+  const now = () => performance.timeOrigin + performance.now();
+  new MutationObserver(() => window.shown.push([window.lastSize, now()]))
+    .observe(img, {attributes: true, attributeFilter: ['data-frames']});
+}"""
+
+
+def padded(jpeg: bytes, k: int) -> bytes:
+    """``jpeg`` with a comment segment of ``k + 1`` bytes after SOI: the same picture, a unique size."""
+    body = bytes(k + 1)
+    return jpeg[:2] + b"\xff\xfe" + (len(body) + 2).to_bytes(2, "big") + body + jpeg[2:]
+
+
+def to_screen(fs: list[bytes], rate_hz: float = 15.0) -> dict[str, float]:
+    """Publish ``fs`` at ``rate_hz`` into a hub whose page is open in Chromium; publish -> shown."""
+    from importlib import resources
+
+    from playwright.sync_api import sync_playwright
+
+    page_html = (resources.files("pacavatar.ui") / "static" / "index.html").read_text(encoding="utf-8")
+    hub = DisplayHub()
+    server = ServerThread(create_app(hub)).start()
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--headless", "--no-sandbox", "--disable-gpu"])
+            page = browser.new_page(viewport={"width": 1600, "height": 900})
+            page.add_init_script(INIT_JS)
+            page.goto(server.url)
+            page.wait_for_function("() => document.getElementById('display-link').textContent === 'display: live'")
+            hub.on_message(keys.CAMERA_IMAGE, CameraFrame(0.0, W, H, jpeg=fs[0]))  # warm the decoder
+            page.wait_for_function("() => Number(document.getElementById('camera').dataset.frames || 0) >= 1")
+            page.evaluate(SHOWN_JS)
+            sent: list[float] = []
+            t0 = time.perf_counter()
+            for k, f in enumerate(fs):
+                while (d := t0 + k / rate_hz - time.perf_counter()) > 0:
+                    time.sleep(min(d, 0.005))
+                sent.append(time.time() * 1000.0)
+                hub.on_message(keys.CAMERA_IMAGE, CameraFrame((k + 1) / rate_hz, W, H, jpeg=f))
+            time.sleep(0.5)
+            shown = page.evaluate("() => window.shown")
+            browser.close()
+    finally:
+        server.stop()
+    index = {len(f): k for k, f in enumerate(fs)}
+    lat = sorted(t_ms - sent[index[size]] for size, t_ms in shown if size in index)
+    out = {"sent": len(fs), "shown": len(lat), "map_panel": 'id="map' in page_html}
+    if lat:
+        out["p50_ms"] = statistics.median(lat)
+        out["p95_ms"] = lat[min(len(lat) - 1, int(0.95 * len(lat)))]
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sim-s", type=float, default=8.0, help="simulated seconds per session run")
     ap.add_argument("--frames", type=int, default=45, help="frames published at 15 Hz (and 4x that at 120 Hz)")
+    ap.add_argument("--screen", action="store_true", help="4. also camera frame -> screen in Chromium")
+    ap.add_argument("--only-screen", action="store_true", help="only part 4")
     args = ap.parse_args()
+    if args.only_screen:
+        return screen_part(args.frames * 4)
 
     print(f"1. session overhead ({args.sim_s:g} s simulated, default config, best of 3; the machine is shared, so")
     print("   the wall times carry noise; the time inside the hub is measured directly)")
@@ -284,6 +358,24 @@ def main() -> int:
             f" {burst['received']:>5d}/{burst['sent']:<5d} "
             f"{burst.get('p50_ms', float('nan')):7.1f} {burst.get('p95_ms', float('nan')):7.1f}"
         )
+    if args.screen:
+        return screen_part(args.frames * 4)
+    return 0
+
+
+def screen_part(n: int) -> int:
+    import os
+
+    if not os.path.exists(CHROMIUM):
+        print(f"\n4. camera frame to the screen: {CHROMIUM} is absent (scripts/ci_browser_setup.sh)")
+        return 0
+    r = to_screen([padded(frames(1)[0], k) for k in range(n)])
+    print(f"\n4. camera frame to the screen: Chromium (headless) showing the display page, {n} frames at 15 Hz")
+    print(f"   map panel on the page in this build: {'yes' if r['map_panel'] else 'no (not merged here)'}")
+    print(f"   {'shown':>9s} {'p50 ms':>7s} {'p95 ms':>7s}")
+    print(
+        f"   {r['shown']:>4d}/{r['sent']:<4d} {r.get('p50_ms', float('nan')):7.1f} {r.get('p95_ms', float('nan')):7.1f}"
+    )
     return 0
 
 
