@@ -15,8 +15,9 @@ go to every configuration, side by side in one run.
 
 **The configurations** (peers: the usual alternatives to lock-on + dwell):
 
-* ``pacavatar``: lock-on 250 ms, dwell 1,000 ms, STOP 500 ms, refractory 1,000 ms (OptiKey's
-  practice for the lock-on, the default dwell of the issue);
+* ``pacavatar``: lock-on 250 ms, dwell 1,000 ms, STOP 700 ms, refractory 1,000 ms (OptiKey's
+  practice for the lock-on, the default dwell of the issue); ``STOP 500/600/800``: the same with
+  another STOP dwell (how short STOP can be);
 * ``no lock-on``: the same dwell times, no lock-on (plain dwell);
 * ``short 450``: lock-on 250 ms, every dwell 450 ms (OptiKey's quick end);
 * ``plain 450``: no lock-on, every dwell 450 ms;
@@ -54,6 +55,9 @@ class Peer:
 
 PEERS = (
     Peer("pacavatar", DwellConfig()),
+    Peer("STOP 500", DwellConfig(stop_dwell_ms=500.0)),
+    Peer("STOP 600", DwellConfig(stop_dwell_ms=600.0)),
+    Peer("STOP 800", DwellConfig(stop_dwell_ms=800.0)),
     Peer("no lock-on", DwellConfig(lock_on_ms=0.0)),
     Peer("short 450", DwellConfig(dwell_ms=450.0, stop_dwell_ms=450.0)),
     Peer("plain 450", DwellConfig(lock_on_ms=0.0, dwell_ms=450.0, stop_dwell_ms=450.0)),

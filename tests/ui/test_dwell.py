@@ -45,9 +45,9 @@ def test_lock_on_then_dwell_then_one_activation():
 
 def test_stop_has_its_shorter_dwell():
     m = machine()
-    acts = run(m, 0.0, 1.0, *CENTRE["stop"])
+    acts = run(m, 0.0, 1.2, *CENTRE["stop"])
     assert [a.name for a in acts] == ["stop"]
-    assert acts[0].t_s == pytest.approx(0.75, abs=DT)  # 250 ms lock-on + 500 ms
+    assert acts[0].t_s == pytest.approx(0.95, abs=DT)  # 250 ms lock-on + 700 ms
 
 
 def test_leaving_resets_the_dwell():
@@ -64,11 +64,11 @@ def test_leaving_resets_the_dwell():
 
 def test_refractory_blocks_every_target_after_an_activation():
     m = machine(refractory_ms=1000.0)
-    acts = run(m, 0.0, 0.8, *CENTRE["stop"])
+    acts = run(m, 0.0, 1.0, *CENTRE["stop"])
     assert [a.name for a in acts] == ["stop"]
     t_stop = acts[0].t_s
     # straight to ARM: its lock-on and dwell count only from the end of the refractory time
-    acts = run(m, 0.8, 3.5, *CENTRE["arm"])
+    acts = run(m, 1.0, 3.7, *CENTRE["arm"])
     assert [a.name for a in acts] == ["arm"]
     assert acts[0].t_s == pytest.approx(t_stop + 1.0 + 1.25, abs=DT)
     assert m.snapshot()["refractory"] is True

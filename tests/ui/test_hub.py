@@ -398,8 +398,9 @@ def test_stop_by_dwell_is_quicker_and_a_fill_is_shown(fed):
     req.connect(hub)
     look(bus, 0.0, 0.6, *centre(hub, "stop"))
     d = hub.status()["dwell"]
-    assert d["locked"] == "stop" and 0.5 < d["fill"]["stop"] < 0.8  # (0.6 - 0.25) / 0.5 = 0.7
-    look(bus, 0.6, 0.8, *centre(hub, "stop"))
+    assert d["locked"] == "stop" and 0.4 < d["fill"]["stop"] < 0.6  # (0.6 - 0.25) / 0.7 = 0.5
+    assert d["dwell_ms"]["stop"] < d["dwell_ms"]["arm"]
+    look(bus, 0.6, 1.0, *centre(hub, "stop"))
     assert req.calls == [("stop", "STOP by dwell on the display")]
 
 

@@ -8,7 +8,9 @@ selection, where a selection has two stages:
   before the dwell starts, so a glance passing over a target does nothing;
 * **dwell**: then for the target's dwell time (OptiKey lets the user set the completion time; here
   450-1,500 ms, default 1,000 ms), shown as a fill that grows from 0 to 1. STOP has a shorter dwell
-  (``stop_dwell_ms``, 500 ms): stopping must be quick and a false stop is harmless;
+  (``stop_dwell_ms``, 700 ms): stopping must be quick; 500 ms gave 1.7 false stops per 10 minutes
+  of natural viewing while driving (reading the STOP label), 700 ms meets the goal of at most one
+  false activation per 10 minutes (``bench/bench_dwell.py``);
 * leaving the target resets its dwell at once (here there is no "time to live" of an incomplete
   dwell: a reset is the safer choice when a target moves a robot); after an activation the same
   target must be left before it can activate again, and ``refractory_ms`` pass during which no
@@ -109,7 +111,7 @@ class DwellTarget:
 class DwellConfig:
     lock_on_ms: float = 250.0  # OptiKey: gaze on a key this long before its fixation starts
     dwell_ms: float = 1000.0  # after lock-on, until activation (the fill goes 0 -> 1)
-    stop_dwell_ms: float = 500.0  # STOP's own, shorter dwell
+    stop_dwell_ms: float = 700.0  # STOP's own, shorter dwell (500 ms: 1.7 false stops per 10 min, bench_dwell)
     refractory_ms: float = 1000.0  # after an activation no target activates
     gaze_lost_ms: float = 150.0  # no valid sample for longer than this: the gaze is lost
     look_away_stop_ms: float = 2000.0  # off the display or lost this long while driving -> stop (inf: never)
