@@ -10,7 +10,7 @@ from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.msgs import Event, GazeSample
 from pacavatar.nodes import watch
 from pacavatar.nodes.session import Session
-from pacavatar.nodes.watch import PacedSession, WatchConfig, phase_durations
+from pacavatar.nodes.watch import PacedSession, WatchConfig, make_hub, phase_durations
 from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
 from pacavatar.ui.server import create_app
 from pacavatar.ui.webguard import WebGuard
@@ -45,7 +45,7 @@ class FakeWall:
 def paced(cfg: SystemConfig, speed: float, hub: DisplayHub | None = None, gaze: str = "sim"):
     wall = FakeWall()
     session = Session(cfg)
-    hub = hub or DisplayHub(DisplayHubConfig(phase_durations_s=phase_durations(cfg.session)))
+    hub = hub or make_hub(cfg, WatchConfig(gaze=gaze))
     p = PacedSession(session, hub, WatchConfig(speed=speed, gaze=gaze), wall=wall, wait=wall.wait)
     return p, session, hub, wall
 
@@ -221,3 +221,37 @@ def test_a_port_in_use_is_one_clear_error(capsys):
         port = s.getsockname()[1]
         assert watch.main(["--port", str(port), "--duration", "1", "--exit-at-end"]) == 1
     assert f"cannot serve on 127.0.0.1:{port}" in capsys.readouterr().err
+
+
+def test_next_clutch_mode_and_waypoint_from_the_display_reach_the_session_thread():
+    cfg = light(12.0, calib_neutral_s=2.0, calib_lean_s=1.5)
+    p, session, hub, wall = paced(cfg, 1.0, gaze="mouse")
+    assert p.hub.config.gaze_operates is True  # the pointer is the gaze: it dwells on the targets
+    events: list[Event] = []
+    session.bus.subscribe(keys.EVENTS, lambda _t, ev: events.append(ev))
+    done = set()
+    timed_forward = session.operator_side.script.steps[2].t_s
+
+    def clinician():
+        t = session.clock.now()
+        if t >= 2.3 and "next" not in done:  # 1.3 s into the 2 s neutral phase (sampled from 0.9 s)
+            done.add("next")
+            assert hub.request_target("next")
+        if t >= 9.5 and "clutch" not in done:
+            done.add("clutch")
+            assert hub.request_target("clutch")
+            assert hub.request_target("mode")
+            assert hub.request_target("floor", 0.3, 0.6)
+
+    wall.on_wait = clinician
+    p.run()
+    phases = [(e.detail, e.t_s) for e in events if e.kind == "operator.phase"]
+    forward = next(t for ph, t in phases if ph == "forward")
+    assert forward < timed_forward - 0.5 and forward == pytest.approx(2.4, abs=0.15)  # NEXT ended neutral early
+    assert session.operator.clutch_drive is False
+    assert [h[1] for h in p.handled] == ["next", "clutch", "mode", "waypoint"]
+    assert p.handled[0][2] is True
+    clicks = [e.detail for e in events if e.kind == "ui.click"]
+    assert clicks == ["next", "clutch rest", "mode waypoint", "floor"]  # the display's events, on the bus
+    assert [e.detail for e in events if e.kind == "operator.clutch"] == ["rest"]
+    assert not make_hub(cfg, WatchConfig(gaze="sim")).config.gaze_operates  # the patient's sim gaze: never
