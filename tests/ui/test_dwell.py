@@ -113,6 +113,10 @@ def test_look_away_while_driving_asks_for_one_stop():
     # not driving: looking away does nothing
     m2 = machine()
     assert run(m2, 0.0, 5.0, 0.5, 1.4) == [] and m2.step(20.0) == []
+    # no eye tracker at all (no sample ever): driving is never stopped for it
+    m3 = machine()
+    m3.set_driving(True, 0.0)
+    assert m3.step(1.0) == [] and m3.step(60.0) == []
 
 
 def test_jitter_across_a_boundary_never_activates():

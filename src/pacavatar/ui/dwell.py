@@ -19,7 +19,8 @@ selection, where a selection has two stages:
 Gaze loss: invalid samples (blinks, the tracker losing the eyes) or no samples at all for more than
 ``gaze_lost_ms`` (150 ms) mean the gaze is *lost*: shown on the display, it resets every dwell and
 never activates anything. Looking away from the screen (gaze off the display, or lost) for longer
-than ``look_away_stop_ms`` while driving asks for a stop, once per look-away.
+than ``look_away_stop_ms`` while driving asks for a stop, once per look-away (only once a gaze
+sample has been seen: a display without an eye tracker never stops the robot).
 
 Point targets (``DwellTarget.point``, the floor of the camera view in waypoint mode) need the gaze
 to stay within ``point_radius`` of where it locked on, as OptiKey's point selection keeps a
@@ -281,8 +282,8 @@ class DwellMachine:
             self._reset()  # (the target just activated stays spent: a blink is not leaving it)
 
     def _check_look_away(self, t: float, out: list[Activation]) -> None:
-        if not self._driving or self._look_away_sent:
-            return
+        if not self._driving or self._look_away_sent or self.samples == 0:
+            return  # (no gaze source at all, no sample ever: nothing to look away from)
         since = max(self._on_display_t, self._driving_t0)
         if (t - since) * 1000.0 > self.config.look_away_stop_ms:
             self._look_away_sent = True
