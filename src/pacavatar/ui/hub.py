@@ -24,6 +24,18 @@ or to ``connect_requests``. The callbacks run on the server's thread: hand the r
 thread that owns the bus (a queue, ``MouseGaze.push``, the live operator's ``request_arm``), do not
 publish from them. A callback that raises is logged and counted, and the request reports failure.
 
+Dwell targets (``ui/dwell.py``): the hub's layout (``DisplayHubConfig.layout``, ``default_layout``)
+puts the camera view and large targets (NEXT, ARM, the rest/drive clutch, the lean/waypoint mode,
+STOP, and in waypoint mode the camera view's floor) on the display, in the gaze's coordinates
+(normalised to the whole display). Each ``operator/gaze`` sample, and the time the other messages
+carry, advance a ``DwellMachine``; an activation calls the same requests as a click
+(``request_target``): ``on_arm``, ``on_stop``, ``on_next``, ``on_clutch``, ``on_mode``,
+``on_waypoint`` (camera image coordinates, ``display_to_camera``), and queues an ``Event``
+(``ui.dwell``, ``ui.click``, ``ui.look_away``) that the runner publishes from its own thread
+(``take_events``). ``status()["dwell"]`` has the layout, each target's fill, the locked target,
+gaze loss, the clutch and the mode. ``gaze_operates=False`` for a gaze that is not the patient's
+looking at this display (a simulated patient's gaze on the camera image).
+
 Mounting it (a live operator program, or ``nodes/watch.py`` for a simulated session)::
 
     hub = DisplayHub()
