@@ -26,6 +26,7 @@ from pacavatar.act.sensitivity import SensitivityConfig
 from pacavatar.learn.platform import CognitionConfig
 from pacavatar.perceive.line import LineDetectorConfig
 from pacavatar.perceive.slam.slam import SlamConfig
+from pacavatar.perceive.steady import SteadyHoldConfig
 
 __all__ = [
     "ConfigError",
@@ -71,6 +72,11 @@ class SessionConfig:
     calib_neutral_s: float = 4.0
     calib_lean_s: float = 2.5
     calib_settle_fraction: float = 0.45  # the first part of each lean phase is movement, not reach
+    # "timed": each phase lasts its time above (the paper's script; a seed's recording stays the
+    # same); "adaptive": a posture phase ends once held steady (SystemConfig.steady) or on "next",
+    # at the latest after calib_timeout_s (the live operator's default)
+    calib_script: str = "timed"
+    calib_timeout_s: float = 20.0
 
     def __post_init__(self) -> None:
         if not 0 < self.duration_s <= MAX_SESSION_S:
@@ -101,6 +107,10 @@ class SessionConfig:
                 raise ConfigError(f"session.{name} = {v} is out of range (0, 600]")
         if not 0 <= self.calib_settle_fraction <= 0.95:
             raise ConfigError(f"session.calib_settle_fraction = {self.calib_settle_fraction} is out of range [0, 0.95]")
+        if self.calib_script not in ("timed", "adaptive"):
+            raise ConfigError(f"session.calib_script = {self.calib_script!r} must be 'timed' or 'adaptive'")
+        if not (math.isfinite(self.calib_timeout_s) and 1.0 <= self.calib_timeout_s <= 600.0):
+            raise ConfigError(f"session.calib_timeout_s = {self.calib_timeout_s} is out of range [1, 600]")
 
     @property
     def calibration_s(self) -> float:
@@ -118,6 +128,7 @@ class SystemConfig:
     sensitivity: SensitivityConfig = field(default_factory=SensitivityConfig)
     cognition: CognitionConfig = field(default_factory=CognitionConfig)
     slam: SlamConfig = field(default_factory=SlamConfig)
+    steady: SteadyHoldConfig = field(default_factory=SteadyHoldConfig)  # the adaptive calibration's holds
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -172,19 +183,32 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
 
 
 def from_dict(cls: type, data: dict, where: str = "") -> Any:
-    """Build the dataclass ``cls`` from ``data``, over its defaults; errors name the field."""
+    """Build the dataclass ``cls`` from ``data``, over its defaults; errors name the field.
+
+    A section whose default is not its class's defaults (``field(default_factory=...)``: the live
+    robot's session has no SLAM) is built over that default: a table overrides it field by field."""
+    return _build(cls, data, where, cls)
+
+
+def _build(cls: type, data: dict, where: str, make: Any) -> Any:
+    """``make(**fields of data)`` (``cls`` itself, or a ``replace`` of a default instance)."""
     hints = _hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
+    fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
-        if key not in names:
+        if key not in fields:
             path = f"{where}.{key}" if where else key
             raise ConfigError(f"unknown config field {path!r}")
     kw = {}
     for key, value in data.items():
         path = f"{where}.{key}" if where else key
-        kw[key] = _coerce(value, hints[key], path)
+        tp, factory = hints[key], fields[key].default_factory
+        default = factory() if factory is not dataclasses.MISSING else None
+        if isinstance(value, dict) and dataclasses.is_dataclass(default) and type(default) is tp:
+            kw[key] = _build(tp, value, path, lambda d=default, **k: dataclasses.replace(d, **k))
+        else:
+            kw[key] = _coerce(value, tp, path)
     try:
-        return cls(**kw)
+        return make(**kw)
     except ConfigError:
         raise
     except (ValueError, TypeError) as exc:

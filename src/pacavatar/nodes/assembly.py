@@ -31,13 +31,15 @@ import numpy as np
 from pacavatar.bus import keys
 from pacavatar.clock import SimClock
 from pacavatar.config import ConfigError, SessionConfig, SystemConfig
-from pacavatar.msgs import CameraFrame, Event, EventKind, Phase
+from pacavatar.msgs import CameraFrame, CenterOfGravity, Event, EventKind, Phase
 from pacavatar.nodes import devices as dev
 from pacavatar.nodes.operator import OperatorNode
 from pacavatar.nodes.robot import RobotNode
+from pacavatar.perceive.steady import LEAN_DIRECTIONS, SteadyHold, SteadyHoldConfig
 
 __all__ = [
     "CalibrationScript",
+    "MIN_PHASE_SAMPLES",
     "OperatorSide",
     "PersonAtDisplay",
     "RobotSide",
@@ -66,34 +68,96 @@ class ScriptStep:
     duration_s: float
 
 
+MIN_PHASE_SAMPLES = 5
+"""A posture phase ends (by a steady hold, "next" or its timeout) only with at least this many
+centres of gravity (``CalibrationRecorder.finish`` needs them); a timeout without them repeats it."""
+
+POSTURES = (Phase.NEUTRAL, *Phase.LEANS)
+
+
 class CalibrationScript:
     """The paper's session script (section IV): empty mattress, neutral posture, leaning as far as
     comfortable forward, back, left and right, a second of settling, then driving.
 
-    ``due(now_s)`` hands out the steps whose time has come, each once.
+    ``due(now_s)`` hands out the steps whose time has come, each once. Two kinds:
+
+    * **timed** (the lockstep session's default; a seed's recording stays the same): each phase
+      lasts its time (``calib_*_s``); the operator node picks each phase's samples itself.
+    * **adaptive** (``session.calib_script = "adaptive"``, the live operator's default): a posture
+      phase ends as soon as the operator has held it steady (``perceive/steady.py``, fed with
+      :meth:`observe` through the operator node's ``calibration_feed``), or on :meth:`request_next`
+      (the display's "ready/next"), at the latest after ``calib_timeout_s``. The samples that
+      calibrate are chosen here: the held ones; after "next" or a timeout the last
+      ``1 - settle_fraction`` of the phase (as the timed script does). A timeout with fewer than
+      ``MIN_PHASE_SAMPLES`` (nobody on the mattress) repeats the phase. ``take_picked()`` hands
+      the chosen samples to the node (``OperatorSide.advance_script``).
+
+    :meth:`request_next` ends the current posture phase now in both kinds (the later steps move
+    earlier). ``ended_by`` lists how each phase ended: ``hold``, ``next``, ``timeout``, ``repeat``
+    or ``time`` (a timed phase).
     """
 
-    def __init__(self, steps: tuple[ScriptStep, ...]) -> None:
-        self.steps = steps
+    def __init__(
+        self,
+        steps: tuple[ScriptStep, ...],
+        *,
+        steady: SteadyHoldConfig | None = None,
+        settle_fraction: float = 0.45,
+    ) -> None:
+        self._steps = list(steps)
         self._i = 0
+        self.steady = steady
+        self.settle_fraction = settle_fraction
+        self._hold = None if steady is None else SteadyHold(steady)
+        self._current: ScriptStep | None = None
+        self._ended = False  # the current phase has ended, its successor is not handed out yet
+        self._samples: list[tuple[float, float, float]] = []  # (t, x, y): valid CoGs of the current phase
+        self._picked: list[tuple[str, np.ndarray]] = []
+        self._neutral_xy = (0.0, 0.0)
+        self.ended_by: list[tuple[str, str]] = []
+
+    @property
+    def steps(self) -> tuple[ScriptStep, ...]:
+        return tuple(self._steps)
+
+    @property
+    def adaptive(self) -> bool:
+        return self.steady is not None
 
     @classmethod
-    def for_session(cls, sc: SessionConfig, t0_s: float = 0.0, end_s: float | None = None) -> CalibrationScript:
+    def for_session(
+        cls,
+        sc: SessionConfig,
+        t0_s: float = 0.0,
+        end_s: float | None = None,
+        *,
+        skip_empty: bool = False,
+        steady: SteadyHoldConfig | None = None,
+    ) -> CalibrationScript:
         """The script of ``sc`` starting at ``t0_s``; driving lasts until ``end_s`` (default: the
-        session's end, ``sc.duration_s``; ``math.inf`` for a live program)."""
+        session's end, ``sc.duration_s``; ``math.inf`` for a live program). ``skip_empty``: the
+        empty mattress's zero is known (a saved one). ``steady``: the adaptive script's holds
+        (default ``SteadyHoldConfig()``); ``sc.calib_script`` says which kind."""
+        adaptive = sc.calib_script == "adaptive"
+        neutral_s = sc.calib_timeout_s if adaptive else sc.calib_neutral_s
+        lean_s = sc.calib_timeout_s if adaptive else sc.calib_lean_s
         t = t0_s
-        steps = [ScriptStep(t, Phase.EMPTY, sc.calib_empty_s)]
-        t += sc.calib_empty_s
-        steps.append(ScriptStep(t, Phase.NEUTRAL, sc.calib_neutral_s))
-        t += sc.calib_neutral_s
+        steps = []
+        if not skip_empty:
+            steps.append(ScriptStep(t, Phase.EMPTY, sc.calib_empty_s))
+            t += sc.calib_empty_s
+        steps.append(ScriptStep(t, Phase.NEUTRAL, neutral_s))
+        t += neutral_s
         for phase in Phase.LEANS:
-            steps.append(ScriptStep(t, phase, sc.calib_lean_s))
-            t += sc.calib_lean_s
+            steps.append(ScriptStep(t, phase, lean_s))
+            t += lean_s
         steps.append(ScriptStep(t, Phase.SETTLE, SETTLE_S))
         t += SETTLE_S
         end = sc.duration_s if end_s is None else end_s
         steps.append(ScriptStep(t, Phase.DRIVE, end - t))
-        return cls(tuple(steps))
+        if not adaptive:
+            return cls(tuple(steps))
+        return cls(tuple(steps), steady=steady or SteadyHoldConfig(), settle_fraction=sc.calib_settle_fraction)
 
     @classmethod
     def drive_only(cls, t0_s: float) -> CalibrationScript:
@@ -102,19 +166,115 @@ class CalibrationScript:
 
     def due(self, now_s: float) -> list[ScriptStep]:
         out: list[ScriptStep] = []
-        while self._i < len(self.steps) and self.steps[self._i].t_s <= now_s + 1e-9:
-            out.append(self.steps[self._i])
+        while self._i < len(self._steps) and self._steps[self._i].t_s <= now_s + 1e-9:
+            step = self._steps[self._i]
+            cur = self._current
+            if cur is not None and not self._ended and cur.phase in POSTURES:
+                if self.adaptive and len(self._samples) < MIN_PHASE_SAMPLES:
+                    self.ended_by.append((cur.phase, "repeat"))
+                    self._repeat(step.t_s, cur)
+                    step = self._steps[self._i]
+                elif self.adaptive:
+                    self._end(step.t_s, "timeout", self._tail(step.t_s))
+                else:
+                    self.ended_by.append((cur.phase, "time"))
             self._i += 1
+            self._begin(step)
+            out.append(step)
+        return out
+
+    def observe(self, cog: CenterOfGravity) -> None:
+        """A centre of gravity during a posture phase (the adaptive script's input)."""
+        cur = self._current
+        if cur is None or self._ended or cur.phase not in POSTURES:
+            return
+        if cog.valid:
+            self._samples.append((cog.t_s, cog.x_m, cog.y_m))
+        if self._hold is not None and self._hold.add(cog.t_s, cog.x_m, cog.y_m, cog.valid):
+            self._end(cog.t_s, "hold", self._hold.window())
+
+    def request_next(self, now_s: float) -> bool:
+        """End the current posture phase now (the display's "ready/next"); True if one ended.
+        Not before it has ``MIN_PHASE_SAMPLES`` centres of gravity (of an adaptive script), and
+        never the empty mattress, the settling or driving."""
+        cur = self._current
+        if cur is None or self._ended or cur.phase not in POSTURES or self._i >= len(self._steps):
+            return False
+        if not self.adaptive:
+            self.ended_by.append((cur.phase, "next"))
+            self._ended = True
+            self._shift_to(now_s)
+            return True
+        if len(self._samples) < MIN_PHASE_SAMPLES:
+            return False
+        self._end(now_s, "next", self._tail(now_s))
+        return True
+
+    def take_picked(self) -> list[tuple[str, np.ndarray]]:
+        """The samples chosen for the calibration of each phase ended since the last call,
+        ``[(phase, (n, 2) x/y metres)]`` (adaptive script; the timed one has none)."""
+        out, self._picked = self._picked, []
         return out
 
     def durations(self) -> tuple[tuple[str, float], ...]:
         """How long each phase the display shows lasts (settling belongs to no phase)."""
-        return tuple((s.phase, max(0.0, s.duration_s)) for s in self.steps if s.phase != Phase.SETTLE)
+        return tuple((s.phase, max(0.0, s.duration_s)) for s in self._steps if s.phase != Phase.SETTLE)
 
     @property
     def calibration_s(self) -> float:
         """From the script's start until driving."""
-        return self.steps[-1].t_s - self.steps[0].t_s
+        return self._steps[-1].t_s - self._steps[0].t_s
+
+    # -- the adaptive script's bookkeeping ---------------------------------------------------------
+    def _begin(self, step: ScriptStep) -> None:
+        self._current = step
+        self._ended = False
+        self._samples = []
+        if self._hold is not None:
+            direction = LEAN_DIRECTIONS.get(step.phase)
+            self._hold.reset(direction, self._neutral_xy)
+
+    def _tail(self, t_end: float) -> np.ndarray:
+        """The phase's samples after its first ``settle_fraction`` (at least the last few)."""
+        assert self._current is not None
+        t0 = self._current.t_s
+        xy = np.asarray(self._samples, dtype=np.float64).reshape(-1, 3)
+        keep = xy[xy[:, 0] >= t0 + self.settle_fraction * (t_end - t0)]
+        if len(keep) < MIN_PHASE_SAMPLES:
+            keep = xy[-MIN_PHASE_SAMPLES:]
+        return keep[:, 1:]
+
+    def _end(self, t_s: float, how: str, xy: np.ndarray) -> None:
+        assert self._current is not None
+        phase = self._current.phase
+        self._picked.append((phase, xy))
+        if phase == Phase.NEUTRAL and len(xy):
+            self._neutral_xy = (float(np.median(xy[:, 0])), float(np.median(xy[:, 1])))
+        self.ended_by.append((phase, how))
+        self._ended = True
+        self._shift_to(t_s)
+
+    def _shift_to(self, t_s: float) -> None:
+        """The next step starts at ``t_s`` (earlier than planned), the later ones with it; driving
+        still ends when it would have."""
+        if self._i >= len(self._steps):
+            return
+        delta = self._steps[self._i].t_s - t_s
+        if delta <= 0:
+            return
+        for j in range(self._i, len(self._steps)):
+            s = self._steps[j]
+            d = s.duration_s + delta if j == len(self._steps) - 1 and s.phase == Phase.DRIVE else s.duration_s
+            self._steps[j] = ScriptStep(s.t_s - delta, s.phase, d)
+
+    def _repeat(self, t_s: float, cur: ScriptStep) -> None:
+        """Run ``cur`` again from ``t_s`` (it timed out without enough samples); the later steps
+        wait for it."""
+        self._steps.insert(self._i, ScriptStep(t_s, cur.phase, cur.duration_s))
+        for j in range(self._i + 1, len(self._steps)):
+            s = self._steps[j]
+            d = s.duration_s - cur.duration_s if j == len(self._steps) - 1 and s.phase == Phase.DRIVE else s.duration_s
+            self._steps[j] = ScriptStep(s.t_s + cur.duration_s, s.phase, d)
 
 
 # -- what stands behind the devices in simulation -------------------------------------------------
@@ -206,7 +366,7 @@ class RobotDevices:
 class OperatorDevices:
     mat: str = "emulated"
     belt: str = "emulated"
-    gaze: str = "sim"  # the eye tracker watching the display: "sim" (the simulated patient) or "none"
+    gaze: str = "sim"  # the eye tracker watching the display (nodes/devices.py GAZES), or "none"
 
 
 @dataclass
@@ -243,9 +403,15 @@ class OperatorSide:
         return out
 
     def advance_script(self, now_s: float) -> list[ScriptStep]:
-        """Start the phases due by ``now_s`` (the display's instructions); returns them."""
+        """Start the phases due by ``now_s`` (the display's instructions); returns them. An
+        adaptive script takes the node's centres of gravity and hands back the samples it chose
+        for each phase before the next begins."""
+        script = self.script
+        self.node.calibration_feed = script.observe if script.adaptive else None
         done: list[ScriptStep] = []
-        for step in self.script.due(now_s):
+        for step in script.due(now_s):
+            for phase, xy in script.take_picked():
+                self.node.record_phase(phase, xy)
             if self.patient is not None:
                 self.patient.instruct(Phase.NEUTRAL if step.phase == Phase.SETTLE else step.phase)
             if step.phase == Phase.SETTLE:
@@ -366,15 +532,8 @@ def build_operator(
         from pacavatar.perceive.camera_model import CameraModel
 
         person = PersonAtDisplay(patient, CameraModel(scenario.camera.model_config()), cfg.line, publish)
-    gaze = None
-    if specs.gaze == "sim":
-        if person is None:
-            raise ConfigError("gaze = 'sim' needs the simulated patient (mat sim or emulated)")
-        from pacavatar.devices.gaze.sim import SimGaze
-
-        gaze = SimGaze(person.gaze_target, clock, seed=sc.seed)
-    elif specs.gaze != "none":
-        raise ConfigError(f"gaze = {specs.gaze!r} must be 'sim' or 'none'")
+    ctx.person = person
+    gaze = dev.create_gaze(specs.gaze, ctx)  # nodes/devices.py: sim, mouse, websocket:URL, tobii[:ADDRESS], none
     node = OperatorNode(
         mat,
         belt,
@@ -388,7 +547,7 @@ def build_operator(
         gaze=gaze,
     )
     if script is None:
-        script = CalibrationScript.for_session(sc)
+        script = CalibrationScript.for_session(sc, steady=cfg.steady)
     return OperatorSide(node=node, devices=ctx, script=script, patient=patient, person=person, cognition=cognition)
 
 

@@ -15,6 +15,13 @@ stand behind a simulated device) and ``arg`` the part of the spec after the colo
 * ``none`` (belt only): a belt nobody wears, a sink that keeps the operator node's interface.
 
 The camera has no byte protocol: it is the simulated camera in simulation.
+
+The eye tracker watching the display (``GAZES``, the lockstep session's and the live operator's
+``gaze`` spec, checked by :func:`check_gaze_spec`): ``sim`` (the simulated patient's eyes, which
+follow the line on the display: needs ``DeviceContext.person``), ``mouse`` (the pointer on the
+display page, fed by the display hub's ``on_gaze``), ``websocket:ws://HOST:PORT`` (a Tobii Stream
+Engine bridge), ``tobii`` or ``tobii:ADDRESS`` (the Tobii Pro SDK; ADDRESS such as
+``tet-tcp://10.0.0.2`` picks one tracker, none the first found); ``none`` builds no source.
 """
 
 from __future__ import annotations
@@ -26,19 +33,36 @@ from pacavatar.clock import SimClock
 from pacavatar.config import ConfigError, SystemConfig
 from pacavatar.devices.belt.base import Belt
 from pacavatar.devices.camera.base import Camera
+from pacavatar.devices.gaze.base import GazeSource
 from pacavatar.devices.lidar.base import Lidar
 from pacavatar.devices.mobile_base.base import MobileBase
 from pacavatar.devices.pressure_mat.base import PressureMat
 from pacavatar.devices.transport import MemoryPort
 from pacavatar.registry import Registry, UnknownTypeError
 
-__all__ = ["BASES", "BELTS", "CAMERAS", "LIDARS", "MATS", "DeviceContext", "parse_spec", "create"]
+__all__ = [
+    "BASES",
+    "BELTS",
+    "CAMERAS",
+    "GAZES",
+    "GAZE_KINDS",
+    "LIDARS",
+    "MATS",
+    "DeviceContext",
+    "check_gaze_spec",
+    "create",
+    "create_gaze",
+    "parse_spec",
+]
 
 BASES: Registry[MobileBase] = Registry("base")
 LIDARS: Registry[Lidar] = Registry("lidar")
 MATS: Registry[PressureMat] = Registry("mattress")
 BELTS: Registry[Belt] = Registry("belt")
 CAMERAS: Registry[Camera] = Registry("camera")
+GAZES: Registry[GazeSource] = Registry("gaze")
+
+GAZE_KINDS = ("sim", "mouse", "websocket", "tobii", "none")
 
 NEEDS_ARG = ("create2", "g4", "opencv", "fsr16", "vib8")
 
@@ -54,9 +78,10 @@ class DeviceContext:
     ports: dict[str, MemoryPort] = field(default_factory=dict)  # the in-memory ports, by device
     belt_state: Any = None  # the belt's motors (emulator or sim belt): intensities(t_s)
     guardian: bool = False  # a real create2 base is driven through the guardian process (issue 10)
+    person: Any = None  # assembly.PersonAtDisplay: whose eyes the simulated eye tracker follows
 
     def need(self, what: str) -> Any:
-        v = self.world if what == "world" else self.patient
+        v = {"world": self.world, "person": self.person}.get(what, self.patient)
         if v is None:
             raise ConfigError(f"a simulated device needs the simulated {what}")
         return v
@@ -226,3 +251,62 @@ def _belt_vib8(ctx: DeviceContext, arg: str) -> Belt:
     from pacavatar.devices.belt.vib8 import VIB8Belt
 
     return VIB8Belt(arg, clock=ctx.clock)
+
+
+# -- eye tracker ---------------------------------------------------------------------------------
+def check_gaze_spec(spec: str, what: str) -> tuple[str, str]:
+    """``"websocket:ws://127.0.0.1:8887"`` -> ``("websocket", "ws://127.0.0.1:8887")``; a spec
+    that names no known kind or lacks what its kind needs is a ``ConfigError`` naming ``what``."""
+    kind, arg = parse_spec(spec)
+    if kind not in GAZE_KINDS:
+        raise ConfigError(
+            f"{what} = {spec!r}: expected one of sim, mouse, websocket:ws://HOST:PORT, tobii[:ADDRESS], none"
+        )
+    if kind == "websocket" and not (arg.startswith(("ws://", "wss://")) and len(arg.split("://", 1)[1]) > 0):
+        raise ConfigError(
+            f"{what} = {spec!r}: websocket needs a ws:// or wss:// URL, e.g. websocket:ws://localhost:8887"
+        )
+    if kind in ("sim", "mouse", "none") and arg:
+        raise ConfigError(f"{what} = {spec!r}: {kind} takes no argument")
+    return kind, arg
+
+
+def create_gaze(spec: str, ctx: DeviceContext, what: str = "gaze") -> GazeSource | None:
+    """The gaze source a spec names (None for ``none``); ``ConfigError`` naming ``what``."""
+    kind, arg = check_gaze_spec(spec, what)
+    if kind == "none":
+        return None
+    try:
+        return GAZES.create(kind, ctx, arg)
+    except ConfigError as exc:
+        raise ConfigError(f"{what} = {spec!r}: {exc}") from None
+
+
+@GAZES.register("sim")
+def _gaze_sim(ctx: DeviceContext, arg: str) -> GazeSource:
+    from pacavatar.devices.gaze.sim import SimGaze
+
+    if ctx.person is None:
+        raise ConfigError("the simulated eyes need the simulated patient (mat sim or emulated)")
+    return SimGaze(ctx.person.gaze_target, ctx.clock, seed=ctx.config.session.seed)
+
+
+@GAZES.register("mouse")
+def _gaze_mouse(ctx: DeviceContext, arg: str) -> GazeSource:
+    from pacavatar.devices.gaze.mouse import MouseGaze
+
+    return MouseGaze(ctx.clock)
+
+
+@GAZES.register("websocket")
+def _gaze_websocket(ctx: DeviceContext, arg: str) -> GazeSource:
+    from pacavatar.devices.gaze.websocket import WebSocketGaze, WebSocketGazeConfig
+
+    return WebSocketGaze(WebSocketGazeConfig(url=arg), clock=ctx.clock)
+
+
+@GAZES.register("tobii")
+def _gaze_tobii(ctx: DeviceContext, arg: str) -> GazeSource:
+    from pacavatar.devices.gaze.tobii import TobiiProGaze, TobiiProGazeConfig
+
+    return TobiiProGaze(TobiiProGazeConfig(address=arg), clock=ctx.clock)

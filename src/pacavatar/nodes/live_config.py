@@ -35,6 +35,7 @@ the summary go), so a program that starts has left nothing half-written.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import tomllib
@@ -52,6 +53,7 @@ from pacavatar.config import ConfigError, SessionConfig, SystemConfig, check_out
 from pacavatar.learn.platform import CognitionConfig
 from pacavatar.perceive.line import LineDetectorConfig
 from pacavatar.perceive.slam.slam import SlamConfig
+from pacavatar.perceive.steady import SteadyHoldConfig
 
 __all__ = [
     "MAX_LIVE_DURATION_S",
@@ -67,7 +69,9 @@ __all__ = [
     "parse_endpoint",
     "parse_host_port",
     "read_calibration",
+    "read_mattress_zero",
     "startup_error",
+    "write_mattress_zero",
 ]
 
 MAX_CERT_DAYS = 3650  # certificates valid ten years at most (`pacavatar certs --days`)
@@ -133,8 +137,6 @@ def _check_program(section: str, cfg: Any) -> None:
 
 def read_calibration(path: str) -> tuple[Any, Any]:
     """A calibration saved by the operator program: ``(MatCalibration, OperatorCalibration)``."""
-    import json
-
     from pacavatar.msgs import OperatorCalibration
     from pacavatar.perceive.pressure import MatCalibration
 
@@ -151,6 +153,73 @@ def read_calibration(path: str) -> tuple[Any, Any]:
         why = f"{type(exc).__name__}: {exc}"
         raise ConfigError(f"operator.calibration_file: {path} is not a saved calibration ({why})") from None
     return mat, op
+
+
+MATTRESS_ZERO_KIND = "pacavatar.mattress_zero"
+MATTRESS_ZERO_VERSION = 1
+
+
+def write_mattress_zero(path: str | Path, mat: Any) -> None:
+    """Save a mattress's empty zero (``MatCalibration``) as JSON, atomically (a temporary file
+    renamed over the old one: a crash leaves the old file or the new one, never half of one)."""
+    from pacavatar.security import write_private
+
+    d = {
+        "kind": MATTRESS_ZERO_KIND,
+        "version": MATTRESS_ZERO_VERSION,
+        "channels": len(mat.offsets),
+        "offsets": [float(v) for v in mat.offsets],
+        "gains": [float(v) for v in mat.gains],
+        "curve": mat.curve,
+        "presence_threshold": float(mat.presence_threshold),
+    }
+    write_private(path, (json.dumps(d, indent=1) + "\n").encode())
+
+
+def read_mattress_zero(path: str | Path) -> Any:
+    """A mattress zero saved by ``write_mattress_zero`` -> ``MatCalibration``; ``ConfigError`` naming
+    ``operator.mattress_zero`` for a file that cannot be read or is not one for this mattress."""
+    from pacavatar.msgs import N_FSR
+    from pacavatar.perceive.pressure import ADC_MAX, MatCalibration
+
+    what = f"operator.mattress_zero: {path}"
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{what}: cannot read it ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} is not a text (JSON) file") from None
+    except ValueError as exc:
+        raise ConfigError(f"{what} is not JSON ({exc}); --mattress-zero-redo measures it again") from None
+
+    def bad(why: str) -> ConfigError:
+        return ConfigError(f"{what} is not a usable mattress zero ({why}); --mattress-zero-redo measures it again")
+
+    if not isinstance(d, dict) or d.get("kind") != MATTRESS_ZERO_KIND:
+        raise bad(f'no "kind": "{MATTRESS_ZERO_KIND}"')
+    if d.get("version") != MATTRESS_ZERO_VERSION:
+        raise bad(f"version {d.get('version')!r}, this program reads version {MATTRESS_ZERO_VERSION}")
+    if d.get("channels") != N_FSR:
+        raise bad(f"saved for {d.get('channels')!r} channels, this mattress has {N_FSR}")
+
+    def numbers(name: str, lo: float, hi: float) -> tuple[float, ...]:
+        v = d.get(name)
+        if not (
+            isinstance(v, list)
+            and len(v) == N_FSR
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and lo <= x <= hi for x in v)
+        ):
+            raise bad(f"{name} must be {N_FSR} numbers in {lo:g}..{hi:g}")
+        return tuple(float(x) for x in v)
+
+    offsets = numbers("offsets", 0.0, float(ADC_MAX))
+    gains = numbers("gains", 1e-6, 1e6)
+    curve, presence = d.get("curve"), d.get("presence_threshold")
+    if curve not in ("divider", "linear"):
+        raise bad(f"curve {curve!r} must be 'divider' or 'linear'")
+    if isinstance(presence, bool) or not isinstance(presence, (int, float)) or not 0 < presence < 1e9:
+        raise bad(f"presence_threshold {presence!r} must be a positive number")
+    return MatCalibration(offsets=offsets, gains=gains, curve=curve, presence_threshold=float(presence))
 
 
 def check_files(cfg: Any) -> None:
@@ -173,6 +242,19 @@ def check_files(cfg: Any) -> None:
             check_output_dir(cfg.model_dir, "operator.model_dir")
         elif cfg.model_calibration:
             raise ConfigError("operator.model_calibration needs operator.model_dir (--model DIR)")
+        if cfg.mattress_zero and Path(cfg.mattress_zero).is_file() and not cfg.mattress_zero_redo:
+            read_mattress_zero(cfg.mattress_zero)
+        elif cfg.mattress_zero:
+            check_output_path(cfg.mattress_zero, "operator.mattress_zero")
+        elif cfg.mattress_zero_redo:
+            raise ConfigError("operator.mattress_zero_redo needs operator.mattress_zero (--mattress-zero FILE)")
+        if cfg.speech == "on":
+            from pacavatar.ui.speech import SpeechUnavailable, make_speaker
+
+            try:
+                make_speaker("on").close()
+            except SpeechUnavailable as exc:
+                raise ConfigError(f"operator.speech = 'on': {exc}") from None
     check_output_path(cfg.record_path, f"{section}.record_path")
     check_output_path(cfg.summary_path, f"{section}.summary_path")
 
@@ -295,6 +377,10 @@ def _robot_session() -> SessionConfig:
     return SessionConfig(run_slam=False, run_cognition=False)
 
 
+def _operator_session() -> SessionConfig:
+    return SessionConfig(calib_script="adaptive")  # a patient alone: phases end on a steady hold or "next"
+
+
 @dataclass(frozen=True, slots=True)
 class RobotLiveConfig:
     """``pacavatar robot``: the robot's mini PC."""
@@ -339,12 +425,15 @@ class OperatorLiveConfig:
     link: LinkConfig = field(default_factory=LinkConfig)
     mat: str = "sim"  # fsr16:URL | sim (the simulated patient on an emulated FSR16)
     belt: str = "none"  # vib8:URL | sim | none
-    gaze: str = "none"  # sim (the simulated patient's eyes; mat sim) | none
+    gaze: str = "none"  # sim (the patient's eyes; mat sim) | mouse (display) | websocket:URL | tobii[:ADDRESS] | none
     arm_on_start: bool = False  # arm once the link is up and the calibration is done
     calibration_file: str = ""  # skip the calibration: load one saved with save_calibration
     save_calibration: str = ""  # write the calibration here when it is done
     model_dir: str = ""  # the operator's model folder (nodes/model_store.py): loaded at start, saved at the end
     model_calibration: bool = False  # with model_dir: skip the calibration and use the model's saved one
+    mattress_zero: str = ""  # the empty mattress's zero: loaded (no empty phase) if there, else measured and saved
+    mattress_zero_redo: bool = False  # measure the zero again (empty phase) and overwrite mattress_zero
+    speech: str = "auto"  # speak the calibration prompts with espeak-ng: on | off | auto (if installed)
     ping_rate_hz: float = 10.0  # round-trip / clock-offset probes
     sensitivity: bool = True  # sensitivity control (off: plain equation (1))
     poll_interval_ms: float = 0.5  # how often the serial devices are read
@@ -360,19 +449,28 @@ class OperatorLiveConfig:
     duration_s: float = 0.0
     # The shared sections: seed, profile, scenario, the calibration's phases, mat_rate_hz,
     # control_rate_hz (commands also follow every mattress frame at once), run_cognition.
-    session: SessionConfig = field(default_factory=SessionConfig)
+    session: SessionConfig = field(default_factory=_operator_session)  # calib_script adaptive
     drive: DriveConfig = field(default_factory=DriveConfig)
     belt_cfg: BeltConfig = field(default_factory=BeltConfig)
     sensitivity_cfg: SensitivityConfig = field(default_factory=SensitivityConfig)
     cognition: CognitionConfig = field(default_factory=CognitionConfig)
     line: LineDetectorConfig = field(default_factory=LineDetectorConfig)
+    steady: SteadyHoldConfig = field(default_factory=SteadyHoldConfig)  # the adaptive calibration's holds
 
     def __post_init__(self) -> None:
+        from pacavatar.nodes.devices import check_gaze_spec
+
         parse_device(self.mat, ("fsr16", "sim"), "operator.mat")
         parse_device(self.belt, ("vib8", "sim", "none"), "operator.belt")
-        parse_device(self.gaze, ("sim", "none"), "operator.gaze")
-        if self.gaze == "sim" and self.mat != "sim":
+        gaze_kind, _ = check_gaze_spec(self.gaze, "operator.gaze")
+        if gaze_kind == "sim" and self.mat != "sim":
             raise ConfigError("operator.gaze = 'sim' needs operator.mat = 'sim' (the simulated patient's eyes)")
+        if gaze_kind == "mouse" and not self.display:
+            raise ConfigError(
+                "operator.gaze = 'mouse' needs operator.display (--display HOST:PORT): its page's pointer is the gaze"
+            )
+        if self.speech not in ("on", "off", "auto"):
+            raise ConfigError(f"operator.speech = {self.speech!r} must be on, off or auto")
         if self.session.run_cognition and self.session.cognition_map != "slam":
             raise ConfigError(
                 "operator.session.cognition_map must be 'slam' live: the world's true map is not on the operator's PC"
@@ -394,6 +492,7 @@ class OperatorLiveConfig:
             sensitivity=self.sensitivity_cfg,
             cognition=self.cognition,
             line=self.line,
+            steady=self.steady,
         )
 
 

@@ -133,6 +133,11 @@ class OperatorNode:
         self._phase_len = 0.0
         self._calib = CalibrationRecorder()
         self.calibration: OperatorCalibration | None = None
+        # The adaptive calibration (CalibrationScript): when set, each calibration-phase centre of
+        # gravity goes to it instead of into the recorder, and it hands back the ones it chose
+        # (record_phase). A loaded mattress zero (load_mat_zero) is kept when the empty phase is skipped.
+        self.calibration_feed: Callable[[CenterOfGravity], None] | None = None
+        self._zero_loaded = False
         self.last_cog: CenterOfGravity | None = None
         self.last_odom: Odometry | None = None
         self._v = 0.0
@@ -157,7 +162,7 @@ class OperatorNode:
         t = self.clock()
         if phase == Phase.DRIVE and self.calibration is None:
             self._finish_calibration(t)
-        if phase == Phase.NEUTRAL and self.phase == Phase.EMPTY:
+        if phase == Phase.NEUTRAL and self.phase == Phase.EMPTY and not self._zero_loaded:
             # Leaving the empty phase: the zero offsets are known now.
             self.cog.set_mat_calibration(self._calib.mat_calibration())
         self.phase = phase
@@ -173,6 +178,17 @@ class OperatorNode:
                 data={"duration_s": float(duration_s)},
             ),
         )
+
+    def load_mat_zero(self, mat: MatCalibration) -> None:
+        """Use a saved empty-mattress zero (the calibration then skips the empty phase)."""
+        self.cog.set_mat_calibration(mat)
+        self._zero_loaded = True
+
+    def record_phase(self, phase: str, xy: np.ndarray) -> None:
+        """The centres of gravity ``(n, 2)`` (x, y metres) that calibrate ``phase``, chosen by the
+        adaptive calibration script (``calibration_feed``)."""
+        for x, y in np.asarray(xy, dtype=np.float64).reshape(-1, 2):
+            self._calib.add(phase, float(x), float(y))
 
     def load_calibration(self, mat: MatCalibration, operator: OperatorCalibration) -> None:
         """Use a saved calibration (a returning operator) instead of running the calibration."""
@@ -222,7 +238,9 @@ class OperatorNode:
             cog = self.cog.estimate(frame)
             self.last_cog = cog
             self.publish(keys.OPERATOR_COG, cog)
-            if (
+            if self.phase in CALIBRATION_PHASES and self.calibration_feed is not None:
+                self.calibration_feed(cog)
+            elif (
                 self.phase in CALIBRATION_PHASES
                 and cog.valid
                 and (t - self._phase_t0) >= self.settle_fraction * self._phase_len

@@ -188,6 +188,7 @@ class DisplayHub:
         # the page's requests and the server's errors
         self._requests = {"arm": 0, "stop": 0, "gaze": 0, "takeover": 0}
         self._on_takeover: Callable[[str], Any] | None = None
+        self._on_next: Callable[[str], Any] | None = None  # the calibration's "ready/next"
         self._control: dict[str, Any] | None = None  # who holds the robot's control lease (set_control)
         self._last_request: dict[str, Any] | None = None
         self._callback_errors = 0
@@ -198,9 +199,14 @@ class DisplayHub:
 
     # -- wiring ---------------------------------------------------------------------------------
     def connect_requests(
-        self, on_arm: OnArm | None = None, on_stop: OnStop | None = None, on_gaze: OnGaze | None = None
+        self,
+        on_arm: OnArm | None = None,
+        on_stop: OnStop | None = None,
+        on_gaze: OnGaze | None = None,
+        on_next: Callable[[str], Any] | None = None,
     ) -> None:
-        """Set (or replace) the callbacks that carry the page's requests; None leaves one as is."""
+        """Set (or replace) the callbacks that carry the page's requests; None leaves one as is.
+        ``on_next(source)``: end the current calibration phase now ("ready/next")."""
         with self._lock:
             if on_arm is not None:
                 self._on_arm = on_arm
@@ -208,6 +214,8 @@ class DisplayHub:
                 self._on_stop = on_stop
             if on_gaze is not None:
                 self._on_gaze = on_gaze
+            if on_next is not None:
+                self._on_next = on_next
 
     def connect_takeover(self, on_takeover: Callable[[str], Any]) -> None:
         """The callback of the page's TAKE OVER button (a live operator asks the robot for the
@@ -439,6 +447,15 @@ class DisplayHub:
             self._requests["takeover"] += 1
             self._last_request = {"kind": "takeover", "source": source, "wall_s": self._wall(), "t_s": self._now_s}
             cb = self._on_takeover
+        return self._call(cb, source)
+
+    def request_next(self, source: str = "display") -> bool:
+        """ "Ready/next": end the current calibration phase now. False if no one listens or the
+        callback failed."""
+        with self._lock:
+            self._requests["next"] = self._requests.get("next", 0) + 1
+            self._last_request = {"kind": "next", "source": source, "wall_s": self._wall(), "t_s": self._now_s}
+            cb = self._on_next
         return self._call(cb, source)
 
     def push_gaze(self, x: float, y: float) -> bool:

@@ -22,6 +22,17 @@
   page's button, or once at start with ``--arm-on-start``).
 * **Mattress stale.** No mattress frame for ``mat_stale_ms`` while driving: stop commanding and
   disarm the robot, until frames are back and someone re-arms.
+* **Calibration the patient can do alone.** The script is adaptive by default
+  (``CalibrationScript``): each posture phase ends once held steady, or on the display's
+  "ready/next" (the hub's ``on_next``, or ``POST /next``), at the latest after its timeout. Each
+  phase's instruction is on the display, printed on the terminal when there is no ``--display``,
+  and spoken where espeak-ng is (``ui/prompts.py``, ``ui/speech.py``). The empty mattress's zero
+  is measured once per mattress: ``--mattress-zero FILE`` loads it (no empty phase) or, when the
+  file is absent (or with ``--mattress-zero-redo``), measures it and saves it there atomically.
+* **Gaze.** ``--gaze sim|mouse|websocket:URL|tobii[:ADDRESS]|none`` through the same registry as
+  the lockstep session (``nodes/devices.py``); ``mouse`` is the pointer on the display page. The
+  source is connected by the device keeper (off the loop when it may block) and its samples go
+  to ``operator/gaze``.
 """
 
 from __future__ import annotations
@@ -66,7 +77,14 @@ from pacavatar.nodes.live.link import (
     run_program,
     write_summary,
 )
-from pacavatar.nodes.live_config import OperatorLiveConfig, device_spec, parse_host_port, read_calibration
+from pacavatar.nodes.live_config import (
+    OperatorLiveConfig,
+    device_spec,
+    parse_host_port,
+    read_calibration,
+    read_mattress_zero,
+    write_mattress_zero,
+)
 from pacavatar.record.recorder import NullRecorder
 
 __all__ = ["OperatorRunner", "operator_main"]
@@ -74,6 +92,7 @@ __all__ = ["OperatorRunner", "operator_main"]
 log = logging.getLogger(__name__)
 
 TAKEOVER = "takeover"  # the display's TAKE OVER, on the inbox: the next lease request takes control
+NEXT = "next"  # the display's "ready/next", on the inbox: the current calibration phase ends now
 
 
 def operator_name(cfg: OperatorLiveConfig) -> str:
@@ -227,6 +246,11 @@ class OperatorRunner:
         self.started = False  # True once run() has connected the bus, the server and the recording
         self.model: Any = None  # the operator's loaded model (--model DIR), or None
         self._model_events: list[Any] = []  # what loading it said, published once the bus is up
+        self.mattress_zero: Any = None  # the saved zero loaded (--mattress-zero FILE), or None: measure it
+        self.prompter: Any = None  # ui.prompts.Prompter: each phase's instruction, printed and spoken
+        self.gaze: Any = None  # the eye tracker (or the display's pointer), or None
+        self.mouse: Any = None  # the MouseGaze the display page feeds (--gaze mouse)
+        self.next_requests = {"accepted": 0, "refused": 0}
 
     # -- building -------------------------------------------------------------------------------
     def build(self) -> None:
@@ -236,6 +260,8 @@ class OperatorRunner:
         specs = OperatorDevices(
             mat=device_spec(c.mat, "mat"), belt="none" if c.belt == "none" else device_spec(c.belt, "belt"), gaze=c.gaze
         )
+        if c.mattress_zero and Path(c.mattress_zero).is_file() and not c.mattress_zero_redo:
+            self.mattress_zero = read_mattress_zero(c.mattress_zero)
         sens = None if c.sensitivity else IdentitySensitivity()
         if c.model_dir:
             from pacavatar.nodes.model_store import ModelError
@@ -259,10 +285,18 @@ class OperatorRunner:
             script=CalibrationScript(()),
         )
         self.node = self.side.node
-        # emulated in memory on the patient this loop steps: connected in the loop; real ones off it
+        if self.mattress_zero is not None:
+            self.node.load_mat_zero(self.mattress_zero)
+        self.gaze = self.node.gaze
+        if c.gaze == "mouse":
+            self.mouse = self.gaze  # fed by the display page (the hub's on_gaze)
+        # emulated in memory on the patient this loop steps (and the simulated eyes, the pointer):
+        # connected in the loop; real ones (which may wait for an answer) off it
         inline = [
             k for k, s in (("mat", specs.mat), ("belt", specs.belt)) if s.partition(":")[0] in ("sim", "emulated")
         ]
+        if c.gaze in ("sim", "mouse"):
+            inline.append("gaze")
         if self.model is not None:  # before the worker thread sees any message: the node is still ours
             applied = apply_operator_model(
                 self.model,
@@ -273,8 +307,13 @@ class OperatorRunner:
             )
             log.info("model %s: %s", c.model_dir, "; ".join(applied) or "nothing to apply")
         self.keeper = DeviceKeeper(
-            {"mat": self.node.mat, "belt": self.node.belt}, self._publish, "operator", c.device_retry_ms, inline
+            {"mat": self.node.mat, "belt": self.node.belt, "gaze": self.gaze},
+            self._publish,
+            "operator",
+            c.device_retry_ms,
+            inline,
         )
+        self.prompter = self._make_prompter()
 
     def _inner_side(self) -> Any:
         """The operator side with the cognition node itself in place of its thread's wrapper (for
@@ -311,8 +350,47 @@ class OperatorRunner:
         Path(path).write_text(json.dumps(d, indent=1), encoding="utf-8")
         log.info("calibration saved to %s", path)
 
+    def _make_prompter(self) -> Any:
+        """Each phase's instruction: on the terminal without a display; aloud where espeak-ng is."""
+        import sys
+
+        from pacavatar.ui.prompts import Prompter
+        from pacavatar.ui.speech import SpeechUnavailable, make_speaker
+
+        try:
+            speaker = make_speaker(self.cfg.speech)
+        except SpeechUnavailable as exc:  # checked before start (check_files); gone since
+            raise ConfigError(f"operator.speech = 'on': {exc}") from None
+        return Prompter(None if self.cfg.display else sys.stdout, speaker)
+
+    def _save_mattress_zero(self) -> None:
+        """The empty phase is over: save the zero it measured (``--mattress-zero FILE``)."""
+        path = self.cfg.mattress_zero
+        try:
+            write_mattress_zero(path, self.node.cog.mat)
+        except OSError as exc:  # the session goes on with the zero it measured
+            log.error("mattress zero not saved to %s: %s", path, exc.strerror or exc)
+            return
+        log.info("mattress zero saved to %s", path)
+
+    def request_next(self, source: str = "display") -> None:
+        """End the current calibration phase now (the display's "ready/next"; ``POST /next``)."""
+        self.inbox.put("_http", NEXT)
+
+    def _next(self, now: float) -> None:
+        if self.side.script.request_next(now):
+            self.next_requests["accepted"] += 1
+            log.info("calibration phase %s ended on request", self.node.phase)
+        else:
+            self.next_requests["refused"] += 1
+            log.info("'next' ignored: no posture phase to end, or too little of it seen yet")
+
     def _run_script(self, now: float) -> None:
         for step in self.side.advance_script(now):
+            if self.prompter is not None:
+                self.prompter.phase(step.phase)
+            if step.phase == Phase.NEUTRAL and self.cfg.mattress_zero and self.mattress_zero is None:
+                self._save_mattress_zero()  # the empty phase just measured it
             if step.phase == Phase.DRIVE:
                 self._last_frame_s = max(self._last_frame_s, now)
                 if self.cfg.save_calibration and not self.cfg.calibration_file:
@@ -408,8 +486,16 @@ class OperatorRunner:
         host, port = parse_host_port(spec, what)
         self.hub = DisplayHub()
         self.hub.connect_requests(
-            on_arm=lambda source: self.request_arm(), on_stop=lambda reason: self.request_disarm(reason)
+            on_arm=lambda source: self.request_arm(),
+            on_stop=lambda reason: self.request_disarm(reason),
+            on_gaze=None if self.mouse is None else self.mouse.push,
+            on_next=self.request_next,
         )
+        # -- the display's hands-free requests (COORDINATION.md interface 1) -------------------------
+        # on_clutch(drive) -> OperatorNode.set_clutch, on_mode(mode) -> set_mode, on_waypoint(u, v) ->
+        # set_waypoint: each queued to the loop through the inbox as ARM is, and wired in this block
+        # once the hub and the node carry them (the dwell and mapnav work).
+        # -- end of the hands-free requests --------------------------------------------------------
         self.hub.connect_takeover(lambda source: self.request_takeover())
         # Host always; the token on POSTs and /ws; a browser's POST also its Origin and JSON
         self.http_guard = guard = WebGuard(plain_clients=True)
@@ -430,6 +516,11 @@ class OperatorRunner:
         async def disarm() -> dict[str, str]:
             self.request_disarm()
             return {"accepted": "disarm"}
+
+        @app.post("/next", status_code=202)
+        async def next_phase() -> dict[str, str]:
+            self.request_next("http")
+            return {"accepted": "next"}
 
         try:
             self._server = ServerThread(app, host, port).start()
@@ -499,6 +590,16 @@ class OperatorRunner:
         node = self.node
         st["phase"] = node.phase
         st["calibrated"] = node.calibration is not None
+        script = self.side.script
+        zero = "loaded" if self.mattress_zero is not None else ("measured" if self.cfg.mattress_zero else "")
+        st["calibration"] = {
+            "script": "adaptive" if script.adaptive else "timed",
+            "ended_by": [list(e) for e in script.ended_by],
+            "next_requests": dict(self.next_requests),
+            "mattress_zero": zero,
+        }
+        if self.gaze is not None:
+            st["gaze"] = self.gaze.stats()
         st["arm_pending"] = self.arm_pending
         st["mat_stale"] = self.mat_stale
         st["counters"] = dict(self.counters)
@@ -539,7 +640,9 @@ class OperatorRunner:
             if c.calibration_file or self._calibrated_from_model():
                 self.side.script = CalibrationScript.drive_only(t0)
             else:
-                self.side.script = CalibrationScript.for_session(c.session, t0_s=t0, end_s=math.inf)
+                self.side.script = CalibrationScript.for_session(
+                    c.session, t0_s=t0, end_s=math.inf, skip_empty=self.mattress_zero is not None, steady=c.steady
+                )
             end = t0 + c.duration_s if c.duration_s > 0 else math.inf
             control_period = 1.0 / c.session.control_rate_hz
             next_control = next_ping = next_status = t0
@@ -551,6 +654,7 @@ class OperatorRunner:
                 if now >= end:
                     break
                 keeper.step(now)
+                node.gaze = self.gaze if keeper("gaze") else None  # read only once connected
                 for topic, msg in items:
                     self._handle(topic, msg, now, handlers)
                 self._run_script(now)
@@ -620,6 +724,8 @@ class OperatorRunner:
                 self._arm_next_s = now
             elif msg == TAKEOVER:
                 self._takeover, self._lease_next_s = True, now
+            elif msg == NEXT:
+                self._next(now)
             else:
                 self.arm_pending = False
                 self._control(ControlRequest.DISARM, now, msg[1])
@@ -683,6 +789,7 @@ class OperatorRunner:
     def _shutdown(self, fox: Any) -> None:
         if self.keeper is not None:
             self.keeper.close()  # no connect() may run behind the disconnect
+        self.node.gaze = self.gaze  # disconnect() closes it
         try:
             self.node.disconnect()
         except Exception as exc:  # noqa: BLE001 (the shutdown goes on: summary, recording, bus)
@@ -690,6 +797,8 @@ class OperatorRunner:
         if self.holds_control() and self.link.offset_s is not None:
             with contextlib.suppress(Exception):  # a closed link: the lease expires by itself
                 self._control(ControlRequest.RELEASE, self.clock.wall())
+        if self.prompter is not None:
+            self.prompter.close()
         summary = self.status()
         summary["rtt_ms"] = percentiles(self.link.rtts_ms)
         self.recorder.close()
@@ -716,7 +825,12 @@ def operator_main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--mat", metavar="fsr16:URL|sim", help="pressure mattress (default sim: the simulated patient)")
     p.add_argument("--belt", metavar="vib8:URL|sim|none", help="vibrotactile belt (default none)")
-    p.add_argument("--gaze", metavar="sim|none", help="eye tracker (sim: the simulated patient's eyes, with --mat sim)")
+    p.add_argument(
+        "--gaze",
+        metavar="sim|mouse|websocket:URL|tobii[:ADDRESS]|none",
+        help="eye tracker: the simulated patient's eyes (with --mat sim), the pointer on the display page (needs "
+        "--display), a Tobii Stream Engine WebSocket bridge, the Tobii Pro SDK; default none",
+    )
     p.add_argument("--profile", metavar="NAME", dest="session.profile", help="simulated patient profile (mat sim)")
     p.add_argument(
         "--arm-on-start",
@@ -730,6 +844,30 @@ def operator_main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--save-calibration", metavar="FILE.json", dest="save_calibration", help="save the calibration when done"
+    )
+    p.add_argument(
+        "--mattress-zero",
+        metavar="FILE",
+        dest="mattress_zero",
+        help="the empty mattress's zero: used if FILE is there (no empty phase), else measured and saved there",
+    )
+    p.add_argument(
+        "--mattress-zero-redo",
+        action="store_true",
+        default=None,
+        dest="mattress_zero_redo",
+        help="with --mattress-zero: measure the zero again (keep the mattress empty) and overwrite FILE",
+    )
+    p.add_argument(
+        "--calibration-script",
+        choices=("adaptive", "timed"),
+        dest="session.calib_script",
+        help="adaptive (default): a phase ends once the posture is held steady or on 'next'; timed: fixed times",
+    )
+    p.add_argument(
+        "--speech",
+        choices=("on", "off", "auto"),
+        help="speak the calibration's instructions with espeak-ng (auto, the default: if it is installed)",
     )
     p.add_argument(
         "--model",
@@ -784,10 +922,14 @@ def operator_main(argv: list[str] | None = None) -> int:
         "save_calibration",
         "model_dir",
         "model_calibration",
+        "mattress_zero",
+        "mattress_zero_redo",
+        "speech",
         "http",
         "display",
         "sensitivity",
         "http_token_file",
         "operator_name",
     )
-    return run_program(p, argv, OperatorLiveConfig, OperatorRunner, (*own, "session.run_cognition"), "operator")
+    extra = ("session.run_cognition", "session.calib_script")
+    return run_program(p, argv, OperatorLiveConfig, OperatorRunner, (*own, *extra), "operator")
