@@ -1,0 +1,141 @@
+"""The calibration script (nodes/assembly.py): the timed one as before, the adaptive one's hold,
+"next" and timeout, fed synthetic centres of gravity (no devices)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pacavatar.config import SessionConfig
+from pacavatar.msgs import CenterOfGravity, Phase
+from pacavatar.nodes.assembly import MIN_PHASE_SAMPLES, CalibrationScript
+from pacavatar.perceive.steady import SteadyHoldConfig
+
+ADAPTIVE = SessionConfig(calib_script="adaptive", calib_timeout_s=10.0)
+LEANS = {Phase.FORWARD: (0.0, 0.05), Phase.BACK: (0.0, -0.04), Phase.LEFT: (-0.05, 0.0), Phase.RIGHT: (0.05, 0.0)}
+
+
+def cog(t: float, x: float, y: float, valid: bool = True) -> CenterOfGravity:
+    return CenterOfGravity(t_s=t, x_m=x, y_m=y, total_load=10.0 if valid else 0.0, valid=valid)
+
+
+def run(script: CalibrationScript, posture, t_end: float, dt: float = 0.01, on_step=None) -> list[tuple[float, str]]:
+    """Step the script at 100 Hz as a runner does: due steps, then the CoG of ``posture(phase, t)``."""
+    began: list[tuple[float, str]] = []
+    phase = None
+    for k in range(int(round(t_end / dt)) + 1):
+        t = k * dt
+        for step in script.due(t):
+            began.append((t, step.phase))
+            phase = step.phase
+            if on_step is not None:
+                on_step(step, t)
+        if phase is not None:
+            c = posture(phase, t)
+            if c is not None:
+                script.observe(c)
+    return began
+
+
+def held_posture(phase: str, t: float) -> CenterOfGravity:
+    x, y = LEANS.get(phase, (0.0, 0.0))
+    return cog(t, x + 0.001 * math.sin(37 * t), y)
+
+
+def test_the_timed_script_is_the_papers_and_may_skip_the_empty_phase() -> None:
+    sc = SessionConfig(duration_s=60.0)
+    s = CalibrationScript.for_session(sc)
+    assert not s.adaptive
+    assert [(st.t_s, st.phase) for st in s.steps] == [
+        (0.0, "empty"), (1.0, "neutral"), (5.0, "forward"), (7.5, "back"), (10.0, "left"), (12.5, "right"),
+        (15.0, "settle"), (16.0, "drive"),
+    ]  # fmt: skip
+    assert s.steps[-1].duration_s == 44.0
+    skip = CalibrationScript.for_session(sc, t0_s=3.0, skip_empty=True)
+    assert [st.phase for st in skip.steps][:2] == ["neutral", "forward"] and skip.steps[0].t_s == 3.0
+    began = run(s, held_posture, 20.0)  # the CoGs are not what ends a timed phase
+    assert [t for t, _ in began] == pytest.approx([0.0, 1.0, 5.0, 7.5, 10.0, 12.5, 15.0, 16.0])
+    assert s.take_picked() == []  # the node picks a timed phase's samples itself
+
+
+def test_a_steady_hold_ends_each_posture_phase_and_its_samples_calibrate() -> None:
+    s = CalibrationScript.for_session(ADAPTIVE, end_s=math.inf, steady=SteadyHoldConfig(hold_s=1.0))
+    began = run(s, held_posture, 20.0)
+    phases = [p for _, p in began]
+    assert phases == ["empty", "neutral", "forward", "back", "left", "right", "settle", "drive"]
+    assert s.ended_by == [(p, "hold") for p in ("neutral", "forward", "back", "left", "right")]
+    times = {p: t for t, p in began}
+    assert times["neutral"] == pytest.approx(1.0)  # the empty mattress stays timed
+    for a, b in (("neutral", "forward"), ("forward", "back"), ("right", "settle")):
+        assert 1.0 <= times[b] - times[a] < 1.2  # a hold of 1 s, not the 10 s timeout
+    assert times["drive"] - times["settle"] == pytest.approx(1.0, abs=0.011)
+    picked = dict(s.take_picked())
+    assert set(picked) == {"neutral", "forward", "back", "left", "right"}
+    assert np.allclose(picked["forward"].mean(axis=0), LEANS["forward"], atol=0.002)
+    assert all(len(xy) >= 100 for xy in picked.values())  # the hold's samples at 100 Hz
+
+
+def test_next_ends_a_posture_phase_at_once_but_not_the_empty_mattress_or_without_samples() -> None:
+    s = CalibrationScript.for_session(ADAPTIVE, end_s=math.inf, steady=SteadyHoldConfig(hold_s=30.0))
+    run(s, held_posture, 0.5)
+    assert s.request_next(0.5) is False  # the empty mattress is not a posture phase
+    s = CalibrationScript.for_session(ADAPTIVE, end_s=math.inf, steady=SteadyHoldConfig(hold_s=30.0))
+    began: list[tuple[float, str]] = []
+    presses: list[float] = []  # "next" half a second into each posture phase (the 30 s hold never comes)
+    phase = None
+    for k in range(1200):
+        t = k * 0.01
+        if presses and t >= presses[0] - 1e-9:
+            assert s.request_next(t) is True
+            presses.pop(0)
+        for step in s.due(t):
+            began.append((t, step.phase))
+            phase = step.phase
+            if phase in ("neutral", "forward", "back", "left", "right"):
+                assert s.request_next(t) is False  # nothing of the posture seen yet
+                presses.append(t + 0.5)
+        if phase is not None:
+            s.observe(held_posture(phase, t))
+    times = {p: t for t, p in began}
+    assert s.ended_by == [(p, "next") for p in ("neutral", "forward", "back", "left", "right")]
+    assert times["forward"] - times["neutral"] == pytest.approx(0.5, abs=0.011)
+    assert times["drive"] == pytest.approx(1.0 + 5 * 0.5 + 1.0, abs=0.06)
+    assert s.request_next(times["drive"] + 1) is False  # driving: nothing to end
+    picked = dict(s.take_picked())
+    assert all(len(xy) >= MIN_PHASE_SAMPLES for xy in picked.values())
+    assert np.allclose(picked["left"].mean(axis=0), LEANS["left"], atol=0.002)
+
+
+def test_a_timeout_ends_a_phase_never_held_and_repeats_one_with_nobody_seated() -> None:
+    s = CalibrationScript.for_session(
+        SessionConfig(calib_script="adaptive", calib_timeout_s=2.0), end_s=math.inf, steady=SteadyHoldConfig()
+    )
+
+    def restless(phase: str, t: float) -> CenterOfGravity | None:
+        if phase == Phase.NEUTRAL and t < 3.0:
+            return cog(t, 0.0, 0.0, valid=False)  # nobody on the mattress for the first neutral phase
+        return cog(t, 0.03 * math.sin(2.0 * t), 0.03 * math.cos(2.0 * t))  # never still
+
+    began = run(s, restless, 16.0)
+    phases = [p for _, p in began]
+    assert phases[:3] == ["empty", "neutral", "neutral"]  # the first neutral phase saw nobody: again
+    assert s.ended_by[0] == ("neutral", "repeat") and s.ended_by[1] == ("neutral", "timeout")
+    assert [h for _, h in s.ended_by[1:]] == ["timeout"] * 5
+    times = [t for t, p in began if p == "drive"]
+    assert times == [pytest.approx(1.0 + 2.0 + 5 * 2.0 + 1.0)]
+    picked = dict(s.take_picked())
+    # after a timeout the phase's last part calibrates, as in the timed script (settle_fraction 0.45)
+    assert 100 <= len(picked["forward"]) <= 115
+
+
+def test_next_on_the_timed_script_moves_the_later_steps_earlier() -> None:
+    s = CalibrationScript.for_session(SessionConfig(duration_s=60.0))
+    s.due(0.0)
+    assert s.request_next(0.5) is False  # the empty mattress
+    s.due(2.0)  # neutral since 1.0
+    assert s.request_next(2.0) is True and s.request_next(2.0) is False
+    assert [st.t_s for st in s.steps] == pytest.approx([0.0, 1.0, 2.0, 4.5, 7.0, 9.5, 12.0, 13.0])
+    assert s.steps[-1].duration_s == pytest.approx(47.0)  # the session still ends at 60 s
+    assert [st.phase for st in s.due(2.0)] == ["forward"] and s.ended_by == [("neutral", "next")]

@@ -1,0 +1,80 @@
+"""Speaking the calibration's prompts (ui/speech.py, ui/prompts.py), with a stand-in espeak-ng."""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+
+import pytest
+
+from pacavatar.msgs import Phase
+from pacavatar.ui.prompts import PHASE_PROMPTS, Prompter, prompt_line
+from pacavatar.ui.speech import EspeakSpeaker, NullSpeaker, SpeechUnavailable, make_speaker
+
+
+def fake_espeak(d: Path) -> tuple[Path, Path]:
+    """An ``espeak-ng`` that writes what it was asked to say, one line per call."""
+    log = d / "said.txt"
+    exe = d / "espeak-ng"
+    exe.write_text(f'#!/bin/sh\nfor a; do last="$a"; done\nprintf "%s\\n" "$last" >> "{log}"\n')
+    exe.chmod(0o755)
+    return exe, log
+
+
+def wait_lines(log: Path, n: int, timeout_s: float = 20.0) -> list[str]:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        lines = log.read_text().splitlines() if log.exists() else []
+        if len(lines) >= n:
+            return lines
+        time.sleep(0.02)
+    raise AssertionError(f"espeak-ng said {log.read_text() if log.exists() else 'nothing'!r}")
+
+
+def test_auto_speaks_with_espeak_ng_where_it_is_and_is_silent_where_it_is_not(tmp_path: Path) -> None:
+    exe, log = fake_espeak(tmp_path)
+    sp = make_speaker("auto", which=lambda name: str(exe) if name == "espeak-ng" else None)
+    assert isinstance(sp, EspeakSpeaker)
+    t0 = time.monotonic()
+    sp.say("Lean forward as far as is comfortable and hold it")
+    sp.say("Lean back as far as is comfortable and hold it")
+    assert time.monotonic() - t0 < 0.05  # never blocks the caller
+    assert wait_lines(log, 2) == [
+        "Lean forward as far as is comfortable and hold it",
+        "Lean back as far as is comfortable and hold it",
+    ]
+    sp.close()
+    assert isinstance(make_speaker("auto", which=lambda name: None), NullSpeaker)
+    assert isinstance(make_speaker("off", which=lambda name: str(exe)), NullSpeaker)
+    with pytest.raises(SpeechUnavailable, match="espeak-ng"):
+        make_speaker("on", which=lambda name: None)
+    with pytest.raises(ValueError):
+        make_speaker("loud")
+
+
+def test_a_speaker_that_cannot_start_fails_nothing(tmp_path: Path) -> None:
+    sp = EspeakSpeaker(str(tmp_path / "no-such-espeak"))
+    sp.say("hello")
+    sp.close()
+    assert sp.failures == 1 and sp.spoken == 0
+
+
+def test_the_prompter_prints_one_line_per_phase_and_speaks_it() -> None:
+    out = io.StringIO()
+    spoken = NullSpeaker()
+    pr = Prompter(out, spoken)
+    for phase in (*Phase.CALIBRATION, Phase.SETTLE, Phase.DRIVE):
+        pr.phase(phase)
+    pr.phase(Phase.DRIVE)
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "calibration 1/6: Keep the mattress empty for a moment: measuring its zero"
+    assert lines[5] == "calibration 6/6: Lean to your right as far as is comfortable and hold it"
+    assert len(lines) == 8 and lines[6] == lines[7] == PHASE_PROMPTS[Phase.DRIVE]  # settling says nothing
+    assert spoken.said[:6] == [PHASE_PROMPTS[p] for p in Phase.CALIBRATION]
+    assert (
+        prompt_line(Phase.NEUTRAL, again=True)
+        == "calibration 2/6: again: Sit relaxed in your usual position and keep still"
+    )
+    silent = Prompter(None, NullSpeaker())
+    assert silent.phase(Phase.FORWARD) == prompt_line(Phase.FORWARD)  # not printed, still spoken
