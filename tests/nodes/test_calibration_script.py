@@ -77,10 +77,10 @@ def test_a_steady_hold_ends_each_posture_phase_and_its_samples_calibrate() -> No
     assert all(len(xy) >= 100 for xy in picked.values())  # the hold's samples at 100 Hz
 
 
-def test_next_ends_a_posture_phase_at_once_but_not_the_empty_mattress_or_without_samples() -> None:
+def test_next_ends_a_posture_phase_at_once_but_not_before_it_has_samples() -> None:
     s = CalibrationScript.for_session(ADAPTIVE, end_s=math.inf, steady=SteadyHoldConfig(hold_s=30.0))
-    run(s, held_posture, 0.5)
-    assert s.request_next(0.5) is False  # the empty mattress is not a posture phase
+    run(s, held_posture, 0.2)
+    assert s.request_next(0.2) is False  # 0.2 s of the empty mattress: too little to zero it
     s = CalibrationScript.for_session(ADAPTIVE, end_s=math.inf, steady=SteadyHoldConfig(hold_s=30.0))
     began: list[tuple[float, str]] = []
     presses: list[float] = []  # "next" half a second into each posture phase (the 30 s hold never comes)
@@ -130,12 +130,23 @@ def test_a_timeout_ends_a_phase_never_held_and_repeats_one_with_nobody_seated() 
     assert 100 <= len(picked["forward"]) <= 115
 
 
-def test_next_on_the_timed_script_moves_the_later_steps_earlier() -> None:
+def test_next_on_the_timed_script_moves_the_later_steps_earlier_once_the_phase_is_sampled() -> None:
     s = CalibrationScript.for_session(SessionConfig(duration_s=60.0))
+    assert s.request_next(0.0) is False  # nothing started yet
     s.due(0.0)
-    assert s.request_next(0.5) is False  # the empty mattress
-    s.due(2.0)  # neutral since 1.0
-    assert s.request_next(2.0) is True and s.request_next(2.0) is False
-    assert [st.t_s for st in s.steps] == pytest.approx([0.0, 1.0, 2.0, 4.5, 7.0, 9.5, 12.0, 13.0])
-    assert s.steps[-1].duration_s == pytest.approx(47.0)  # the session still ends at 60 s
-    assert [st.phase for st in s.due(2.0)] == ["forward"] and s.ended_by == [("neutral", "next")]
+    assert s.request_next(0.2) is False  # the empty mattress, not yet 0.3 s of it
+    assert s.request_next(0.5) is True and s.request_next(0.5) is False
+    assert [st.phase for st in s.due(0.5)] == ["neutral"]
+    # the node samples a timed posture from 45 % of its 4 s on (1.8 s): "next" needs 0.3 s of that
+    assert s.request_next(0.5 + 2.0) is False
+    assert s.request_next(0.5 + 2.2) is True
+    assert s.steps[1].duration_s == pytest.approx(2.2)
+    assert [st.t_s for st in s.steps] == pytest.approx([0.0, 0.5, 2.7, 5.2, 7.7, 10.2, 12.7, 13.7])
+    assert s.steps[-1].t_s + s.steps[-1].duration_s == pytest.approx(60.0)  # driving ends on time
+    assert [st.phase for st in s.due(2.7)] == ["forward"]
+    assert s.request_next(2.8) is False  # the forward phase has only just begun
+    assert s.ended_by == [("empty", "next"), ("neutral", "next")]
+    for k in range(30, 600):
+        s.due(k / 10)
+    assert s.request_next(30.0) is False  # driving: "next" means nothing
+    assert sum(st.duration_s for st in s.steps) == pytest.approx(60.0)

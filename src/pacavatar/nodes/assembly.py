@@ -97,6 +97,9 @@ class CalibrationScript:
     or ``time`` (a timed phase).
     """
 
+    NEXT_AFTER_SETTLE_S = 0.3
+    """"Next" ends a phase only once it has been sampled this long (see ``request_next``)."""
+
     def __init__(
         self,
         steps: tuple[ScriptStep, ...],
@@ -156,7 +159,7 @@ class CalibrationScript:
         end = sc.duration_s if end_s is None else end_s
         steps.append(ScriptStep(t, Phase.DRIVE, end - t))
         if not adaptive:
-            return cls(tuple(steps))
+            return cls(tuple(steps), settle_fraction=sc.calib_settle_fraction)
         return cls(tuple(steps), steady=steady or SteadyHoldConfig(), settle_fraction=sc.calib_settle_fraction)
 
     @classmethod
@@ -194,13 +197,21 @@ class CalibrationScript:
             self._end(cog.t_s, "hold", self._hold.window())
 
     def request_next(self, now_s: float) -> bool:
-        """End the current posture phase now (the display's "ready/next"); True if one ended.
-        Not before it has ``MIN_PHASE_SAMPLES`` centres of gravity (of an adaptive script), and
-        never the empty mattress, the settling or driving."""
+        """End the current calibration phase now ("ready/next" on the display): the later steps
+        move earlier by the time saved, driving still ends when it would have. True if a phase
+        ended; False before the first step, while settling or driving, and before the phase has
+        something to calibrate from: ``NEXT_AFTER_SETTLE_S`` of the empty mattress; of a timed
+        posture phase that long after the node starts sampling it (``settle_fraction`` of it);
+        ``MIN_PHASE_SAMPLES`` centres of gravity of an adaptive one."""
         cur = self._current
-        if cur is None or self._ended or cur.phase not in POSTURES or self._i >= len(self._steps):
+        if cur is None or self._ended or cur.phase not in Phase.CALIBRATION or self._i >= len(self._steps):
             return False
-        if not self.adaptive:
+        if self._steps[self._i].t_s <= now_s:
+            return False  # the next step is due anyway
+        if cur.phase == Phase.EMPTY or not self.adaptive:
+            settle = 0.0 if cur.phase == Phase.EMPTY else self.settle_fraction * cur.duration_s
+            if now_s - cur.t_s < settle + self.NEXT_AFTER_SETTLE_S:
+                return False
             self.ended_by.append((cur.phase, "next"))
             self._ended = True
             self._shift_to(now_s)
@@ -255,13 +266,15 @@ class CalibrationScript:
         self._shift_to(t_s)
 
     def _shift_to(self, t_s: float) -> None:
-        """The next step starts at ``t_s`` (earlier than planned), the later ones with it; driving
-        still ends when it would have."""
+        """The current phase ends at ``t_s``: the next step starts then (earlier than planned), the
+        later ones with it; driving still ends when it would have."""
         if self._i >= len(self._steps):
             return
         delta = self._steps[self._i].t_s - t_s
         if delta <= 0:
             return
+        cur = self._steps[self._i - 1]
+        self._current = self._steps[self._i - 1] = ScriptStep(cur.t_s, cur.phase, t_s - cur.t_s)
         for j in range(self._i, len(self._steps)):
             s = self._steps[j]
             d = s.duration_s + delta if j == len(self._steps) - 1 and s.phase == Phase.DRIVE else s.duration_s

@@ -251,6 +251,7 @@ class OperatorRunner:
         self.gaze: Any = None  # the eye tracker (or the display's pointer), or None
         self.mouse: Any = None  # the MouseGaze the display page feeds (--gaze mouse)
         self.next_requests = {"accepted": 0, "refused": 0}
+        self._empty_frames = 0  # loop iterations with mattress frames in the empty phase
 
     # -- building -------------------------------------------------------------------------------
     def build(self) -> None:
@@ -366,6 +367,9 @@ class OperatorRunner:
     def _save_mattress_zero(self) -> None:
         """The empty phase is over: save the zero it measured (``--mattress-zero FILE``)."""
         path = self.cfg.mattress_zero
+        if not self._empty_frames:  # a mattress that sent nothing: its zero is not known, keep no file
+            log.error("no mattress frame in the empty phase: the mattress zero is not saved to %s", path)
+            return
         try:
             write_mattress_zero(path, self.node.cog.mat)
         except OSError as exc:  # the session goes on with the zero it measured
@@ -492,9 +496,9 @@ class OperatorRunner:
             on_next=self.request_next,
         )
         # -- the display's hands-free requests (COORDINATION.md interface 1) -------------------------
-        # on_clutch(drive) -> OperatorNode.set_clutch, on_mode(mode) -> set_mode, on_waypoint(u, v) ->
-        # set_waypoint: each queued to the loop through the inbox as ARM is, and wired in this block
-        # once the hub and the node carry them (the dwell and mapnav work).
+        # on_clutch(drive) -> OperatorNode.set_clutch (dwell), on_mode(mode) / on_waypoint(u, v) ->
+        # set_mode / set_waypoint (mapnav): each queued to the loop through the inbox as ARM is, in
+        # this block, once the hub and the node carry them.
         # -- end of the hands-free requests --------------------------------------------------------
         self.hub.connect_takeover(lambda source: self.request_takeover())
         # Host always; the token on POSTs and /ws; a browser's POST also its Origin and JSON
@@ -664,6 +668,7 @@ class OperatorRunner:
                     node.tick_mat()  # frames and centres of gravity wait in _deferred ...
                 if self._mat_frame:
                     self._last_frame_s = now
+                    self._empty_frames += node.phase == Phase.EMPTY
                     if self.mat_stale:
                         self.mat_stale = False
                         detail = "mattress frames again: re-arm to drive"
