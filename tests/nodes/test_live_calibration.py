@@ -88,7 +88,9 @@ def test_headless_operator_prints_and_speaks_each_prompt_and_saves_the_zero(tmp_
     assert rc == 0, err[-2000:]
     assert lines == [prompt_line(ph) for ph in (*Phase.CALIBRATION, Phase.DRIVE)], lines
     assert lines[2] == "calibration 3/6: Lean forward as far as is comfortable and hold it"
-    assert said.read_text().splitlines() == [PHASE_PROMPTS[ph] for ph in (*Phase.CALIBRATION, Phase.DRIVE)]
+    spoken = [PHASE_PROMPTS[ph] for ph in (*Phase.CALIBRATION, Phase.DRIVE)]
+    wait_for(lambda: said.exists() and len(said.read_text().splitlines()) >= len(spoken), 10.0, "the spoken prompts")
+    assert said.read_text().splitlines() == spoken
     zero = read_mattress_zero(tmp_path / "zero.json")
     assert len(zero.offsets) == 16 and max(zero.offsets) < 200  # the empty mattress reads little
     summary = json.loads((tmp_path / "s.json").read_text())

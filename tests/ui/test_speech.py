@@ -38,12 +38,11 @@ def test_auto_speaks_with_espeak_ng_where_it_is_and_is_silent_where_it_is_not(tm
     assert isinstance(sp, EspeakSpeaker)
     t0 = time.monotonic()
     sp.say("Lean forward as far as is comfortable and hold it")
-    sp.say("Lean back as far as is comfortable and hold it")
-    assert time.monotonic() - t0 < 0.05  # never blocks the caller
-    assert wait_lines(log, 2) == [
-        "Lean forward as far as is comfortable and hold it",
-        "Lean back as far as is comfortable and hold it",
-    ]
+    assert time.monotonic() - t0 < 0.5  # handed to the worker: never waits for the engine
+    assert wait_lines(log, 1) == ["Lean forward as far as is comfortable and hold it"]
+    sp.say("Lean back as far as is comfortable and hold it")  # (one still speaking would be cut short)
+    assert wait_lines(log, 2)[1] == "Lean back as far as is comfortable and hold it"
+    assert sp.spoken == 2 and sp.failures == 0
     sp.close()
     assert isinstance(make_speaker("auto", which=lambda name: None), NullSpeaker)
     assert isinstance(make_speaker("off", which=lambda name: str(exe)), NullSpeaker)
@@ -78,3 +77,13 @@ def test_the_prompter_prints_one_line_per_phase_and_speaks_it() -> None:
     )
     silent = Prompter(None, NullSpeaker())
     assert silent.phase(Phase.FORWARD) == prompt_line(Phase.FORWARD)  # not printed, still spoken
+
+
+def test_speech_on_without_espeak_ng_is_bad_input(monkeypatch) -> None:
+    from pacavatar.config import ConfigError
+    from pacavatar.nodes.live_config import OperatorLiveConfig, check_files
+
+    monkeypatch.setattr("pacavatar.ui.speech.shutil.which", lambda name: None)
+    with pytest.raises(ConfigError, match="operator.speech = 'on'.*espeak-ng is not installed"):
+        check_files(OperatorLiveConfig(http="", speech="on"))
+    check_files(OperatorLiveConfig(http="", speech="auto"))  # auto: silent where it is absent

@@ -70,26 +70,15 @@ class EspeakSpeaker:
         self._q.put(str(text))
 
     def close(self, timeout_s: float = 2.0) -> None:
-        """Let the last prompt finish (up to ``timeout_s``), then stop."""
+        """Start what is still queued (waiting up to ``timeout_s``), then stop the worker. The
+        last utterance is left to finish on its own (a prompt cut off mid-sentence helps nobody)."""
         self._q.put(None)
         self._thread.join(timeout_s)
-        proc = self._proc
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(1.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
 
     def _run(self) -> None:
         while True:
             text = self._q.get()
             if text is None:
-                if self._proc is not None:
-                    try:
-                        self._proc.wait(1.5)
-                    except subprocess.TimeoutExpired:
-                        pass
                 return
             self._speak(text)
 
@@ -116,13 +105,14 @@ class EspeakSpeaker:
                 log.warning("cannot speak with %s: %s (the prompts stay on the display and terminal)", self.binary, exc)
 
 
-def make_speaker(mode: str = "auto", which: Callable[[str], str | None] = shutil.which) -> Speaker:
-    """The speaker for ``mode`` (``on``, ``off``, ``auto``); see the module's text."""
+def make_speaker(mode: str = "auto", which: Callable[[str], str | None] | None = None) -> Speaker:
+    """The speaker for ``mode`` (``on``, ``off``, ``auto``); see the module's text. ``which``
+    finds the binary (default ``shutil.which``)."""
     if mode not in ("on", "off", "auto"):
         raise ValueError(f"speech must be on, off or auto, got {mode!r}")
     if mode == "off":
         return NullSpeaker()
-    binary = which(ESPEAK)
+    binary = (which or shutil.which)(ESPEAK)
     if binary is None:
         if mode == "on":
             raise SpeechUnavailable(f"{ESPEAK} is not installed (Debian: apt install {ESPEAK}); use speech auto or off")
