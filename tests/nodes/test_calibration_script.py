@@ -150,3 +150,27 @@ def test_next_on_the_timed_script_moves_the_later_steps_earlier_once_the_phase_i
         s.due(k / 10)
     assert s.request_next(30.0) is False  # driving: "next" means nothing
     assert sum(st.duration_s for st in s.steps) == pytest.approx(60.0)
+
+
+@pytest.mark.slow  # two 20 s simulated sessions, ~6 s
+def test_the_adaptive_script_calibrates_the_simulated_patient_in_a_session_as_the_timed_one_does() -> None:
+    from pacavatar.config import SystemConfig
+    from pacavatar.nodes.session import Session
+
+    cal = {}
+    for kind in ("timed", "adaptive"):
+        sc = SessionConfig(
+            duration_s=20.0, seed=3, profile="essential_tremor", devices="sim", run_slam=False,
+            run_cognition=False, record_camera=False, calib_script=kind,
+        )  # fmt: skip
+        s = Session(SystemConfig(session=sc))
+        s.run()
+        cal[kind] = s.operator.calibration
+        if kind == "adaptive":
+            assert [h for _, h in s.operator_side.script.ended_by] == ["hold"] * 5
+            assert s.operator_side.script.steps[-1].t_s < 16.0  # sooner than the timed script's 16 s
+    t, a = cal["timed"], cal["adaptive"]
+    assert t is not None and a is not None
+    for name in ("range_forward_m", "range_back_m", "range_left_m", "range_right_m"):
+        assert getattr(a, name) == pytest.approx(getattr(t, name), rel=0.25), name
+    assert abs(a.neutral_x_m - t.neutral_x_m) < 0.01 and abs(a.neutral_y_m - t.neutral_y_m) < 0.01
