@@ -13,7 +13,10 @@ from pacavatar.nodes.live import run_live_demo
 @pytest.mark.slow
 def test_live_demo_runs_both_programs_and_merges_their_recordings(tmp_path: Path) -> None:
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 1.5\ncalib_lean_s = 1.0\n")
+    # a short timed calibration (the live operator is adaptive by default: phases end on a steady hold)
+    cfg.write_text(
+        '[operator.session]\ncalib_script = "timed"\ncalib_empty_s = 0.5\ncalib_neutral_s = 1.5\ncalib_lean_s = 1.0\n'
+    )
     out = tmp_path / "run"
     res = run_live_demo(out, duration_s=11.0, extra_operator=("--config", str(cfg)), extra_robot=("--lidar", "none"))
     assert res["ok"], (out / "operator.log").read_text()[-2000:] + (out / "robot.log").read_text()[-2000:]

@@ -418,7 +418,8 @@ class OperatorSide:
     def advance_script(self, now_s: float) -> list[ScriptStep]:
         """Start the phases due by ``now_s`` (the display's instructions); returns them. An
         adaptive script takes the node's centres of gravity and hands back the samples it chose
-        for each phase before the next begins."""
+        for each phase before the next begins; its settling is a phase of the node too (an
+        ``operator.phase`` event), so whoever reads the cues sees where the last lean ended."""
         script = self.script
         self.node.calibration_feed = script.observe if script.adaptive else None
         done: list[ScriptStep] = []
@@ -428,6 +429,8 @@ class OperatorSide:
             if self.patient is not None:
                 self.patient.instruct(Phase.NEUTRAL if step.phase == Phase.SETTLE else step.phase)
             if step.phase == Phase.SETTLE:
+                if script.adaptive:  # the cue that ends the last lean, which ended before its timeout
+                    self.node.begin_phase(step.phase, step.duration_s)
                 continue
             self.node.begin_phase(step.phase, step.duration_s)
             if step.phase == Phase.DRIVE and self.patient is not None and self.node.calibration is not None:
