@@ -152,7 +152,7 @@ def test_next_on_the_timed_script_moves_the_later_steps_earlier_once_the_phase_i
     assert sum(st.duration_s for st in s.steps) == pytest.approx(60.0)
 
 
-@pytest.mark.slow  # two 20 s simulated sessions, ~6 s
+@pytest.mark.slow  # two 17 s simulated sessions, ~6 s CPU
 def test_the_adaptive_script_calibrates_the_simulated_patient_in_a_session_as_the_timed_one_does() -> None:
     from pacavatar.config import SystemConfig
     from pacavatar.nodes.session import Session
@@ -160,7 +160,7 @@ def test_the_adaptive_script_calibrates_the_simulated_patient_in_a_session_as_th
     cal = {}
     for kind in ("timed", "adaptive"):
         sc = SessionConfig(
-            duration_s=20.0, seed=3, profile="essential_tremor", devices="sim", run_slam=False,
+            duration_s=17.0, seed=3, profile="essential_tremor", devices="sim", run_slam=False,
             run_cognition=False, record_camera=False, calib_script=kind,
         )  # fmt: skip
         s = Session(SystemConfig(session=sc))
