@@ -24,6 +24,7 @@ from pacavatar.dataconf import ConfigError, from_dict, to_dict
 from pacavatar.learn.platform import CognitionConfig
 from pacavatar.perceive.line import LineDetectorConfig
 from pacavatar.perceive.slam.slam import SlamConfig
+from pacavatar.perceive.steady import SteadyHoldConfig
 
 __all__ = [
     "ConfigError",
@@ -65,6 +66,11 @@ class SessionConfig:
     calib_neutral_s: float = 4.0
     calib_lean_s: float = 2.5
     calib_settle_fraction: float = 0.45  # the first part of each lean phase is movement, not reach
+    # "timed": each phase lasts its time above (the paper's script; a seed's recording stays the
+    # same); "adaptive": a posture phase ends once held steady (SystemConfig.steady) or on "next",
+    # at the latest after calib_timeout_s (the live operator's default)
+    calib_script: str = "timed"
+    calib_timeout_s: float = 20.0
 
     def __post_init__(self) -> None:
         if not 0 < self.duration_s <= MAX_SESSION_S:
@@ -95,6 +101,10 @@ class SessionConfig:
                 raise ConfigError(f"session.{name} = {v} is out of range (0, 600]")
         if not 0 <= self.calib_settle_fraction <= 0.95:
             raise ConfigError(f"session.calib_settle_fraction = {self.calib_settle_fraction} is out of range [0, 0.95]")
+        if self.calib_script not in ("timed", "adaptive"):
+            raise ConfigError(f"session.calib_script = {self.calib_script!r} must be 'timed' or 'adaptive'")
+        if not (math.isfinite(self.calib_timeout_s) and 1.0 <= self.calib_timeout_s <= 600.0):
+            raise ConfigError(f"session.calib_timeout_s = {self.calib_timeout_s} is out of range [1, 600]")
 
     @property
     def calibration_s(self) -> float:
@@ -112,6 +122,7 @@ class SystemConfig:
     sensitivity: SensitivityConfig = field(default_factory=SensitivityConfig)
     cognition: CognitionConfig = field(default_factory=CognitionConfig)
     slam: SlamConfig = field(default_factory=SlamConfig)
+    steady: SteadyHoldConfig = field(default_factory=SteadyHoldConfig)  # the adaptive calibration's holds
 
 
 def to_toml(obj: Any) -> str:

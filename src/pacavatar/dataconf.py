@@ -127,23 +127,37 @@ def _check_bounds(f: dataclasses.Field, raw: Any, value: Any, where: str) -> Non
 
 
 def from_dict(cls: type, data: dict, where: str = "") -> Any:
-    """Build the dataclass ``cls`` from ``data``, over its defaults; errors name the field."""
+    """Build the dataclass ``cls`` from ``data``, over its defaults; errors name the field.
+
+    A section whose default is not its class's defaults (``field(default_factory=...)``: the live
+    robot's session has no SLAM) is built over that default: a table overrides it field by field."""
+    return _build(cls, data, where, cls)
+
+
+def _build(cls: type, data: dict, where: str, make: Any) -> Any:
+    """``make(**fields of data)`` (``cls`` itself, or a ``replace`` of a default instance)."""
     hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
         if key not in fields:
             path = f"{where}.{key}" if where else key
             raise ConfigError(f"unknown config field {path!r}")
-    for name, f in fields.items():
-        if name not in data and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise ConfigError(f"{where + '.' if where else ''}{name} is missing")
+    if make is cls:
+        for name, f in fields.items():
+            if name not in data and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{where + '.' if where else ''}{name} is missing")
     kw = {}
     for key, value in data.items():
         path = f"{where}.{key}" if where else key
-        kw[key] = _coerce(value, hints[key], path)
-        _check_bounds(fields[key], value, kw[key], path)
+        tp, factory = hints[key], fields[key].default_factory
+        default = factory() if factory is not dataclasses.MISSING else None
+        if isinstance(value, dict) and dataclasses.is_dataclass(default) and type(default) is tp:
+            kw[key] = _build(tp, value, path, lambda d=default, **k: dataclasses.replace(d, **k))
+        else:
+            kw[key] = _coerce(value, tp, path)
+            _check_bounds(fields[key], value, kw[key], path)
     try:
-        return cls(**kw)
+        return make(**kw)
     except ConfigError:
         raise
     except (ValueError, TypeError) as exc:

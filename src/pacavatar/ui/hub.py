@@ -246,6 +246,7 @@ class DisplayHub:
         # the page's requests and the server's errors
         self._requests = {"arm": 0, "stop": 0, "gaze": 0, "takeover": 0}
         self._on_takeover: Callable[[str], Any] | None = None
+        self._on_next: Callable[[str], Any] | None = None  # the calibration's "ready/next"
         self._control: dict[str, Any] | None = None  # who holds the robot's control lease (set_control)
         self._last_request: dict[str, Any] | None = None
         self._callback_errors = 0
@@ -531,6 +532,15 @@ class DisplayHub:
             self._requests["takeover"] += 1
             self._last_request = {"kind": "takeover", "source": source, "wall_s": self._wall(), "t_s": self._now_s}
             cb = self._on_takeover
+        return self._call(cb, source)
+
+    def request_next(self, source: str = "display") -> bool:
+        """ "Ready/next": end the current calibration phase now. False if no one listens or the
+        callback failed."""
+        with self._lock:
+            self._requests["next"] = self._requests.get("next", 0) + 1
+            self._last_request = {"kind": "next", "source": source, "wall_s": self._wall(), "t_s": self._now_s}
+            cb = self._on_next
         return self._call(cb, source)
 
     def push_gaze(self, x: float, y: float) -> bool:
