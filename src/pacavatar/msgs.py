@@ -49,6 +49,7 @@ __all__ = [
     "OperatorCalibration",
     "ControlRequest",
     "EventKind",
+    "PerceptualGraph",
 ]
 
 N_FSR = 16
@@ -369,6 +370,11 @@ class EventKind:
     LEASE_EXPIRED = "lease.expired"
     LEASE_TAKEN_OVER = "lease.taken_over"
     LEASE_RELEASED = "lease.released"
+    WAYPOINT_MODE = "waypoint.mode"  # the drive mode changed: lean | waypoint (nodes/operator.py)
+    WAYPOINT_SET = "waypoint.set"  # a gaze waypoint was set and a path planned (act/waypoint.py)
+    WAYPOINT_REACHED = "waypoint.reached"
+    WAYPOINT_CANCELLED = "waypoint.cancelled"  # a lean beyond the dead zone, STOP, or lean mode
+    WAYPOINT_NO_PATH = "waypoint.no_path"  # the target could not be reached (detail: why)
     MODEL_LOADED = "model.loaded"  # the operator's model went into the parts (nodes/model_store.py)
     PORT_LOST = "port_lost"  # the <what> of a device whose port vanished
     SAFETY_PREFIX = "safety."
@@ -521,3 +527,20 @@ class LeanPrediction:
     target_ny: float = 0.0
     target_confidence: float = 0.0
     reaction_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class PerceptualGraph:
+    """The perceptual GNG as the display and the waypoint planner use it (``cognition/graph``).
+
+    ``nodes`` (n, 2) float64 metres and ``edges`` (m, 2) int64 row indices into ``nodes``, in the
+    frame ``frame_id`` (``map``: the SLAM map's frame; ``world``: the simulated world's true
+    frame); ``attention`` (k, 2) float64: the most recent attentional points (gaze fixations
+    projected onto the floor, ``perceive/attention.py``), oldest first, same frame.
+    """
+
+    t_s: float
+    frame_id: str
+    nodes: np.ndarray  # (n, 2) float64
+    edges: np.ndarray  # (m, 2) int64
+    attention: np.ndarray  # (k, 2) float64

@@ -23,6 +23,8 @@ BELT_PATTERN = "belt/pattern"
 LINE_OBSERVATION = "line/observation"
 SLAM_POSE = "slam/pose"
 SLAM_MAP = "slam/map"
+COGNITION_GRAPH = "cognition/graph"  # the perceptual GNG and attentional points, ~1 Hz (msgs.PerceptualGraph)
+OPERATOR_WAYPOINT = "operator/waypoint"  # the waypoint mode's state, goal and planned path (act/waypoint.py)
 EVENTS = "events"
 TF = "tf"
 CONTROL = "control"  # arm / disarm requests
@@ -48,6 +50,8 @@ TOPICS = (
     LINE_OBSERVATION,
     SLAM_POSE,
     SLAM_MAP,
+    COGNITION_GRAPH,
+    OPERATOR_WAYPOINT,
     EVENTS,
     TF,
     CONTROL,

@@ -34,6 +34,7 @@ MESSAGE_TYPES: dict[str, type] = {
         msgs.BeltPattern,
         msgs.GazeSample,
         msgs.Event,
+        msgs.PerceptualGraph,
     )
 }
 
@@ -42,7 +43,12 @@ _ARRAY_DTYPES = {
     ("BeltPattern", "intensities"): np.uint8,
     ("LaserScan", "ranges_m"): np.float32,
     ("LaserScan", "intensities"): np.float32,
+    ("PerceptualGraph", "nodes"): np.float64,
+    ("PerceptualGraph", "edges"): np.int64,
+    ("PerceptualGraph", "attention"): np.float64,
 }
+_POINT_ARRAYS = {("PerceptualGraph", "nodes"), ("PerceptualGraph", "edges"), ("PerceptualGraph", "attention")}
+"""(n, 2) arrays: JSON lists of pairs (an empty one decodes to shape (0, 2))."""
 
 
 class CodecError(ValueError):
@@ -108,7 +114,10 @@ def decode(type_name: str, data: dict) -> Any:
         v = data[f.name]
         dt = _ARRAY_DTYPES.get((type_name, f.name))
         try:
-            v = _coerce(str(f.type), dt, v)  # msgs postpones annotations: the type is its source text
+            if (type_name, f.name) in _POINT_ARRAYS:
+                v = _pairs(v, dt)
+            else:
+                v = _coerce(str(f.type), dt, v)  # msgs postpones annotations: the type is its source text
         except (TypeError, ValueError) as exc:
             raise CodecError(f"{type_name}.{f.name}: {exc}") from None
         kwargs[f.name] = v
@@ -119,6 +128,19 @@ def decode(type_name: str, data: dict) -> Any:
     if type_name == "BeltPattern" and len(kwargs["intensities"]) != msgs.N_BELT:
         raise CodecError(f"BeltPattern.intensities: expected {msgs.N_BELT} values")
     return cls(**kwargs)
+
+
+def _pairs(v: Any, dt: Any) -> np.ndarray:
+    """A JSON list of [a, b] pairs as an (n, 2) array of ``dt``; anything else raises ValueError."""
+    if not isinstance(v, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)
+        for p in v
+    ):
+        raise ValueError("expected a list of [number, number] pairs")
+    a = np.asarray(v, dtype=dt).reshape(-1, 2)
+    if not np.isfinite(a).all():
+        raise ValueError("non-finite coordinate")
+    return a
 
 
 def _coerce(ftype: str, dt: Any, v: Any) -> Any:
@@ -260,6 +282,31 @@ JSON_SCHEMAS: dict[str, dict] = {
         },
         ["t_s", "level", "state"],
     ),
+    keys.COGNITION_GRAPH: _schema(
+        "PerceptualGraph",
+        {
+            "t_s": _NUM,
+            "frame_id": {"enum": ["map", "world"]},
+            "nodes": {"type": "array", "items": {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}},
+            "edges": {"type": "array", "items": {"type": "array", "items": _INT, "minItems": 2, "maxItems": 2}},
+            "attention": {"type": "array", "items": {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}},
+        },
+        ["t_s", "frame_id", "nodes", "edges", "attention"],
+    ),
+    keys.OPERATOR_WAYPOINT: _schema(
+        "WaypointPlan",
+        {
+            "t_s": _NUM,
+            "mode": {"enum": ["lean", "waypoint"]},
+            "state": {"enum": ["idle", "following", "reached", "cancelled", "no_path"]},
+            "goal": {"type": ["array", "null"], "items": _NUM},
+            "path": {"type": "array", "items": {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}},
+            "via": {"enum": ["", "direct", "gng"]},
+            "length_m": {"type": ["number", "null"]},
+            "detail": _STR,
+        },
+        ["t_s", "mode", "state"],
+    ),
     keys.TIME_PING: _schema("TimePing", {"t_op_s": _NUM, "n": _INT}, ["t_op_s", "n"]),
     keys.TIME_PONG: _schema("TimePong", {"t_op_s": _NUM, "n": _INT, "t_robot_s": _NUM}, ["t_op_s", "n", "t_robot_s"]),
 }
@@ -274,4 +321,5 @@ JSON_TOPIC_TYPES: dict[str, str] = {
     keys.BELT_PATTERN: "BeltPattern",
     keys.EVENTS: "Event",
     keys.OPERATOR_GAZE: "GazeSample",
+    keys.COGNITION_GRAPH: "PerceptualGraph",
 }

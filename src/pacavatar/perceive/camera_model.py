@@ -16,6 +16,12 @@ With ``a = (u - cx)/f`` and ``b = (v - cy)/f`` and tilt ``tau``, the viewing ray
 frame is ``D = (cos tau - b sin tau, -a, -sin tau - b cos tau)``; it meets the floor (z = 0) at
 ``t = h / -D_z`` when ``D_z < 0``. The horizon is the row where ``D_z = 0``:
 ``v_h = cy - f tan tau``.
+
+Normalised image coordinates (the display's camera view, ``ui``): ``(u_n, v_n)`` in 0..1 from the
+image's top-left corner, pixel ``(u_n * W, v_n * H)``, the convention of
+``perceive/attention.display_to_floor``; :meth:`CameraModel.image_to_ground` and
+:meth:`CameraModel.ground_to_image` go between them and floor points in the robot frame (the gaze
+waypoints, ``act/waypoint.py``).
 """
 
 from __future__ import annotations
@@ -94,3 +100,17 @@ class CameraModel:
             u = np.where(ok, self.cx_px + self.f_px * xc / zc, np.nan)
             v = np.where(ok, self.cy_px + self.f_px * yc / zc, np.nan)
         return u, v
+
+    def image_to_ground(self, u_n: npt.ArrayLike, v_n: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Floor point ``(x_forward_m, y_left_m)`` (robot frame) shown at normalised image point
+        ``(u_n, v_n)`` (0..1 from the top-left); ``nan`` at or above the horizon."""
+        u = np.asarray(u_n, dtype=np.float64) * self.width_px
+        v = np.asarray(v_n, dtype=np.float64) * self.height_px
+        return self.pixel_to_ground(u, v)
+
+    def ground_to_image(self, x_fwd_m: npt.ArrayLike, y_left_m: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised image point ``(u_n, v_n)`` of floor point ``(x_fwd_m, y_left_m)`` (robot
+        frame), the inverse of :meth:`image_to_ground`; ``nan`` behind the image plane (the
+        result may fall outside 0..1: off the image)."""
+        u, v = self.ground_to_pixel(x_fwd_m, y_left_m)
+        return u / self.width_px, v / self.height_px

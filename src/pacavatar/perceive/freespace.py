@@ -16,7 +16,7 @@ from scipy import ndimage
 
 from pacavatar.perceive.slam.grid import OccupancyGrid
 
-__all__ = ["FreeSpaceConfig", "free_space", "sample_free"]
+__all__ = ["FreeSpaceConfig", "clearance_map", "free_space", "sample_free"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,15 @@ def free_space(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np
     unknown); (3) keep free cells whose distance exceeds the clearance.
     """
     cfg = config or FreeSpaceConfig()
+    passable: np.ndarray = clearance_map(grid, cfg) > cfg.clearance_m
+    return passable
+
+
+def clearance_map(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np.ndarray:
+    """(h, w) float64 metres, ``[iy, ix]``: from each known-free cell's centre to the nearest
+    non-free cell's edge (occupied, unknown or outside the grid); 0 on non-free cells. Steps (1)
+    and (2) of :func:`free_space`; the waypoint planner checks segments against it."""
+    cfg = config or FreeSpaceConfig()
     d = grid.data
     free = (d >= 0) & (d <= cfg.free_max_percent)
     # (2) pad by one non-free cell so the grid border counts as unknown.
@@ -47,9 +56,8 @@ def free_space(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np
     dist_cells = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
     # distance_transform_edt measures to the nearest non-free cell *centre*; the obstacle's
     # edge is half a cell closer.
-    dist_m = (dist_cells - 0.5) * grid.resolution_m
-    passable: np.ndarray = free & (dist_m > cfg.clearance_m)
-    return passable
+    dist_m: np.ndarray = np.where(free, (dist_cells - 0.5) * grid.resolution_m, 0.0)
+    return dist_m
 
 
 def sample_free(
