@@ -75,9 +75,8 @@ def test_path_around_the_wall_through_the_door_over_the_gng() -> None:
     assert np.allclose(p.path[0], start) and np.allclose(p.path[-1], goal)
     assert path_clear(rm, p.path)
     # it goes through the door (y 1.6..2.6 at x = 2)
-    crossing = [
-        a + (2.0 - a[0]) / (b[0] - a[0]) * (b - a) for a, b in zip(p.path[:-1], p.path[1:]) if (a[0] - 2) * (b[0] - 2) < 0
-    ]
+    legs = zip(p.path[:-1], p.path[1:])
+    crossing = [a + (2.0 - a[0]) / (b[0] - a[0]) * (b - a) for a, b in legs if (a[0] - 2) * (b[0] - 2) < 0]
     assert len(crossing) == 1 and 1.6 + 0.22 <= crossing[0][1] <= 2.6 - 0.22
     assert 2.0 < p.length_m < 5.0
 

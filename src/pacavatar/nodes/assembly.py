@@ -220,6 +220,18 @@ class RobotSide:
         return [(keys.BASE_CMD, self.node.on_message), (keys.CONTROL, self.node.on_message)]
 
 
+def _both(first: Handler, second: Handler) -> Handler:
+    """One handler calling two, in order (the second even if the first raises)."""
+
+    def handler(topic: str, msg: Any) -> None:
+        try:
+            first(topic, msg)
+        finally:
+            second(topic, msg)
+
+    return handler
+
+
 @dataclass
 class OperatorSide:
     node: OperatorNode
@@ -240,6 +252,17 @@ class OperatorSide:
         if self.cognition is not None and hasattr(self.cognition, "on_message"):
             topics = getattr(self.cognition, "topics", (keys.SLAM_MAP, keys.SLAM_POSE, keys.WORLD_POSE))
             out += [(t, self.cognition.on_message) for t in topics]
+        return self._waypoint_inputs(out)
+
+    def _waypoint_inputs(self, out: list[tuple[str, Handler]]) -> list[tuple[str, Handler]]:
+        """The waypoint mode's topics for the node (mapnav), one handler per topic (a runner may
+        key them by topic): where a topic has one already, both are called, that one first."""
+        for topic in self.node.waypoint_topics:
+            i = next((k for k, (t, _h) in enumerate(out) if t == topic), None)
+            if i is None:
+                out.append((topic, self.node.on_message))
+            else:
+                out[i] = (topic, _both(out[i][1], self.node.on_message))
         return out
 
     def advance_script(self, now_s: float) -> list[ScriptStep]:
@@ -287,7 +310,11 @@ def build_robot(
 
 
 def make_cognition(
-    cfg: SystemConfig, world: Any = None, snapshot_times_s: tuple[float, ...] = (), platform: Any = None
+    cfg: SystemConfig,
+    world: Any = None,
+    snapshot_times_s: tuple[float, ...] = (),
+    platform: Any = None,
+    publish: Publish | None = None,
 ) -> Any:
     """The cognitive platform on the bus: it learns the map from the robot's SLAM map and pose
     (or, ``cognition_map = "world"``, the simulated world's true map). ``platform``: a saved
@@ -304,6 +331,7 @@ def make_cognition(
         world=world,
         snapshot_times_s=snapshot_times_s,
         platform=platform,
+        publish=publish,  # the perceptual GNG on cognition/graph (the display's map, the waypoint planner)
     )
 
 
@@ -352,12 +380,14 @@ def build_operator(
     mat = dev.create(dev.MATS, specs.mat, ctx, "mat")
     belt = dev.create(dev.BELTS, specs.belt, ctx, "belt")
     if cognition is None and sc.run_cognition:
-        cognition = make_cognition(cfg, world, snapshot_times_s, platform=None if model is None else model.platform)
+        platform = None if model is None else model.platform
+        cognition = make_cognition(cfg, world, snapshot_times_s, platform=platform, publish=publish)
     if sensitivity is None:
         from pacavatar.act.sensitivity import SensitivityControl
 
         sensitivity = SensitivityControl(cfg.sensitivity)
     person = None
+    camera_model = None
     if patient is not None:
         if scenario is None:
             from pacavatar.world.scenario import load_scenario
@@ -365,7 +395,8 @@ def build_operator(
             scenario = load_scenario(sc.scenario or None)
         from pacavatar.perceive.camera_model import CameraModel
 
-        person = PersonAtDisplay(patient, CameraModel(scenario.camera.model_config()), cfg.line, publish)
+        camera_model = CameraModel(scenario.camera.model_config())
+        person = PersonAtDisplay(patient, camera_model, cfg.line, publish)
     gaze = None
     if specs.gaze == "sim":
         if person is None:
@@ -386,6 +417,7 @@ def build_operator(
         sensitivity=sensitivity,
         settle_fraction=sc.calib_settle_fraction,
         gaze=gaze,
+        camera_model=camera_model,  # the waypoint mode's projection (the default webcam when None)
     )
     if script is None:
         script = CalibrationScript.for_session(sc)

@@ -37,6 +37,7 @@ from pacavatar.msgs import (
     Event,
     GazeSample,
     LeanPrediction,
+    PerceptualGraph,
     Pose2D,
     SlamMap,
 )
@@ -91,6 +92,14 @@ class CognitionNode:
         self._world_fed = 0.0
         self._last_map: SlamMap | None = None
         self._fs = FreeSpaceConfig()
+        # the perceptual GNG on the bus for the display and the waypoint planner (mapnav)
+        self._graph_t = -math.inf
+        self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
+
+    graph_period_s = 1.0
+    """How often (session clock) the perceptual GNG goes out on ``cognition/graph``."""
+    graph_attention_points = 20
+    """How many of the latest attentional points go with it."""
 
     topics = (keys.SLAM_MAP, keys.SLAM_POSE, keys.WORLD_POSE, keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
     """What the node listens to on the bus."""
@@ -118,8 +127,10 @@ class CognitionNode:
                 self.platform.observe_free_space(sample_free(msg.grid, self.samples_per_map, self.rng, mask=mask))
         elif topic == keys.SLAM_POSE and isinstance(msg, Pose2D) and self.map_source == "slam":
             self._pose(msg)
+            self._publish_graph(msg.t_s)
         elif topic == keys.WORLD_POSE and isinstance(msg, Pose2D) and self.map_source == "world":
             self._pose(msg)
+            self._publish_graph(msg.t_s)
             if msg.t_s - self._world_fed >= 2.0:
                 self._world_fed = msg.t_s
                 self.platform.observe_free_space(self.world.free_points(self.samples_per_map, self.rng))
@@ -168,6 +179,20 @@ class CognitionNode:
             if xy is not None:
                 self.attention = (f.end_s, xy)
                 self.n_attentional_points += 1
+                self._recent_attention.append(xy)
+
+    # -- the perceptual GNG on the bus (mapnav: the display's map, the waypoint planner's roadmap) --
+    def _publish_graph(self, t_s: float) -> None:
+        """``cognition/graph`` every ``graph_period_s``: the GNG's nodes and edges and the latest
+        attentional points, in the frame the GNG learns in (``map``: SLAM's; ``world``: the true map)."""
+        if self.publish is None or t_s - self._graph_t < self.graph_period_s:
+            return
+        self._graph_t = t_s
+        gng = self.platform.perceptual
+        nodes = gng.nodes.reshape(-1, 2) if gng.n_nodes else np.zeros((0, 2))
+        att = np.array(self._recent_attention, dtype=np.float64).reshape(-1, 2)
+        frame = "map" if self.map_source == "slam" else "world"
+        self.publish(keys.COGNITION_GRAPH, PerceptualGraph(t_s, frame, nodes, gng.edges, att))
 
     def _motion(self) -> tuple[float, float, float]:
         """Heading, speed (m/s) and turn rate (rad/s) of the robot over the last ~0.5 s of poses."""

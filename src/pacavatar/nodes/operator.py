@@ -17,10 +17,23 @@ import numpy as np
 
 from pacavatar.act.belt import BeltConfig, BeltController
 from pacavatar.act.drive import DriveConfig, DriveMapper
+from pacavatar.act.waypoint import WaypointConfig, WaypointDriver, wheel_pwm
 from pacavatar.bus import keys
 from pacavatar.devices.belt.base import Belt
 from pacavatar.devices.pressure_mat.base import PressureMat
-from pacavatar.msgs import CenterOfGravity, Event, EventKind, GazeSample, Odometry, Phase
+from pacavatar.msgs import (
+    CenterOfGravity,
+    Event,
+    EventKind,
+    GazeSample,
+    Odometry,
+    PerceptualGraph,
+    Phase,
+    Pose2D,
+    SlamMap,
+    WheelCommand,
+)
+from pacavatar.perceive.camera_model import CameraModel
 from pacavatar.perceive.pressure import CalibrationRecorder, CogEstimator, MatCalibration, OperatorCalibration
 
 __all__ = [
@@ -116,6 +129,8 @@ class OperatorNode:
         sensitivity: Sensitivity | None = None,
         settle_fraction: float = 0.45,
         gaze: GazeInput | None = None,
+        camera_model: CameraModel | None = None,
+        waypoint: WaypointConfig | None = None,
     ) -> None:
         self.mat = mat
         self.belt = belt
@@ -138,6 +153,8 @@ class OperatorNode:
         self._v = 0.0
         self._w = 0.0
         self.robot_xy: np.ndarray | None = None
+        # the waypoint mode (act/waypoint.py): the camera model projects the display's targets
+        self.waypoint = WaypointDriver(camera_model, waypoint)
 
     def connect(self) -> None:
         self.mat.connect()
@@ -210,6 +227,69 @@ class OperatorNode:
             self._w = msg.omega_radps
         elif topic == keys.ROBOT_ASSIST and isinstance(msg, dict):
             self.belt_ctl.obstacle(msg.get("bearing_deg"), msg.get("clearance_m"), float(msg.get("t_s", self.clock())))
+        else:
+            self._waypoint_input(topic, msg)
+
+    # -- the waypoint mode (mapnav: interface 4 of the coordination; the substance is act/waypoint.py) --
+    waypoint_topics = (keys.SLAM_MAP, keys.SLAM_POSE, keys.COGNITION_GRAPH, keys.EVENTS)
+    """What the waypoint mode takes from the bus: the map, the robot's place, the GNG, the stops."""
+
+    def _waypoint_input(self, topic: str, msg: Any) -> None:
+        wp = self.waypoint
+        if topic == keys.SLAM_POSE and isinstance(msg, Pose2D):
+            wp.observe_pose(msg.t_s, msg.x_m, msg.y_m, msg.theta_rad)
+        elif topic == keys.SLAM_MAP and isinstance(msg, SlamMap):
+            wp.observe_map(msg.grid)
+        elif topic == keys.COGNITION_GRAPH and isinstance(msg, PerceptualGraph):
+            wp.observe_graph(msg.frame_id, msg.nodes, msg.edges)
+        elif topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == EventKind.SAFETY_STOP and wp.active:
+            wp.cancel(self.clock(), f"STOP: {msg.detail}" if msg.detail else "STOP")
+            self._publish_waypoint()
+
+    def set_mode(self, mode: str) -> None:
+        """``lean`` (the default: equation (1)) or ``waypoint`` (the robot drives itself to the
+        targets ``set_waypoint`` gives; a lean beyond the dead zone or STOP returns to lean).
+        Call from the bus's thread; ValueError for another mode."""
+        self.waypoint.set_mode(self.clock(), mode)
+        self._publish_waypoint()
+
+    def set_waypoint(self, u: float, v: float) -> bool:
+        """A target on the floor at normalised camera image point ``(u, v)`` (0..1 from the
+        top-left): projected into the map and planned (``waypoint.set``, or ``waypoint.no_path``
+        with the reason); switches to the waypoint mode. Only while driving. True if planned."""
+        t = self.clock()
+        if self.phase != Phase.DRIVE:
+            ev = Event(t_s=t, kind=EventKind.WAYPOINT_NO_PATH, detail="not driving yet", source="operator")
+            self.publish(keys.EVENTS, ev)
+            return False
+        ok = self.waypoint.set_waypoint(t, float(u), float(v))
+        self._publish_waypoint()
+        return ok
+
+    def _publish_waypoint(self) -> None:
+        events, states = self.waypoint.drain()
+        for ev in events:
+            self.publish(keys.EVENTS, ev)
+        for st in states:
+            self.publish(keys.OPERATOR_WAYPOINT, st)
+
+    def _waypoint_command(self, t: float, cog: CenterOfGravity) -> WheelCommand | None:
+        """The wheel command in the waypoint mode, or None to drive by the lean (lean mode, or a
+        lean that has just cancelled the waypoint mode). The robot's obstacle assistance still
+        filters what is sent. The cognitive platform does not learn the leans of this mode."""
+        wp = self.waypoint
+        if wp.mode != "waypoint":
+            return None
+        cancelled = wp.lean(t, cog.nx != 0.0 or cog.ny != 0.0)
+        vw = None if cancelled else wp.step(t)
+        self._publish_waypoint()
+        if cancelled:
+            return None
+        if vw is None:
+            return self.mapper.stop(t)  # waypoint mode, no target: stand still (still armed)
+        p_r, p_l = wheel_pwm(vw[0], vw[1], self.mapper.config.max_pwm)
+        nx, ny = self.mapper.invert(p_r, p_l)
+        return self.mapper.command(t, nx, ny)
 
     # -- ticks ------------------------------------------------------------------------------------
     def tick_mat(self) -> None:
@@ -238,6 +318,8 @@ class OperatorNode:
         if self.phase == Phase.DRIVE:
             if cog is None or not cog.valid:
                 cmd = self.mapper.stop(t)  # nobody on the mattress: ask for a stop
+            elif (wcmd := self._waypoint_command(t, cog)) is not None:
+                cmd = wcmd
             else:
                 state = self.cognition.step(t, self.robot_xy, np.array([cog.nx, cog.ny]))
                 out = self.sensitivity.step(t, cog.nx, cog.ny, self.cognition.prediction(state))

@@ -67,6 +67,7 @@ from pacavatar.msgs import (
     OperatorCalibration,
     Phase,
 )
+from pacavatar.ui.mapview import MAP_TOPICS, MapState
 
 __all__ = ["DisplayHub", "DisplayHubConfig", "PHASE_INSTRUCTIONS", "PHASE_ORDER"]
 
@@ -195,13 +196,28 @@ class DisplayHub:
         self._ignored_messages = 0
         self._listeners: list[Callable[[], None]] = []
         self._listener_errors = 0
+        # the map panel and the waypoint mode (mapnav: ui/mapview.py)
+        self._map = MapState()
+        self._on_mode: Callable[[str], Any] | None = None
+        self._on_waypoint: Callable[[float, float], Any] | None = None
 
     # -- wiring ---------------------------------------------------------------------------------
     def connect_requests(
-        self, on_arm: OnArm | None = None, on_stop: OnStop | None = None, on_gaze: OnGaze | None = None
+        self,
+        on_arm: OnArm | None = None,
+        on_stop: OnStop | None = None,
+        on_gaze: OnGaze | None = None,
+        on_mode: Callable[[str], Any] | None = None,
+        on_waypoint: Callable[[float, float], Any] | None = None,
     ) -> None:
-        """Set (or replace) the callbacks that carry the page's requests; None leaves one as is."""
+        """Set (or replace) the callbacks that carry the page's requests; None leaves one as is.
+        ``on_mode(mode)``: ``lean`` or ``waypoint``; ``on_waypoint(u, v)``: a target on the floor
+        in normalised camera image coordinates (0..1 from the top-left)."""
         with self._lock:
+            if on_mode is not None:
+                self._on_mode = on_mode
+            if on_waypoint is not None:
+                self._on_waypoint = on_waypoint
             if on_arm is not None:
                 self._on_arm = on_arm
             if on_stop is not None:
@@ -267,6 +283,8 @@ class DisplayHub:
             self._notify()
         elif topic == keys.EVENTS and isinstance(msg, Event):
             self._on_event(msg)
+        elif topic in MAP_TOPICS:
+            self._on_map_message(topic, msg)
         elif topic in (
             keys.CAMERA_IMAGE,
             keys.OPERATOR_COG,
@@ -278,6 +296,48 @@ class DisplayHub:
         ):
             with self._lock:
                 self._ignored_messages += 1  # a known topic with an unexpected payload
+
+    # -- the map panel and the waypoint mode (mapnav; the substance is ui/mapview.py) ---------------
+    def _on_map_message(self, topic: str, msg: Any) -> None:
+        with self._lock:
+            t = self._map.on_message(topic, msg)
+            if t is None:
+                self._ignored_messages += 1
+            else:
+                self._tick(t)
+
+    def set_camera_model(self, camera: Any) -> None:
+        """The camera model the planned path is projected into the camera view with
+        (``perceive/camera_model.CameraModel``; default: the simulated webcam's)."""
+        with self._lock:
+            self._map.camera = camera
+
+    def map_snapshot(self) -> dict[str, Any]:
+        """The map panel's JSON (``ui/mapview.MapState.snapshot``)."""
+        with self._lock:
+            return _clean(self._map.snapshot())
+
+    def map_png(self) -> tuple[int, bytes] | None:
+        """``(grid_seq, PNG)`` of the latest occupancy grid, None before the first map."""
+        with self._lock:
+            return self._map.png()
+
+    def request_mode(self, mode: str) -> bool:
+        """The page chose a drive mode (``lean`` / ``waypoint``); False if no one listens."""
+        with self._lock:
+            self._requests["mode"] = self._requests.get("mode", 0) + 1
+            self._last_request = {"kind": "mode", "source": mode, "wall_s": self._wall(), "t_s": self._now_s}
+            cb = self._on_mode
+        return self._call(cb, mode)
+
+    def request_waypoint(self, u: float, v: float) -> bool:
+        """A target on the floor at normalised camera image point ``(u, v)``; False if no one listens."""
+        with self._lock:
+            self._requests["waypoint"] = self._requests.get("waypoint", 0) + 1
+            self._last_request = {"kind": "waypoint", "source": f"{u:.3f},{v:.3f}", "wall_s": self._wall(),
+                                  "t_s": self._now_s}  # fmt: skip
+            cb = self._on_waypoint
+        return self._call(cb, u, v)
 
     def _tick(self, t_s: float) -> None:
         """Advance the hub's "now" (the newest session stamp seen). Call with the lock held."""
@@ -530,6 +590,7 @@ class DisplayHub:
                     "link": self._link_locked(),
                     "control": None if self._control is None else dict(self._control),
                     "gaze": self._gaze_locked(),
+                    "waypoint": self._map.waypoint(),  # mapnav: mode, state and the path in the camera view
                     "events": [
                         {"t_s": e.t_s, "kind": e.kind, "detail": e.detail, "source": e.source} for e in self._events
                     ],

@@ -14,6 +14,8 @@ Endpoints (all JSON unless said otherwise):
   from whichever operator holds its lease (``on_takeover``; ``status()["control"]`` says who holds it);
 * ``POST /api/gaze`` body ``{"x": number, "y": number}``, normalised to the camera view ((0, 0)
   top-left, (1, 1) bottom-right, finite, within -1..2): a mouse point for ``on_gaze``;
+* ``GET /api/map``, ``GET /api/map.png``, ``POST /api/mode``, ``POST /api/waypoint``: the map panel
+  and the waypoint mode (``ui/mapview.py``);
 * ``WebSocket /ws``: the server pushes the status as text (JSON ``{"type": "status", ...}``) at
   ``status_rate_hz``, each new camera frame once as a binary message (the JPEG bytes), and new gaze
   points as ``{"type": "gaze", ...}``; the page sends mouse points as ``{"type": "gaze", "x", "y"}``.
@@ -237,6 +239,10 @@ def create_app(hub: DisplayHub, config: DisplayServerConfig | None = None, guard
         obj = _parse_json_object(await _read_body(request, cfg.max_body_bytes), cfg.max_body_bytes, required=True)
         x, y = parse_gaze(obj)
         return JSONResponse({"ok": hub.push_gaze(x, y)})
+
+    from pacavatar.ui.mapview import install_map_routes  # the map panel and the waypoint mode (mapnav)
+
+    install_map_routes(app, hub, cfg.max_body_bytes)
 
     @app.websocket("/ws")
     async def ws(socket: WebSocket) -> None:
