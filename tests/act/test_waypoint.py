@@ -11,14 +11,14 @@ from pacavatar.act.waypoint import (
     MPS_PER_PWM,
     PathFollower,
     Roadmap,
-    WaypointConfig,
-    WaypointDriver,
     plan_path,
     wheel_pwm,
 )
 from pacavatar.msgs import EventKind, OccupancyGrid
+from pacavatar.nodes.operator import waypoint_driver
 from pacavatar.perceive.attention import robot_to_map
 from pacavatar.perceive.camera_model import CameraModel, CameraModelConfig
+from pacavatar.perceive.freespace import FreeSpaceConfig, clearance_map
 
 RES = 0.05
 
@@ -35,6 +35,12 @@ def room(wall_gap_y: tuple[float, float] | None = (1.6, 2.6)) -> OccupancyGrid:
     if wall_gap_y is not None:
         d[int(wall_gap_y[0] / RES) : int(wall_gap_y[1] / RES), ix - 1 : ix + 1] = 0
     return OccupancyGrid(data=d, resolution_m=RES, origin_xy=(0.0, 0.0))
+
+
+def roadmap(grid: OccupancyGrid, nodes: np.ndarray | None = None, edges: np.ndarray | None = None) -> Roadmap:
+    """The roadmap as the operator node builds it: the Create 2's footprint and margin."""
+    fs = FreeSpaceConfig()
+    return Roadmap(grid, clearance_map(grid, fs), fs.clearance_m, nodes, edges)
 
 
 def gng_lattice(spacing: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
@@ -59,7 +65,7 @@ def path_clear(rm: Roadmap, path: np.ndarray) -> bool:
 
 def test_straight_line_when_free() -> None:
     nodes, edges = gng_lattice()
-    rm = Roadmap(room(), nodes, edges)
+    rm = roadmap(room(), nodes, edges)
     p = plan_path(rm, np.array([0.5, 0.8]), np.array([1.6, 1.5]))
     assert p.ok and p.via == "direct"
     assert len(p.path) == 2
@@ -68,7 +74,7 @@ def test_straight_line_when_free() -> None:
 
 def test_path_around_the_wall_through_the_door_over_the_gng() -> None:
     nodes, edges = gng_lattice()
-    rm = Roadmap(room(), nodes, edges)
+    rm = roadmap(room(), nodes, edges)
     start, goal = np.array([1.0, 0.6]), np.array([3.0, 0.6])
     p = plan_path(rm, start, goal)
     assert p.ok and p.via == "gng", p.reason
@@ -83,7 +89,7 @@ def test_path_around_the_wall_through_the_door_over_the_gng() -> None:
 
 def test_no_path_through_walls() -> None:
     nodes, edges = gng_lattice()
-    rm = Roadmap(room(wall_gap_y=None), nodes, edges)  # the lattice has edges across the wall
+    rm = roadmap(room(wall_gap_y=None), nodes, edges)  # the lattice has edges across the wall
     p = plan_path(rm, np.array([1.0, 0.6]), np.array([3.0, 0.6]))
     assert not p.ok and len(p.path) == 0
     assert "do not join" in p.reason
@@ -93,19 +99,19 @@ def test_no_path_into_an_obstacle_or_the_unknown() -> None:
     g = room()
     d = g.data.copy()
     d[:, int(3.5 / RES) :] = -1  # unexplored east end
-    rm = Roadmap(OccupancyGrid(d, RES, g.origin_xy), *gng_lattice())
+    rm = roadmap(OccupancyGrid(d, RES, g.origin_xy), *gng_lattice())
     assert "free space" in plan_path(rm, np.array([2.5, 1.0]), np.array([3.8, 1.0])).reason
     assert "free space" in plan_path(rm, np.array([0.5, 0.5]), np.array([2.0, 0.5])).reason  # in the wall
 
 
 def test_a_blocked_straight_line_without_gng_says_so() -> None:
-    rm = Roadmap(room())
+    rm = roadmap(room())
     p = plan_path(rm, np.array([1.0, 0.6]), np.array([3.0, 0.6]))
     assert not p.ok and "no nodes" in p.reason
 
 
 def test_start_near_a_wall_may_leave_it() -> None:
-    rm = Roadmap(room())
+    rm = roadmap(room())
     p = plan_path(rm, np.array([0.5, 0.15]), np.array([0.5, 1.2]))  # 10 cm from the south wall
     assert p.ok and p.via == "direct"
 
@@ -159,7 +165,7 @@ def test_wheel_pwm_keeps_the_arc_within_the_limit() -> None:
 
 
 def test_driver_projects_plans_follows_and_a_lean_cancels() -> None:
-    d = WaypointDriver(config=WaypointConfig())
+    d = waypoint_driver(CameraModel())
     d.observe_map(room())
     d.observe_pose(0.0, 0.8, 1.0, 0.0)  # facing +x
     assert d.set_waypoint(0.0, 0.5, 0.8)
@@ -170,17 +176,19 @@ def test_driver_projects_plans_follows_and_a_lean_cancels() -> None:
     assert goal is not None and goal[0] > 1.0 and abs(goal[1] - 1.0) < 0.02
     v, w = d.step(0.02) or (0.0, 0.0)
     assert v > 0
-    assert not d.lean(0.1, True)  # a short lean (a tremor) does not cancel
-    assert not d.lean(0.12, False)
-    assert not d.lean(0.2, True)
-    assert d.lean(0.36, True)  # held past cancel_lean_s
+    assert not d.lean(0.1, 0.0, 0.5)  # a short lean (a tremor) does not cancel
+    assert not d.lean(0.12, 0.0, 0.0)
+    assert not d.lean(0.2, -0.3, 0.0)
+    assert not d.lean(0.3, 0.05, 0.05)  # at the dead zone's edge: not a deliberate lean
+    assert not d.lean(0.32, -0.3, 0.0)
+    assert d.lean(0.48, 0.0, -0.2)  # held past cancel_lean_s
     assert d.mode == "lean" and not d.active and d.step(0.4) is None
     kinds = [e.kind for e in d.drain()[0]]
     assert kinds == [EventKind.WAYPOINT_CANCELLED, EventKind.WAYPOINT_MODE]
 
 
 def test_driver_says_no_path_above_the_horizon_and_without_a_pose() -> None:
-    d = WaypointDriver(CameraModel(CameraModelConfig(tilt_down_deg=10.0)))
+    d = waypoint_driver(CameraModel(CameraModelConfig(tilt_down_deg=10.0)))
     d.observe_map(room())
     assert not d.set_waypoint(0.0, 0.5, 0.5)
     assert "SLAM pose" in d.drain()[0][-1].detail

@@ -2,14 +2,16 @@
 
 The second drive mode of issue 11 (waypoints suit gaze telepresence best, Araujo et al. 2020): a
 dwell on the floor in the camera view is projected through the camera model onto the floor
-(``CameraModel.image_to_ground``) and with the robot's pose into the map (``robot_to_map``); the
-robot then drives there by itself.
+(``perceive/attention.display_to_floor``) and with the robot's pose into the map; the robot then
+drives there by itself. This module imports no percept (``act`` and ``perceive`` are independent):
+the operator node (``nodes/operator.py``) hands it the projection and the grid's clearance
+(``perceive/freespace.clearance_map``) as functions.
 
 **Planner** (:func:`plan_path`). The perceptual GNG (``learn/platform.py``: its nodes spread over
 the map's free space, its edges join neighbouring places) is the roadmap of a probabilistic
 roadmap planner (Kavraki et al. 1996). Every straight segment the robot would drive is checked on
 the occupancy grid: each point of it, sampled every half cell, must keep the robot's radius plus a
-margin from every occupied or unknown cell (``perceive/freespace.clearance_map``). Steps:
+margin from every occupied or unknown cell (the clearance map the caller computes). Steps:
 
 1. the goal must be in the free space with that clearance (else: no path, and why);
 2. the straight segment start -> goal, when free, is the path (``via="direct"``);
@@ -33,16 +35,13 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from pacavatar.msgs import Event, EventKind, OccupancyGrid
-from pacavatar.perceive.attention import robot_to_map
-from pacavatar.perceive.camera_model import CameraModel
-from pacavatar.perceive.freespace import FreeSpaceConfig, clearance_map
-from pacavatar.perceive.odometry import WHEEL_BASE_MM
 
 __all__ = [
     "MPS_PER_PWM",
@@ -65,7 +64,7 @@ MPS_PER_PWM = 0.5 / 255.0
 class WaypointConfig:
     """The waypoint mode. Defaults: the Create 2 in an indoor room, slower than leaning allows."""
 
-    free: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)  # footprint and margin of every segment
+    wheel_base_m: float = 0.235  # Create 2 (spec p. 27), to turn (v, w) into wheel speeds
     connect_radius_m: float = 2.0  # start and goal join GNG nodes within this distance
     connect_k: int = 8  # ... the nearest this many of them
     max_range_m: float = 3.0  # a target farther from the robot is refused (near the horizon a pixel spans metres)
@@ -73,10 +72,11 @@ class WaypointConfig:
     min_speed_mps: float = 0.06  # when moving: below this the motors' dead band holds the wheels
     max_turn_radps: float = 0.8
     lookahead_m: float = 0.35
-    goal_tolerance_m: float = 0.12
+    goal_tolerance_m: float = 0.08
     slow_radius_m: float = 0.5  # the speed falls linearly to min_speed within this distance of the goal
     turn_in_place_rad: float = 0.9  # a heading error above this turns on the spot
-    cancel_lean_s: float = 0.15  # a lean beyond the dead zone held this long cancels (a tremor does not)
+    cancel_lean: float = 0.1  # a lean this far past the dead zone (normalised) is deliberate: it cancels ...
+    cancel_lean_s: float = 0.15  # ... when held this long (a tremor or settling at the dead zone's edge does not)
     pose_stale_s: float = 0.5  # no pose for this long: stand still
     stuck_s: float = 8.0  # no progress along the path for this long (the assistance holds it): give up
 
@@ -114,19 +114,25 @@ def _no(reason: str) -> Plan:
 
 class Roadmap:
     """The occupancy grid's clearance and the GNG, ready for :func:`plan_path` (build once per
-    map: the clearance is a distance transform of the whole grid)."""
+    map). ``clearance`` (h, w) metres as ``grid.data``: from each cell to the nearest occupied or
+    unknown one (0 on those; ``perceive/freespace.clearance_map``); ``need_m``: what every point
+    of a path must keep (the footprint's radius and a margin, ``FreeSpaceConfig.clearance_m``)."""
 
     def __init__(
         self,
         grid: OccupancyGrid,
+        clearance: np.ndarray,
+        need_m: float,
         nodes: np.ndarray | None = None,
         edges: np.ndarray | None = None,
         config: WaypointConfig | None = None,
     ) -> None:
         self.config = config or WaypointConfig()
         self.grid = grid
-        self.clearance = clearance_map(grid, self.config.free)
-        self.need_m = self.config.free.clearance_m
+        self.clearance = np.asarray(clearance, dtype=np.float64)
+        if self.clearance.shape != grid.shape:
+            raise ValueError(f"clearance {self.clearance.shape} does not match the grid {grid.shape}")
+        self.need_m = float(need_m)
         self.nodes = np.zeros((0, 2)) if nodes is None else np.asarray(nodes, dtype=np.float64).reshape(-1, 2)
         self.edges = np.zeros((0, 2), np.int64) if edges is None else np.asarray(edges, dtype=np.int64).reshape(-1, 2)
         self._free_edges: list[tuple[int, int, float]] | None = None
@@ -333,10 +339,10 @@ class PathFollower:
         return FollowCommand(v, w, False, remaining)
 
 
-def wheel_pwm(v_mps: float, w_radps: float, max_pwm: int) -> tuple[float, float]:
-    """(right, left) Drive PWM for speed ``v`` and turn rate ``w`` (differential drive, the
-    Create 2's wheel base), scaled down together so neither exceeds ``max_pwm`` (same arc)."""
-    half = 0.5 * WHEEL_BASE_MM / 1000.0
+def wheel_pwm(v_mps: float, w_radps: float, max_pwm: int, wheel_base_m: float = 0.235) -> tuple[float, float]:
+    """(right, left) Drive PWM for speed ``v`` and turn rate ``w`` (differential drive), scaled
+    down together so neither exceeds ``max_pwm`` (the same arc, slower)."""
+    half = 0.5 * wheel_base_m
     p_r = (v_mps + w_radps * half) / MPS_PER_PWM
     p_l = (v_mps - w_radps * half) / MPS_PER_PWM
     m = max(abs(p_r), abs(p_l))
@@ -357,11 +363,23 @@ class WaypointDriver:
 
     Frames: the goal, the path and the pose are in the SLAM map's frame (``slam/pose``); a GNG in
     another frame (``frame_id`` not ``map``) is not used as a roadmap (only the straight line).
+
+    ``to_floor(u, v)``: the floor point ``(x_forward_m, y_left_m)`` in the robot frame shown at
+    normalised image point ``(u, v)``, None off the floor; ``clearance(grid)`` and ``need_m``: as
+    :class:`Roadmap` takes them.
     """
 
-    def __init__(self, camera: CameraModel | None = None, config: WaypointConfig | None = None) -> None:
+    def __init__(
+        self,
+        to_floor: Callable[[float, float], tuple[float, float] | None],
+        clearance: Callable[[OccupancyGrid], np.ndarray],
+        need_m: float,
+        config: WaypointConfig | None = None,
+    ) -> None:
         self.config = config or WaypointConfig()
-        self.camera = camera if camera is not None else CameraModel()
+        self.to_floor = to_floor
+        self.clearance = clearance
+        self.need_m = need_m
         self.mode = "lean"
         self.state = "idle"  # idle | following | reached | cancelled | no_path
         self.goal: np.ndarray | None = None
@@ -415,12 +433,14 @@ class WaypointDriver:
         if self.mode != "waypoint":
             self.set_mode(t_s, "waypoint")
         why = self._why_not(t_s, u, v)
-        if why is not None:
-            return self._no_path(t_s, why, None)
+        floor = None if why is not None else self.to_floor(u, v)
+        if floor is None:
+            return self._no_path(t_s, why or "the point is at or above the horizon, not on the floor", None)
         assert self._pose is not None and self._grid is not None
         _t, x, y, th = self._pose
-        xf, yl = (float(a) for a in self.camera.image_to_ground(u, v))
-        goal = robot_to_map((x, y, th), xf, yl)
+        xf, yl = floor
+        c, sn = math.cos(th), math.sin(th)
+        goal = np.array([x + c * xf - sn * yl, y + sn * xf + c * yl])  # the robot frame into the map
         if math.hypot(xf, yl) > self.config.max_range_m:
             return self._no_path(t_s, f"the target is {math.hypot(xf, yl):.1f} m away, beyond "
                                       f"{self.config.max_range_m:g} m", goal)  # fmt: skip
@@ -443,9 +463,6 @@ class WaypointDriver:
             return "the robot's place on the map is not known (no recent SLAM pose)"
         if self._grid is None:
             return "there is no map yet"
-        xf, yl = (float(a) for a in self.camera.image_to_ground(u, v))
-        if not (math.isfinite(xf) and math.isfinite(yl)):
-            return "the point is at or above the horizon, not on the floor"
         return None
 
     def cancel(self, t_s: float, why: str) -> None:
@@ -458,12 +475,13 @@ class WaypointDriver:
         self._event(t_s, EventKind.WAYPOINT_CANCELLED, why, self._plan_data())
         self._publish_state(t_s, why)
 
-    def lean(self, t_s: float, beyond_dead_zone: bool) -> bool:
-        """The operator's lean this tick; True when a lean held beyond the dead zone for
-        ``cancel_lean_s`` cancels the waypoint mode (the caller drives by the lean again)."""
+    def lean(self, t_s: float, nx: float, ny: float) -> bool:
+        """The operator's lean this tick (normalised, after the dead zone); True when a lean of
+        at least ``cancel_lean`` held for ``cancel_lean_s`` cancels the waypoint mode (the caller
+        drives by the lean again)."""
         if self.mode != "waypoint":
             return False
-        if not beyond_dead_zone:
+        if math.hypot(nx, ny) < self.config.cancel_lean:
             self._lean_since = None
             return False
         if self._lean_since is None:
@@ -512,7 +530,7 @@ class WaypointDriver:
             assert self._grid is not None
             g = self._graph
             nodes, edges = (g[1], g[2]) if g is not None and g[0] == "map" else (None, None)
-            self._roadmap = Roadmap(self._grid, nodes, edges, self.config)
+            self._roadmap = Roadmap(self._grid, self.clearance(self._grid), self.need_m, nodes, edges, self.config)
         return self._roadmap
 
     def _no_path(self, t_s: float, why: str, goal: np.ndarray | None) -> bool:

@@ -33,7 +33,9 @@ from pacavatar.msgs import (
     SlamMap,
     WheelCommand,
 )
+from pacavatar.perceive.attention import display_to_floor
 from pacavatar.perceive.camera_model import CameraModel
+from pacavatar.perceive.freespace import FreeSpaceConfig, clearance_map
 from pacavatar.perceive.pressure import CalibrationRecorder, CogEstimator, MatCalibration, OperatorCalibration
 
 __all__ = [
@@ -44,6 +46,7 @@ __all__ = [
     "NullCognition",
     "OperatorNode",
     "Sensitivity",
+    "waypoint_driver",
 ]
 
 Publish = Callable[[str, Any], None]
@@ -116,6 +119,15 @@ class IdentitySensitivity:
         return _Out(nx, ny)
 
 
+def waypoint_driver(camera: CameraModel, config: WaypointConfig | None = None) -> WaypointDriver:
+    """The waypoint mode with its percepts: targets through ``camera`` onto the floor, segments
+    checked against the free space of ``perceive/freespace`` (the Create 2's footprint and margin)."""
+    fs = FreeSpaceConfig()
+    return WaypointDriver(
+        lambda u, v: display_to_floor(u, v, camera), lambda g: clearance_map(g, fs), fs.clearance_m, config
+    )
+
+
 class OperatorNode:
     def __init__(
         self,
@@ -154,7 +166,8 @@ class OperatorNode:
         self._w = 0.0
         self.robot_xy: np.ndarray | None = None
         # the waypoint mode (act/waypoint.py): the camera model projects the display's targets
-        self.waypoint = WaypointDriver(camera_model, waypoint)
+        self.camera_model = camera_model if camera_model is not None else CameraModel()
+        self.waypoint = waypoint_driver(self.camera_model, waypoint)
 
     def connect(self) -> None:
         self.mat.connect()
@@ -280,14 +293,14 @@ class OperatorNode:
         wp = self.waypoint
         if wp.mode != "waypoint":
             return None
-        cancelled = wp.lean(t, cog.nx != 0.0 or cog.ny != 0.0)
+        cancelled = wp.lean(t, cog.nx, cog.ny)
         vw = None if cancelled else wp.step(t)
         self._publish_waypoint()
         if cancelled:
             return None
         if vw is None:
             return self.mapper.stop(t)  # waypoint mode, no target: stand still (still armed)
-        p_r, p_l = wheel_pwm(vw[0], vw[1], self.mapper.config.max_pwm)
+        p_r, p_l = wheel_pwm(vw[0], vw[1], self.mapper.config.max_pwm, wp.config.wheel_base_m)
         nx, ny = self.mapper.invert(p_r, p_l)
         return self.mapper.command(t, nx, ny)
 

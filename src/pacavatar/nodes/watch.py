@@ -120,6 +120,7 @@ class PacedSession:
             session.operator.gaze = self.mouse  # the operator node connects and reads it
             on_gaze = self.mouse.push
         hub.connect_requests(on_arm=self._queue_arm, on_stop=self._queue_stop, on_gaze=on_gaze)
+        self._wire_waypoints(session, hub)
         hub.set_link("local", None, "one process: the simulated robot and operator share a bus")
         sc = session.config.session
         hub.set_session_info(
@@ -133,8 +134,30 @@ class PacedSession:
     def _queue_stop(self, reason: str) -> None:
         self._requests.put((ControlRequest.DISARM, reason))
 
+    # -- the waypoint mode (mapnav): the page's mode and target, run on the session thread ---------
+    def _wire_waypoints(self, session: Any, hub: DisplayHub) -> None:
+        self._operator_requests: queue.SimpleQueue[Callable[[], Any]] = queue.SimpleQueue()
+        op = session.operator
+        hub.set_camera_model(op.camera_model)  # the planned path drawn into the camera view
+        hub.connect_requests(
+            on_mode=lambda mode: self._operator_requests.put(lambda: op.set_mode(mode)),
+            on_waypoint=lambda u, v: self._operator_requests.put(lambda: op.set_waypoint(u, v)),
+        )
+
+    def _drain_operator_requests(self) -> None:
+        while True:
+            try:
+                request = self._operator_requests.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                request()
+            except ValueError as exc:  # a mode the operator node does not know: logged, the session goes on
+                log.warning("display request refused: %s", exc)
+
     def _drain_requests(self, t_s: float) -> None:
         """Publish the queued requests on ``control`` (session thread)."""
+        self._drain_operator_requests()
         while True:
             try:
                 request, reason = self._requests.get_nowait()

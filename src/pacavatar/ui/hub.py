@@ -308,7 +308,8 @@ class DisplayHub:
 
     def set_camera_model(self, camera: Any) -> None:
         """The camera model the planned path is projected into the camera view with
-        (``perceive/camera_model.CameraModel``; default: the simulated webcam's)."""
+        (``perceive/camera_model.CameraModel``, or anything with its ``ground_to_image``; until
+        it is set, the path is drawn on the map only)."""
         with self._lock:
             self._map.camera = camera
 

@@ -29,15 +29,26 @@ import math
 import struct
 import zlib
 from collections import deque
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
+from fastapi import Request
+from fastapi.responses import JSONResponse, Response
 
 from pacavatar.bus import keys
 from pacavatar.msgs import OccupancyGrid, PerceptualGraph, Pose2D, SlamMap
-from pacavatar.perceive.camera_model import CameraModel
 
-__all__ = ["MAP_TOPICS", "MapState", "grid_png", "install_map_routes", "path_in_image"]
+__all__ = ["MAP_TOPICS", "FloorToImage", "MapState", "grid_png", "install_map_routes", "path_in_image"]
+
+
+class FloorToImage(Protocol):
+    """What the camera view needs of the camera model (``perceive/camera_model.CameraModel``; the
+    runner hands it in, ``ui`` imports no percept)."""
+
+    forward_offset_m: float
+
+    def ground_to_image(self, x_fwd_m: Any, y_left_m: Any) -> tuple[np.ndarray, np.ndarray]: ...
+
 
 MAP_TOPICS = frozenset({keys.SLAM_MAP, keys.SLAM_POSE, keys.COGNITION_GRAPH, keys.OPERATOR_WAYPOINT})
 
@@ -58,7 +69,7 @@ def grid_png(grid: OccupancyGrid) -> bytes:
 
 
 def path_in_image(
-    path_xy: np.ndarray, pose: tuple[float, float, float], camera: CameraModel, step_m: float = 0.05
+    path_xy: np.ndarray, pose: tuple[float, float, float], camera: FloorToImage, step_m: float = 0.05
 ) -> list[list[float]]:
     """A map-frame path as seen in the camera image: normalised ``[u, v]`` points (0..1 from the
     top-left), the path densified every ``step_m`` so its image is a fair polyline, only the floor
@@ -86,9 +97,9 @@ def path_in_image(
 class MapState:
     """The latest map, pose, path, GNG and plan (not thread-safe: the hub holds its lock)."""
 
-    def __init__(self, path_step_m: float = 0.05, max_path_points: int = 4000, camera: CameraModel | None = None):
+    def __init__(self, path_step_m: float = 0.05, max_path_points: int = 4000, camera: FloorToImage | None = None):
         self.path_step_m = path_step_m
-        self.camera = camera if camera is not None else CameraModel()
+        self.camera = camera  # None: the planned path is not drawn into the camera view
         self._grid: OccupancyGrid | None = None
         self._grid_t = 0.0
         self.grid_seq = 0
@@ -136,7 +147,7 @@ class MapState:
         if p is None:
             return {"mode": "lean", "state": "idle", "detail": "", "goal": None, "path_image": []}
         img: list[list[float]] = []
-        if p.get("state") == "following" and self._pose is not None and p.get("path"):
+        if p.get("state") == "following" and self._pose is not None and p.get("path") and self.camera is not None:
             pose = (self._pose.x_m, self._pose.y_m, self._pose.theta_rad)
             img = path_in_image(np.asarray(p["path"], dtype=np.float64), pose, self.camera)
         return {
@@ -195,9 +206,6 @@ def install_map_routes(app: Any, hub: Any, max_body_bytes: int) -> None:
     """``GET /api/map``, ``GET /api/map.png``, ``POST /api/mode`` (``{"mode": "lean"|"waypoint"}``)
     and ``POST /api/waypoint`` (``{"u": number, "v": number}``, normalised camera image
     coordinates 0..1) on the display's app (``ui/server.py`` calls this in ``create_app``)."""
-    from fastapi import Request
-    from fastapi.responses import JSONResponse, Response
-
     from pacavatar.ui.server import BadRequest, _parse_json_object, _read_body
 
     @app.get("/api/map")

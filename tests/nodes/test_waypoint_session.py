@@ -1,0 +1,80 @@
+"""The waypoint mode end to end in a lockstep session: the simulated patient stops leaning and
+looks at a spot on the floor ahead; the robot drives there by itself and stops within the
+tolerance; a lean beyond the dead zone cancels the next target and returns to leaning."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pacavatar.bus import keys
+from pacavatar.config import SessionConfig, SystemConfig
+from pacavatar.msgs import EventKind, PerceptualGraph
+from pacavatar.nodes.session import Session
+
+DRIVE_T0 = 16.0  # the default calibration: 1 + 4 + 4 x 2.5 + 1 s
+TARGET_UV = (0.6, 0.35)  # a spot on the floor about 0.6 m ahead, a little right
+
+
+def run_script(script: list[tuple[float, str]], duration_s: float):
+    """A session with a pace hook that, at the given times, tells the patient to sit still
+    (``still``) or to drive by leaning again (``lean``), or sets the target (``target``)."""
+    cfg = SystemConfig(session=SessionConfig(duration_s=duration_s, devices="sim", gaze="none", record_camera=False))
+    s = Session(cfg)
+    log: dict[str, list] = {"target_poses": []}
+    todo = list(script)
+    seen: list[tuple[str, object]] = []
+    s.bus.subscribe(keys.EVENTS, lambda t, ev: seen.append((ev.kind, ev)))
+    graphs: list[PerceptualGraph] = []
+    s.bus.subscribe(keys.COGNITION_GRAPH, lambda t, g: graphs.append(g))
+    cmds: list[tuple[float, int, int]] = []
+    s.bus.subscribe(keys.BASE_CMD, lambda t, c: cmds.append((c.t_s, c.right_pwm, c.left_pwm)))
+
+    def pace(now_s: float, next_s: float) -> None:
+        while todo and now_s >= todo[0][0]:
+            _t, what = todo.pop(0)
+            if what == "still":
+                s.patient.instruct("neutral")
+            elif what == "lean":
+                s.patient.instruct("drive")
+            elif what == "target":
+                log["target_poses"].append(s.world.pose())
+                s.operator.set_waypoint(*TARGET_UV)
+
+    r = s.run(pace=pace)
+    return s, r, seen, graphs, np.array(cmds), log
+
+
+@pytest.mark.slow
+def test_the_robot_drives_to_the_gaze_target_and_a_lean_cancels_the_next() -> None:
+    t_target = DRIVE_T0 + 4.0
+    script = [(DRIVE_T0 + 2.0, "still"), (t_target, "target"), (t_target + 12.0, "target"), (t_target + 13.0, "lean")]
+    s, r, seen, graphs, cmds, log = run_script(script, t_target + 17.0)
+    kinds = [k for k, _ in seen if k.startswith("waypoint.")]
+    assert kinds[:3] == [EventKind.WAYPOINT_MODE, EventKind.WAYPOINT_SET, EventKind.WAYPOINT_REACHED], kinds
+    set_ev = next(ev for k, ev in seen if k == EventKind.WAYPOINT_SET)
+    reached = next(ev for k, ev in seen if k == EventKind.WAYPOINT_REACHED)
+    assert reached.t_s - set_ev.t_s < 12.0
+    assert reached.data["error_m"] <= s.operator.waypoint.config.goal_tolerance_m
+    # the robot really went there: in the world, it moved forward by about the projected distance
+    cam = s.operator.camera_model
+    fwd, left = (float(a) for a in cam.image_to_ground(*TARGET_UV))
+    p0 = log["target_poses"][0]
+    p1 = next(p for p in s.metrics.pose_array() if p[0] >= reached.t_s)
+    moved = math.hypot(p1[1] - p0.x_m, p1[2] - p0.y_m)
+    assert moved == pytest.approx(math.hypot(fwd, left), abs=0.2)
+    assert r.metrics.collisions == 0
+    p2 = next(p for p in s.metrics.pose_array() if p[0] >= reached.t_s + 2.0)
+    assert math.hypot(p2[1] - p1[1], p2[2] - p1[2]) < 0.02  # and stays there
+    # the second target, then the patient leans: cancelled, back to lean, and the leans drive again
+    assert kinds[3:6] == [EventKind.WAYPOINT_SET, EventKind.WAYPOINT_CANCELLED, EventKind.WAYPOINT_MODE], kinds
+    cancel = [ev for k, ev in seen if k == EventKind.WAYPOINT_CANCELLED][0]
+    assert "leaned" in cancel.detail and cancel.t_s > t_target + 13.0
+    assert s.operator.waypoint.mode == "lean"
+    after = cmds[cmds[:, 0] > cancel.t_s + 1.0]
+    assert np.abs(after[:, 1:]).max() > 20
+    # the perceptual GNG went out on the bus at about 1 Hz, in the SLAM map's frame
+    assert len(graphs) >= 0.8 * (t_target + 17.0) and graphs[-1].frame_id == "map"
+    assert len(graphs[-1].nodes) > 10 and len(graphs[-1].edges) > 10
