@@ -411,6 +411,12 @@ class OperatorRunner:
             on_arm=lambda source: self.request_arm(), on_stop=lambda reason: self.request_disarm(reason)
         )
         self.hub.connect_takeover(lambda source: self.request_takeover())
+        # the waypoint mode (mapnav): the page's mode and target reach the node through the inbox
+        self.hub.set_camera_model(self.node.camera_model)
+        self.hub.connect_requests(
+            on_mode=lambda mode: self.inbox.put("_waypoint", ("mode", mode)),
+            on_waypoint=lambda u, v: self.inbox.put("_waypoint", ("target", (u, v))),
+        )
         # Host always; the token on POSTs and /ws; a browser's POST also its Origin and JSON
         self.http_guard = guard = WebGuard(plain_clients=True)
         app = create_app(self.hub, guard=guard)
@@ -623,6 +629,13 @@ class OperatorRunner:
             else:
                 self.arm_pending = False
                 self._control(ControlRequest.DISARM, now, msg[1])
+            return
+        if topic == "_waypoint":  # the display's drive mode and gaze target (mapnav)
+            kind, arg = msg
+            if kind == "mode":
+                self.node.set_mode(arg)
+            else:
+                self.node.set_waypoint(*arg)
             return
         self._seen(topic, msg)
         handler = handlers.get(topic)
