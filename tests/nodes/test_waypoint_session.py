@@ -78,3 +78,28 @@ def test_the_robot_drives_to_the_gaze_target_and_a_lean_cancels_the_next() -> No
     # the perceptual GNG went out on the bus at about 1 Hz, in the SLAM map's frame
     assert len(graphs) >= 0.8 * (t_target + 17.0) and graphs[-1].frame_id == "map"
     assert len(graphs[-1].nodes) > 10 and len(graphs[-1].edges) > 10
+
+
+def test_watch_queues_the_pages_mode_and_target_to_the_session_thread() -> None:
+    """The page's LEAN/WAYPOINT and a target on the floor reach the operator node on the session
+    thread (the pace hook), not on the server's; a target before driving is refused with a reason."""
+    from pacavatar.nodes.watch import PacedSession, WatchConfig
+    from pacavatar.ui.hub import DisplayHub
+
+    cfg = SystemConfig(session=SessionConfig(duration_s=2.0, devices="sim", run_slam=False, run_cognition=False))
+    session = Session(cfg)
+    hub = DisplayHub()
+    p = PacedSession(session, hub, WatchConfig(speed=100.0))
+    assert hub.request_mode("waypoint") and hub.request_waypoint(0.5, 0.7)
+    assert session.operator.waypoint.mode == "lean"  # queued, not run on this thread
+    seen: list = []
+    session.bus.subscribe(keys.EVENTS, lambda t, ev: seen.append(ev))
+    p.pace(0.0, 0.01)
+    assert session.operator.waypoint.mode == "waypoint"
+    kinds = [ev.kind for ev in seen]
+    assert kinds == [EventKind.WAYPOINT_MODE, EventKind.WAYPOINT_NO_PATH]
+    assert seen[-1].detail == "not driving yet"
+    assert hub.status()["waypoint"]["mode"] == "waypoint"
+    assert hub.request_mode("hover")  # delivered, refused on the session thread, logged: the session goes on
+    p.pace(0.01, 0.02)
+    assert session.operator.waypoint.mode == "waypoint"
