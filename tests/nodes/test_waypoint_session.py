@@ -5,6 +5,7 @@ tolerance; a lean beyond the dead zone cancels the next target and returns to le
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,16 +14,17 @@ from pacavatar.bus import keys
 from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.msgs import EventKind, PerceptualGraph
 from pacavatar.nodes.session import Session
+from pacavatar.record.reader import read_messages
 
 DRIVE_T0 = 16.0  # the default calibration: 1 + 4 + 4 x 2.5 + 1 s
 TARGET_UV = (0.6, 0.35)  # a spot on the floor about 0.6 m ahead, a little right
 
 
-def run_script(script: list[tuple[float, str]], duration_s: float):
+def run_script(script: list[tuple[float, str]], duration_s: float, mcap: Path | None = None):
     """A session with a pace hook that, at the given times, tells the patient to sit still
     (``still``) or to drive by leaning again (``lean``), or sets the target (``target``)."""
     cfg = SystemConfig(session=SessionConfig(duration_s=duration_s, devices="sim", gaze="none", record_camera=False))
-    s = Session(cfg)
+    s = Session(cfg, mcap_path=mcap)
     log: dict[str, list] = {"target_poses": []}
     todo = list(script)
     seen: list[tuple[str, object]] = []
@@ -48,10 +50,11 @@ def run_script(script: list[tuple[float, str]], duration_s: float):
 
 
 @pytest.mark.slow
-def test_the_robot_drives_to_the_gaze_target_and_a_lean_cancels_the_next() -> None:
+def test_the_robot_drives_to_the_gaze_target_and_a_lean_cancels_the_next(tmp_path: Path) -> None:
     t_target = DRIVE_T0 + 4.0
     script = [(DRIVE_T0 + 2.0, "still"), (t_target, "target"), (t_target + 12.0, "target"), (t_target + 13.0, "lean")]
-    s, r, seen, graphs, cmds, log = run_script(script, t_target + 17.0)
+    mcap = tmp_path / "s.mcap"
+    s, r, seen, graphs, cmds, log = run_script(script, t_target + 17.0, mcap)
     kinds = [k for k, _ in seen if k.startswith("waypoint.")]
     assert kinds[:3] == [EventKind.WAYPOINT_MODE, EventKind.WAYPOINT_SET, EventKind.WAYPOINT_REACHED], kinds
     set_ev = next(ev for k, ev in seen if k == EventKind.WAYPOINT_SET)
@@ -78,6 +81,18 @@ def test_the_robot_drives_to_the_gaze_target_and_a_lean_cancels_the_next() -> No
     # the perceptual GNG went out on the bus at about 1 Hz, in the SLAM map's frame
     assert len(graphs) >= 0.8 * (t_target + 17.0) and graphs[-1].frame_id == "map"
     assert len(graphs[-1].nodes) > 10 and len(graphs[-1].edges) > 10
+    # all of it is in the recording and reads back
+    rec: dict[str, list] = {keys.EVENTS: [], keys.OPERATOR_WAYPOINT: [], keys.COGNITION_GRAPH: []}
+    for topic, msg in read_messages(mcap, list(rec)):
+        rec[topic].append(msg)
+    assert [e.kind for e in rec[keys.EVENTS] if e.kind.startswith("waypoint.")] == kinds
+    states = [m["state"] for m in rec[keys.OPERATOR_WAYPOINT]]
+    assert states[:3] == ["idle", "following", "reached"] and "cancelled" in states
+    following = next(m for m in rec[keys.OPERATOR_WAYPOINT] if m["state"] == "following")
+    assert following["via"] == "direct" and len(following["path"]) == 2
+    g = rec[keys.COGNITION_GRAPH][-1]
+    assert isinstance(g, PerceptualGraph) and np.array_equal(g.nodes, graphs[-1].nodes)
+    assert g.edges.dtype == np.int64 and g.edges.shape == graphs[-1].edges.shape
 
 
 def test_watch_queues_the_pages_mode_and_target_to_the_session_thread() -> None:
