@@ -119,12 +119,19 @@ class IdentitySensitivity:
         return _Out(nx, ny)
 
 
+WAYPOINT_FILL_HOLES_CELLS = 2
+"""Specks of unseen floor up to about 5 cells (25 cm at 5 cm) across inside the free area do not block a path."""
+
+
 def waypoint_driver(camera: CameraModel, config: WaypointConfig | None = None) -> WaypointDriver:
     """The waypoint mode with its percepts: targets through ``camera`` onto the floor, segments
     checked against the free space of ``perceive/freespace`` (the Create 2's footprint and margin)."""
     fs = FreeSpaceConfig()
     return WaypointDriver(
-        lambda u, v: display_to_floor(u, v, camera), lambda g: clearance_map(g, fs), fs.clearance_m, config
+        lambda u, v: display_to_floor(u, v, camera),
+        lambda g: clearance_map(g, fs, fill_holes_cells=WAYPOINT_FILL_HOLES_CELLS),
+        fs.clearance_m,
+        config,
     )
 
 

@@ -44,13 +44,23 @@ def free_space(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np
     return passable
 
 
-def clearance_map(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np.ndarray:
+def clearance_map(grid: OccupancyGrid, config: FreeSpaceConfig | None = None, fill_holes_cells: int = 0) -> np.ndarray:
     """(h, w) float64 metres, ``[iy, ix]``: from each known-free cell's centre to the nearest
     non-free cell's edge (occupied, unknown or outside the grid); 0 on non-free cells. Steps (1)
-    and (2) of :func:`free_space`; the waypoint planner checks segments against it."""
+    and (2) of :func:`free_space`; the waypoint planner checks segments against it.
+
+    ``fill_holes_cells`` > 0: unknown or uncertain cells (occupancy -1, or between
+    ``free_max_percent`` and 65) in holes of the free area that a closing with a square of
+    ``2 * fill_holes_cells + 1`` cells fills count as free: the rays of a scan leave such
+    specks unseen in floor that is plainly free around them. Occupied cells (>= 65) never do.
+    """
     cfg = config or FreeSpaceConfig()
     d = grid.data
     free = (d >= 0) & (d <= cfg.free_max_percent)
+    if fill_holes_cells > 0:
+        k = 2 * int(fill_holes_cells) + 1
+        closed = ndimage.binary_closing(free, structure=np.ones((k, k), dtype=bool), border_value=0)
+        free = free | (closed & (d < 65))
     # (2) pad by one non-free cell so the grid border counts as unknown.
     padded = np.pad(free, 1, constant_values=False)
     dist_cells = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
