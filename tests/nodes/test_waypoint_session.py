@@ -118,3 +118,52 @@ def test_watch_queues_the_pages_mode_and_target_to_the_session_thread() -> None:
     assert hub.request_mode("hover")  # delivered, refused on the session thread, logged: the session goes on
     p.pace(0.01, 0.02)
     assert session.operator.waypoint.mode == "waypoint"
+
+
+BOX_COURSE = str(Path(__file__).parent / "data" / "room_box.toml")  # a test course: a low box ahead
+
+
+@pytest.mark.slow
+def test_the_robot_goes_round_a_box_over_the_perceptual_gng() -> None:
+    """A target beyond a box, a little to the side: the straight way grazes the box, so the path
+    goes over the GNG the cognition node learnt from the SLAM map; the robot gets there without
+    touching the box."""
+    target = np.array([2.5, 2.0])  # world; the box spans x 1.85..2.15, y 1.35..1.65; the start (1.0, 1.5, 0)
+    cfg = SystemConfig(
+        session=SessionConfig(duration_s=40.0, devices="sim", gaze="none", scenario=BOX_COURSE, record_camera=False)
+    )
+    s = Session(cfg)
+    seen: list = []
+    s.bus.subscribe(keys.EVENTS, lambda t, ev: seen.append(ev) if ev.kind.startswith("waypoint.") else None)
+    done: set[str] = set()
+
+    def pace(now_s: float, next_s: float) -> None:
+        if now_s >= DRIVE_T0 + 0.05 and "still" not in done:
+            done.add("still")
+            s.patient.instruct("neutral")  # before the first lean: the robot stays at the start
+        if now_s >= 24.0 and "target" not in done:
+            done.add("target")
+            p = s.world.pose()  # where the patient sees the floor from
+            c, sn = math.cos(p.theta_rad), math.sin(p.theta_rad)
+            d = target - (p.x_m, p.y_m)
+            u, v = s.operator.camera_model.ground_to_image(c * d[0] + sn * d[1], -sn * d[0] + c * d[1])
+            assert 0 < u < 1 and 0 < v < 1  # in the camera view
+            s.operator.set_waypoint(float(u), float(v))
+
+    r = s.run(pace=pace)
+    kinds = [ev.kind for ev in seen]
+    assert kinds == [EventKind.WAYPOINT_MODE, EventKind.WAYPOINT_SET, EventKind.WAYPOINT_REACHED], [
+        (ev.kind, ev.detail) for ev in seen
+    ]
+    plan = seen[1]
+    assert plan.data["via"] == "gng"
+    assert plan.data["length_m"] > float(np.hypot(*(target - (1.0, 1.5))))  # a detour, not the straight line
+    P = r.metrics.pose_array()
+    end = P[P[:, 0] >= seen[2].t_s][0, 1:3]
+    assert float(np.hypot(*(end - target))) < 0.15  # the SLAM map's frame and the world's agree this well
+    assert r.metrics.collisions == 0
+    # the footprint (radius 0.17 m) never came within 5 cm of the box
+    box = np.array([[1.85, 1.35], [2.15, 1.65]])
+    xy = P[:, 1:3]
+    gap = np.hypot(np.clip(xy[:, 0], *box[:, 0]) - xy[:, 0], np.clip(xy[:, 1], *box[:, 1]) - xy[:, 1]) - 0.17
+    assert gap.min() >= 0.05
