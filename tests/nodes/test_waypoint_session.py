@@ -167,3 +167,42 @@ def test_the_robot_goes_round_a_box_over_the_perceptual_gng() -> None:
     xy = P[:, 1:3]
     gap = np.hypot(np.clip(xy[:, 0], *box[:, 0]) - xy[:, 0], np.clip(xy[:, 1], *box[:, 1]) - xy[:, 1]) - 0.17
     assert gap.min() >= 0.05
+
+
+def test_stop_cancels_the_waypoint_and_the_node_then_commands_zero() -> None:
+    """A safety stop (STOP on the display, a bump...) cancels the target; the node stays in the
+    waypoint mode with nothing to follow and commands zero; an unknown mode is refused."""
+    from pacavatar.msgs import CenterOfGravity, Event, OccupancyGrid, Phase, Pose2D, SlamMap
+    from pacavatar.nodes.operator import OperatorNode
+
+    class Belt:  # the belt is not what this test is about
+        def send(self, pattern: object) -> object:
+            return pattern
+
+        def events(self) -> list:
+            return []
+
+    out: list[tuple[str, object]] = []
+    clock = [30.0]
+    node = OperatorNode(None, Belt(), lambda t, m: out.append((t, m)), lambda: clock[0])  # type: ignore[arg-type]
+    node.phase = Phase.DRIVE
+    d = np.zeros((60, 80), dtype=np.int8)
+    d[[0, -1], :] = 100
+    d[:, [0, -1]] = 100
+    node.on_message(keys.SLAM_MAP, SlamMap(29.0, OccupancyGrid(d, 0.05, (-1.0, -1.5))))
+    node.on_message(keys.SLAM_POSE, Pose2D(30.0, 0.0, 0.0, 0.0))
+    assert node.set_waypoint(0.5, 0.5)
+    node.last_cog = CenterOfGravity(30.0, 0.0, 0.0, 900.0)  # sitting still: inside the dead zone
+    node.tick_control()
+    cmd = [m for t, m in out if t == keys.BASE_CMD][-1]
+    assert cmd.right_pwm > 0 and cmd.left_pwm > 0  # driving to the target
+    node.on_message(keys.EVENTS, Event(30.01, EventKind.SAFETY_STOP, "STOP pressed on the display", "safety"))
+    ev = [m for t, m in out if t == keys.EVENTS][-1]
+    assert ev.kind == EventKind.WAYPOINT_CANCELLED and "STOP" in ev.detail
+    clock[0] = 30.04
+    node.tick_control()
+    cmd = [m for t, m in out if t == keys.BASE_CMD][-1]
+    assert (cmd.right_pwm, cmd.left_pwm) == (0, 0) and node.waypoint.mode == "waypoint"
+    assert [m["state"] for t, m in out if t == keys.OPERATOR_WAYPOINT] == ["idle", "following", "cancelled"]
+    with pytest.raises(ValueError, match="mode"):
+        node.set_mode("hover")
