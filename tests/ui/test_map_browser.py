@@ -87,7 +87,7 @@ def test_map_panel_in_chromium(served, page, tmp_path) -> None:
         "() => Number(document.getElementById('camera-path').dataset.points || 0) > 5", timeout=5_000
     )
     assert "driving to the target" in page.locator("#nav-state").inner_text()
-    assert "waypoint" in page.locator("#nav-mode").inner_text()
+    assert "WAYPOINT" in page.locator("#nav-mode").inner_text()
     shots = Path(os.environ.get("PACAVATAR_SCREENSHOT_DIR", tmp_path))
     shots.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(shots / "display_map.png"))

@@ -114,7 +114,7 @@
 
   function drawMode(w) {
     const mode = w.mode || "lean";
-    $("nav-mode").textContent = mode === "waypoint" ? "waypoint (look at the floor)" : "lean";
+    $("nav-mode").textContent = mode === "waypoint" ? "WAYPOINT: look at the floor" : "LEAN";
     $("mode-lean").classList.toggle("on", mode === "lean");
     $("mode-waypoint").classList.toggle("on", mode === "waypoint");
     const words = { following: "driving to the target", reached: "target reached", cancelled: "cancelled", no_path: "no path" };
