@@ -193,7 +193,8 @@ def test_operator_program_runs_the_cognitive_platform_on_the_robots_slam_topics(
     assert operator_main(["--no-cognition", "--tls", "/nonexistent"]) == 2
     off.cfg = OperatorLiveConfig(http="", session=SessionConfig(run_cognition=False))
     off.build()
-    assert off.side.cognition is None and dict(off.side.inputs()).get(keys.SLAM_MAP) is None
+    assert off.side.cognition is None
+    assert dict(off.side.inputs()).get(keys.SLAM_MAP) == off.node.on_message  # the waypoint mode's map only
 
 
 def test_operator_model_folder_goes_into_the_cognition_node_and_is_saved_back(tmp_path: Path, capsys) -> None:
