@@ -137,6 +137,8 @@ def _pairs(v: Any, dt: Any) -> np.ndarray:
         for p in v
     ):
         raise ValueError("expected a list of [number, number] pairs")
+    if np.dtype(dt).kind == "i" and not all(isinstance(x, int) for p in v for x in p):
+        raise ValueError("expected integer pairs (row indices)")
     a = np.asarray(v, dtype=dt).reshape(-1, 2)
     if not np.isfinite(a).all():
         raise ValueError("non-finite coordinate")
