@@ -206,3 +206,34 @@ def test_stop_cancels_the_waypoint_and_the_node_then_commands_zero() -> None:
     assert [m["state"] for t, m in out if t == keys.OPERATOR_WAYPOINT] == ["idle", "following", "cancelled"]
     with pytest.raises(ValueError, match="mode"):
         node.set_mode("hover")
+
+
+def test_the_live_operator_gets_the_gng_from_its_cognition_worker_through_the_inbox() -> None:
+    """The live operator steps the cognition node on a worker thread; the graph it publishes goes
+    to the loop's inbox, and from there to the operator node (the roadmap) and the display."""
+    from pacavatar.msgs import OccupancyGrid, Pose2D, SlamMap
+    from pacavatar.nodes.live import OperatorRunner
+    from pacavatar.nodes.live_config import OperatorLiveConfig
+
+    op = OperatorRunner(OperatorLiveConfig(http=""))
+    op.build()
+    cog = op.side.cognition
+    try:
+        handlers = dict(op.side.inputs())
+        cells = np.zeros((40, 40), dtype=np.int8)
+        cells[[0, -1], :] = 100
+        cells[:, [0, -1]] = 100
+        grid = OccupancyGrid(data=cells, resolution_m=0.05, origin_xy=(0.0, 0.0))
+        op._handle(keys.SLAM_MAP, SlamMap(t_s=1.0, grid=grid), 1.0, handlers)
+        for i in range(30):
+            cog.step(1.0 + 0.05 * i, None, np.array([0.2, 0.4]))
+            op._handle(keys.SLAM_POSE, Pose2D(t_s=1.0 + 0.05 * i, x_m=1.0, y_m=1.0, theta_rad=0.0), 1.0, handlers)
+            assert cog.flush()
+        items = op.inbox.wait(0.5)
+        graphs = [m for t, m in items if t == keys.COGNITION_GRAPH]
+        assert len(graphs) == 2 and all(isinstance(g, PerceptualGraph) and g.frame_id == "map" for g in graphs)
+        for t, m in items:
+            op._handle(t, m, 2.5, handlers)
+        assert op.node.waypoint._graph is not None and op.node.waypoint._graph[0] == "map"
+    finally:
+        cog.close()

@@ -248,7 +248,9 @@ class OperatorRunner:
         if c.session.run_cognition:
             warm_up_cognition(c.system_config())  # before the loop: no second-long first calls in it
             platform = None if self.model is None else self.model.platform
-            cognition = BackgroundCognition(make_cognition(c.system_config(), platform=platform))
+            # its cognition/graph (the display's map, the waypoint roadmap) reaches the loop through the inbox
+            graph_out = self.inbox.put  # thread-safe: the worker publishes, the loop handles (mapnav)
+            cognition = BackgroundCognition(make_cognition(c.system_config(), platform=platform, publish=graph_out))
         self.side = build_operator(
             c.system_config(),
             self.clock,
