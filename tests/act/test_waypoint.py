@@ -176,13 +176,14 @@ def test_driver_projects_plans_follows_and_a_lean_cancels() -> None:
     assert goal is not None and goal[0] > 1.0 and abs(goal[1] - 1.0) < 0.02
     v, w = d.step(0.02) or (0.0, 0.0)
     assert v > 0
-    assert not d.lean(0.1, 0.0, 0.5)  # a short lean (a tremor) does not cancel
-    assert not d.lean(0.12, 0.0, 0.0)
-    assert not d.lean(0.2, -0.3, 0.0)
-    assert not d.lean(0.3, 0.05, 0.05)  # at the dead zone's edge: not a deliberate lean
-    assert not d.lean(0.32, -0.3, 0.0)
-    assert d.lean(0.48, 0.0, -0.2)  # held past cancel_lean_s
-    assert d.mode == "lean" and not d.active and d.step(0.4) is None
+    assert not d.lean(1.0, 0.0, 0.8) and not d.lean(1.9, 0.0, 0.8)  # settling: the mode was just chosen
+    assert not d.lean(2.1, 0.0, 0.5)  # a short lean (a tremor) does not cancel
+    assert not d.lean(2.12, 0.0, 0.0)
+    assert not d.lean(2.2, -0.3, 0.0)
+    assert not d.lean(2.3, 0.05, 0.05)  # at the dead zone's edge: not a deliberate lean
+    assert not d.lean(2.32, -0.3, 0.0)
+    assert d.lean(2.48, 0.0, -0.2)  # held past cancel_lean_s
+    assert d.mode == "lean" and not d.active and d.step(2.5) is None
     kinds = [e.kind for e in d.drain()[0]]
     assert kinds == [EventKind.WAYPOINT_CANCELLED, EventKind.WAYPOINT_MODE]
 

@@ -237,3 +237,33 @@ def test_the_live_operator_gets_the_gng_from_its_cognition_worker_through_the_in
         assert op.node.waypoint._graph is not None and op.node.waypoint._graph[0] == "map"
     finally:
         cog.close()
+
+
+@pytest.mark.slow
+def test_watch_a_target_on_the_page_while_the_simulated_person_leans() -> None:
+    """In ``pacavatar watch`` the simulated person steers by leaning; a target clicked (or dwelt on)
+    makes them sit still, the target is set once their lean has faded, and the robot gets there."""
+    from pacavatar.nodes.watch import PacedSession, WatchConfig
+    from pacavatar.ui.hub import DisplayHub
+
+    cfg = SystemConfig(session=SessionConfig(duration_s=36.0, devices="sim", gaze="none", record_camera=False))
+    session = Session(cfg)
+    hub = DisplayHub()
+    p = PacedSession(session, hub, WatchConfig(speed=100.0), wall=lambda: 0.0, wait=lambda dt: False)
+    seen: list = []
+    session.bus.subscribe(keys.EVENTS, lambda t, ev: seen.append(ev) if ev.kind.startswith("waypoint.") else None)
+    asked: list[float] = []
+
+    def click(topic: str, pose: object) -> None:  # the page's request, at 20 s of the session
+        if not asked and session.clock.now() >= DRIVE_T0 + 4.0:
+            asked.append(session.clock.now())
+            hub.request_waypoint(*TARGET_UV)
+
+    session.bus.subscribe(keys.WORLD_POSE, click)
+    assert p.run() is not None and p.error is None
+    kinds = [ev.kind for ev in seen]
+    assert kinds == [EventKind.WAYPOINT_MODE, EventKind.WAYPOINT_SET, EventKind.WAYPOINT_REACHED], [
+        (round(ev.t_s, 2), ev.kind, ev.detail) for ev in seen
+    ]
+    assert seen[1].t_s - asked[0] < PacedSession.PERSON_SETTLE_S + 0.1
+    assert seen[1].data["length_m"] > 0.4

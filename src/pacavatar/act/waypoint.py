@@ -77,6 +77,7 @@ class WaypointConfig:
     turn_in_place_rad: float = 0.9  # a heading error above this turns on the spot
     cancel_lean: float = 0.1  # a lean this far past the dead zone (normalised) is deliberate: it cancels ...
     cancel_lean_s: float = 0.15  # ... when held this long (a tremor or settling at the dead zone's edge does not)
+    settle_s: float = 2.0  # after switching to the waypoint mode leans are ignored this long: back to neutral
     pose_stale_s: float = 0.5  # no pose for this long: stand still
     stuck_s: float = 8.0  # no progress along the path for this long (the assistance holds it): give up
 
@@ -390,6 +391,7 @@ class WaypointDriver:
         self._roadmap: Roadmap | None = None
         self._pose: tuple[float, float, float, float] | None = None  # t, x, y, theta
         self._lean_since: float | None = None
+        self._settle_until = -math.inf
         self._best_remaining = math.inf
         self._progress_t = 0.0
         self._events: list[Event] = []
@@ -422,6 +424,8 @@ class WaypointDriver:
         if mode == "lean" and self.active:
             self.cancel(t_s, "lean mode chosen")
         self.mode = mode
+        if mode == "waypoint":
+            self._settle_until = t_s + self.config.settle_s  # the operator is still coming back to neutral
         self._event(t_s, EventKind.WAYPOINT_MODE, mode, {"mode": mode})
         self._publish_state(t_s, "")
 
@@ -478,10 +482,11 @@ class WaypointDriver:
     def lean(self, t_s: float, nx: float, ny: float) -> bool:
         """The operator's lean this tick (normalised, after the dead zone); True when a lean of
         at least ``cancel_lean`` held for ``cancel_lean_s`` cancels the waypoint mode (the caller
-        drives by the lean again)."""
+        drives by the lean again). For ``settle_s`` after the switch to the waypoint mode leans do
+        not count: whoever chose it by gaze may still be leaning (STOP always counts)."""
         if self.mode != "waypoint":
             return False
-        if math.hypot(nx, ny) < self.config.cancel_lean:
+        if t_s < self._settle_until or math.hypot(nx, ny) < self.config.cancel_lean:
             self._lean_since = None
             return False
         if self._lean_since is None:

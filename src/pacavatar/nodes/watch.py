@@ -36,7 +36,7 @@ from typing import Any, Protocol
 from pacavatar.bus import keys
 from pacavatar.cliargs import ArgumentParser
 from pacavatar.config import SessionConfig, SystemConfig
-from pacavatar.msgs import ControlRequest, Event, EventKind
+from pacavatar.msgs import ControlRequest, Event, EventKind, Phase
 from pacavatar.nodes.assembly import CalibrationScript
 from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
 
@@ -135,25 +135,62 @@ class PacedSession:
         self._requests.put((ControlRequest.DISARM, reason))
 
     # -- the waypoint mode (mapnav): the page's mode and target, run on the session thread ---------
+    # The simulated person on the mattress follows the mode the page chose: in waypoint mode they sit
+    # still (a lean would cancel the target), in lean mode they steer by leaning again. A target
+    # chosen while they still lean is set once their lean has stayed faded for 0.5 s (or after
+    # PERSON_SETTLE_S); the robot stands still meanwhile (waypoint mode, no target yet).
+    PERSON_SETTLE_S = 3.0
+
     def _wire_waypoints(self, session: Any, hub: DisplayHub) -> None:
         self._operator_requests: queue.SimpleQueue[Callable[[], Any]] = queue.SimpleQueue()
-        op = session.operator
-        hub.set_camera_model(op.camera_model)  # the planned path drawn into the camera view
+        self._pending_target: tuple[float, float, float] | None = None  # u, v, deadline (session s)
+        self._still_since: float | None = None  # since when the person's lean is below the cancelling one
+        hub.set_camera_model(session.operator.camera_model)  # the planned path drawn into the camera view
         hub.connect_requests(
-            on_mode=lambda mode: self._operator_requests.put(lambda: op.set_mode(mode)),
-            on_waypoint=lambda u, v: self._operator_requests.put(lambda: op.set_waypoint(u, v)),
+            on_mode=lambda mode: self._operator_requests.put(lambda: self._set_mode(mode)),
+            on_waypoint=lambda u, v: self._operator_requests.put(lambda: self._set_waypoint(u, v)),
         )
+
+    def _person_follows(self, mode: str) -> None:
+        patient = self.session.patient
+        if patient is not None and self.session.operator.phase == Phase.DRIVE:
+            patient.instruct(Phase.NEUTRAL if mode == "waypoint" else Phase.DRIVE)
+
+    def _set_mode(self, mode: str) -> None:
+        self.session.operator.set_mode(mode)
+        self._person_follows(mode)
+        if mode != "waypoint":
+            self._pending_target = None
+
+    def _set_waypoint(self, u: float, v: float) -> None:
+        op = self.session.operator
+        if self.session.patient is not None and op.waypoint.mode != "waypoint" and op.phase == Phase.DRIVE:
+            self._set_mode("waypoint")
+            self._pending_target = (u, v, self.session.clock.now() + self.PERSON_SETTLE_S)
+        else:
+            op.set_waypoint(u, v)
 
     def _drain_operator_requests(self) -> None:
         while True:
             try:
                 request = self._operator_requests.get_nowait()
             except queue.Empty:
-                return
+                break
             try:
                 request()
             except ValueError as exc:  # a mode the operator node does not know: logged, the session goes on
                 log.warning("display request refused: %s", exc)
+        pending = self._pending_target
+        if pending is not None:
+            op, now = self.session.operator, self.session.clock.now()
+            cog = op.last_cog
+            if cog is None or math.hypot(cog.nx, cog.ny) >= op.waypoint.config.cancel_lean:
+                self._still_since = None
+            elif self._still_since is None:
+                self._still_since = now
+            if (self._still_since is not None and now - self._still_since >= 0.5) or now >= pending[2]:
+                self._pending_target = self._still_since = None
+                op.set_waypoint(pending[0], pending[1])
 
     def _drain_requests(self, t_s: float) -> None:
         """Publish the queued requests on ``control`` (session thread)."""
