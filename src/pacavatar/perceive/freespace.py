@@ -16,7 +16,7 @@ from scipy import ndimage
 
 from pacavatar.perceive.slam.grid import OccupancyGrid
 
-__all__ = ["FreeSpaceConfig", "free_space", "sample_free"]
+__all__ = ["FreeSpaceConfig", "clearance_map", "free_space", "sample_free"]
 
 
 @dataclass(frozen=True)
@@ -40,16 +40,34 @@ def free_space(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np
     unknown); (3) keep free cells whose distance exceeds the clearance.
     """
     cfg = config or FreeSpaceConfig()
+    passable: np.ndarray = clearance_map(grid, cfg) > cfg.clearance_m
+    return passable
+
+
+def clearance_map(grid: OccupancyGrid, config: FreeSpaceConfig | None = None, fill_holes_cells: int = 0) -> np.ndarray:
+    """(h, w) float64 metres, ``[iy, ix]``: from each known-free cell's centre to the nearest
+    non-free cell's edge (occupied, unknown or outside the grid); 0 on non-free cells. Steps (1)
+    and (2) of :func:`free_space`; the waypoint planner checks segments against it.
+
+    ``fill_holes_cells`` > 0: unknown or uncertain cells (occupancy -1, or between
+    ``free_max_percent`` and 65) in holes of the free area that a closing with a square of
+    ``2 * fill_holes_cells + 1`` cells fills count as free: the rays of a scan leave such
+    specks unseen in floor that is plainly free around them. Occupied cells (>= 65) never do.
+    """
+    cfg = config or FreeSpaceConfig()
     d = grid.data
     free = (d >= 0) & (d <= cfg.free_max_percent)
+    if fill_holes_cells > 0:
+        k = 2 * int(fill_holes_cells) + 1
+        closed = ndimage.binary_closing(free, structure=np.ones((k, k), dtype=bool), border_value=0)
+        free = free | (closed & (d < 65))
     # (2) pad by one non-free cell so the grid border counts as unknown.
     padded = np.pad(free, 1, constant_values=False)
     dist_cells = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
     # distance_transform_edt measures to the nearest non-free cell *centre*; the obstacle's
     # edge is half a cell closer.
-    dist_m = (dist_cells - 0.5) * grid.resolution_m
-    passable: np.ndarray = free & (dist_m > cfg.clearance_m)
-    return passable
+    dist_m: np.ndarray = np.where(free, (dist_cells - 0.5) * grid.resolution_m, 0.0)
+    return dist_m
 
 
 def sample_free(

@@ -80,6 +80,7 @@ from pacavatar.msgs import (
     Phase,
 )
 from pacavatar.ui.dwell import LOOK_AWAY, Activation, DwellConfig, DwellMachine, DwellTarget, Rect, display_to_camera
+from pacavatar.ui.mapview import MAP_TOPICS, MapState
 
 __all__ = ["DisplayHub", "DisplayHubConfig", "DisplayLayout", "PHASE_INSTRUCTIONS", "PHASE_ORDER", "default_layout"]
 
@@ -246,7 +247,6 @@ class DisplayHub:
         # the page's requests and the server's errors
         self._requests = {"arm": 0, "stop": 0, "gaze": 0, "takeover": 0}
         self._on_takeover: Callable[[str], Any] | None = None
-        self._on_next: Callable[[str], Any] | None = None  # the calibration's "ready/next"
         self._control: dict[str, Any] | None = None  # who holds the robot's control lease (set_control)
         self._last_request: dict[str, Any] | None = None
         self._callback_errors = 0
@@ -260,6 +260,8 @@ class DisplayHub:
         self._on_mode: OnMode | None = None
         self._on_waypoint: OnWaypoint | None = None
         self._init_dwell()
+        # the map panel and the waypoint mode (mapnav: ui/mapview.py)
+        self._map = MapState()
 
     # -- wiring ---------------------------------------------------------------------------------
     def connect_requests(
@@ -354,6 +356,8 @@ class DisplayHub:
             return
         elif topic == keys.EVENTS and isinstance(msg, Event):
             self._on_event(msg)
+        elif topic in MAP_TOPICS:
+            self._on_map_message(topic, msg)
         elif topic in (
             keys.CAMERA_IMAGE,
             keys.OPERATOR_COG,
@@ -371,6 +375,32 @@ class DisplayHub:
         with self._lock:
             acts = self._dwell_step_locked(None)  # time passed: gaze loss, look-away
         self._dwell_dispatch(acts, EventKind.DWELL)
+
+    # -- the map panel and the waypoint mode (mapnav; the substance is ui/mapview.py) ---------------
+    def _on_map_message(self, topic: str, msg: Any) -> None:
+        with self._lock:
+            t = self._map.on_message(topic, msg)
+            if t is None:
+                self._ignored_messages += 1
+            else:
+                self._tick(t)
+
+    def set_camera_model(self, camera: Any) -> None:
+        """The camera model the planned path is projected into the camera view with
+        (``perceive/camera_model.CameraModel``, or anything with its ``ground_to_image``; until
+        it is set, the path is drawn on the map only)."""
+        with self._lock:
+            self._map.camera = camera
+
+    def map_snapshot(self) -> dict[str, Any]:
+        """The map panel's JSON (``ui/mapview.MapState.snapshot``)."""
+        with self._lock:
+            return _clean(self._map.snapshot())
+
+    def map_png(self) -> tuple[int, bytes] | None:
+        """``(grid_seq, PNG)`` of the latest occupancy grid, None before the first map."""
+        with self._lock:
+            return self._map.png()
 
     def _tick(self, t_s: float) -> None:
         """Advance the hub's "now" (the newest session stamp seen). Call with the lock held."""
@@ -534,15 +564,6 @@ class DisplayHub:
             cb = self._on_takeover
         return self._call(cb, source)
 
-    def request_next(self, source: str = "display") -> bool:
-        """ "Ready/next": end the current calibration phase now. False if no one listens or the
-        callback failed."""
-        with self._lock:
-            self._requests["next"] = self._requests.get("next", 0) + 1
-            self._last_request = {"kind": "next", "source": source, "wall_s": self._wall(), "t_s": self._now_s}
-            cb = self._on_next
-        return self._call(cb, source)
-
     def push_gaze(self, x: float, y: float) -> bool:
         """A mouse (or other) gaze point from the page, normalised to the camera view:
         (0, 0) top-left, (1, 1) bottom-right. Non-finite values raise ValueError."""
@@ -633,6 +654,7 @@ class DisplayHub:
                     "control": None if self._control is None else dict(self._control),
                     "gaze": self._gaze_locked(),
                     "dwell": self._dwell_locked(),
+                    "waypoint": self._map.waypoint(),  # mapnav: mode, state and the path in the camera view
                     "events": [
                         {"t_s": e.t_s, "kind": e.kind, "detail": e.detail, "source": e.source} for e in self._events
                     ],

@@ -18,6 +18,8 @@ Endpoints (all JSON unless said otherwise):
 * ``POST /api/target`` body ``{"name": str[, "x": number, "y": number]}``: the clinician clicked a
   dwell target of the layout (``status()["dwell"]["layout"]``; ``floor`` at display point x, y):
   the same as a dwell on it (404 for an unknown target, 409 if it is not live now);
+* ``GET /api/map``, ``GET /api/map.png``, ``POST /api/mode``, ``POST /api/waypoint``: the map panel
+  and the waypoint mode (``ui/mapview.py``);
 * ``WebSocket /ws``: the server pushes the status as text (JSON ``{"type": "status", ...}``) at
   ``status_rate_hz``, each new camera frame once as a binary message (the JPEG bytes), and new gaze
   points as ``{"type": "gaze", ...}``; the page sends mouse points as ``{"type": "gaze", "x", "y"}``.
@@ -265,6 +267,10 @@ def create_app(hub: DisplayHub, config: DisplayServerConfig | None = None, guard
         obj = _parse_json_object(await _read_body(request, cfg.max_body_bytes), cfg.max_body_bytes, required=True)
         x, y = parse_gaze(obj)
         return JSONResponse({"ok": hub.push_gaze(x, y)})
+
+    from pacavatar.ui.mapview import install_map_routes  # the map panel and the waypoint mode (mapnav)
+
+    install_map_routes(app, hub, cfg.max_body_bytes)
 
     @app.websocket("/ws")
     async def ws(socket: WebSocket) -> None:

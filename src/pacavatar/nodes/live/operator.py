@@ -276,7 +276,9 @@ class OperatorRunner:
         if c.session.run_cognition:
             warm_up_cognition(c.system_config())  # before the loop: no second-long first calls in it
             platform = None if self.model is None else self.model.platform
-            cognition = BackgroundCognition(make_cognition(c.system_config(), platform=platform))
+            # its cognition/graph (the display's map, the waypoint roadmap) reaches the loop through the inbox
+            graph_out = self.inbox.put  # thread-safe: the worker publishes, the loop handles (mapnav)
+            cognition = BackgroundCognition(make_cognition(c.system_config(), platform=platform, publish=graph_out))
         self.side = build_operator(
             c.system_config(),
             self.clock,
@@ -496,12 +498,15 @@ class OperatorRunner:
             on_gaze=None if self.mouse is None else self.mouse.push,
             on_next=self.request_next,
         )
-        # -- the display's hands-free requests (COORDINATION.md interface 1) -------------------------
-        # on_clutch(drive) -> OperatorNode.set_clutch (dwell), on_mode(mode) / on_waypoint(u, v) ->
-        # set_mode / set_waypoint (mapnav): each queued to the loop through the inbox as ARM is, in
-        # this block, once the hub and the node carry them.
-        # -- end of the hands-free requests --------------------------------------------------------
         self.hub.connect_takeover(lambda source: self.request_takeover())
+        # the display's hands-free requests: the clutch, the drive mode and the gaze target reach the
+        # node through the inbox (its thread owns the node)
+        self.hub.set_camera_model(self.node.camera_model)
+        self.hub.connect_requests(
+            on_clutch=lambda drive: self.inbox.put("_display", ("clutch", bool(drive))),
+            on_mode=lambda mode: self.inbox.put("_display", ("mode", mode)),
+            on_waypoint=lambda u, v: self.inbox.put("_display", ("target", (u, v))),
+        )
         # Host always; the token on POSTs and /ws; a browser's POST also its Origin and JSON
         self.http_guard = guard = WebGuard(plain_clients=True)
         app = create_app(self.hub, guard=guard)
@@ -735,6 +740,18 @@ class OperatorRunner:
             else:
                 self.arm_pending = False
                 self._control(ControlRequest.DISARM, now, msg[1])
+            return
+        if topic == "_display":  # the display's clutch, drive mode and gaze target
+            kind, arg = msg
+            try:
+                if kind == "clutch":
+                    self.node.set_clutch(arg)
+                elif kind == "mode":
+                    self.node.set_mode(arg)
+                else:
+                    self.node.set_waypoint(*arg)
+            except ValueError as exc:  # a mode the node does not know: logged, the program goes on
+                log.warning("display request refused: %s", exc)
             return
         self._seen(topic, msg)
         handler = handlers.get(topic)
