@@ -63,7 +63,7 @@ def test_neurons_follow_the_nodes_of_both_gngs(trained: CognitivePlatform) -> No
 
 def test_prediction_is_the_lean_usually_made_at_the_place(trained: CognitivePlatform) -> None:
     for place in ([3.0, 1.0], [3.0, 3.0], [2.0, 1.0], [5.0, 2.0], [1.0, 2.0]):
-        p = trained.predict(place)
+        p = trained.predict(place, activity=False)  # the association alone
         want = _habit(np.array(place))
         assert np.hypot(p.nx - want[0], p.ny - want[1]) < 0.1, (place, p)
         assert p.confidence > 0.5
@@ -150,7 +150,7 @@ def test_a_place_revisited_with_a_new_lean_forgets_the_old_one() -> None:
         for k in range(start, start + 1500):
             cog.observe_action(lean + rng.normal(0, 0.02, 2))
             cog.step(k * 0.02, here, lean)
-        p = cog.predict(here)
+        p = cog.predict(here, activity=False)
         assert np.hypot(p.nx - lean[0], p.ny - lean[1]) < 0.15, (lean, p)
 
 
@@ -252,3 +252,48 @@ def test_association_samples_survive_the_state(trained: CognitivePlatform) -> No
     meta, arrays = trained.state_dict()
     back = CognitivePlatform.from_state(meta, arrays, trained.config)
     assert list(back.association_samples)[-1] == (1.0, 2.0, 0.1, 0.5)
+
+
+def _habit_place(seed: int, lean: np.ndarray, steps: int = 600) -> tuple[CognitivePlatform, np.ndarray]:
+    """A platform whose action GNG knows the leans of [-1, 1]^2 and whose place (1, 1) has been
+    associated with ``lean`` for ``steps`` steps."""
+    rng = np.random.default_rng(seed)
+    cog = CognitivePlatform(CognitionConfig(), seed=seed)
+    cog.observe_free_space(rng.uniform([0, 0], [2, 2], size=(2000, 2)))
+    cog.observe_action(rng.uniform(-1, 1, size=(3000, 2)))
+    cog.flush()
+    here = np.array([1.0, 1.0])
+    for k in range(steps):
+        cog.observe_action(lean)
+        cog.step(k * 0.02, here, lean)
+    return cog, here
+
+
+def test_the_readout_adds_what_the_operator_is_doing_to_the_habit_of_the_place() -> None:
+    """The population vector reads the association and the action population's recent activity:
+    after the operator changes their lean at a known place the prediction moves toward the new
+    lean at once (the association alone still gives the habit), and a gap forgets the activity."""
+    habit, now = np.array([0.0, 0.8]), np.array([-0.6, 0.2])
+    cog, here = _habit_place(5, habit)
+    t = 600 * 0.02
+    for k in range(10):  # 0.2 s of the new lean: the association has barely learned it
+        cog.observe_action(now)
+        cog.step(t + k * 0.02, here, now)
+    assoc = cog.predict(here, activity=False)
+    both = cog.predict(here)
+    d_assoc = np.hypot(assoc.nx - now[0], assoc.ny - now[1])
+    d_both = np.hypot(both.nx - now[0], both.ny - now[1])
+    assert d_both < 0.9 * d_assoc, (assoc, both)
+    assert both.confidence == assoc.confidence  # the confidence is the place's alone
+    # a step after a gap (a new session) starts with no activity: the association alone
+    s = cog.step(t + 5.0, here, None)
+    assert (s.prediction.nx, s.prediction.ny) == (assoc.nx, assoc.ny)
+
+
+def test_the_readout_trace_survives_the_state() -> None:
+    cog, here = _habit_place(6, np.array([0.3, 0.5]), steps=300)
+    meta, arrays = cog.state_dict()
+    back = CognitivePlatform.from_state(meta, arrays, cog.config)
+    a, b = cog.step(6.0, here, np.array([0.3, 0.5])), back.step(6.0, here, np.array([0.3, 0.5]))
+    assert a.prediction == b.prediction
+    np.testing.assert_array_equal(a.spikes, b.spikes)

@@ -18,16 +18,23 @@ Each ``step``:
    ``lean_k`` action nodes nearest to the current lean get ``lean_gain * exp(-d^2 / (2
    lean_sigma^2))`` (``d`` in normalised lean units); the nodes at the operator's attentional
    point, if any, get a subthreshold ``attention_gain`` (they are primed, never fired by it);
-4. reads the lean prediction out of the perceptual -> action weights *before* the step, so it
-   never contains the lean it is later compared with: with ``a_j`` the place activation of step 3
-   and ``w_ji`` the weight from place neuron j to action neuron i, ``u_i = sum_j a_j w_ji / sum_j
-   a_j``, the predicted lean is ``sum_i u_i r_i / sum_i u_i`` (``r_i`` the action node's
-   position), and the confidence is ``mass / (mass + mass_half) * 1 / (1 + spread^2 /
-   lean_sigma^2)`` with ``mass = sum_i u_i / w_max`` (how strongly this place is associated at
-   all) and ``spread`` the u-weighted standard deviation of the action nodes around the
-   prediction (how concentrated the association is);
+4. reads the lean prediction out of the network *before* the step, so it never contains the
+   lean it is later compared with: with ``a_j`` the place activation of step 3 and ``w_ji`` the
+   weight from place neuron j to action neuron i, ``u_i = sum_j a_j w_ji / sum_j a_j`` is what
+   the association expects of action neuron i here (at H1's fixed point ``u_i / w_max =
+   E[psp_i | place]``, in PSP units); ``z_i`` is the action population's recent activity, its PSP
+   traces (eq. 17) averaged over ``activity_tau_s`` up to the previous step. The predicted lean
+   is the population vector of both, ``sum_i v_i r_i / sum_i v_i`` with ``v_i = u_i / w_max +
+   activity_weight * z_i`` (``r_i`` the action node's position): the lean the network expects
+   from where the robot is and what the operator is doing. The confidence is that of the place
+   alone, ``mass / (mass + mass_half) * 1 / (1 + spread^2 / lean_sigma^2)`` with ``mass = sum_i
+   u_i / w_max`` (how strongly this place is associated at all) and ``spread`` the u-weighted
+   standard deviation of the action nodes around the association's own mean (how concentrated
+   the association is);
 5. steps the SNN, with Hebbian learning (``hebbian.py``) only while a lean is given
-   (teleoperating).
+   (teleoperating), then folds the action neurons' new PSP traces into ``z`` (reset after a gap
+   of more than ``activity_gap_s``, e.g. between two sessions: the operator's earlier activity
+   says nothing about now).
 
 The coding regime: the association is bounded so that it can never fire a neuron by itself
 (``CognitionConfig`` refuses ``w_max * max(place_k, lean_k) >= (1 - gamma) q``); only the
@@ -92,6 +99,9 @@ class CognitionConfig:
     recall_margin: float = 1.0  # recurrent input bound, as a fraction of the threshold drive
     batch_size: int = 25  # buffered samples per GNG kernel call
     mass_half: float = 0.2  # association mass (in units of w_max) at which confidence halves
+    activity_weight: float = 1.0  # weight of the action population's recent activity in the readout (0: place only)
+    activity_tau_s: float = 0.2  # averaging time of that activity (the action neurons' PSP traces)
+    activity_gap_s: float = 1.0  # a longer gap between steps forgets the activity
     raster_capacity: int = 50_000  # most recent spikes kept for snapshot()
 
     def __post_init__(self) -> None:
@@ -99,6 +109,8 @@ class CognitionConfig:
             raise ValueError("place_k, lean_k and batch_size must be >= 1")
         if self.place_sigma_m <= 0 or self.lean_sigma <= 0 or self.mass_half <= 0:
             raise ValueError("place_sigma_m, lean_sigma and mass_half must be positive")
+        if self.activity_weight < 0 or self.activity_tau_s <= 0 or self.activity_gap_s <= 0:
+            raise ValueError("activity_weight must be >= 0, activity_tau_s and activity_gap_s positive")
         drive = (1.0 - self.snn.gamma) * self.snn.q  # constant input that holds h at q
         loop = self.hebbian.w_max * max(self.place_k, self.lean_k)
         if not 0.0 < self.recall_margin <= 1.0 or loop >= self.recall_margin * drive:
@@ -152,35 +164,49 @@ def _encode(nodes, x, k, sigma, rows, act):  # type: ignore[no-untyped-def]  # n
 
 
 @njit(cache=True)
-def _readout(W, pre, a, post, r, out):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
-    """u_i = sum_j a_j W[pre_j, post_i] / sum_j a_j, then mass, u-weighted mean and spread^2."""
+def _readout(W, pre, a, post, r, z, z_weight, w_max, out):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
+    """u_i = sum_j a_j W[pre_j, post_i] / sum_j a_j; out = [mass, nx, ny, spread^2]: the mass and
+    the spread^2 of u around its own mean (the place's association), and the population vector of
+    v_i = u_i / w_max + z_weight z_i (the association plus the action population's activity z)."""
     a_sum = 0.0
     for j in range(pre.shape[0]):
         a_sum += a[j]
     mass = 0.0
-    mx = 0.0
-    my = 0.0
+    ux = 0.0
+    uy = 0.0
+    vs = 0.0
+    vx = 0.0
+    vy = 0.0
     u = np.zeros(post.shape[0])
     for i in range(post.shape[0]):
         ui = 0.0
-        for j in range(pre.shape[0]):
-            ui += a[j] * W[pre[j], post[i]]
-        ui /= a_sum
+        if a_sum > 0.0:
+            for j in range(pre.shape[0]):
+                ui += a[j] * W[pre[j], post[i]]
+            ui /= a_sum
         u[i] = ui
         mass += ui
-        mx += ui * r[i, 0]
-        my += ui * r[i, 1]
+        ux += ui * r[i, 0]
+        uy += ui * r[i, 1]
+        vi = ui / w_max + z_weight * z[i]
+        vs += vi
+        vx += vi * r[i, 0]
+        vy += vi * r[i, 1]
+    out[0] = mass
+    out[3] = 0.0
+    if vs > 0.0:
+        out[1] = vx / vs
+        out[2] = vy / vs
+    else:
+        out[1] = 0.0
+        out[2] = 0.0
     if mass <= 0.0:
-        out[0] = 0.0
         return
-    mx /= mass
-    my /= mass
+    ux /= mass
+    uy /= mass
     spread2 = 0.0
     for i in range(post.shape[0]):
-        spread2 += u[i] * ((r[i, 0] - mx) ** 2 + (r[i, 1] - my) ** 2)
-    out[0] = mass
-    out[1] = mx
-    out[2] = my
+        spread2 += u[i] * ((r[i, 0] - ux) ** 2 + (r[i, 1] - uy) ** 2)
     out[3] = spread2 / mass
 
 
@@ -294,6 +320,11 @@ class CognitivePlatform:
         self._n_steps = 0
         self._groups = np.zeros(0, dtype=np.int32)
         self._activity = np.zeros(7)  # see _count_activity
+        # the readout's trace z of the neurons' PSPs (eq. 17), in SNN array order (ids _z_ids),
+        # folded in after each step at _z_t; only the action neurons' entries are read
+        self._z = np.zeros(0)
+        self._z_ids = np.zeros(0, dtype=np.int64)
+        self._z_t: float | None = None
         self.association_samples: deque[tuple[float, float, float, float]] = deque(maxlen=20_000)
         """(x_m, y_m, nx, ny) samples of place and lean (every 0.1 s while driving), for the k-NN
         peer the prediction is scored against (``learn/scoring.py``); kept with the model."""
@@ -370,10 +401,12 @@ class CognitivePlatform:
         h_ext[self._perc.neuron_index[p_rows]] += c.place_gain * p_act
         h_ext[self._act.neuron_index[a_rows]] = c.lean_gain * a_act
         # 4. the lean the operator usually makes here, from what was learned up to now
+        self._align_trace(t_s, ids_changed=changed)
         prediction = self._predict(p_rows, p_act)
         # 5. the SNN step (eqs. 15-19), Hebbian association while teleoperating
         snn.learning = lean is not None
         spikes = snn.step(h_ext) if snn.n_neurons else np.zeros(0, dtype=np.bool_)
+        self._fold_trace(t_s)
         ids = snn.ids
         if spikes.any():
             self._raster.extend((t_s, nid) for nid in ids[spikes].tolist())
@@ -388,6 +421,33 @@ class CognitivePlatform:
             active_action=self._act.node_ids[a_rows],
             prediction=prediction,
         )
+
+    def _align_trace(self, t_s: float, ids_changed: bool) -> None:
+        """Forget the activity trace after a gap (or a clock that went back: a new session), and
+        follow the SNN's neurons when they changed (new neurons start silent)."""
+        c = self.config
+        if self._z_t is not None and not 0.0 <= t_s - self._z_t <= c.activity_gap_s:
+            self._z = np.zeros_like(self._z)
+            self._z_t = None
+        ids = self.snn.ids
+        if ids_changed or self._z.shape[0] != ids.shape[0]:
+            z = np.zeros(ids.shape[0])
+            if self._z_ids.size and ids.size:
+                pos = np.searchsorted(self._z_ids, ids)
+                pos = np.minimum(pos, self._z_ids.size - 1)
+                known = self._z_ids[pos] == ids
+                z[known] = self._z[pos[known]]
+            self._z, self._z_ids = z, ids.copy()
+
+    def _fold_trace(self, t_s: float) -> None:
+        """z += (1 - exp(-dt / activity_tau_s)) (psp - z) with this step's PSP traces."""
+        c = self.config
+        dt = t_s - self._z_t if self._z_t is not None else 0.0
+        if dt <= 0.0:
+            dt = 0.02  # the first step, or a clock that did not advance: one control period
+        if self._z.shape[0] == self.snn.n_neurons:
+            self._z += (1.0 - math.exp(-dt / c.activity_tau_s)) * (self.snn.psp - self._z)
+        self._z_t = t_s
 
     def _count_activity(self, spikes: np.ndarray, place_idx: np.ndarray, lean_idx: np.ndarray) -> None:
         """Per step while teleoperating: steps, the fraction of each population firing, the
@@ -416,18 +476,23 @@ class CognitivePlatform:
             "action_coded_share": a[6] / a[4] if a[4] else nan,
         }
 
-    def _predict(self, p_rows: np.ndarray, p_act: np.ndarray) -> LeanPrediction:
+    def _predict(self, p_rows: np.ndarray, p_act: np.ndarray, activity: bool = True) -> LeanPrediction:
         c = self.config
         a_sum = float(p_act.sum())
         if p_rows.size == 0 or self._act.nodes.shape[0] == 0 or a_sum <= 0.0:
             return _NO_PREDICTION
+        post = self._act.neuron_index
+        z = self._z[post] if self._z.shape[0] == self.snn.n_neurons else np.zeros(post.shape[0])
         out = np.zeros(4)  # mass, predicted nx, ny, spread^2
         _readout(
             self.snn.weights_view,
             self._perc.neuron_index[p_rows],
             p_act,
-            self._act.neuron_index,
+            post,
             self._act.nodes,
+            z,
+            c.activity_weight if activity else 0.0,
+            c.hebbian.w_max,
             out,
         )
         mass, nx, ny, spread2 = out
@@ -442,14 +507,16 @@ class CognitivePlatform:
         """The lean prediction carried by a ``step`` result (None stays None)."""
         return None if state is None else state.prediction
 
-    def predict(self, robot_xy_m: np.ndarray | tuple[float, float]) -> LeanPrediction:
-        """The lean prediction at any place, without stepping the network."""
+    def predict(self, robot_xy_m: np.ndarray | tuple[float, float], activity: bool = True) -> LeanPrediction:
+        """The lean prediction at any place, without stepping the network: with ``activity``, the
+        one a step there would read now (the association there and the action population's
+        recent activity); without, the association's alone (the lean usually made there)."""
         p_rows, p_act = self._perc.encode(
             np.asarray(robot_xy_m, dtype=np.float64),
             self.config.place_k,
             self.config.place_sigma_m,
         )
-        return self._predict(p_rows, p_act)
+        return self._predict(p_rows, p_act, activity)
 
     def flush(self) -> None:
         """Feed every buffered sample to the GNGs now and follow their changes."""
@@ -506,6 +573,9 @@ class CognitivePlatform:
             buf = np.concatenate(pop.buffer, axis=0) if pop.buffer else np.zeros((0, 2))
             arrays[f"{name}.buffer"] = np.ascontiguousarray(buf, dtype=np.float64)
         arrays["association_samples"] = np.array(self.association_samples, dtype=np.float64).reshape(-1, 4)
+        arrays["readout.z"] = self._z.copy()
+        arrays["readout.z_ids"] = self._z_ids.copy()
+        meta["readout_t_s"] = self._z_t
         s_meta, s_arrays = self.snn.state_dict()
         meta["snn"] = s_meta
         arrays.update({f"snn.{k}": v for k, v in s_arrays.items()})
@@ -524,6 +594,13 @@ class CognitivePlatform:
         neuron_ids = {int(i) for i in cog.snn.ids}
         samples = np.asarray(arrays.get("association_samples", np.zeros((0, 4))), dtype=np.float64).reshape(-1, 4)
         cog.association_samples.extend((float(r[0]), float(r[1]), float(r[2]), float(r[3])) for r in samples)
+        if "readout.z" in arrays:  # folders saved before the activity readout have none: silent
+            cog._z = np.asarray(arrays["readout.z"], dtype=np.float64).ravel().copy()
+            cog._z_ids = np.asarray(arrays["readout.z_ids"], dtype=np.int64).ravel().copy()
+            t = meta.get("readout_t_s")
+            cog._z_t = None if t is None else float(t)
+            if cog._z.shape != cog._z_ids.shape:
+                raise ValueError("readout trace and its neuron ids do not match")
         for name, pop in (("perceptual", cog._perc), ("action", cog._act)):
             g_arrays = {k: arrays[f"{name}.{k}"] for k in ("F", "G", "I") if f"{name}.{k}" in arrays}
             pop.gng = GrowingNeuralGas.from_state(meta[name], g_arrays)
