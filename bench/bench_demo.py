@@ -13,7 +13,9 @@ background compilation of ``pacavatar/jit.py`` runs as it would for a user).
 ``--baseline DIR`` runs the same rows on the sources of another checkout (``DIR/src``, e.g.
 ``git worktree add /tmp/base e5ff54a``) in the same invocation, so a shared machine's load
 affects both alike; ``cpu s`` is the process's own CPU time (``time.process_time``, children
-excluded), the fairer comparison when other jobs share the cores.
+excluded), the fairer comparison when other jobs share the cores; ``+child s`` is the CPU time of
+its child processes (the report's figure worker, the cold cache's compile helper) and ``child MB``
+the largest child's peak RSS (a forked child shares most of its pages with the parent).
 Goals: >= 20x real time for the default session, <= 30 s for the first run, peak < 400 MB.
 """
 
@@ -49,8 +51,10 @@ CHILD = textwrap.dedent(
         stop_helper()
     except ImportError:
         pass
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
     print(json.dumps({"import_s": t1 - t0, "run_s": t2 - t1, "report_s": t3 - t2, "total_s": t3 - t0, "rss_mb": rss,
-                      "cpu_s": time.process_time() - c0,
+                      "cpu_s": time.process_time() - c0, "child_cpu_s": ch.ru_utime + ch.ru_stime,
+                      "child_mb": ch.ru_maxrss / 1024.0,
                       "rms_cm": r.metrics.score.rms_m * 100, "within10": r.metrics.score.within_10cm_pct}))
     """
 )
@@ -99,7 +103,7 @@ def main() -> int:
     print(f"session of {args.duration:.0f} s simulated, seed {args.seed}, one process per row\n")
     print(
         f"{'configuration':62s} {'wall s':>7s} {'(run s)':>8s} {'RTF':>6s} {'RTF run':>8s} "
-        f"{'cpu s':>7s} {'peak MB':>8s} {'RMS cm':>7s}"
+        f"{'cpu s':>7s} {'+child s':>8s} {'peak MB':>8s} {'child MB':>8s} {'RMS cm':>7s}"
     )
     for key in names:
         name, devices, record, cold = ROWS[key]
@@ -111,7 +115,8 @@ def main() -> int:
             print(
                 f"{name + tag:62s} {r['total_s']:7.1f} {r['run_s']:8.1f} "
                 f"{args.duration / r['total_s']:6.1f} {args.duration / r['run_s']:8.1f} "
-                f"{r['cpu_s']:7.1f} {r['rss_mb']:8.0f} {r['rms_cm']:7.2f}"
+                f"{r['cpu_s']:7.1f} {r.get('child_cpu_s', 0.0):8.1f} {r['rss_mb']:8.0f} "
+                f"{r.get('child_mb', 0.0):8.0f} {r['rms_cm']:7.2f}"
             )
     print("\nRTF = simulated seconds / wall seconds of the whole process (imports, JIT cache, report included);")
     print(

@@ -11,25 +11,46 @@ from __future__ import annotations
 import base64
 import html
 import io
+import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Figure", "GazeAnalysis", "html_page", "png", "rows_table", "write_html", "write_report"]
+__all__ = ["Figure", "GazeAnalysis", "fixed_layout", "html_page", "png", "rows_table", "write_html", "write_report"]
 
 Figure = Callable[[Any], None]  # draws into a matplotlib Figure
 
+log = logging.getLogger(__name__)
+
+
+def fixed_layout(fig: Any) -> None:
+    """Margins in inches instead of a layout engine. The tight layout measured every text of a
+    figure with a full extra draw (half the report's CPU time); these margins fit the report's
+    figures: room on the left for a two-line y label, on the right for a colour bar's or twin
+    axis' label, at the top for a title (and a suptitle)."""
+    w_in, h_in = fig.get_size_inches()
+    right_in = 0.25
+    for ax in fig.axes:
+        if getattr(ax, "_colorbar", None) is not None or ax.yaxis.get_label_position() == "right":
+            right_in = 0.8
+    top_in = 0.75 if getattr(fig, "_suptitle", None) is not None else 0.4
+    fig.subplots_adjust(
+        left=0.9 / w_in, right=1.0 - right_in / w_in, bottom=0.6 / h_in, top=1.0 - top_in / h_in, wspace=0.3
+    )
+
 
 def png(fig: Any) -> str:
-    """A matplotlib figure as base64 PNG (for ``<img src="data:image/png;base64,...">``); closes it."""
+    """A matplotlib figure as base64 PNG (for ``<img src="data:image/png;base64,...">``); closes it.
+    A figure without a layout engine gets ``fixed_layout``."""
     buf = io.BytesIO()
-    # a layout engine instead of bbox_inches="tight", which draws every figure twice
-    fig.set_layout_engine("tight")
-    fig.savefig(buf, format="png", dpi=90)
+    if fig.get_layout_engine() is None:
+        fixed_layout(fig)
+    # zlib level 3 instead of PIL's 6: a third of the encoding time for ~10 % larger images
+    fig.savefig(buf, format="png", dpi=90, pil_kwargs={"compress_level": 3})
     import matplotlib.pyplot as plt
 
     plt.close(fig)
@@ -298,7 +319,8 @@ def _cognition_rows(result: Any) -> list[tuple[str, str]]:
     return rows
 
 
-def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
+def _perceptual_gng_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """The perceptual GNG on the map at several moments (Fig. 10)."""
     cog = result.cognition
     if cog is None or not getattr(cog, "snapshots", None):
         return []
@@ -344,7 +366,17 @@ def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
         ax.set_ylim(wall[:, 1].min() - 0.3, wall[:, 1].max() + 0.3)
     fig.suptitle("Perceptual system: GNG over the map's free space (Fig. 10)")
     out.append(("Perceptual GNG (Fig. 10)", _png(fig)))
+    return out
 
+
+def _action_gng_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """The action GNG in centre-of-gravity space (Fig. 11)."""
+    cog = result.cognition
+    if cog is None or not getattr(cog, "snapshots", None):
+        return []
+    out: list[tuple[str, str]] = []
+    snaps = cog.snapshots
+    m = result.metrics
     # Fig. 11: the action GNG in centre-of-gravity space.
     C = m.cog_array()
     fig, axs = plt.subplots(1, len(snaps), figsize=(3.6 * len(snaps), 3.6), squeeze=False)
@@ -364,7 +396,16 @@ def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
         ax.set_title(f"t = {t:.0f} s: {len(nodes)} nodes", fontsize=9)
     fig.suptitle("Action system: GNG over the operator's centre of gravity (Fig. 11)")
     out.append(("Action GNG (Fig. 11)", _png(fig)))
+    return out
 
+
+def _network_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """The spike raster and the association weights, at the end."""
+    cog = result.cognition
+    if cog is None or not getattr(cog, "snapshots", None):
+        return []
+    out: list[tuple[str, str]] = []
+    snaps = cog.snapshots
     # The spike raster and the association weights, at the end.
     t_end, snap, _, _ = snaps[-1]
     rt, rid = snap["raster_t_s"], snap["raster_neuron_id"]
@@ -394,7 +435,15 @@ def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
         axs[1].set_ylabel("perceptual node")
     axs[1].set_title("Association weights perceptual → action")
     out.append(("Spiking network and association", _png(fig)))
+    return out
 
+
+def _learning_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """Prediction confidence and network size over time."""
+    cog = result.cognition
+    if cog is None or not getattr(cog, "snapshots", None):
+        return []
+    out: list[tuple[str, str]] = []
     # Prediction confidence and network size over time.
     T = np.asarray(cog.trace, dtype=float).reshape(-1, 6)
     if len(T):
@@ -413,25 +462,14 @@ def _cognition_figures(result: Any, plt) -> list[tuple[str, str]]:
     return out
 
 
-def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, str]] | None = None) -> Path:
-    """Write the HTML report of a ``SessionResult``; returns the path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _trajectory_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """1. Trajectory over the room and the line."""
     m = result.metrics
-    sc = m.scenario
-    cfg = result.config
-    score = m.score
     P = m.pose_array()
-    C = m.cog_array()
     t0 = m.drive_t0 if m.drive_t0 is not None else 0.0
-    figs: list[tuple[str, str]] = []
-
-    # 1. Trajectory over the room and the line.
+    out: list[tuple[str, str]] = []
     fig, ax = plt.subplots(figsize=(7, 6))
-    _room(ax, sc)
+    _room(ax, m.scenario)
     if len(P):
         drive = P[:, 0] >= t0
         sca = ax.scatter(P[drive, 1], P[drive, 2], c=P[drive, 0], s=2, cmap="viridis", label="robot (ground truth)")
@@ -442,9 +480,16 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
             ax.plot(ev.data["x_m"], ev.data["y_m"], "kx", ms=9)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Trajectory over the line")
-    figs.append(("Trajectory", _png(fig)))
+    out.append(("Trajectory", _png(fig)))
+    return out
 
-    # 2. Lateral deviation over time.
+
+def _deviation_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """2. Lateral deviation over time."""
+    m = result.metrics
+    P = m.pose_array()
+    t0 = m.drive_t0 if m.drive_t0 is not None else 0.0
+    out: list[tuple[str, str]] = []
     if len(P):
         fig, ax = plt.subplots(figsize=(9, 3))
         drive = P[:, 0] >= t0
@@ -454,9 +499,16 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ax.set_xlabel("time [s]")
         ax.set_ylabel("lateral deviation [cm]\n(left of travel +)")
         ax.set_title("Lateral deviation from the line")
-        figs.append(("Lateral deviation", _png(fig)))
+        out.append(("Lateral deviation", _png(fig)))
+    return out
 
-    # 3. Centre of gravity trace and 2-D, and its spectrum.
+
+def _cog_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """3. Centre of gravity trace and 2-D, and its spectrum."""
+    m = result.metrics
+    C = m.cog_array()
+    t0 = m.drive_t0 if m.drive_t0 is not None else 0.0
+    out: list[tuple[str, str]] = []
     if len(C):
         valid = C[:, 5] > 0
         fig, axs = plt.subplots(1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [2.2, 1]})
@@ -471,10 +523,10 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         axs[1].set_aspect("equal")
         axs[1].set_xlabel("x [cm]")
         axs[1].set_ylabel("y [cm]")
-        figs.append(("Centre of gravity", _png(fig)))
+        out.append(("Centre of gravity", _png(fig)))
         fig, ax = plt.subplots(figsize=(9, 3))
         for axis, name in ((0, "x"), (1, "y")):
-            f, p = m.cog_spectrum(axis, cfg.session.mat_rate_hz)
+            f, p = m.cog_spectrum(axis, result.config.session.mat_rate_hz)
             if len(f):
                 ax.semilogy(f, p, lw=0.9, label=name)
         ax.set_xlim(0, 15)
@@ -482,9 +534,14 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ax.set_ylabel("PSD [m²/Hz]")
         ax.legend(fontsize=8)
         ax.set_title("Spectrum of the centre of gravity while driving")
-        figs.append(("CoG spectrum", _png(fig)))
+        out.append(("CoG spectrum", _png(fig)))
+    return out
 
-    # 4. Belt intensities.
+
+def _belt_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """4. Belt intensities."""
+    m = result.metrics
+    out: list[tuple[str, str]] = []
     if m.belt:
         T = np.array([b[0] for b in m.belt])
         I = np.stack([b[1] for b in m.belt]).astype(float)
@@ -502,9 +559,14 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ax.set_yticks(range(8), ["0 front", "1 FR", "2 right", "3 BR", "4 back", "5 BL", "6 left", "7 FL"], fontsize=7)
         ax.set_xlabel("time [s]")
         ax.set_title("Belt intensities (0-255)")
-        figs.append(("Belt", _png(fig)))
+        out.append(("Belt", _png(fig)))
+    return out
 
-    # 5. Wheel commands: asked vs sent through the safety layer.
+
+def _wheel_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """5. Wheel commands: asked vs sent through the safety layer."""
+    m = result.metrics
+    out: list[tuple[str, str]] = []
     if m.cmd_sent:
         S = np.asarray(m.cmd_sent, dtype=float)
         fig, ax = plt.subplots(figsize=(9, 2.8))
@@ -518,9 +580,14 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ax.set_ylabel("Drive PWM")
         ax.legend(fontsize=7, ncol=4)
         ax.set_title("Wheel commands (equation (1)) and what the safety layer let through")
-        figs.append(("Wheel commands", _png(fig)))
+        out.append(("Wheel commands", _png(fig)))
+    return out
 
-    # 6. Sensitivity over time (gain and dead zone).
+
+def _sensitivity_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
+    """6. Sensitivity over time (gain and dead zone)."""
+    m = result.metrics
+    out: list[tuple[str, str]] = []
     if m.sensitivity:
         S = np.asarray(m.sensitivity, dtype=float)
         fig, ax = plt.subplots(figsize=(9, 2.6))
@@ -530,11 +597,99 @@ def write_report(path: str | Path, result: Any, extra_sections: list[tuple[str, 
         ax.set_xlabel("time [s]")
         ax.legend(fontsize=8)
         ax.set_title("Interface sensitivity over time")
-        figs.append(("Sensitivity", _png(fig)))
+        out.append(("Sensitivity", _png(fig)))
+    return out
 
-    figs += _gaze_figures(result, plt)
-    figs += _slam_figures(result, plt)
-    figs += _cognition_figures(result, plt)
+
+FigureJob = Callable[[Any, Any], list[tuple[str, str]]]
+"""``job(result, plt) -> [(title, base64 PNG), ...]``: one section of the report's figures."""
+
+_FORK_JOBS: tuple[Sequence[FigureJob], Any] | None = None  # (jobs, result) handed to a forked worker
+
+
+def _draw_in_child(indices: list[int]) -> list[list[tuple[str, str]]]:
+    assert _FORK_JOBS is not None
+    jobs, result = _FORK_JOBS
+    import matplotlib.pyplot as plt
+
+    return [jobs[i](result, plt) for i in indices]
+
+
+def _can_fork() -> bool:
+    """A forked worker is safe only from a process with no other thread (a thread's held lock
+    would stay held in the child) and useful only with a second core."""
+    import multiprocessing
+    import os
+    import threading
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return cores > 1 and threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods()
+
+
+def draw_figures(
+    result: Any, jobs: Sequence[FigureJob], plt: Any, parallel: bool = True, child_from: int | None = None
+) -> list[tuple[str, str]]:
+    """Run the figure ``jobs`` in order and return their figures in order. With ``parallel`` (and
+    a second core, see ``_can_fork``) one forked worker draws ``jobs[child_from:]`` (default: the
+    second half) while this process draws the rest; if the worker fails, this process draws its
+    share too. The figures are the same either way."""
+    global _FORK_JOBS
+    split = len(jobs) // 2 if child_from is None else child_from
+    theirs: list[list[tuple[str, str]]] | None = None
+    if parallel and 0 < split < len(jobs) and _can_fork():
+        import multiprocessing
+
+        _FORK_JOBS = (jobs, result)
+        try:
+            with multiprocessing.get_context("fork").Pool(1) as pool:
+                pending = pool.apply_async(_draw_in_child, (list(range(split, len(jobs))),))
+                mine = [job(result, plt) for job in jobs[:split]]
+                try:
+                    theirs = pending.get(timeout=600)
+                except Exception as exc:  # noqa: BLE001 - any failure of the worker: draw its share here
+                    log.warning("report: the figure worker failed (%s); drawing its figures here", exc)
+        finally:
+            _FORK_JOBS = None
+    else:
+        mine, split = [], 0
+    if theirs is None:
+        theirs = [job(result, plt) for job in jobs[split:]]
+    return [f for group in mine + theirs for f in group]
+
+
+SESSION_FIGURES: tuple[FigureJob, ...] = (
+    _trajectory_figures,
+    _deviation_figures,
+    _cog_figures,
+    _belt_figures,
+    _wheel_figures,
+    _sensitivity_figures,
+    # the worker's share by default (about half the drawing time; this process also builds the tables)
+    _gaze_figures,
+    _slam_figures,
+    _perceptual_gng_figures,
+    _action_gng_figures,
+    _network_figures,
+    _learning_figures,
+)
+CHILD_FROM = 6
+
+
+def write_report(
+    path: str | Path, result: Any, extra_sections: list[tuple[str, str]] | None = None, parallel: bool = True
+) -> Path:
+    """Write the HTML report of a ``SessionResult``; returns the path. ``parallel``: draw half of
+    the figures in a forked worker (``draw_figures``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = result.metrics
+    sc = m.scenario
+    cfg = result.config
+    score = m.score
+    figs = draw_figures(result, SESSION_FIGURES, plt, parallel=parallel, child_from=CHILD_FROM)
 
     rows = []
     if score is not None:
