@@ -37,6 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pacavatar.devices.lidar._g4_kernels import frame_packets, sample_angles
+
 __all__ = [
     "ANSWER_SYNC",
     "CMD",
@@ -400,22 +402,21 @@ def encode_packets(
 
 
 class G4PacketFramer:
-    """Frame §4 scan packets out of arbitrary byte chunks, vectorised with numpy.
+    """Frame §4 scan packets out of arbitrary byte chunks (one compiled pass per call).
 
     Equivalent to the byte-by-byte reference decoder of §5 with the one change the checklist asks
     for: hunt ``AA 55``; reject the header if LSN > 80 (or 0) or a check bit of FSA/LSA is 0; wait
     for 10 + 2 LSN bytes; verify the XOR; **on any failure skip one byte** (so a false header, e.g.
     a sample equal to 0x55AA, never costs the real packet behind it).
 
-    Per call, all candidate headers in the buffer are found at once, every complete candidate's
-    checksum is computed with prefix XORs over the 16-bit words at even and at odd byte offsets,
-    and the left-to-right acceptance (a candidate inside an accepted packet is data, not a header)
-    is resolved without a Python loop unless two valid packets overlap (only possible in crafted
-    data). Like any XOR-checked protocol, a false header whose claimed span happens to XOR to its
-    CS word (odds about 2^-18 per false header with valid check bits; higher for periodic data) is
-    accepted and hides the real packets inside it. Counters only grow: ``packets_ok``,
-    ``packets_dropped`` (checksum failures), ``headers_rejected`` (LSN/check-bit failures),
-    ``bytes_skipped`` (bytes outside any packet), ``bytes_in``.
+    Per call, one left-to-right pass of a numba kernel over the buffer
+    (``_g4_kernels.frame_packets``: a 10 ms read's few hundred bytes cost microseconds; the numpy
+    version before it spent most of its time in the fixed cost of ~20 array operations). A candidate
+    inside an accepted packet is data, not a header. Like any XOR-checked protocol, a false header
+    whose claimed span happens to XOR to its CS word (odds about 2^-18 per false header with valid
+    check bits; higher for periodic data) is accepted and hides the real packets inside it.
+    Counters only grow: ``packets_ok``, ``packets_dropped`` (checksum failures),
+    ``headers_rejected`` (LSN/check-bit failures), ``bytes_skipped`` (bytes outside any packet), ``bytes_in``.
     """
 
     def __init__(self) -> None:
@@ -467,119 +468,32 @@ class G4PacketFramer:
         return batch
 
     def _frame(self, buf: bytes, final: bool) -> tuple[PacketBatch, int]:
-        """One vectorised pass over the buffer. Returns (packets, bytes consumed)."""
+        """One pass over the buffer (``_g4_kernels.frame_packets``). Returns (packets, bytes consumed)."""
         n = len(buf)
         if n < 2:
             return PacketBatch.empty(), 0
-        # The 16-bit LE words at even and at odd byte offsets, as two zero-copy views; the word
-        # at byte i is wp[(i >> 1) + (i & 1) * ne].
-        ne = n // 2
-        w_even = np.frombuffer(buf, "<u2", count=ne)
-        w_odd = np.frombuffer(buf, "<u2", count=(n - 1) // 2, offset=1)
-        # Step 1: every candidate header AA 55 (the word 0x55AA at any byte offset).
-        cand = np.concatenate((np.flatnonzero(w_even == PH_WORD) * 2, np.flatnonzero(w_odd == PH_WORD) * 2 + 1))
-        if len(cand) == 0:
-            keep = 1 if buf[-1] == 0xAA else 0  # a header may start with the last byte
-            self.bytes_skipped += n - keep
-            return PacketBatch.empty(), n - keep
-        cand.sort()
-        wp = np.concatenate((w_even, w_odd))
-        # Step 2: header checks (§5) on candidates whose 10 header bytes are all here.
-        has_hdr = cand + PACKET_HEADER_LEN <= n
-        ch = cand[has_hdr]
-        odd = ch & 1
-        wi = (ch >> 1) + odd * ne  # word index of PH; CT|LSN, FSA, LSA, CS follow
-        ctlsn = wp[wi + 1]
-        fsa = wp[wi + 2]
-        lsa = wp[wi + 3]
-        cs = wp[wi + 4]
-        lsn = (ctlsn >> 8).astype(np.int64)
-        hdr_ok = (lsn >= 1) & (lsn <= MAX_SAMPLES_PER_PACKET) & ((fsa & lsa & 1) == 1)
-        end = ch + PACKET_HEADER_LEN + 2 * lsn
-        complete = hdr_ok & (end <= n)
-        # Step 3: §4 checksum of every complete candidate via prefix XORs per byte parity:
-        # XOR(S1..Sn) = P[k + n] ^ P[k], P = exclusive prefix XOR of the words at that parity.
-        prefix = np.zeros(len(wp) + 2, np.uint16)
-        prefix[1 : ne + 1] = np.bitwise_xor.accumulate(w_even)
-        prefix[ne + 2 :] = np.bitwise_xor.accumulate(w_odd)
-        cs_ok = np.zeros(len(ch), bool)
-        idx = np.flatnonzero(complete)
-        if len(idx):
-            c = ch[idx]
-            k = (c >> 1) + 5 + (c & 1) * (ne + 1)  # S1 (byte c + 10) in the prefix of its parity
-            s_xor = prefix[k + lsn[idx]] ^ prefix[k]
-            calc = np.uint16(PH_WORD) ^ ctlsn[idx] ^ fsa[idx] ^ lsa[idx] ^ s_xor  # PH ^ CT|LSN ^ FSA ^ LSA ^ S
-            cs_ok[idx] = calc == cs[idx]
-        # Step 4: status of every candidate, in stream order.
-        status = np.full(len(cand), _INCOMPLETE, np.int8)
-        st = np.where(~hdr_ok, _BAD_HEADER, np.where(~complete, _INCOMPLETE, np.where(cs_ok, _OK, _BAD_CS)))
-        status[has_hdr] = st
-        cand_end = np.zeros(len(cand), np.int64)
-        cand_end[has_hdr] = end
-        if final:
-            status[status == _INCOMPLETE] = _BAD_HEADER  # end of stream: nothing more will come
-        # Step 5: left-to-right acceptance of the valid candidates.
-        ok_i = np.flatnonzero(status == _OK)
-        acc = ok_i
-        if len(ok_i) > 1 and np.any(cand[ok_i[1:]] < cand_end[ok_i[:-1]]):
-            acc = _greedy(cand[ok_i], cand_end[ok_i], ok_i)
-        acc_start = cand[acc]
-        acc_end = cand_end[acc]
-        # A candidate is data (not examined) if it lies inside an accepted packet.
-        if len(acc):
-            j = np.maximum(np.searchsorted(acc_start, cand, side="right") - 1, 0)
-            covered = (cand > acc_start[j]) & (cand < acc_end[j])
-        else:
-            covered = np.zeros(len(cand), bool)
-        # Step 6: the first uncovered incomplete candidate blocks: wait there for more bytes.
-        blocking = np.flatnonzero((status == _INCOMPLETE) & ~covered)
-        if len(blocking):
-            q = int(cand[blocking[0]])
-            before = acc_start < q
-            acc, acc_start, acc_end = acc[before], acc_start[before], acc_end[before]
-            examined = (cand < q) & ~covered
-            consumed = q
-        else:
-            examined = ~covered
-            consumed = n - 1 if buf[-1] == 0xAA else n
-            if len(acc_end):
-                consumed = max(consumed, int(acc_end[-1]))
-        self.packets_dropped += int(np.count_nonzero(examined & (status == _BAD_CS)))
-        self.headers_rejected += int(np.count_nonzero(examined & (status == _BAD_HEADER)))
-        self.packets_ok += len(acc)
-        self.bytes_skipped += consumed - int((acc_end - acc_start).sum())
-        if len(acc) == 0:
+        m, pos, ct, lsn, fsa, lsa, samples, ns, consumed, dropped, rejected = frame_packets(
+            np.frombuffer(buf, np.uint8), final
+        )
+        self.packets_dropped += dropped
+        self.headers_rejected += rejected
+        self.packets_ok += m
+        lsn = lsn[:m]
+        self.bytes_skipped += consumed - (PACKET_HEADER_LEN * m + 2 * ns)
+        if m == 0:
             return PacketBatch.empty(), consumed
-        # Step 7: gather the accepted packets' fields and samples.
-        pos_in_hdr = np.searchsorted(np.flatnonzero(has_hdr), acc)  # candidate -> header arrays
-        a_lsn = lsn[pos_in_hdr]
-        offsets = np.zeros(len(acc) + 1, np.int64)
-        np.cumsum(a_lsn, out=offsets[1:])
-        within = np.arange(int(offsets[-1])) - np.repeat(offsets[:-1], a_lsn)
+        offsets = np.zeros(m + 1, np.int64)
+        np.cumsum(lsn, out=offsets[1:])
         batch = PacketBatch(
-            ct=(ctlsn[pos_in_hdr] & 0xFF).astype(np.uint8),
-            lsn=a_lsn.astype(np.uint8),
-            fsa=fsa[pos_in_hdr],
-            lsa=lsa[pos_in_hdr],
-            samples=wp[np.repeat(wi[pos_in_hdr] + 5, a_lsn) + within],
+            ct=ct[:m],
+            lsn=lsn,
+            fsa=fsa[:m],
+            lsa=lsa[:m],
+            samples=samples[:ns],
             offsets=offsets,
-            pos=acc_start + self._base,
+            pos=pos[:m] + self._base,
         )
         return batch, consumed
-
-
-_OK, _BAD_CS, _BAD_HEADER, _INCOMPLETE = 0, 1, 2, 3
-
-
-def _greedy(starts: np.ndarray, ends: np.ndarray, ids: np.ndarray) -> np.ndarray:
-    """Left-to-right acceptance of overlapping valid packets (rare: crafted data only)."""
-    keep = []
-    pos = -1
-    for s, e, i in zip(starts.tolist(), ends.tolist(), ids.tolist()):
-        if s >= pos:
-            keep.append(i)
-            pos = e
-    return np.asarray(keep, np.int64)
 
 
 # --------------------------------------------------------------------------------------------
@@ -612,21 +526,11 @@ def packet_angles(batch: PacketBatch) -> tuple[np.ndarray, np.ndarray]:
     negative), A_i = A_FSA + diff * i / (LSN - 1). Second level (§4, triangulation): A_i +=
     atan(21.8 (155.3 - D_i) / (155.3 D_i)) for D_i > 0. Then wrap into [0, 360).
     """
-    lsn = batch.lsn.astype(np.int64)
-    a_fsa = (batch.fsa >> 1) * (1.0 / 64.0)  # §4 first level: A_FSA = (FSA >> 1) / 64
-    diff = (batch.lsa >> 1) * (1.0 / 64.0) - a_fsa  # diff = A_LSA - A_FSA
-    diff[diff < 0] += 360.0  # ... plus 360 if negative
-    step = diff / np.maximum(lsn - 1, 1)  # LSN = 1 (zero packet): the single sample is at FSA
-    # A_i = A_FSA + step * i, with i = n - (offset of the packet), n the index in the batch.
-    angles = np.repeat(step, lsn)
-    angles *= np.arange(len(batch.samples))
-    angles += np.repeat(a_fsa - step * batch.offsets[:-1], lsn)
-    angles += SECOND_LEVEL_TABLE_DEG.take(batch.samples)  # §4 second level
-    angles[angles >= 360.0] -= 360.0  # wrap into [0, 360)
-    angles[angles < 0.0] += 360.0
-    if len(angles) and angles.max() >= 360.0:  # only for crafted packets (diff near 360 deg)
+    angles, distance_mm, needs_mod = sample_angles(
+        batch.fsa, batch.lsa, batch.lsn, batch.offsets, batch.samples, SECOND_LEVEL_TABLE_DEG
+    )
+    if needs_mod:  # only for crafted packets (diff near 360 deg)
         angles = np.mod(angles, 360.0)
-    distance_mm = batch.samples * 0.25  # triangulation: D = S / 4 mm
     return angles, distance_mm
 
 

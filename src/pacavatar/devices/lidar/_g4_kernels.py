@@ -1,0 +1,130 @@
+"""Numba kernel of the G4 scan-packet framer (``g4_codec.G4PacketFramer``), one pass per buffer.
+
+The numpy framer finds every candidate header at once and resolves their acceptance with about
+twenty array operations per call; on the few hundred bytes a 10 ms driver read brings, their fixed
+cost (microseconds each) is most of the decoding time. This kernel walks the buffer once, left to
+right, exactly as §5's reference decoder with the checklist's change does: at ``AA 55`` check LSN
+(1..80) and the FSA/LSA check bits, wait for 10 + 2 LSN bytes, verify the XOR; accept and jump
+past the packet, or on any failure skip one byte. Same packets, same counters, same bytes kept
+for the next call as the numpy version (tests/devices/lidar compare them on corrupted streams).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["frame_packets", "sample_angles"]
+
+_PH = 0x55AA
+_MAX_LSN = 80
+_HDR = 10
+
+
+@njit(cache=True, nogil=True)
+def frame_packets(buf, final):  # pragma: no cover - compiled; tested through G4PacketFramer
+    """Frame ``buf`` (uint8). Returns ``(n_packets, pos, ct, lsn, fsa, lsa, samples, n_samples,
+    consumed, dropped, rejected)``: the first ``n_packets`` entries of the per-packet arrays and
+    the first ``n_samples`` of ``samples`` are filled; ``consumed`` bytes are done with (the rest
+    is an incomplete packet or header to keep); ``dropped`` checksum failures and ``rejected``
+    header failures were examined. ``final``: nothing more will come, so incomplete candidates
+    are rejected (counted in ``rejected``) and framing goes on behind them."""
+    n = buf.shape[0]
+    cap = n // (_HDR + 2) + 1
+    pos = np.empty(cap, np.int64)
+    ct = np.empty(cap, np.uint8)
+    lsn_out = np.empty(cap, np.uint8)
+    fsa_out = np.empty(cap, np.uint16)
+    lsa_out = np.empty(cap, np.uint16)
+    samples = np.empty(n // 2 + 1, np.uint16)
+    m = 0
+    ns = 0
+    dropped = 0
+    rejected = 0
+    consumed = -1
+    i = 0
+    while i + 1 < n:
+        if buf[i] != 0xAA or buf[i + 1] != 0x55:
+            i += 1
+            continue
+        if i + _HDR > n:  # the header is not all here
+            if final:
+                rejected += 1
+                i += 1
+                continue
+            consumed = i
+            break
+        lsn = int(buf[i + 3])
+        fsa = np.uint16(buf[i + 4]) | (np.uint16(buf[i + 5]) << np.uint16(8))
+        lsa = np.uint16(buf[i + 6]) | (np.uint16(buf[i + 7]) << np.uint16(8))
+        if lsn < 1 or lsn > _MAX_LSN or (fsa & lsa & np.uint16(1)) == 0:
+            rejected += 1
+            i += 1
+            continue
+        end = i + _HDR + 2 * lsn
+        if end > n:
+            if final:
+                rejected += 1
+                i += 1
+                continue
+            consumed = i
+            break
+        ctlsn = np.uint16(buf[i + 2]) | (np.uint16(buf[i + 3]) << np.uint16(8))
+        cs = np.uint16(buf[i + 8]) | (np.uint16(buf[i + 9]) << np.uint16(8))
+        x = np.uint16(_PH) ^ ctlsn ^ fsa ^ lsa
+        for k in range(lsn):
+            b = i + _HDR + 2 * k
+            x ^= np.uint16(buf[b]) | (np.uint16(buf[b + 1]) << np.uint16(8))
+        if x != cs:
+            dropped += 1
+            i += 1
+            continue
+        pos[m] = i
+        ct[m] = buf[i + 2]
+        lsn_out[m] = buf[i + 3]
+        fsa_out[m] = fsa
+        lsa_out[m] = lsa
+        m += 1
+        for k in range(lsn):
+            b = i + _HDR + 2 * k
+            samples[ns] = np.uint16(buf[b]) | (np.uint16(buf[b + 1]) << np.uint16(8))
+            ns += 1
+        i = end
+    if consumed < 0:  # no incomplete candidate: all done, but a last AA may start a header
+        consumed = n - 1 if (i == n - 1 and buf[n - 1] == 0xAA) else n
+    return m, pos, ct, lsn_out, fsa_out, lsa_out, samples, ns, consumed, dropped, rejected
+
+
+@njit(cache=True, nogil=True)
+def sample_angles(fsa, lsa, lsn, offsets, samples, second_level_deg):  # pragma: no cover - compiled
+    """§4 angles of every sample of framed packets, with the arithmetic of ``packet_angles``'s
+    numpy version operation for operation (so the same float64 bits): first level
+    ``A_FSA + step * i``, written as ``step * n + (A_FSA - step * offset)`` with ``n`` the sample's
+    index in the batch; the second level from the table; one wrap into [0, 360). Returns
+    ``(angles_deg, distance_mm, needs_mod)``: ``needs_mod`` when an angle is still >= 360 (crafted
+    packets only; the caller applies ``np.mod``)."""
+    m = lsn.shape[0]
+    angles = np.empty(samples.shape[0])
+    dist = np.empty(samples.shape[0])
+    needs_mod = False
+    for j in range(m):
+        a_fsa = (fsa[j] >> 1) * (1.0 / 64.0)
+        diff = (lsa[j] >> 1) * (1.0 / 64.0) - a_fsa
+        if diff < 0:
+            diff += 360.0
+        n_j = np.int64(lsn[j])
+        step = diff / max(n_j - 1, 1)
+        base = a_fsa - step * offsets[j]
+        for n in range(offsets[j], offsets[j + 1]):
+            a = step * n
+            a += base
+            a += second_level_deg[samples[n]]
+            if a >= 360.0:
+                a -= 360.0
+            if a < 0.0:
+                a += 360.0
+            if a >= 360.0:
+                needs_mod = True
+            angles[n] = a
+            dist[n] = samples[n] * 0.25
+    return angles, dist, needs_mod
