@@ -88,7 +88,7 @@ def _floor_tone(wx, wy, texture, tone_tab):
     return 1.0
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, nogil=True)  # nogil: the live robot renders on a thread of its own
 def _render(
     out,
     x,
@@ -222,7 +222,7 @@ def _render(
     _finish(buf.reshape(-1), out.reshape(-1), np.float32(noise_sigma), np.uint64(noise_seed & 0xFFFFFFFF))
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, nogil=True)
 def _finish(buf, out, sigma, seed):
     """Sensor noise (a counter-based uint32 hash of the pixel index: sum of two 16-bit uniforms),
     clamp and round to uint8 - a branch-free loop the compiler can vectorise."""

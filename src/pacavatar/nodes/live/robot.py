@@ -30,6 +30,7 @@ from pacavatar.act.lease import ControlLease, redact
 from pacavatar.bus import keys
 from pacavatar.bus.zenoh_bus import LINK_STATUS, TIME_PING, TIME_PONG, ZenohBus
 from pacavatar.cliargs import ArgumentParser
+from pacavatar.devices.camera.threaded import ThreadedCamera
 from pacavatar.msgs import ControlRequest, Event, EventKind, WheelCommand
 from pacavatar.nodes.assembly import RobotDevices, build_robot
 from pacavatar.nodes.live.link import (
@@ -90,6 +91,10 @@ class RobotRunner:
         self.world = side.world
         self.node = side.node
         n = self.node
+        if specs.camera in SIM and n.camera is not None:
+            # issue 13 item 4: the simulated camera renders and encodes on its own thread, so the
+            # control loop's tick_camera() only hands on the newest frame (devices/camera/threaded.py)
+            n.camera = ThreadedCamera(n.camera, self.clock.now, poll_s=0.25 / c.session.camera_rate_hz)
         # emulated in memory on the world this loop steps: connected in the loop; real ones off it
         inline = [k for k, s in (("base", specs.base), ("lidar", specs.lidar), ("camera", specs.camera)) if s in SIM]
         self.keeper = DeviceKeeper(
