@@ -61,3 +61,22 @@ def test_fixed_layout_leaves_room_for_a_colour_bar():
     report.fixed_layout(fig)
     assert fig.subplotpars.right < no_bar <= max(plain, no_bar)
     plt.close(fig)
+
+
+def test_fork_only_beside_daemon_threads(monkeypatch):
+    import threading
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    assert report._can_fork()
+    release = threading.Event()
+    for daemon in (True, False):
+        t = threading.Thread(target=release.wait, daemon=daemon)
+        t.start()
+        try:
+            assert report._can_fork() is daemon  # a non-daemon thread might hold a lock the worker needs
+        finally:
+            release.set()
+            t.join()
+        release.clear()
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
+    assert not report._can_fork()  # no second core: nothing to gain

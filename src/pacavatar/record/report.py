@@ -616,14 +616,16 @@ def _draw_in_child(indices: list[int]) -> list[list[tuple[str, str]]]:
 
 
 def _can_fork() -> bool:
-    """A forked worker is safe only from a process with no other thread (a thread's held lock
-    would stay held in the child) and useful only with a second core."""
+    """A forked worker is useful only with a second core, and safe only when every other thread
+    of this process is a daemon thread (a progress bar's monitor, a camera's frame thread: idle
+    helpers, none of them holding a lock the worker takes; a thread the program waits for might)."""
     import multiprocessing
     import os
     import threading
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return cores > 1 and threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods()
+    others = [t for t in threading.enumerate() if t is not threading.current_thread()]
+    return cores > 1 and all(t.daemon for t in others) and "fork" in multiprocessing.get_all_start_methods()
 
 
 def draw_figures(
