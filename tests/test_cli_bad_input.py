@@ -1,19 +1,34 @@
 """Bad input anywhere on the command line: one line on stderr naming the thing, exit 2, nothing left.
 
-Each row is a command line run as ``python -m pacavatar.cli ...`` in a fresh folder holding a few
-prepared files (a binary file, a folder, a plain file, a broken calibration); after the run the
-folder must hold exactly what it held before, and no program may still be running (a timeout
-fails the row: startup errors that used to hang the live programs).
+Each row is a command line run in a fresh folder holding a few prepared files (a binary file, a
+folder, a plain file, a broken calibration); after the run the folder must hold exactly what it
+held before, and no program may still be running (a timeout fails the row: startup errors that
+used to hang the live programs).
+
+Every row runs in this process through ``pacavatar.cli.main`` (what ``python -m pacavatar.cli``
+calls), with the real interpreter's surroundings: its own working folder, ``sys.argv``, the root
+logger bare so ``main``'s ``logging.basicConfig`` writes to the captured stderr (file descriptors
+captured too), SystemExit turned into the exit code as the interpreter does; and it must leave no
+thread running. One row of each sub-command also runs as a real ``python -m pacavatar.cli``
+process, which proves the entry point itself (the exit code of the process, its stderr from a
+cold import of that sub-command). In-process the suite pays for the imports once instead of
+~1.4 s of CPU per row.
 """
 
 from __future__ import annotations
 
+import logging
 import os
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
+
+import pacavatar.cli
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
@@ -133,9 +148,109 @@ def env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
 
-@pytest.mark.slow  # ~1 s a row (an interpreter each), 75 rows
+# One row per sub-command (each has its own entry module and imports) that also runs as a process;
+# each is the row of its command whose check comes last, so the cold import covers the most.
+PROCESS_ROWS = (
+    "demo out unwritable",
+    "robot summary under a file",
+    "operator calibration not one",
+    "certs avatar id wildcard",
+    "slam binary mcap",
+    "recover not an mcap",
+    "watch duration 1e12",
+    "experiment out is a file",
+    "live demo out is a file",
+)
+
+
+def _check(name: str, rc: int, stdout: str, stderr: str, needle: str) -> None:
+    err = stderr.strip().splitlines()
+    assert rc == 2, f"{name}: exit {rc}\n{stderr[-2000:]}"
+    assert len(err) == 1, f"{name}: {len(err)} lines on stderr:\n{stderr[-2000:]}"
+    assert err[0].startswith("pacavatar"), err[0]
+    assert needle in err[0], f"{name}: {needle!r} not named in {err[0]!r}"
+    assert "Traceback" not in stderr and stdout == ""
+
+
+def _exit_code(code: object) -> int:
+    """What the interpreter makes of ``SystemExit(code)``: None is 0, an int itself, anything else
+    printed to stderr and 1."""
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)
+    return 1
+
+
+def _run_in_process(args: list[str]) -> int:
+    """``main(args)`` as ``python -m pacavatar.cli`` would run it; the interpreter's state it may touch
+    (root logger, SIGINT/SIGTERM handlers, ``sys.argv``) is put back afterwards, and a thread it
+    started and left running fails the row (a process would not have exited)."""
+    root = logging.getLogger()
+    saved_handlers, saved_level = root.handlers[:], root.level
+    saved_signals = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    saved_argv = sys.argv
+    threads = set(threading.enumerate())
+    root.handlers = []  # a fresh interpreter's: main's basicConfig then logs to this (captured) stderr
+    sys.argv = [pacavatar.cli.__file__, *args]
+    try:
+        try:
+            rc = pacavatar.cli.main(args)
+        except SystemExit as exc:
+            rc = _exit_code(exc.code)
+    finally:
+        for h in root.handlers:
+            if h not in saved_handlers:
+                h.flush()
+                root.removeHandler(h)
+        root.handlers, root.level = saved_handlers, saved_level
+        for s, h in saved_signals.items():
+            signal.signal(s, h)
+        sys.argv = saved_argv
+    deadline = time.monotonic() + 5.0
+    while (left := [t for t in threading.enumerate() if t not in threads and t.is_alive()]) and (
+        time.monotonic() < deadline
+    ):
+        time.sleep(0.05)
+    assert not left, f"{args}: threads still running: {[t.name for t in left]}"
+    return rc
+
+
+@pytest.mark.timeout(60)  # as the process rows' timeout: a row that hangs fails
 @pytest.mark.parametrize("name,args,needle", ROWS, ids=[r[0] for r in ROWS])
 def test_bad_input_one_line_exit_2_nothing_left(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capfd: pytest.CaptureFixture[str],
+    name: str,
+    args: list[str],
+    needle: str,
+) -> None:
+    _prepare(tmp_path)
+    before = _listing(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    capfd.readouterr()
+    rc = _run_in_process(args)
+    out, err = capfd.readouterr()
+    _check(name, rc, out, err, needle)
+    assert _listing(tmp_path) == before, f"{name}: left {sorted(_listing(tmp_path) - before)}"
+
+
+def test_every_sub_command_has_a_process_row() -> None:
+    names = {r[0] for r in ROWS}
+    assert set(PROCESS_ROWS) <= names
+    commands = {" ".join(r[1][:2]) if r[1][1:2] == ["--live"] else r[1][0] for r in ROWS}
+    covered = {" ".join(r[1][:2]) if r[1][1:2] == ["--live"] else r[1][0] for r in ROWS if r[0] in PROCESS_ROWS}
+    assert covered == commands
+
+
+PROCESS = [r for r in ROWS if r[0] in PROCESS_ROWS]
+
+
+@pytest.mark.slow  # ~1.4 s of CPU a row (an interpreter each)
+@pytest.mark.parametrize("name,args,needle", PROCESS, ids=[r[0] for r in PROCESS])
+def test_bad_input_through_the_real_entry_point(
     tmp_path: Path, env: dict[str, str], name: str, args: list[str], needle: str
 ) -> None:
     _prepare(tmp_path)
@@ -149,12 +264,7 @@ def test_bad_input_one_line_exit_2_nothing_left(
         text=True,
         timeout=60,
     )
-    err = r.stderr.strip().splitlines()
-    assert r.returncode == 2, f"{name}: exit {r.returncode}\n{r.stderr[-2000:]}"
-    assert len(err) == 1, f"{name}: {len(err)} lines on stderr:\n{r.stderr[-2000:]}"
-    assert err[0].startswith("pacavatar"), err[0]
-    assert needle in err[0], f"{name}: {needle!r} not named in {err[0]!r}"
-    assert "Traceback" not in r.stderr and r.stdout == ""
+    _check(name, r.returncode, r.stdout, r.stderr, needle)
     assert _listing(tmp_path) == before, f"{name}: left {sorted(_listing(tmp_path) - before)}"
 
 
