@@ -6,8 +6,9 @@ per-example deadline (CI machines are shared and slow).
 
 Parallel runs (``pytest -n 2``, the README's test command, with pytest-xdist): a test marked
 ``realtime`` (wall-clock deadlines: the live programs and the guardian, whose 100-300 ms stops
-need the CPU) runs alone: no other test runs beside it on another worker. Every test of a
-``test_live*.py`` or ``test_guardian*.py`` file is ``realtime`` without being marked. The workers
+need the CPU; the devices' conformance checks, which measure frame rates over pseudo-terminals)
+runs alone: no other test runs beside it on another worker. Every test of a ``test_live*.py``,
+``test_guardian*.py``, ``test_check_*.py`` or ``test_*_check.py`` file is ``realtime`` unmarked. The workers
 share a readers-writer lock (two ``flock`` files in the run's temporary folder): an ordinary test
 holds it shared, a realtime one exclusively, and a waiting realtime test holds the turnstile so
 that no new ordinary test starts before it. In one process (no ``-n``) nothing changes.
@@ -32,9 +33,14 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 REALTIME_FILES = ("test_live", "test_guardian")  # file-name prefixes whose tests are all realtime
 
 
+def _realtime_file(name: str) -> bool:
+    # and the devices' conformance checks (test_check_*.py, test_*_check.py): frame rates over ptys
+    return name.startswith(REALTIME_FILES) or name.startswith("test_check_") or name.endswith("_check.py")
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        if item.path.name.startswith(REALTIME_FILES):
+        if _realtime_file(item.path.name):
             item.add_marker(pytest.mark.realtime)
 
 

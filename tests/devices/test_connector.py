@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from pacavatar.devices.base import Device, DeviceTimeout
 from pacavatar.devices.connector import DeviceConnector
 
@@ -28,6 +30,7 @@ class Slow(Device):
         pass
 
 
+@pytest.mark.realtime  # a 50 ms bound on the caller's wait: alone under pytest -n
 def test_a_device_that_does_not_answer_is_retried_without_blocking_the_caller() -> None:
     slow, quick = Slow(0.3, fails=2), Slow(0.0, fails=0)
     conn = DeviceConnector({"lidar": slow, "base": quick}, retry_s=0.05)

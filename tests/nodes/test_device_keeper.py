@@ -8,6 +8,8 @@ import threading
 import time
 from typing import Any
 
+import pytest
+
 from pacavatar.bus import keys
 from pacavatar.devices.base import Device, DeviceTimeout
 from pacavatar.nodes.live.link import DeviceKeeper
@@ -46,6 +48,7 @@ def _run(keeper: DeviceKeeper, until: Any, timeout_s: float = 5.0) -> float:
     return worst
 
 
+@pytest.mark.realtime  # a 0.2 s bound on a loop step: alone under pytest -n
 def test_real_devices_connect_off_the_loop_inline_ones_in_it() -> None:
     events: list[Any] = []
     lidar, base = Slow(0.4, fails=2), Slow(0.0)
@@ -69,6 +72,7 @@ def test_real_devices_connect_off_the_loop_inline_ones_in_it() -> None:
     assert kinds.count("lidar.connected") == 1 and kinds.count("base.connected") == 1
 
 
+@pytest.mark.realtime
 def test_a_lost_port_is_reconnected_off_the_loop() -> None:
     lidar = Slow(0.3)
     keeper = DeviceKeeper({"lidar": lidar}, lambda topic, msg: None, "robot", retry_ms=50)

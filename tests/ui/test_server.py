@@ -218,6 +218,7 @@ def test_server_config_is_checked():
         DisplayServerConfig(status_rate_hz=1000)
 
 
+@pytest.mark.realtime  # a 0.5 s bound on the trailing push: alone under pytest -n
 def test_websocket_gaze_pushes_are_rate_limited_but_the_newest_arrives():
     hub = DisplayHub()
     rate = 20.0
