@@ -241,7 +241,9 @@ def test_next_clutch_mode_and_waypoint_from_the_display_reach_the_session_thread
             done.add("clutch")
             assert hub.request_target("clutch")
             assert hub.request_target("mode")
-            assert hub.request_target("floor", 0.3, 0.6)
+            assert hub.request_target("floor", 0.3, 0.6)  # proposes (ui/proposal.py)
+            assert not [h for h in p.handled if h[1] == "waypoint"]
+            assert hub.request_target("go")  # confirms: the waypoint goes to the session
 
     wall.on_wait = clinician
     p.run()
@@ -252,6 +254,6 @@ def test_next_clutch_mode_and_waypoint_from_the_display_reach_the_session_thread
     assert [h[1] for h in p.handled] == ["next", "clutch", "mode", "waypoint"]
     assert p.handled[0][2] is True
     clicks = [e.detail for e in events if e.kind == "ui.click"]
-    assert clicks == ["next", "clutch rest", "mode waypoint", "floor"]  # the display's events, on the bus
+    assert clicks == ["next", "clutch rest", "mode waypoint", "floor", "go"]  # the display's events, on the bus
     assert [e.detail for e in events if e.kind == "operator.clutch"] == ["rest"]
     assert not make_hub(cfg, WatchConfig(gaze="sim")).config.gaze_operates  # the patient's sim gaze: never

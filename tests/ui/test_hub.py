@@ -417,12 +417,58 @@ def test_next_and_floor_are_live_only_when_they_mean_something(fed):
     assert not d["enabled"]["next"] and not d["enabled"]["floor"]
     t = look(bus, t, t + 1.5, *centre(hub, "mode"))
     assert req.calls == [("mode", "waypoint")] and hub.status()["dwell"]["mode"] == "waypoint"
-    t = look(bus, t, t + 2.5, fx, fy)  # the refractory time, lock-on and dwell
-    assert req.calls[-1][0] == "waypoint"
-    cam = hub.status()["dwell"]["layout"]["camera"]
-    assert req.calls[-1][1] == pytest.approx((fx - cam["x"]) / cam["w"], abs=1e-6)
-    assert req.calls[-1][2] == pytest.approx((fy - cam["y"]) / cam["h"], abs=1e-6)
-    assert hub.status()["dwell"]["waypoint"]["u"] == pytest.approx(req.calls[-1][1])
+    assert not hub.status()["dwell"]["enabled"]["go"]  # nothing to confirm yet
+    t = look(bus, t, t + 2.5, fx, fy)  # the refractory time, lock-on and dwell: a proposal only
+    assert req.calls[-1][0] == "mode"
+    d = hub.status()["dwell"]
+    cam = d["layout"]["camera"]
+    prop = d["selection"]["proposal"]
+    assert prop["u"] == pytest.approx((fx - cam["x"]) / cam["w"], abs=1e-6)
+    assert prop["v"] == pytest.approx((fy - cam["y"]) / cam["h"], abs=1e-6)
+    assert d["enabled"]["go"] and d["waypoint"] is None
+    t = look(bus, t, t + 2.5, *centre(hub, "go"))  # the refractory, then GO confirms: now the robot is sent
+    assert req.calls[-1] == ("waypoint", pytest.approx(prop["u"]), pytest.approx(prop["v"]))
+    d = hub.status()["dwell"]
+    assert d["waypoint"]["u"] == pytest.approx(prop["u"]) and d["selection"]["proposal"] is None
+    assert not d["enabled"]["go"]
+    assert [e.detail for e in hub.take_events()][-2:] == ["floor", "go"]
+
+
+def test_a_floor_proposal_expires_is_cleared_by_another_target_and_by_stop(fed):
+    bus, hub = fed
+    req = Requests()
+    req.connect(hub)
+    assert hub.request_mode("waypoint")
+    fx, fy = 0.3, 0.6
+    expire_s = hub.status()["dwell"]["selection"]["expire_ms"] / 1000
+    # proposed, then looking at the floor ahead until it expires: GO goes away, nothing is sent
+    t = look(bus, 0.0, 1.3, fx, fy)
+    assert hub.status()["dwell"]["selection"]["proposal"] is not None
+    t = look(bus, t, t + expire_s, 0.3, 0.1)  # the camera view above the floor
+    d = hub.status()["dwell"]
+    assert d["selection"]["proposal"] is None and d["selection"]["counts"]["expired"] == 1
+    assert not d["enabled"]["go"]
+    t = look(bus, t, t + 1.5, *centre(hub, "go"))  # GO after the expiry: disabled, nothing
+    assert [c[0] for c in req.calls] == ["mode"]
+    # a dwell on another target (the clutch) clears it
+    t = look(bus, t, t + 1.3, fx, fy)
+    assert hub.status()["dwell"]["selection"]["proposal"] is not None
+    t = look(bus, t, t + 2.5, *centre(hub, "clutch"))  # the refractory, lock-on and dwell
+    assert req.calls[-1] == ("clutch", False)
+    assert hub.status()["dwell"]["selection"]["proposal"] is None
+    t = look(bus, t, t + 2.5, *centre(hub, "go"))
+    # the clinician's STOP clears it too; a new floor dwell elsewhere replaces it
+    t = look(bus, t, t + 1.3, fx, fy)
+    assert hub.status()["dwell"]["selection"]["proposal"] is not None
+    assert hub.request_stop("stop pressed on the display")
+    assert hub.status()["dwell"]["selection"]["proposal"] is None
+    t = look(bus, t, t + 2.3, 0.3, 0.1)  # the refractory passes
+    t = look(bus, t, t + 1.3, fx, fy)
+    t = look(bus, t, t + 1.0, 0.3, 0.1)
+    t = look(bus, t, t + 1.3, 0.5, 0.7)
+    sel = hub.status()["dwell"]["selection"]
+    assert sel["counts"]["replaced"] == 1 and sel["proposal"]["u"] > 0.5
+    assert [c[0] for c in req.calls] == ["mode", "clutch", "stop"]  # never a waypoint
 
 
 def test_gaze_lost_is_shown_and_looking_away_while_driving_stops(fed):
@@ -461,7 +507,10 @@ def test_gaze_that_does_not_operate_and_clicks_on_targets(fed):
     # the clinician's click does the same as a dwell, and says so
     assert hub.request_target("stop") is True
     assert hub.request_target("mode") is True
-    assert hub.request_target("floor", 0.3, 0.6) is True
+    assert hub.request_target("go") is False  # nothing proposed yet
+    assert hub.request_target("floor", 0.3, 0.6) is True  # proposes
+    assert [c[0] for c in req.calls] == ["stop", "mode"]
+    assert hub.request_target("go") is True  # confirms: the waypoint is sent
     assert hub.request_target("next") is False  # not calibrating
     with pytest.raises(KeyError):
         hub.request_target("self_destruct")

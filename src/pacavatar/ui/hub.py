@@ -30,7 +30,8 @@ STOP, and in waypoint mode the camera view's floor) on the display, in the gaze'
 (normalised to the whole display). Each ``operator/gaze`` sample, and the time the other messages
 carry, advance a ``DwellMachine``; an activation calls the same requests as a click
 (``request_target``): ``on_arm``, ``on_stop``, ``on_next``, ``on_clutch``, ``on_mode``,
-``on_waypoint`` (camera image coordinates, ``display_to_camera``), and queues an ``Event``
+``on_waypoint`` (camera image coordinates, ``display_to_camera``; in two steps: a floor dwell
+proposes, a dwell on GO confirms and only then calls it, ``ui/proposal.py``), and queues an ``Event``
 (``ui.dwell``, ``ui.click``, ``ui.look_away``) that the runner publishes from its own thread
 (``take_events``). ``status()["dwell"]`` has the layout, each target's fill, the locked target,
 gaze loss, the clutch and the mode. ``gaze_operates=False`` for a gaze that is not the patient's
@@ -81,6 +82,7 @@ from pacavatar.msgs import (
 )
 from pacavatar.ui.dwell import LOOK_AWAY, Activation, DwellConfig, DwellMachine, DwellTarget, Rect, display_to_camera
 from pacavatar.ui.mapview import MAP_TOPICS, MapState
+from pacavatar.ui.proposal import CONFIRM, FLOOR, ProposalConfig, WaypointSelection
 
 __all__ = ["DisplayHub", "DisplayHubConfig", "DisplayLayout", "PHASE_INSTRUCTIONS", "PHASE_ORDER", "default_layout"]
 
@@ -135,14 +137,17 @@ def default_layout() -> DisplayLayout:
     """A 16:9 display: the camera view (4:3) top left, the status column to its right, and a row
     of five large targets along the bottom (each about 100 x 50 mm on a 24-inch display, far larger
     than the eye tracker's error): NEXT, ARM, the rest/drive clutch, the mode switch, STOP (at the
-    right end, red). In waypoint mode the camera view's floor (its lower 55 %) is a point target."""
+    right end, red). In waypoint mode the camera view's floor (its lower 55 %) is a point target; a
+    floor dwell proposes a waypoint, confirmed by GO, which takes NEXT's place (NEXT is live only
+    while calibrating, GO only with a proposal after it: ``ui/proposal.py``)."""
     cam = Rect(0.01, 0.015, 0.585, 0.78)  # 0.585 * 16 / (0.78 * 9) = 4 / 3
     y, h, gap = 0.815, 0.17, 0.01
     w = (0.98 - 4 * gap) / 5
     names = (("next", "NEXT"), ("arm", "ARM"), ("clutch", "REST"), ("mode", "WAYPOINTS"), ("stop", "STOP"))
     targets = [DwellTarget(n, Rect(0.01 + k * (w + gap), y, w, h), label) for k, (n, label) in enumerate(names)]
-    floor = DwellTarget("floor", Rect(cam.x, cam.y + 0.45 * cam.h, cam.w, 0.55 * cam.h), "", point=True)
-    return DisplayLayout(camera=cam, targets=(*targets, floor))
+    go = DwellTarget(CONFIRM, targets[0].rect, "GO")
+    floor = DwellTarget(FLOOR, Rect(cam.x, cam.y + 0.45 * cam.h, cam.w, 0.55 * cam.h), "", point=True)
+    return DisplayLayout(camera=cam, targets=(*targets, go, floor))
 
 
 # -- end of the display layout -------------------------------------------------------------------
@@ -161,8 +166,12 @@ class DisplayHubConfig:
     gaze_operates: bool = True  # gaze samples dwell on the targets (False: a gaze that is not the patient's)
     dwell: DwellConfig = field(default_factory=DwellConfig)
     layout: DisplayLayout = field(default_factory=default_layout)
+    proposal: ProposalConfig = field(default_factory=ProposalConfig)  # the floor proposes, GO confirms
 
     def __post_init__(self) -> None:
+        names = {t.name for t in self.layout.targets}
+        if self.proposal.two_step and FLOOR in names and CONFIRM not in names:
+            raise ValueError(f"a layout with a {FLOOR!r} target needs a {CONFIRM!r} target to confirm its proposals")
         if self.max_events < 1:
             raise ValueError(f"max_events must be >= 1, got {self.max_events}")
         if not self.uncalibrated_range_m > 0:
@@ -276,9 +285,9 @@ class DisplayHub:
     ) -> None:
         """Set (or replace) the callbacks that carry the page's requests; None leaves one as is.
         ``on_next(source)`` ends the calibration phase now, ``on_clutch(drive)`` rest (False) or
-        drive (True), ``on_mode(mode)`` one of ``MODES``, ``on_waypoint(u, v)`` a dwell on the
-        floor in normalised camera image coordinates. All run on the calling (server or bus)
-        thread: queue them to the owning thread."""
+        drive (True), ``on_mode(mode)`` one of ``MODES``, ``on_waypoint(u, v)`` a confirmed
+        waypoint (a floor dwell then GO, or the map panel) in normalised camera image coordinates.
+        All run on the calling (server or bus) thread: queue them to the owning thread."""
         with self._lock:
             if on_arm is not None:
                 self._on_arm = on_arm
@@ -553,6 +562,7 @@ class DisplayHub:
         with self._lock:
             self._requests["stop"] += 1
             self._last_request = {"kind": "stop", "source": reason, "wall_s": self._wall(), "t_s": self._now_s}
+            self._selection.cancel(self._now_s)  # STOP clears a proposed waypoint
             cb = self._on_stop
         return self._call(cb, reason)
 
@@ -799,7 +809,8 @@ class DisplayHub:
         self._clutch_drive = True
         self._mode = MODES[0]
         self._pending_events: list[Event] = []
-        self._waypoint: dict[str, Any] | None = None
+        self._waypoint: dict[str, Any] | None = None  # the last waypoint sent (confirmed)
+        self._selection = WaypointSelection(cfg.layout.camera, cfg.proposal)  # the floor's proposal
         self._requests.update({"next": 0, "clutch": 0, "mode": 0, "waypoint": 0})
 
     def _armed_locked(self) -> bool:
@@ -818,6 +829,9 @@ class DisplayHub:
             m.set_enabled("floor", self._mode == "waypoint")
         if "arm" in names:
             m.set_enabled("arm", not self._armed_locked())
+        if CONFIRM in names:  # GO: a proposal is pending (never with NEXT, whose place it takes)
+            live = self._mode == "waypoint" and self._selection.confirm_live(self._now_s)
+            m.set_enabled(CONFIRM, live and not ("next" in names and m.enabled("next")))
         m.set_driving(self._armed_locked() and self._clutch_drive, self._now_s)
 
     def _dwell_step_locked(self, g: GazeSample | None) -> list[Activation]:
@@ -841,6 +855,9 @@ class DisplayHub:
             data["dwell_ms"] = dwell_ms
         how = "dwell" if kind == EventKind.DWELL else "click"
         detail = name
+        if name not in (FLOOR, CONFIRM):
+            with self._lock:
+                self._selection.cancel(self._now_s)  # any other target clears the floor's proposal
         if name == LOOK_AWAY:
             kind, detail = EventKind.LOOK_AWAY, "looked away from the display while driving"
             ok = self.request_stop(detail)
@@ -860,12 +877,18 @@ class DisplayHub:
                 mode = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
             ok = self.request_mode(mode)
             detail = f"mode {mode}"
-        elif name == "floor":
+        elif name in (FLOOR, CONFIRM):  # the floor proposes, GO confirms (ui/proposal.py)
             with self._lock:
-                uv = display_to_camera(x, y, self._layout.camera)
-            ok = uv is not None and self.request_waypoint(*uv)
-            if uv is not None:
-                data.update(u=uv[0], v=uv[1])
+                uv = display_to_camera(x, y, self._layout.camera) if name == FLOOR else None
+                send = self._selection.activate(name, t_s, x, y)
+                proposed = self._selection.pending(t_s) if name == FLOOR else None
+            if send is not None:
+                ok = self.request_waypoint(*send)
+                data.update(u=send[0], v=send[1])
+            else:
+                ok = proposed is not None
+                if uv is not None:
+                    data.update(u=uv[0], v=uv[1], proposed=True)
         else:
             return False
         with self._lock:
@@ -933,7 +956,8 @@ class DisplayHub:
         return ok
 
     def request_waypoint(self, u: float, v: float) -> bool:
-        """A waypoint on the floor, in normalised camera image coordinates."""
+        """A waypoint on the floor, in normalised camera image coordinates, sent at once (the map
+        panel's deliberate click, and GO confirming a proposal; a floor dwell only proposes)."""
         u, v = float(u), float(v)
         if not (math.isfinite(u) and math.isfinite(v) and 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0):
             raise ValueError(f"a waypoint must be within the camera image (0..1), got ({u}, {v})")
@@ -958,6 +982,7 @@ class DisplayHub:
             "clutch": "drive" if self._clutch_drive else "rest",
             "mode": self._mode,
             "waypoint": None if self._waypoint is None else dict(self._waypoint),
+            "selection": self._selection.snapshot(self._now_s),  # the floor's proposal (ui/proposal.py)
             **snap,
         }
 
