@@ -25,9 +25,26 @@ go to every configuration, side by side in one run.
 
 Columns: false activations per 10 minutes, all buttons and STOP alone (a false STOP is harmless
 but annoying; a false ARM or clutch is not), in lean mode; then the floor (a point target) in
-waypoint mode: how often natural viewing of the floor would set a waypoint (reported, not part of
-the goal: in waypoint mode looking at the floor *is* the command); the time a deliberate
+waypoint mode: how often natural viewing of the floor dwells on it; the time a deliberate
 activation takes; the machine's CPU per sample.
+
+**The floor** (second table, waypoint mode, the same traces): every waypoint natural viewing sets
+is one the patient did not mean, and it moves the robot. Goal: at most 1 *confirmed* (robot-moving)
+unintended waypoint per 10 minutes. Rows (``ui/proposal.py``, the hub's own selection object):
+
+* ``single dwell``: the old floor, a floor dwell is the waypoint (lock-on 250 ms + dwell 1,000 ms,
+  the gaze within ``point_radius`` 0.03 of its lock-on point);
+* ``strict I-DT``: the same with a 4 times stricter dispersion (``point_radius`` 0.0075, about
+  0.4 deg on a 24-inch display at 60 cm: an I-DT fixation test at the strict end of the 0.5-1 deg
+  thresholds in use): does a stricter fixation test tell intent from looking?
+* ``propose+GO``: the new design: a floor dwell proposes, a dwell on GO (NEXT's slot in the
+  button row) confirms within 6 s; any other target clears the proposal.
+
+Columns: proposals (floor dwells) and confirmed waypoints per 10 min, the worst seed's confirmed,
+and the deliberate waypoint (closed loop, ``SimGaze`` with the same fixations, saccades, drift,
+noise and blinks looking at a floor point, then at GO as soon as the marker appears; per seed):
+how many seeds got it within 20 s, and the median time from the first look to the robot being
+sent.
 """
 
 from __future__ import annotations
@@ -43,6 +60,7 @@ from pacavatar.clock import SimClock
 from pacavatar.devices.gaze.sim import SimGaze
 from pacavatar.ui.dwell import DwellConfig, DwellMachine
 from pacavatar.ui.hub import default_layout
+from pacavatar.ui.proposal import CONFIRM, FLOOR, ProposalConfig, WaypointSelection
 
 RATE_HZ = 90.0
 
@@ -72,7 +90,7 @@ class Viewer:
         self.rng = np.random.default_rng(1000 + seed)
         lay = default_layout()
         self.cam = lay.camera
-        self.buttons = [t for t in lay.targets if not t.point]
+        self.buttons = [t for t in lay.targets if not t.point and t.name != CONFIRM]  # (GO: NEXT's slot)
         self.p_panel, self.p_read = p_panel, p_read
         self._reading: tuple[float, float] | None = None
         self._left = 0
@@ -116,6 +134,7 @@ def run(trace: np.ndarray, cfg: DwellConfig, waypoint_mode: bool) -> tuple[dict[
     m.set_enabled("next", False)  # driving: the calibration is over
     m.set_enabled("arm", True)
     m.set_enabled("floor", waypoint_mode)
+    m.set_enabled(CONFIRM, False)  # nothing proposed (the floor's own rows: run_floor)
     counts: dict[str, int] = {}
     rows = trace.tolist()
     c0 = time.process_time()
@@ -123,6 +142,101 @@ def run(trace: np.ndarray, cfg: DwellConfig, waypoint_mode: bool) -> tuple[dict[
         for a in m.step(t, x, y, bool(valid)):
             counts[a.name] = counts.get(a.name, 0) + 1
     return counts, time.process_time() - c0, m.lost_episodes
+
+
+@dataclass(frozen=True)
+class FloorPeer:
+    name: str
+    dwell: DwellConfig
+    proposal: ProposalConfig
+
+
+FLOOR_PEERS = (
+    FloorPeer("single dwell", DwellConfig(), ProposalConfig(two_step=False)),
+    FloorPeer("strict I-DT", DwellConfig(point_radius=0.0075), ProposalConfig(two_step=False)),
+    FloorPeer("propose+GO", DwellConfig(), ProposalConfig()),
+)
+
+
+def _floor_machine(peer: FloorPeer) -> tuple[DwellMachine, WaypointSelection]:
+    lay = default_layout()
+    m = DwellMachine(lay.targets, peer.dwell)
+    m.set_enabled("next", False)  # driving: the calibration is over, the robot armed
+    m.set_enabled("arm", False)
+    m.set_enabled(FLOOR, True)
+    return m, WaypointSelection(lay.camera, peer.proposal)
+
+
+def _feed(m: DwellMachine, sel: WaypointSelection, t: float, x: float, y: float, valid: bool) -> list[str]:
+    """One sample through the machine and the selection as the hub runs them: the events
+    (``proposed``, ``sent``)."""
+    m.set_enabled(CONFIRM, sel.confirm_live(t))
+    out = []
+    for a in m.step(t, x, y, valid):
+        before = sel.proposed
+        if sel.activate(a.name, a.t_s, a.x, a.y) is not None:
+            out.append("sent")
+        if sel.proposed > before:
+            out.append("proposed")
+    return out
+
+
+def run_floor(trace: np.ndarray, peer: FloorPeer) -> tuple[int, int]:
+    """Natural viewing in waypoint mode: (floor dwells, waypoints sent)."""
+    m, sel = _floor_machine(peer)
+    dwells = 0
+    for t, x, y, valid in trace.tolist():
+        for e in _feed(m, sel, t, x, y, bool(valid)):
+            dwells += 1 if e == "proposed" or not peer.proposal.two_step else 0
+    return dwells, sel.confirmed
+
+
+def deliberate_floor(seed: int, peer: FloorPeer, uv: tuple[float, float] = (0.4, 0.8)) -> float | None:
+    """A deliberate waypoint, closed loop: look at the floor point ``uv`` (camera image), then at
+    GO once the marker is there. The seconds until the robot is sent, or None (not in 20 s)."""
+    lay = default_layout()
+    cam = lay.camera
+    go = next(t.rect for t in lay.targets if t.name == CONFIRM)
+    floor_pt = (cam.x + uv[0] * cam.w, cam.y + uv[1] * cam.h)
+    goal = [floor_pt]
+    clock = SimClock()
+    gaze = SimGaze(lambda _t: goal[0], clock, seed=5000 + seed)
+    gaze.connect()
+    m, sel = _floor_machine(peer)
+    try:
+        for k in range(1, 401):
+            clock.set_us(k * 50_000)
+            for g in gaze.read():
+                if "sent" in _feed(m, sel, g.t_s, g.x, g.y, g.valid):
+                    return g.t_s
+                goal[0] = (go.x + go.w / 2, go.y + go.h / 2) if sel.pending(g.t_s) is not None else floor_pt
+    finally:
+        gaze.disconnect()
+    return None
+
+
+def floor_table(traces: list[np.ndarray], minutes: float) -> None:
+    total_min = minutes * len(traces)
+    print("\nthe floor in waypoint mode (same traces); goal: <= 1 confirmed unintended waypoint per 10 min")
+    hdr = (
+        f"{'floor':<12} {'radius':>6} {'two-step':>8} {'proposals/10min':>15} {'confirmed/10min':>15} "
+        f"{'worst seed':>10} {'deliberate ok':>13} {'deliberate median':>17}"
+    )
+    print(hdr)
+    print("-" * len(hdr))
+    for peer in FLOOR_PEERS:
+        res = [run_floor(t, peer) for t in traces]
+        dwells = sum(d for d, _ in res)
+        sent = sum(s for _, s in res)
+        worst = max(s for _, s in res) * 10.0 / minutes
+        times = [deliberate_floor(k, peer) for k in range(len(traces))]
+        ok = [t for t in times if t is not None]
+        med = f"{float(np.median(ok)):.2f} s" if ok else "-"
+        print(
+            f"{peer.name:<12} {peer.dwell.point_radius:>6.4f} {'yes' if peer.proposal.two_step else 'no':>8} "
+            f"{dwells * 10.0 / total_min:>15.2f} {sent * 10.0 / total_min:>15.2f} {worst:>10.1f} "
+            f"{len(ok):>6}/{len(times):<6} {med:>17}"
+        )
 
 
 def main() -> None:
@@ -163,6 +277,7 @@ def main() -> None:
         f"gaze lost (> 150 ms without a valid sample: blinks) {lost * 10.0 / total_min:.1f} times per 10 min; "
         f"goal: <= 1 false activation per 10 min (all buttons, lean mode)"
     )
+    floor_table(traces, args.minutes)
 
 
 if __name__ == "__main__":

@@ -192,8 +192,8 @@ def test_display_in_chromium(served, page, tmp_path):
     assert box["x"] == pytest.approx(lay["camera"]["x"] * VIEW["width"], abs=2)
     assert box["width"] == pytest.approx(lay["camera"]["w"] * VIEW["width"], abs=2)
     for t in lay["targets"]:
-        if t["point"]:
-            continue  # the floor shows only in waypoint mode
+        if t["point"] or t["name"] == "go":
+            continue  # the floor shows only in waypoint mode, GO only with a proposed waypoint
         tb = page.locator(f"#target-{t['name']}").bounding_box()
         assert tb["y"] == pytest.approx(t["rect"]["y"] * VIEW["height"], abs=2), t["name"]
         assert tb["height"] > 100  # large targets

@@ -4,8 +4,9 @@
 process so the test can see the robot): the page sends the pointer's position over the whole page
 as gaze, and the test only *moves* the pointer, never clicks. The calibration is advanced by a dwell
 on NEXT, the robot stopped by a dwell on STOP, re-armed by a dwell on ARM, put in rest by the
-clutch, and switched to waypoint mode, where a dwell on the camera view's floor sends a waypoint to
-the session. What the robot did is asserted on the robot and the world themselves.
+clutch, and switched to waypoint mode, where a dwell on the camera view's floor proposes a waypoint
+(a marker; nothing is sent) and a dwell on GO confirms it: only then does it go to the session.
+What the robot did is asserted on the robot and the world themselves.
 
 CI installs Chromium with ``scripts/ci_browser_setup.sh``; never ``playwright install``.
 """
@@ -178,20 +179,28 @@ def test_a_session_by_gaze_alone(watched, tmp_path):
         page.wait_for_selector("#target-floor:not(.disabled)", timeout=5_000)
         sim_sleep(1.0)
         look_at_view(0.4, 0.8)
-        wait(lambda: bool(handled("waypoint")), T, "a waypoint by dwell on the floor")
+        wait(lambda: hub.status()["dwell"]["selection"]["proposal"] is not None, T, "a proposal by dwell on the floor")
+        page.wait_for_selector("#proposal-marker", state="visible", timeout=5_000)
+        page.wait_for_selector("#target-go:not(.disabled)", timeout=5_000)
+        sim_sleep(0.5)
+        assert not handled("waypoint")  # proposed only: the robot has not been sent anywhere
+        look_at("go")
+        wait(lambda: bool(handled("waypoint")), T, "the waypoint confirmed by dwell on GO")
         _, _, (u, v) = handled("waypoint")[-1]
         assert u == pytest.approx(0.4, abs=0.01) and v == pytest.approx(0.8, abs=0.01)
         page.wait_for_selector("#waypoint-marker", state="visible", timeout=5_000)
+        page.wait_for_selector("#proposal-marker", state="hidden", timeout=5_000)
+        assert page.evaluate("() => window.maxFill.go") > 0.2  # GO's fill grew on the page
 
         shots = Path(os.environ.get("PACAVATAR_SCREENSHOT_DIR", tmp_path))
         shots.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(shots / "display_dwell.png"))
 
         # -- every activation went on the bus as an event (recorded); no click was ever made --------
-        wait(lambda: hub.status()["event_counts"].get("ui.dwell", 0) >= 7, 5.0, "the 7 dwell events on the bus")
+        wait(lambda: hub.status()["event_counts"].get("ui.dwell", 0) >= 8, 5.0, "the 8 dwell events on the bus")
         counts = hub.status()["event_counts"]
         dwelt = [e.detail for e in list(session.metrics.events) if e.kind == "ui.dwell"]  # what the recorder hears
-        assert dwelt == ["next", "next", "stop", "arm", "clutch rest", "mode waypoint", "floor"], " ".join(dwelt)
+        assert dwelt == ["next", "next", "stop", "arm", "clutch rest", "mode waypoint", "floor", "go"], " ".join(dwelt)
         assert counts.get("ui.click", 0) == 0
         assert hub.status()["requests"]["gaze"] > 100
         assert hub.status()["errors"]["bad_requests"] == 0

@@ -32,7 +32,7 @@
     base: $("base"), fps: $("fps"), events: $("events"), session: $("session"),
     arm: $("arm"), stop: $("stop"), result: $("request-result"), displayLink: $("display-link"),
     control: $("control"), takeover: $("takeover"), side: $("side"), targets: $("targets"),
-    gazeLost: $("gaze-lost"), waypoint: $("waypoint-marker"),
+    gazeLost: $("gaze-lost"), waypoint: $("waypoint-marker"), proposal: $("proposal-marker"),
   };
 
   // -- the per-run token --------------------------------------------------------------------------
@@ -380,6 +380,10 @@
     next: () => ["NEXT", "ready: next step"],
     arm: () => ["ARM", "start driving"],
     stop: () => ["STOP", ""],
+    go: (d) => {
+      const p = d.selection && d.selection.proposal;
+      return ["GO", p ? "to the marked spot (" + Math.ceil(p.left_s) + " s)" : ""];
+    },
   };
   function drawDwell(d) {
     pointerGaze = !!d.pointer_gaze;
@@ -410,6 +414,15 @@
       els.waypoint.hidden = false;
     } else {
       els.waypoint.hidden = true;
+    }
+    // the floor's proposal (ui/proposal.py): a dashed ring until GO confirms it, or it expires
+    const prop = d.selection && d.selection.proposal;
+    if (prop && d.mode === "waypoint") {
+      els.proposal.style.left = pct(prop.u);
+      els.proposal.style.top = pct(prop.v);
+      els.proposal.hidden = false;
+    } else {
+      els.proposal.hidden = true;
     }
   }
 
