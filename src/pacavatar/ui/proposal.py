@@ -3,10 +3,13 @@
 In waypoint mode the floor of the camera view is where a driving patient looks all the time, so a
 floor dwell alone cannot mean "go there": fixation identification, however strict, does not tell
 intent from looking (the "Midas touch" of gaze interaction, Jacob 1990): natural viewing of the
-floor ahead is made of real, long, steady fixations (``bench/bench_dwell.py``: a single floor
-dwell set about 90 waypoints per 10 minutes of natural viewing, and a four times stricter
-dispersion threshold, I-DT style, still tens). The robot must move only on a selection that
-natural viewing does not make, so the floor dwell only proposes:
+floor ahead is made of real, long, steady fixations. ``bench/bench_dwell.py`` (12 x 10 min of
+simulated natural viewing): a single floor dwell set 92 waypoints per 10 minutes; a four times
+stricter dispersion threshold (I-DT style, ~0.4 deg) brought that to 0.25 only by refusing the
+deliberate fixations too (fixational drift and tracker noise exceed it: 0 of 12 deliberate
+waypoints in 20 s). The robot must move only on a selection that natural viewing does not make,
+so the floor dwell only proposes (the same bench: 0 confirmed per 10 minutes, 11 of 12 deliberate
+waypoints, median 5.8 s from the first look to GO's confirmation, against 3.0 s single-dwell):
 
 * a floor dwell (lock-on and dwell as every target, ``ui/dwell.py``) *proposes* the point: a
   marker on the camera view, and GO appears in the button row (in NEXT's place: NEXT is live only
@@ -41,7 +44,7 @@ CONFIRM = "go"
 @dataclass(frozen=True, slots=True)
 class ProposalConfig:
     two_step: bool = True  # a floor dwell proposes, GO confirms (False: a floor dwell is a waypoint)
-    expire_ms: float = 6000.0  # a proposal not confirmed within this is dropped (a deliberate one takes ~2.3 s)
+    expire_ms: float = 6000.0  # not confirmed within this: dropped (GO takes >= 2.25 s: refractory, lock-on, dwell)
 
     def __post_init__(self) -> None:
         v = self.expire_ms
