@@ -201,6 +201,20 @@ def test_display_in_chromium(served, page, tmp_path):
     shots = Path(os.environ.get("PACAVATAR_SCREENSHOT_DIR", tmp_path))
     shots.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(shots / "display.png"))
+    # at 900 px the map panel leaves room: the status rows and the clinician's buttons are inside the
+    # side column, not cut off by it
+    clipped = page.evaluate(
+        """(sels) => sels.filter((sel) => {
+          const r = document.querySelector(sel).getBoundingClientRect();
+          for (let a = document.querySelector(sel).parentElement; a; a = a.parentElement) {
+            if (getComputedStyle(a).overflow === 'visible') continue;
+            const p = a.getBoundingClientRect();
+            if (r.bottom > p.bottom + 1 || r.top < p.top - 1 || r.height === 0) return true;
+          }
+          return false; })""",
+        ["#link", "#fps", "#arm", "#stop", "#map", "#mode-waypoint", "#speed", "#session", "#display-link"],
+    )
+    assert clipped == [], clipped
 
     # -- ARM and STOP reach the callbacks -------------------------------------------------------
     page.click("#arm")
