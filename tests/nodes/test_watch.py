@@ -257,3 +257,34 @@ def test_next_clutch_mode_and_waypoint_from_the_display_reach_the_session_thread
     assert clicks == ["next", "clutch rest", "mode waypoint", "floor", "go"]  # the display's events, on the bus
     assert [e.detail for e in events if e.kind == "operator.clutch"] == ["rest"]
     assert not make_hub(cfg, WatchConfig(gaze="sim")).config.gaze_operates  # the patient's sim gaze: never
+
+
+def test_an_adaptive_calibration_shows_the_steady_hold_on_the_progress_bar():
+    """The adaptive script ends a phase on a steady hold, not on a timer: the display's bar is
+    the hold's progress (``CalibrationScript.hold_progress``), which reaches full as phases end."""
+    cfg = light(12.0, calib_script="adaptive")
+    p, session, hub, wall = paced(cfg, 1.0)
+    seen: list[tuple[str, float | None, float | None]] = []
+
+    def watch():
+        ph = hub.status()["phase"]
+        if ph is not None and ph["calibrating"] and ph["name"] != "empty":
+            seen.append((ph["name"], ph["hold"], ph["progress"]))
+
+    wall.on_wait = watch
+    p.run()
+    holds = [h for _, h, _ in seen]
+    assert seen and all(h is not None for h in holds)  # every posture phase shows its hold
+    assert all(prog == h for _, h, prog in seen)  # ...as the bar
+    assert max(holds) > 0.8 and min(holds) < 0.2  # it grows within a phase, and starts again
+    assert any(by == "hold" for _, by in session.operator_side.script.ended_by)
+
+
+def test_the_timed_calibration_keeps_its_timer_on_the_bar():
+    cfg = light(6.0)
+    p, _, hub, wall = paced(cfg, 1.0)
+    seen = []
+    wall.on_wait = lambda: seen.append(hub.status()["phase"])
+    p.run()
+    cal = [ph for ph in seen if ph is not None and ph["calibrating"]]
+    assert cal and all(ph["hold"] is None and ph["progress"] is not None for ph in cal)

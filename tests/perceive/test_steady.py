@@ -61,6 +61,20 @@ def test_a_lean_phase_needs_the_lean_in_its_direction() -> None:
     assert feed(h, lambda t: (-0.02, 0.03), 0.0, 4.0) is None
 
 
+def test_progress_grows_with_the_steady_hold_and_falls_back_when_it_breaks() -> None:
+    h = SteadyHold(SteadyHoldConfig(hold_s=1.5))
+    h.reset(LEAN_DIRECTIONS["forward"], (0.0, 0.0))
+    assert h.progress() == 0.0
+    feed(h, lambda t: (0.0, 0.04 * t), 0.0, 2.0)  # still leaning (moving): no hold yet
+    assert h.progress() < 0.4
+    feed(h, lambda t: (0.0, 0.08), 2.0, 2.75)  # held at 8 cm for 0.75 s: about half the hold
+    assert 0.3 <= h.progress() <= 0.7
+    assert feed(h, lambda t: (0.0, 0.08), 2.75, 5.0) is not None and h.progress() == 1.0
+    h.reset(LEAN_DIRECTIONS["forward"], (0.0, 0.0))
+    feed(h, lambda t: (0.0, 0.0), 0.0, 1.4)  # steady, but at neutral in a lean phase: nothing
+    assert h.progress() == 0.0
+
+
 def test_a_slow_drift_is_not_a_hold() -> None:
     h = SteadyHold(SteadyHoldConfig(hold_s=1.5, radius_m=0.01))
     h.reset()

@@ -334,6 +334,22 @@ def test_a_phase_event_carrying_its_duration_wins_over_the_config(fed):
     assert hub.status()["phase"]["progress"] == pytest.approx(0.25)  # not a number: the config's 4 s
 
 
+def test_an_adaptive_phase_shows_its_steady_hold_instead_of_the_timer(fed):
+    bus, hub = fed
+    bus.publish(keys.EVENTS, Event(t_s=1.0, kind="operator.phase", detail="forward", data={"duration_s": 20.0}))
+    bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=3.0, x_m=0.0, y_m=0.0, total_load=1.0))
+    assert hub.status()["phase"]["progress"] == pytest.approx(0.1) and hub.status()["phase"]["hold"] is None
+    hub.set_hold_progress(0.6)
+    ph = hub.status()["phase"]
+    assert ph["hold"] == pytest.approx(0.6) and ph["progress"] == pytest.approx(0.6)
+    hub.set_hold_progress(7.0)
+    assert hub.status()["phase"]["progress"] == 1.0  # clamped
+    bus.publish(keys.EVENTS, Event(t_s=4.0, kind="operator.phase", detail="back", data={"duration_s": 20.0}))
+    assert hub.status()["phase"]["hold"] == 0.0  # the next phase's hold starts again
+    hub.set_hold_progress(None)
+    assert hub.status()["phase"]["hold"] is None  # back to the timer
+
+
 # -- dwell targets (ui/dwell.py through the hub) --------------------------------------------------
 class Requests:
     def __init__(self) -> None:

@@ -221,6 +221,15 @@ class CalibrationScript:
         self._end(now_s, "next", self._tail(now_s))
         return True
 
+    def hold_progress(self) -> float | None:
+        """The adaptive script's steady hold in the current posture phase, 0..1 (the display's
+        progress bar: the phase ends on the hold, not on a timer); None for the timed script and
+        outside posture phases."""
+        cur = self._current
+        if self._hold is None or cur is None or cur.phase not in POSTURES:
+            return None
+        return 1.0 if self._ended else self._hold.progress()
+
     def take_picked(self) -> list[tuple[str, np.ndarray]]:
         """The samples chosen for the calibration of each phase ended since the last call,
         ``[(phase, (n, 2) x/y metres)]`` (adaptive script; the timed one has none)."""

@@ -119,6 +119,7 @@ class PacedSession:
         self._wall0: float | None = None
         self._sim0 = 0.0
         self._next_info_s = 0.0
+        self._next_hold_s = 0.0  # the next hold progress for the display (_show_hold)
         self.lag_resyncs = 0
         self.result: Any = None
         self.error: BaseException | None = None
@@ -242,6 +243,7 @@ class PacedSession:
     def pace(self, now_s: float, target_s: float) -> None:
         """The session's pacing hook: wait until the wall clock reaches simulated ``target_s``."""
         self._drain_requests(now_s)
+        self._show_hold(now_s)
         wall = self._wall()
         if self._wall0 is None:
             self._wall0, self._sim0 = wall, now_s
@@ -266,6 +268,20 @@ class PacedSession:
             if self.lag_resyncs:
                 info["lag_resyncs"] = self.lag_resyncs  # shown only once the machine fell behind
             self.hub.set_session_info(**info)
+
+    HOLD_PERIOD_S = 0.1
+
+    def _show_hold(self, now_s: float) -> None:
+        """The adaptive calibration's steady hold on the display's progress bar (10 Hz; the timed
+        script's bar stays the phase's timer)."""
+        if now_s < self._next_hold_s:
+            return
+        self._next_hold_s = now_s + self.HOLD_PERIOD_S
+        side = getattr(self.session, "operator_side", None)
+        script = getattr(side, "script", None)
+        if script is not None and script.adaptive:
+            held = script.hold_progress()
+            self.hub.set_hold_progress(0.0 if held is None else held)  # (0 between: each phase starts there)
 
     # -- running --------------------------------------------------------------------------------
     def run(self) -> Any:

@@ -106,6 +106,36 @@ class SteadyHold:
         self.held = self._steady(t_s)
         return self.held
 
+    def progress(self) -> float:
+        """How far the current hold has come, 0..1 (1 once held), for the display: the span of the
+        latest ``smooth_s`` windows (sliding by half their length, newest first) whose means stay
+        within ``radius_m`` of each other and, in a lean phase, lean at least ``min_lean_m``, over
+        ``hold_s``. Below 1 until ``add`` says held."""
+        if self.held:
+            return 1.0
+        cfg = self.config
+        if len(self._t) < 2 or self._t[-1] - self._t[0] < cfg.smooth_s:
+            return 0.0
+        t = np.asarray(self._t)
+        xy = np.asarray(self._xy)
+        step = cfg.smooth_s / 2.0
+        kept: list[np.ndarray] = []
+        start = t[-1] - cfg.smooth_s
+        oldest = t[-1]
+        while start >= t[0] - 1e-9:
+            sel = (t >= start) & (t <= start + cfg.smooth_s)
+            m = xy[sel].mean(axis=0)
+            if self._direction is not None:
+                d = self._direction
+                if (m[0] - self._neutral[0]) * d[0] + (m[1] - self._neutral[1]) * d[1] < cfg.min_lean_m:
+                    break
+            if any(math.hypot(m[0] - k[0], m[1] - k[1]) > cfg.radius_m for k in kept):
+                break
+            kept.append(m)
+            oldest = start
+            start -= step
+        return min(0.99, max(0.0, float(t[-1] - oldest) / cfg.hold_s))
+
     def window(self) -> np.ndarray:
         """The samples of the current hold, ``(n, 2)`` (x, y)."""
         return np.asarray(self._xy, dtype=np.float64).reshape(-1, 2)

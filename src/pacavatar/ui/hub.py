@@ -235,6 +235,7 @@ class DisplayHub:
         self._phase: str | None = None
         self._phase_t0_s = 0.0
         self._phase_duration_s: float | None = None
+        self._hold_progress: float | None = None  # set_hold_progress: the adaptive phase's hold
         self._gaze: GazeSample | None = None
         self._gaze_source = ""
         self._gaze_seq = 0
@@ -497,6 +498,16 @@ class DisplayHub:
         self._phase_t0_s = t_s
         d = _finite_or_none(duration_s)
         self._phase_duration_s = d if d is not None and d > 0 else None
+        if self._hold_progress is not None:
+            self._hold_progress = 0.0  # a new phase of an adaptive script: its hold starts again
+
+    def set_hold_progress(self, progress: float | None) -> None:
+        """The adaptive calibration's steady hold in the current phase, 0..1
+        (``CalibrationScript.hold_progress``): the phase ends on the hold, not on a timer, so the
+        progress bar shows the hold instead of the time to the phase's timeout. None: the timer."""
+        p = _finite_or_none(progress)
+        with self._lock:
+            self._hold_progress = None if p is None else min(1.0, max(0.0, p))
 
     def set_link(self, state: str, rtt_ms: float | None = None, detail: str = "") -> None:
         """The link to the robot: ``state`` is ``connected``, ``lost`` or ``local`` (one process);
@@ -779,7 +790,7 @@ class DisplayHub:
         big, small = PHASE_INSTRUCTIONS.get(p, (p, ""))
         calibrating = p in PHASE_ORDER
         shown = calibrating or (p == Phase.DRIVE and elapsed < self.config.drive_banner_s)
-        return {
+        out: dict[str, Any] = {
             "name": p,
             "calibrating": calibrating,
             "show": shown,
@@ -790,7 +801,11 @@ class DisplayHub:
             "elapsed_s": elapsed,
             "duration_s": d,
             "progress": None if d is None or not calibrating else min(1.0, elapsed / d),
+            "hold": None,  # the adaptive phase's steady hold (set_hold_progress): the bar shows it
         }
+        if calibrating and self._hold_progress is not None:
+            out["progress"] = out["hold"] = self._hold_progress
+        return out
 
     def _link_locked(self) -> dict[str, Any]:
         link = dict(self._link)
