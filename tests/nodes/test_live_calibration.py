@@ -158,6 +158,8 @@ def test_next_from_the_display_ends_each_phase(tmp_path: Path) -> None:
         wait_for(lambda: op.node.phase == Phase.NEUTRAL, 60.0, "the neutral phase")
         wait_for(token.exists, 10.0, "the token file")
         time.sleep(1.0)  # the patient sits down: some of the posture seen
+        ph = op.hub.status()["phase"]  # the bar is the steady hold (60 s here), not the 600 s timeout
+        assert ph["hold"] is not None and ph["progress"] == ph["hold"] < 0.1, ph
         req = urllib.request.Request(
             f"http://127.0.0.1:{op.http_port}/next",
             method="POST",

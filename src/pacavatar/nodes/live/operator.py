@@ -565,6 +565,9 @@ class OperatorRunner:
                 bool(robot.get("cliff")),
             )
         hub.set_control(**st["control"])
+        if self.side.script.adaptive:  # the calibration bar shows the steady hold, not the timeout
+            held = self.side.script.hold_progress()
+            hub.set_hold_progress(0.0 if held is None else held)
 
     def status(self) -> dict[str, Any]:
         """The program's status: link state, round trip, the robot's safety state."""
