@@ -43,8 +43,8 @@ unintended waypoint per 10 minutes. Rows (``ui/proposal.py``, the hub's own sele
 Columns: proposals (floor dwells) and confirmed waypoints per 10 min, the worst seed's confirmed,
 and the deliberate waypoint (closed loop, ``SimGaze`` with the same fixations, saccades, drift,
 noise and blinks looking at a floor point, then at GO as soon as the marker appears; per seed):
-how many seeds got it within 20 s, and the median time from the first look to the robot being
-sent.
+how many seeds got it within 20 s, the median time from the first look to the robot being
+sent, and of it the median from the (last) proposal to GO's confirmation.
 """
 
 from __future__ import annotations
@@ -191,9 +191,10 @@ def run_floor(trace: np.ndarray, peer: FloorPeer) -> tuple[int, int]:
     return dwells, sel.confirmed
 
 
-def deliberate_floor(seed: int, peer: FloorPeer, uv: tuple[float, float] = (0.4, 0.8)) -> float | None:
+def deliberate_floor(seed: int, peer: FloorPeer, uv: tuple[float, float] = (0.4, 0.8)) -> tuple[float, float] | None:
     """A deliberate waypoint, closed loop: look at the floor point ``uv`` (camera image), then at
-    GO once the marker is there. The seconds until the robot is sent, or None (not in 20 s)."""
+    GO once the marker is there. (seconds until the robot is sent, of them since the last
+    proposal), or None (not in 20 s)."""
     lay = default_layout()
     cam = lay.camera
     go = next(t.rect for t in lay.targets if t.name == CONFIRM)
@@ -203,12 +204,16 @@ def deliberate_floor(seed: int, peer: FloorPeer, uv: tuple[float, float] = (0.4,
     gaze = SimGaze(lambda _t: goal[0], clock, seed=5000 + seed)
     gaze.connect()
     m, sel = _floor_machine(peer)
+    t_prop = 0.0
     try:
         for k in range(1, 401):
             clock.set_us(k * 50_000)
             for g in gaze.read():
-                if "sent" in _feed(m, sel, g.t_s, g.x, g.y, g.valid):
-                    return g.t_s
+                ev = _feed(m, sel, g.t_s, g.x, g.y, g.valid)
+                if "sent" in ev:
+                    return g.t_s, (g.t_s - t_prop) if peer.proposal.two_step else 0.0
+                if "proposed" in ev:
+                    t_prop = g.t_s
                 goal[0] = (go.x + go.w / 2, go.y + go.h / 2) if sel.pending(g.t_s) is not None else floor_pt
     finally:
         gaze.disconnect()
@@ -220,7 +225,7 @@ def floor_table(traces: list[np.ndarray], minutes: float) -> None:
     print("\nthe floor in waypoint mode (same traces); goal: <= 1 confirmed unintended waypoint per 10 min")
     hdr = (
         f"{'floor':<12} {'radius':>6} {'two-step':>8} {'proposals/10min':>15} {'confirmed/10min':>15} "
-        f"{'worst seed':>10} {'deliberate ok':>13} {'deliberate median':>17}"
+        f"{'worst seed':>10} {'deliberate ok':>13} {'deliberate median':>17} {'of it GO':>8}"
     )
     print(hdr)
     print("-" * len(hdr))
@@ -231,11 +236,12 @@ def floor_table(traces: list[np.ndarray], minutes: float) -> None:
         worst = max(s for _, s in res) * 10.0 / minutes
         times = [deliberate_floor(k, peer) for k in range(len(traces))]
         ok = [t for t in times if t is not None]
-        med = f"{float(np.median(ok)):.2f} s" if ok else "-"
+        med = f"{float(np.median([a for a, _ in ok])):.2f} s" if ok else "-"
+        go = f"{float(np.median([b for _, b in ok])):.2f} s" if ok else "-"
         print(
             f"{peer.name:<12} {peer.dwell.point_radius:>6.4f} {'yes' if peer.proposal.two_step else 'no':>8} "
             f"{dwells * 10.0 / total_min:>15.2f} {sent * 10.0 / total_min:>15.2f} {worst:>10.1f} "
-            f"{len(ok):>6}/{len(times):<6} {med:>17}"
+            f"{len(ok):>6}/{len(times):<6} {med:>17} {go:>8}"
         )
 
 
