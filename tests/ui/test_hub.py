@@ -532,3 +532,18 @@ def test_gaze_that_does_not_operate_and_clicks_on_targets(fed):
         hub.request_target("self_destruct")
     assert [c[0] for c in req.calls] == ["stop", "mode", "waypoint"]
     assert {e.kind for e in hub.take_events()} == {"ui.click"}
+
+
+def test_a_layout_with_a_floor_needs_go_unless_the_floor_is_single_dwell():
+    from pacavatar.ui.hub import DisplayLayout, default_layout
+    from pacavatar.ui.proposal import ProposalConfig
+
+    lay = default_layout()
+    no_go = DisplayLayout(camera=lay.camera, targets=tuple(t for t in lay.targets if t.name != "go"))
+    with pytest.raises(ValueError, match="'go'"):
+        DisplayHubConfig(layout=no_go)
+    hub = DisplayHub(DisplayHubConfig(layout=no_go, proposal=ProposalConfig(two_step=False)))
+    req = Requests()
+    req.connect(hub)
+    assert hub.request_mode("waypoint") and hub.request_target("floor", 0.3, 0.6)  # the old floor: sent at once
+    assert [c[0] for c in req.calls] == ["mode", "waypoint"]
