@@ -501,7 +501,8 @@ class OperatorRunner:
         self.hub.connect_takeover(lambda source: self.request_takeover())
         # the display's hands-free requests: the clutch, the drive mode and the gaze target reach the
         # node through the inbox (its thread owns the node)
-        self.hub.set_camera_model(self.node.camera_model)
+        if self.node is not None:  # built (run() builds first; a bare server has no node to draw for)
+            self.hub.set_camera_model(self.node.camera_model)
         self.hub.connect_requests(
             on_clutch=lambda drive: self.inbox.put("_display", ("clutch", bool(drive))),
             on_mode=lambda mode: self.inbox.put("_display", ("mode", mode)),
