@@ -88,37 +88,46 @@ def _neurons(ext, h, psp, ref, fired, S, dpsp, fired_idx, p, out):
     return n_fired
 
 
+@njit(cache=True, inline="always")
+def _dense_step(ext, h, psp, ref, fired, S, W, groups, plastic, learn, p, out, dpsp, fired_idx):
+    """One step of ``run_dense`` (external input ``ext``, spikes into ``out``); returns the
+    number of spikes. ``dpsp`` and ``fired_idx`` are (N,) scratch."""
+    n = h.shape[0]
+    eta = p[P_ETA]
+    w_max = p[P_W_MAX]
+    eps = p[P_FLUSH]
+    n_fired = _neurons(ext, h, psp, ref, fired, S, dpsp, fired_idx, p, out)
+    for f in range(n_fired):
+        j = fired_idx[f]
+        # the spike-dependent part of eq. (18)'s update: S_i += w_ji (1 - gamma_psp psp_j)
+        c = dpsp[j]
+        row = W[j]
+        if learn:
+            gj = groups[j]
+            for i in range(n):
+                w = row[i]
+                if i != j and plastic[gj, groups[i]]:
+                    # outstar rule: dw_ji = eta (w_max psp_i(t) - w_ji); psp_j(t) = 1
+                    dw = eta * (w_max * psp[i] - w)
+                    w_new = _flush(w + dw, eps)
+                    row[i] = w_new
+                    S[i] += c * w + (w_new - w)
+                else:
+                    S[i] += c * w
+        else:
+            for i in range(n):
+                S[i] += c * row[i]
+    return n_fired
+
+
 @njit(cache=True)
 def run_dense(H_ext, h, psp, ref, fired, S, W, groups, plastic, learn, p, spikes_out):
     """``T = H_ext.shape[0]`` steps with dense presynaptic-major weights ``W`` (N x N)."""
     n = h.shape[0]
     dpsp = np.zeros(n)
     fired_idx = np.zeros(n, dtype=np.int64)
-    eta = p[P_ETA]
-    w_max = p[P_W_MAX]
-    eps = p[P_FLUSH]
     for t in range(H_ext.shape[0]):
-        n_fired = _neurons(H_ext[t], h, psp, ref, fired, S, dpsp, fired_idx, p, spikes_out[t])
-        for f in range(n_fired):
-            j = fired_idx[f]
-            # the spike-dependent part of eq. (18)'s update: S_i += w_ji (1 - gamma_psp psp_j)
-            c = dpsp[j]
-            row = W[j]
-            if learn:
-                gj = groups[j]
-                for i in range(n):
-                    w = row[i]
-                    if i != j and plastic[gj, groups[i]]:
-                        # outstar rule: dw_ji = eta (w_max psp_i(t) - w_ji); psp_j(t) = 1
-                        dw = eta * (w_max * psp[i] - w)
-                        w_new = _flush(w + dw, eps)
-                        row[i] = w_new
-                        S[i] += c * w + (w_new - w)
-                    else:
-                        S[i] += c * w
-            else:
-                for i in range(n):
-                    S[i] += c * row[i]
+        _dense_step(H_ext[t], h, psp, ref, fired, S, W, groups, plastic, learn, p, spikes_out[t], dpsp, fired_idx)
 
 
 @njit(cache=True)

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from pacavatar.learn._snn_kernels import _dense_step
 from pacavatar.learn.gng import GNGConfig, GrowingNeuralGas
 from pacavatar.learn.hebbian import ACTION, PERCEPTUAL, HebbianConfig
 from pacavatar.learn.snn import SNNConfig, SpikeResponseNetwork
@@ -184,16 +185,22 @@ def _readout(W, pre, a, post, r, out):  # type: ignore[no-untyped-def]  # numba 
     out[3] = spread2 / mass
 
 
-def _finite_or_none(x: np.ndarray | tuple[float, float] | None) -> np.ndarray | None:
-    if x is None:
-        return None
-    a = np.asarray(x, dtype=np.float64)
-    return a if np.isfinite(a).all() else None
+def _put_xy(v: np.ndarray | tuple[float, float] | None, x: np.ndarray, at: int) -> bool:
+    """``v`` into ``x[at:at + 2]``; False (and nothing written) when it is None or not finite."""
+    if v is None:
+        return False
+    a, b = float(v[0]), float(v[1])
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return False
+    x[at] = a
+    x[at + 1] = b
+    return True
 
 
 @njit(cache=True)
 def _count(spikes, groups, place_idx, lean_idx, acc):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
-    """Accumulate ``_count_activity``'s sums in one pass (see there)."""
+    """Per step while teleoperating: steps, the fraction of each population firing, the spikes of
+    each, and how many of them the place- and lean-coded neurons fired (``activity()``), in one pass."""
     n_p = 0
     sp_p = 0
     sp_a = 0
@@ -220,6 +227,100 @@ def _count(spikes, groups, place_idx, lean_idx, acc):  # type: ignore[no-untyped
     acc[4] += sp_a
     acc[5] += on_p
     acc[6] += on_a
+
+
+# the fused step (``_cycle``): its scalar inputs, packed in one float64 array
+_C_PLACE_K, _C_LEAN_K, _C_PLACE_SIGMA, _C_LEAN_SIGMA, _C_PLACE_GAIN, _C_LEAN_GAIN, _C_ATT_GAIN = range(7)
+_C_ROBOT, _C_LEAN, _C_ATT, _C_LEARN = range(7, 11)
+_C_SIZE = 11
+
+
+@njit(cache=True)
+def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
+    perc_nodes,
+    perc_index,
+    act_nodes,
+    act_index,
+    x,
+    cp,
+    h,
+    psp,
+    ref,
+    fired,
+    S,
+    W,
+    groups,
+    plastic,
+    p,
+    h_ext,
+    spikes,
+    rows,
+    act,
+    out,
+    acc,
+):
+    """Steps 3-5 of ``CognitivePlatform.step`` (and its activity count) in one call, with the same
+    arithmetic in the same order as the separate kernels: the place, lean and attention encodings
+    (``_encode``) into ``h_ext``, the read-out before the step (``_readout``; ``out[0] = 0`` when
+    there is none), the SNN step with Hebbian learning (``_snn_kernels._dense_step``) and
+    ``_count``. ``x`` = robot xy, lean xy, attention xy; ``cp`` the ``_C_*`` scalars; ``rows`` /
+    ``act`` (>= 2 place_k + lean_k) hold the place rows, then the lean rows, then the attention
+    rows. ``out[4:7]`` = rows of the place, rows of the lean, spikes."""
+    kp = int(cp[_C_PLACE_K])
+    kl = int(cp[_C_LEAN_K])
+    n_p = 0
+    if cp[_C_ROBOT] != 0.0 and perc_nodes.shape[0] > 0:
+        n_p = _encode(perc_nodes, x[0:2], kp, cp[_C_PLACE_SIGMA], rows[0:kp], act[0:kp])
+    n_a = 0
+    if cp[_C_LEAN] != 0.0 and act_nodes.shape[0] > 0:
+        n_a = _encode(act_nodes, x[2:4], kl, cp[_C_LEAN_SIGMA], rows[kp : kp + kl], act[kp : kp + kl])
+    h_ext[:] = 0.0
+    o = kp + kl
+    if cp[_C_ATT] != 0.0 and cp[_C_ATT_GAIN] > 0.0 and perc_nodes.shape[0] > 0:
+        n_g = _encode(perc_nodes, x[4:6], kp, cp[_C_PLACE_SIGMA], rows[o : o + kp], act[o : o + kp])
+        for s in range(n_g):
+            h_ext[perc_index[rows[o + s]]] = cp[_C_ATT_GAIN] * act[o + s]
+    place_idx = np.empty(n_p, dtype=np.int64)
+    for s in range(n_p):
+        place_idx[s] = perc_index[rows[s]]
+        h_ext[place_idx[s]] += cp[_C_PLACE_GAIN] * act[s]
+    lean_idx = np.empty(n_a, dtype=np.int64)
+    for s in range(n_a):
+        lean_idx[s] = act_index[rows[kp + s]]
+        h_ext[lean_idx[s]] = cp[_C_LEAN_GAIN] * act[kp + s]
+    a_sum = 0.0
+    for s in range(n_p):
+        a_sum += act[s]
+    out[0] = 0.0
+    if n_p > 0 and act_nodes.shape[0] > 0 and a_sum > 0.0:
+        _readout(W, place_idx, act[0:n_p], act_index, act_nodes, out)
+    n = h.shape[0]
+    n_sp = 0
+    if n > 0:
+        dpsp = np.empty(n)
+        fired_idx = np.empty(n, dtype=np.int64)
+        learn = cp[_C_LEARN] != 0.0
+        n_sp = _dense_step(h_ext, h, psp, ref, fired, S, W, groups, plastic, learn, p, spikes, dpsp, fired_idx)
+        if cp[_C_LEAN] != 0.0 and cp[_C_ROBOT] != 0.0:
+            _count(spikes, groups, place_idx, lean_idx, acc)
+    out[4] = n_p
+    out[5] = n_a
+    out[6] = n_sp
+
+
+@njit(cache=True)
+def _predict_at(perc_nodes, perc_index, act_nodes, act_index, W, x, k, sigma, rows, act, out):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
+    """``CognitivePlatform.predict`` in one call: ``_encode`` at ``x``, then ``_readout`` into
+    ``out`` (``out[0] = 0`` when there is nothing to read)."""
+    n_p = _encode(perc_nodes, x, k, sigma, rows, act)
+    place_idx = np.empty(n_p, dtype=np.int64)
+    a_sum = 0.0
+    for s in range(n_p):
+        place_idx[s] = perc_index[rows[s]]
+        a_sum += act[s]
+    out[0] = 0.0
+    if n_p > 0 and a_sum > 0.0:
+        _readout(W, place_idx, act[0:n_p], act_index, act_nodes, out)
 
 
 class _Population:
@@ -293,7 +394,17 @@ class CognitivePlatform:
         self._raster: deque[tuple[float, int]] = deque(maxlen=c.raster_capacity)
         self._n_steps = 0
         self._groups = np.zeros(0, dtype=np.int32)
-        self._activity = np.zeros(7)  # see _count_activity
+        self._activity = np.zeros(7)  # see _count
+        # the fused step's buffers (``_cycle``)
+        self._cyc_x = np.zeros(6)
+        self._cyc_cp = np.zeros(_C_SIZE)
+        self._cyc_cp[[_C_PLACE_K, _C_LEAN_K]] = c.place_k, c.lean_k
+        self._cyc_cp[[_C_PLACE_SIGMA, _C_LEAN_SIGMA]] = c.place_sigma_m, c.lean_sigma
+        self._cyc_cp[[_C_PLACE_GAIN, _C_LEAN_GAIN, _C_ATT_GAIN]] = c.place_gain, c.lean_gain, c.attention_gain
+        self._cyc_rows = np.zeros(2 * c.place_k + c.lean_k, dtype=np.int64)
+        self._cyc_act = np.zeros(2 * c.place_k + c.lean_k)
+        self._cyc_out = np.zeros(7)
+        self._cyc_h = np.zeros(0)
         self.association_samples: deque[tuple[float, float, float, float]] = deque(maxlen=20_000)
         """(x_m, y_m, nx, ny) samples of place and lean (every 0.1 s while driving), for the k-NN
         peer the prediction is scored against (``learn/scoring.py``); kept with the model."""
@@ -319,6 +430,12 @@ class CognitivePlatform:
 
     def observe_action(self, cog_nxy: np.ndarray) -> None:
         """Queue one lean (2,) (or several, (k, 2)) of the operator, normalised -1..1."""
+        v = cog_nxy
+        if type(v) is np.ndarray and v.shape == (2,) and v.dtype == np.float64:  # one lean: the 50 Hz path
+            if math.isfinite(v[0]) and math.isfinite(v[1]):
+                self._act.buffer.append(v.reshape(1, 2))
+                self._act.n_buffered += 1
+            return
         x = np.asarray(cog_nxy, dtype=np.float64).reshape(-1, 2)
         if not np.isfinite(x).all():
             x = x[np.isfinite(x).all(axis=1)]
@@ -348,51 +465,50 @@ class CognitivePlatform:
         # 1. the GNGs learn from what was observed (in batches)
         fed_p = self._perc.feed(False, c.batch_size)
         fed_a = self._act.feed(False, c.batch_size)
-        # 2. one SNN neuron per GNG node
-        changed = self._perc.sync(snn)
-        changed = self._act.sync(snn) or changed
+        # 2. one SNN neuron per GNG node (nodes come and go only while a GNG learns: after a feed)
+        first = self._n_steps == 0  # (and whatever a loaded or new platform has pending)
+        changed = (fed_p or first) and self._perc.sync(snn)
+        changed = ((fed_a or first) and self._act.sync(snn)) or changed
         if fed_p or changed:
             self._perc.refresh(snn)
         if fed_a or changed:
             self._act.refresh(snn)
         if changed or self._groups.size != snn.n_neurons:
             self._groups = snn.groups
-        # 3. external input h_ext of eq. (15): place and lean encodings
-        robot = _finite_or_none(robot_xy_m)  # None: place unknown
-        lean = _finite_or_none(cog_nxy)  # None: not teleoperating
-        attention = _finite_or_none(attention_xy_m)
-        p_rows, p_act = self._perc.encode(robot, c.place_k, c.place_sigma_m)
-        a_rows, a_act = self._act.encode(lean, c.lean_k, c.lean_sigma)
-        h_ext = np.zeros(snn.n_neurons)
-        if attention is not None and c.attention_gain > 0.0:
-            g_rows, g_act = self._perc.encode(attention, c.place_k, c.place_sigma_m)
-            h_ext[self._perc.neuron_index[g_rows]] = c.attention_gain * g_act
-        h_ext[self._perc.neuron_index[p_rows]] += c.place_gain * p_act
-        h_ext[self._act.neuron_index[a_rows]] = c.lean_gain * a_act
-        # 4. the lean the operator usually makes here, from what was learned up to now
-        prediction = self._predict(p_rows, p_act)
-        # 5. the SNN step (eqs. 15-19), Hebbian association while teleoperating
-        snn.learning = lean is not None
-        spikes = snn.step(h_ext) if snn.n_neurons else np.zeros(0, dtype=np.bool_)
+        # 3.-5. in one kernel call (``_cycle``): the external input h_ext of eq. (15) from the
+        # place, lean and attention encodings; the lean the operator usually makes here, read out
+        # of what was learned up to now; the SNN step (eqs. 15-19) with the Hebbian association
+        # while teleoperating; the activity count
+        x, cp = self._cyc_x, self._cyc_cp
+        robot = _put_xy(robot_xy_m, x, 0)  # False: place unknown
+        lean = _put_xy(cog_nxy, x, 2)  # False: not teleoperating
+        cp[_C_ROBOT], cp[_C_LEAN], cp[_C_ATT] = robot, lean, _put_xy(attention_xy_m, x, 4)
+        cp[_C_LEARN] = lean and snn.hebbian is not None
+        snn.learning = lean
+        n = snn.n_neurons
+        if self._cyc_h.shape[0] != n:
+            self._cyc_h = np.zeros(n)
+        spikes = np.zeros(n, dtype=np.bool_)
+        out, rows = self._cyc_out, self._cyc_rows
+        perc, act = self._perc, self._act
+        h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()
+        _cycle(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, x, cp, h, psp, ref, fired, S, W,
+               groups, plastic, params, self._cyc_h, spikes, rows, self._cyc_act, out, self._activity)  # fmt: skip
+        n_p, n_a = int(out[4]), int(out[5])
+        prediction = self._lean_prediction(out)
         ids = snn.ids
-        if spikes.any():
+        if out[6]:
             self._raster.extend((t_s, nid) for nid in ids[spikes].tolist())
         self._n_steps += 1
-        if lean is not None and robot is not None and spikes.size:
-            self._count_activity(spikes, self._perc.neuron_index[p_rows], self._act.neuron_index[a_rows])
+        kp = c.place_k
         return CognitionState(
             t_s=t_s,
             neuron_ids=ids,
             spikes=spikes,
-            active_perceptual=self._perc.node_ids[p_rows],
-            active_action=self._act.node_ids[a_rows],
+            active_perceptual=perc.node_ids[rows[:n_p]],
+            active_action=act.node_ids[rows[kp : kp + n_a]],
             prediction=prediction,
         )
-
-    def _count_activity(self, spikes: np.ndarray, place_idx: np.ndarray, lean_idx: np.ndarray) -> None:
-        """Per step while teleoperating: steps, the fraction of each population firing, the
-        spikes of each, and how many of them the place- and lean-coded neurons fired."""
-        _count(spikes, self._groups, place_idx, lean_idx, self._activity)
 
     def activity(self, dt_s: float = 0.02) -> dict[str, float]:
         """The coding regime while teleoperating, averaged over every step with a place and a lean.
@@ -417,7 +533,6 @@ class CognitivePlatform:
         }
 
     def _predict(self, p_rows: np.ndarray, p_act: np.ndarray) -> LeanPrediction:
-        c = self.config
         a_sum = float(p_act.sum())
         if p_rows.size == 0 or self._act.nodes.shape[0] == 0 or a_sum <= 0.0:
             return _NO_PREDICTION
@@ -430,12 +545,17 @@ class CognitivePlatform:
             self._act.nodes,
             out,
         )
-        mass, nx, ny, spread2 = out
+        return self._lean_prediction(out)
+
+    def _lean_prediction(self, out: np.ndarray) -> LeanPrediction:
+        """The prediction from ``_readout``'s ``out`` (mass, nx, ny, spread^2)."""
+        mass = float(out[0])
         if mass <= 0.0:
             return _NO_PREDICTION
+        c = self.config
         m = mass / c.hebbian.w_max
-        confidence = m / (m + c.mass_half) / (1.0 + spread2 / (c.lean_sigma * c.lean_sigma))
-        return LeanPrediction(float(nx), float(ny), float(confidence))
+        confidence = m / (m + c.mass_half) / (1.0 + out[3] / (c.lean_sigma * c.lean_sigma))
+        return LeanPrediction(float(out[1]), float(out[2]), float(confidence))
 
     @staticmethod
     def prediction(state: CognitionState | None) -> LeanPrediction | None:
@@ -444,12 +564,15 @@ class CognitivePlatform:
 
     def predict(self, robot_xy_m: np.ndarray | tuple[float, float]) -> LeanPrediction:
         """The lean prediction at any place, without stepping the network."""
-        p_rows, p_act = self._perc.encode(
-            np.asarray(robot_xy_m, dtype=np.float64),
-            self.config.place_k,
-            self.config.place_sigma_m,
-        )
-        return self._predict(p_rows, p_act)
+        x = self._cyc_x[:2]  # (a scratch copy: the fused step writes its inputs there each step)
+        x[0], x[1] = robot_xy_m[0], robot_xy_m[1]
+        perc, act, out = self._perc, self._act, self._cyc_out
+        if perc.nodes.shape[0] == 0 or act.nodes.shape[0] == 0:
+            return _NO_PREDICTION
+        c = self.config
+        _predict_at(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, self.snn.weights_view, x,
+                    c.place_k, c.place_sigma_m, self._cyc_rows, self._cyc_act, out)  # fmt: skip
+        return self._lean_prediction(out)
 
     def flush(self) -> None:
         """Feed every buffered sample to the GNGs now and follow their changes."""

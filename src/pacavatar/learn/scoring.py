@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import sklearn
 from sklearn.neighbors import KNeighborsRegressor
 
 __all__ = ["PredictionScorer", "ScoringConfig"]
@@ -112,8 +113,10 @@ class PredictionScorer:
         if known and t_s >= self._next_score_t and self._lean_n > 0 and len(self._samples) >= c.knn_k:
             self._next_score_t = t_s + c.score_period_s
             S = self.samples
-            knn = KNeighborsRegressor(n_neighbors=c.knn_k, algorithm="ball_tree").fit(S[:, :2], S[:, 2:])
-            k_pred = knn.predict(np.array([[px, py]]))[0]
+            # (the samples are finite and the parameters fixed: sklearn's checks cost more than the fit)
+            with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+                knn = KNeighborsRegressor(n_neighbors=c.knn_k, algorithm="ball_tree").fit(S[:, :2], S[:, 2:])
+                k_pred = knn.predict(np.array([[px, py]]))[0]
             const = (self._lean_sx / self._lean_n, self._lean_sy / self._lean_n)
             pred = (float(prediction_nxy[0]), float(prediction_nxy[1]))
             self._pending.append((t_s, pred, const, (float(k_pred[0]), float(k_pred[1])),

@@ -322,6 +322,14 @@ class SpikeResponseNetwork:
             )  # fmt: skip
         return out
 
+    def dense_kernel_state(self) -> tuple[np.ndarray, ...]:
+        """``(h, psp, ref, fired, S, W, groups, plastic, params)``: the arrays one dense step
+        (``_snn_kernels._dense_step``) reads and writes in place, for a caller that fuses the step
+        into its own kernel (``learn/platform.py``). Valid until the structure changes."""
+        if self._sparse:
+            raise TypeError("dense_kernel_state needs a dense network")
+        return self._h, self._psp, self._ref, self._fired, self._S, self._W, self._groups, self._plastic, self._p
+
     def step(self, h_ext: np.ndarray) -> np.ndarray:
         """One step with external input ``h_ext`` (N,); returns this step's spikes (N,) bool."""
         return np.asarray(self.run(np.asarray(h_ext, dtype=np.float64).reshape(1, -1))[0])

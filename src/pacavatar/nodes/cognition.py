@@ -21,7 +21,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from typing import Any
@@ -29,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from pacavatar.bus import keys
-from pacavatar.learn.platform import CognitionConfig, CognitivePlatform
+from pacavatar.learn.platform import CognitionConfig, CognitionState, CognitivePlatform
 from pacavatar.learn.reaction import ReactionTimeEstimator
 from pacavatar.learn.scoring import PredictionScorer
 from pacavatar.msgs import (
@@ -37,6 +36,7 @@ from pacavatar.msgs import (
     Event,
     GazeSample,
     LeanPrediction,
+    Phase,
     Pose2D,
     SlamMap,
 )
@@ -91,6 +91,7 @@ class CognitionNode:
         self._world_fed = 0.0
         self._last_map: SlamMap | None = None
         self._fs = FreeSpaceConfig()
+        self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
 
     topics = (keys.SLAM_MAP, keys.SLAM_POSE, keys.WORLD_POSE, keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
     """What the node listens to on the bus."""
@@ -104,12 +105,14 @@ class CognitionNode:
         if topic == keys.OPERATOR_GAZE and isinstance(msg, GazeSample):
             self._gaze_buf.append(msg)
             return
-        if topic == keys.OPERATOR_COG and isinstance(msg, CenterOfGravity):
-            if msg.valid:
+        if topic == keys.OPERATOR_COG:
+            # the response time is measured in the calibration only: none of the 100 Hz calls while driving
+            if self._calibrating and isinstance(msg, CenterOfGravity) and msg.valid:
                 self.reaction.cog(msg.t_s, msg.x_m, msg.y_m)
             return
         if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == "operator.phase":
             self.reaction.phase(msg.t_s, msg.detail, float(msg.data.get("duration_s", math.inf)))
+            self._calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
             return
         if topic == keys.SLAM_MAP and isinstance(msg, SlamMap) and self.map_source == "slam":
             self._last_map = msg
@@ -144,10 +147,12 @@ class CognitionNode:
         if a is not None:
             p = LeanPrediction(p.nx, p.ny, p.confidence, a.ahead_nx, a.ahead_ny, a.ahead_confidence,
                                a.target_nx, a.target_ny, a.target_confidence, a.reaction_s)  # fmt: skip
-            state = dataclasses.replace(state, prediction=p)
-        perc, act = self.platform.perceptual.n_nodes, self.platform.action.n_nodes
+            # (the state's fields by position: dataclasses.replace costs more than the platform's step)
+            state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
+                                   state.active_action, p)  # fmt: skip
         if not self.trace or t_s - self.trace[-1][0] >= 0.1:
-            self.trace.append((t_s, p.nx, p.ny, p.confidence, perc, act))
+            pf = self.platform
+            self.trace.append((t_s, p.nx, p.ny, p.confidence, pf.perceptual.n_nodes, pf.action.n_nodes))
         while self.snapshot_times_s and t_s >= self.snapshot_times_s[0]:
             self.snapshot_times_s.pop(0)
             self.take_snapshot(t_s)
@@ -172,8 +177,12 @@ class CognitionNode:
     def _motion(self) -> tuple[float, float, float]:
         """Heading, speed (m/s) and turn rate (rad/s) of the robot over the last ~0.5 s of poses."""
         t1, x1, y1, th1 = self._poses[-1]
-        # the oldest pose within 0.5 s (the newest one always is)
-        t0, x0, y0, th0 = next(p for p in self._poses if t1 - p[0] <= 0.5)
+        # the oldest pose within 0.5 s (the newest one always is), from the newest back: a few poses, not 100
+        t0, x0, y0, th0 = t1, x1, y1, th1
+        for q in reversed(self._poses):
+            if t1 - q[0] > 0.5:
+                break
+            t0, x0, y0, th0 = q
         dt = t1 - t0
         if dt <= 0.0:
             return th1, 0.0, 0.0
@@ -197,7 +206,7 @@ class CognitionNode:
         else:
             ahead = np.array([x + s * math.cos(th), y + s * math.sin(th)])
         a = self.platform.predict(ahead)
-        out = dataclasses.replace(p, ahead_nx=a.nx, ahead_ny=a.ny, ahead_confidence=a.confidence, reaction_s=tau)
+        out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, reaction_s=tau)
         if attention is not None:
             # pure-pursuit arc toward the attended point, followed for the same path length
             c, sn = math.cos(th), math.sin(th)
@@ -213,7 +222,7 @@ class CognitionNode:
                     lx, ly = s, 0.0
                 tgt = np.array([x + c * lx - sn * ly, y + sn * lx + c * ly])
                 g = self.platform.predict(tgt)
-                out = dataclasses.replace(out, target_nx=g.nx, target_ny=g.ny, target_confidence=g.confidence)
+                out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence, tau)
         return out
 
     def prediction_scores(self) -> dict[str, float]:

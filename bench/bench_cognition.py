@@ -1,0 +1,123 @@
+"""The cognitive platform's share of a session's CPU time (issue 9's goal: <= 5 %).
+
+    python bench/bench_cognition.py [--duration 60] [--seed 0] [--devices emulated] [--baseline DIR]
+
+Each row is one whole lockstep session (``Session(cfg).run()``, with its MCAP recording as
+``pacavatar demo`` makes it unless ``--no-record``; the report after the session is not counted) in a
+fresh subprocess with the numba cache warm. Inside it, every call into the cognition node
+(``CognitionNode.step`` and ``CognitionNode.on_message``: the GNGs, the SNN, the Hebbian
+association, the read-outs, the prediction scoring, the map sampling) is timed with the thread's
+CPU clock, and so is the whole ``run()``; ``share`` is their ratio. The session is single-threaded,
+so thread CPU is the session's CPU. ``scoring`` is the part of ``step`` spent in the prediction
+scorer (``learn/scoring.py``, the k-NN peer), which measures the platform rather than being part of it.
+
+``--baseline DIR`` runs the same session on the sources of another checkout (``DIR/src``, e.g.
+``git worktree add /tmp/base 1b5bb4c``) in the same invocation, interleaved ``--repeat`` times,
+so a shared machine's load affects both alike. Compare CPU seconds, not wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+
+CHILD = textwrap.dedent(
+    """
+    import json, sys, time
+    from pacavatar.config import SessionConfig, SystemConfig
+    from pacavatar.learn import scoring
+    from pacavatar.nodes import cognition as cogmod
+    from pacavatar.nodes.session import Session
+
+    acc = {"step": 0.0, "msg": 0.0, "score": 0.0, "steps": 0}
+    clock = time.thread_time
+
+    def timed(fn, key):
+        def wrapper(*a, **k):
+            t0 = clock()
+            try:
+                return fn(*a, **k)
+            finally:
+                acc[key] += clock() - t0
+        return wrapper
+
+    N = cogmod.CognitionNode
+    N.step = timed(N.step, "step")
+    N.on_message = timed(N.on_message, "msg")
+    scoring.PredictionScorer.record = timed(scoring.PredictionScorer.record, "score")
+    dur, seed, devices, mcap = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4] or None
+    cfg = SystemConfig(session=SessionConfig(duration_s=dur, seed=seed, devices=devices))
+    s = Session(cfg, mcap_path=mcap)
+    t0 = clock()
+    r = s.run()
+    run_cpu = clock() - t0
+    summ = s.cognition.summary()
+    print(json.dumps({"run_cpu_s": run_cpu, "cog_cpu_s": acc["step"] + acc["msg"], "step_cpu_s": acc["step"],
+                      "msg_cpu_s": acc["msg"], "score_cpu_s": acc["score"],
+                      "rms_cm": r.metrics.score.rms_m * 100,
+                      "perceptual_nodes": summ["perceptual_nodes"], "action_nodes": summ["action_nodes"],
+                      "prediction_rmse": summ.get("prediction_rmse", float("nan"))}))
+    """
+)
+
+
+def run_row(src: str, duration: float, seed: int, devices: str, record: bool) -> dict | str:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([src, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    with tempfile.TemporaryDirectory() as d:
+        mcap = os.path.join(d, "s.mcap") if record else ""
+        p = subprocess.run(
+            [sys.executable, "-c", CHILD, str(duration), str(seed), devices, mcap],
+            capture_output=True,
+            text=True,
+            env=env,
+        )
+    if p.returncode != 0:
+        return p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--devices", choices=("emulated", "sim"), default="emulated")
+    ap.add_argument("--no-record", action="store_true", help="no MCAP recording (the demo records one)")
+    ap.add_argument("--repeat", type=int, default=1, help="rows per tree, interleaved")
+    ap.add_argument("--baseline", default=None, help="another checkout whose src/ runs the same session")
+    args = ap.parse_args()
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
+    trees = ([("baseline", os.path.join(args.baseline, "src"))] if args.baseline else []) + [("this tree", here)]
+    rec = "no recording" if args.no_record else "MCAP recording"
+    print(
+        f"session of {args.duration:.0f} s simulated, seed {args.seed}, devices {args.devices}, {rec}, "
+        "one process per row\n"
+    )
+    print(
+        f"{'tree':10s} {'session cpu s':>13s} {'cognition cpu s':>15s} {'share':>7s} "
+        f"{'(scoring)':>9s} {'(on_message)':>12s} {'RMS cm':>7s} {'nodes p/a':>9s} {'pred rmse':>9s}"
+    )
+    for _ in range(max(1, args.repeat)):
+        for tag, src in trees:
+            r = run_row(src, args.duration, args.seed, args.devices, not args.no_record)
+            if isinstance(r, str):
+                print(f"{tag:10s} FAILED\n{r}")
+                return 1
+            print(
+                f"{tag:10s} {r['run_cpu_s']:13.2f} {r['cog_cpu_s']:15.3f} "
+                f"{100 * r['cog_cpu_s'] / r['run_cpu_s']:6.2f}% "
+                f"{100 * r['score_cpu_s'] / r['run_cpu_s']:8.2f}% {100 * r['msg_cpu_s'] / r['run_cpu_s']:11.2f}% "
+                f"{r['rms_cm']:7.2f} {r['perceptual_nodes']:4.0f}/{r['action_nodes']:<4.0f} {r['prediction_rmse']:9.4f}"
+            )
+    print("\nshare = CPU in the cognition node / CPU of the whole session loop (thread CPU, same process).")
+    print("Goal: <= 5 %.")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
