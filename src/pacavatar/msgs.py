@@ -40,6 +40,7 @@ __all__ = [
     "PressureFrame",
     "WheelCommand",
     "SlamMap",
+    "SlamPrior",
     "OccupancyGrid",
     "N_FSR",
     "N_BELT",
@@ -370,6 +371,9 @@ class EventKind:
     LEASE_TAKEN_OVER = "lease.taken_over"
     LEASE_RELEASED = "lease.released"
     MODEL_LOADED = "model.loaded"  # the operator's model went into the parts (nodes/model_store.py)
+    SLAM_RELOCALISED = "slam.relocalised"  # the robot found itself in a saved map (perceive/slam/relocalise.py)
+    SLAM_RELOCALISATION_FAILED = "slam.relocalisation_failed"  # ... or did not: a new map goes on
+    SLAM_PRIOR_SENT = "slam.prior_sent"  # the live operator sent its model's saved map to the robot
     PORT_LOST = "port_lost"  # the <what> of a device whose port vanished
     SAFETY_PREFIX = "safety."
 
@@ -494,6 +498,29 @@ class SlamMap:
 
     t_s: float
     grid: OccupancyGrid
+
+
+@dataclass(frozen=True, slots=True)
+class SlamPrior:
+    """A SLAM map saved by an earlier session (the operator's model), sent by the live operator to
+    the robot so that it localises in it and continues mapping in its frame
+    (``perceive/slam/mapfile.SavedMap.to_prior`` / ``from_prior``).
+
+    ``logodds_zlib`` is the (``height``, ``width``) float32 log-odds grid, row 0 at the smallest y,
+    little-endian, zlib-compressed and base64-encoded; ``origin_*`` is the world position of the
+    lower-left corner of cell (0, 0); ``node_xy_m`` the flattened (x, y) positions of the
+    trajectory nodes that built it; ``map_id`` names the map (a digest of its arrays), by which
+    the robot's status acknowledges it."""
+
+    t_s: float
+    map_id: str
+    resolution_m: float
+    origin_x_m: float
+    origin_y_m: float
+    width: int
+    height: int
+    logodds_zlib: str
+    node_xy_m: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

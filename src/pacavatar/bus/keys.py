@@ -23,6 +23,7 @@ BELT_PATTERN = "belt/pattern"
 LINE_OBSERVATION = "line/observation"
 SLAM_POSE = "slam/pose"
 SLAM_MAP = "slam/map"
+SLAM_PRIOR = "slam/prior"  # operator -> robot: the saved map of the operator's model, to relocalise in
 EVENTS = "events"
 TF = "tf"
 CONTROL = "control"  # arm / disarm requests
@@ -48,6 +49,7 @@ TOPICS = (
     LINE_OBSERVATION,
     SLAM_POSE,
     SLAM_MAP,
+    SLAM_PRIOR,
     EVENTS,
     TF,
     CONTROL,

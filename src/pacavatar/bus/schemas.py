@@ -34,6 +34,7 @@ MESSAGE_TYPES: dict[str, type] = {
         msgs.BeltPattern,
         msgs.GazeSample,
         msgs.Event,
+        msgs.SlamPrior,
     )
 }
 
@@ -260,6 +261,21 @@ JSON_SCHEMAS: dict[str, dict] = {
         },
         ["t_s", "level", "state"],
     ),
+    keys.SLAM_PRIOR: _schema(
+        "SlamPrior",
+        {
+            "t_s": _NUM,
+            "map_id": _STR,
+            "resolution_m": _NUM,
+            "origin_x_m": _NUM,
+            "origin_y_m": _NUM,
+            "width": _INT,
+            "height": _INT,
+            "logodds_zlib": {"type": "string", "contentEncoding": "base64"},
+            "node_xy_m": {"type": "array", "items": _NUM},
+        },
+        ["t_s", "map_id", "resolution_m", "origin_x_m", "origin_y_m", "width", "height", "logodds_zlib"],
+    ),
     keys.TIME_PING: _schema("TimePing", {"t_op_s": _NUM, "n": _INT}, ["t_op_s", "n"]),
     keys.TIME_PONG: _schema("TimePong", {"t_op_s": _NUM, "n": _INT, "t_robot_s": _NUM}, ["t_op_s", "n", "t_robot_s"]),
 }
@@ -274,4 +290,5 @@ JSON_TOPIC_TYPES: dict[str, str] = {
     keys.BELT_PATTERN: "BeltPattern",
     keys.EVENTS: "Event",
     keys.OPERATOR_GAZE: "GazeSample",
+    keys.SLAM_PRIOR: "SlamPrior",
 }

@@ -129,7 +129,9 @@ class CognitionNode:
 
     # -- the operator node's cognition -------------------------------------------------------------
     def step(self, t_s: float, robot_xy: Any, cog_nxy: np.ndarray) -> Any:
-        self._take_gaze()
+        g = self._gaze_buf
+        if g and g[-1].t_s - g[0].t_s >= 0.5:  # (the batch _take_gaze waits for, checked here: 50 Hz)
+            self._take_gaze()
         attention = (
             self.attention[1]
             if self.attention is not None and t_s - self.attention[0] <= self.attention_hold_s

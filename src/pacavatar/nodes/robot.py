@@ -60,6 +60,10 @@ class SlamGate:
         self._pose, self._odom = pose, odom
         self.matched_scans += 1
 
+    def reset(self) -> None:
+        """Forget the last matched pose (the SLAM was replaced): the next scan is matched."""
+        self._pose = self._odom = None
+
     def predict(self, t_s: float, odom: Odometry) -> Pose2D:
         """The last corrected pose composed with the odometry increment since it."""
         p, o = self._pose, self._odom
@@ -108,6 +112,7 @@ class RobotNode:
         self._last_map_t = float("-inf")
         self._last_odom: Odometry | None = None
         self.slam_gate = slam_gate if slam_gate is not None else SlamGate()
+        self.scan_hook: Any = None  # hook(scan, odom) for every scan SLAM sees (live relocalisation)
         self._last_sent: tuple[int, int] | None = None
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -186,6 +191,8 @@ class RobotNode:
             self.assist.scan(scan)
             if self.slam is not None and self._last_odom is not None:
                 odom = self._last_odom
+                if self.scan_hook is not None:
+                    self.scan_hook(scan, odom)
                 if self.slam_gate.due(scan.t_s, odom):
                     pose = self.slam.update(scan, odom)
                     self.slam_gate.matched(pose, odom)

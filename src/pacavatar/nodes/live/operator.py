@@ -66,6 +66,7 @@ from pacavatar.nodes.live.link import (
     run_program,
     write_summary,
 )
+from pacavatar.nodes.live.relocalise import PriorSender
 from pacavatar.nodes.live_config import OperatorLiveConfig, device_spec, parse_host_port, read_calibration
 from pacavatar.record.recorder import NullRecorder
 
@@ -74,6 +75,9 @@ __all__ = ["OperatorRunner", "operator_main"]
 log = logging.getLogger(__name__)
 
 TAKEOVER = "takeover"  # the display's TAKE OVER, on the inbox: the next lease request takes control
+OWN_COGNITION_TOPICS = (keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
+"""What the cognition hears from this side itself: handed to it as published (``_publish``), not
+over the bus (Zenoh delivers a session's own publications back to it, late and decoded again)."""
 
 
 def operator_name(cfg: OperatorLiveConfig) -> str:
@@ -227,6 +231,8 @@ class OperatorRunner:
         self.started = False  # True once run() has connected the bus, the server and the recording
         self.model: Any = None  # the operator's loaded model (--model DIR), or None
         self._model_events: list[Any] = []  # what loading it said, published once the bus is up
+        self.prior: PriorSender | None = None  # the model's SLAM map on its way to the robot
+        self._own_cognition: Any = None  # on_message of the cognition, for OWN_COGNITION_TOPICS
 
     # -- building -------------------------------------------------------------------------------
     def build(self) -> None:
@@ -261,7 +267,9 @@ class OperatorRunner:
         self.node = self.side.node
         # emulated in memory on the patient this loop steps: connected in the loop; real ones off it
         inline = [
-            k for k, s in (("mat", specs.mat), ("belt", specs.belt)) if s.partition(":")[0] in ("sim", "emulated")
+            k
+            for k, s in (("mat", specs.mat), ("belt", specs.belt), ("gaze", specs.gaze))
+            if s.partition(":")[0] in ("sim", "emulated")
         ]
         if self.model is not None:  # before the worker thread sees any message: the node is still ours
             applied = apply_operator_model(
@@ -272,8 +280,16 @@ class OperatorRunner:
                 use_saved_calibration=c.model_calibration,
             )
             log.info("model %s: %s", c.model_dir, "; ".join(applied) or "nothing to apply")
-        self.keeper = DeviceKeeper(
-            {"mat": self.node.mat, "belt": self.node.belt}, self._publish, "operator", c.device_retry_ms, inline
+            if self.model.slam_map is not None:  # the robot relocalises in it (nodes/live/relocalise.py)
+                self.prior = PriorSender(self.model.slam_map, self.bus.config.payload_limit(keys.SLAM_PRIOR))
+        if cognition is not None:
+            self._own_cognition = cognition.on_message
+        self.keeper = DeviceKeeper(  # (the eye tracker too: a gaze device never connected reads nothing)
+            {"mat": self.node.mat, "belt": self.node.belt, "gaze": self.node.gaze},
+            self._publish,
+            "operator",
+            c.device_retry_ms,
+            inline,
         )
 
     def _inner_side(self) -> Any:
@@ -340,6 +356,8 @@ class OperatorRunner:
             return
         elif topic == keys.MAT_PRESSURE:
             self._mat_frame = True
+        if self._own_cognition is not None and topic in OWN_COGNITION_TOPICS:
+            self._own_cognition(topic, msg)  # gaze, centre of gravity and events, as in the lockstep session
         self._seen(topic, msg)
         if self._deferred is not None and topic in (keys.MAT_PRESSURE, keys.OPERATOR_COG):
             self._deferred.append((topic, msg))
@@ -506,6 +524,9 @@ class OperatorRunner:
         st["mat"] = node.mat.stats()
         if self.side.cognition is not None and hasattr(self.side.cognition, "summary"):
             st["cognition"] = self.side.cognition.summary()
+        if self.prior is not None:
+            p = self.prior
+            st["relocalisation"] = {"map_id": p.map_id, "sent": p.sent, "outcome": p.outcome}
         return st
 
     # -- the loop -------------------------------------------------------------------------------
@@ -526,6 +547,9 @@ class OperatorRunner:
             self.bus.subscribe(TIME_PONG, self._on_pong)
             self.bus.subscribe(LINK_STATUS, self._on_status)
             handlers = dict(self.side.inputs())  # what the operator side takes from the bus
+            for topic in OWN_COGNITION_TOPICS:  # ... except what it publishes itself (_publish)
+                if self._own_cognition is not None and handlers.get(topic) == self._own_cognition:
+                    del handlers[topic]
             for topic in (*handlers, keys.EVENTS, keys.BASE_STATE, keys.BASE_CMD_SENT, keys.LIDAR_SCAN):
                 self.bus.subscribe(topic, self.inbox.put)
             if c.display or c.http:
@@ -586,6 +610,8 @@ class OperatorRunner:
                     next_ping = now + 1.0 / c.ping_rate_hz
                 self._arm_step(now)
                 self._lease_step(now)
+                if self.prior is not None:  # the model's saved map to the robot, until it says how it went
+                    self.prior.step(now, self.link.state(now) == "up", self.link.robot_status, self._publish)
                 if now >= next_status:
                     self._status = self.status()
                     if self.hub is not None:
@@ -625,6 +651,8 @@ class OperatorRunner:
                 self._control(ControlRequest.DISARM, now, msg[1])
             return
         self._seen(topic, msg)
+        if self.prior is not None and self.prior.holds(topic):
+            return  # the robot's map and pose in a frame about to be replaced by the saved map's
         handler = handlers.get(topic)
         if handler is not None:
             handler(topic, msg)

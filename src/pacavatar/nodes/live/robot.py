@@ -41,6 +41,7 @@ from pacavatar.nodes.live.link import (
     run_program,
     write_summary,
 )
+from pacavatar.nodes.live.relocalise import LiveRelocaliser
 from pacavatar.nodes.live_config import RobotLiveConfig, device_spec
 from pacavatar.record.recorder import NullRecorder
 from pacavatar.sdnotify import SdNotify
@@ -77,6 +78,7 @@ class RobotRunner:
         }
         self.started = False  # True once run() has connected the bus and opened the recording
         self.lease = ControlLease()  # act/lease.py: one operator at a time (see _lease_gate)
+        self.reloc: LiveRelocaliser | None = None
 
     # -- building -------------------------------------------------------------------------------
     def build(self) -> None:
@@ -95,6 +97,9 @@ class RobotRunner:
         self.keeper = DeviceKeeper(
             {"base": n.base, "lidar": n.lidar, "camera": n.camera}, self._publish, "robot", c.device_retry_ms, inline
         )
+        # the operator's saved map (keys.SLAM_PRIOR) is searched off this loop (nodes/live/relocalise.py)
+        self.reloc = LiveRelocaliser(self._publish)
+        n.scan_hook = self.reloc.scan
 
     # -- bus plumbing ---------------------------------------------------------------------------
     def _publish(self, topic: str, msg: Any) -> None:
@@ -146,6 +151,7 @@ class RobotRunner:
             "bus": self.bus.stats(),
             "counters": dict(self.counters),
             "lease": self.lease.state(self.clock.wall()),
+            "relocalisation": self.reloc.status() if self.reloc is not None else {},
         }
 
     # -- the control lease (act/lease.py): a hook, the rules are there ----------------------------
@@ -186,6 +192,10 @@ class RobotRunner:
         self.recorder.on_message(
             topic, redact(req.to_dict() if req is not None else msg) if topic == keys.CONTROL else msg
         )
+        if topic == keys.SLAM_PRIOR:
+            if self.reloc is not None:
+                self.reloc.offer(msg, now, node)
+            return False
         if topic == keys.BASE_CMD:
             if not isinstance(msg, WheelCommand):
                 self.counters["wrong_type"] += 1
@@ -227,7 +237,7 @@ class RobotRunner:
             self.bus.connect()
             self.bus.declare_alive("robot")
             self.bus.watch_alive("operator", self._on_operator_alive)
-            for topic in (keys.BASE_CMD, keys.CONTROL):
+            for topic in (keys.BASE_CMD, keys.CONTROL, keys.SLAM_PRIOR):
                 self.bus.subscribe(topic, self.inbox.put)
             self.bus.subscribe(TIME_PING, self._on_ping)
             self.recorder = make_recorder(c.record_path, c)  # last: a failed start records nothing
@@ -260,6 +270,8 @@ class RobotRunner:
                 for topic, msg in items:
                     got_cmd |= self._handle(topic, msg, now)
                 keeper.step(now)
+                if self.reloc is not None:
+                    self.reloc.poll(node)  # a finished search in the operator's saved map
                 due = now >= next_control
                 armed = node.safety.state.armed
                 if keeper("base"):
@@ -288,6 +300,8 @@ class RobotRunner:
         return 0
 
     def _shutdown(self, fox: Any) -> None:
+        if self.reloc is not None:
+            self.reloc.close()
         if self.keeper is not None:
             self.keeper.close()  # no connect() may run behind the disconnect
         try:

@@ -19,12 +19,17 @@ values and raises ``ValueError`` for anything that does not fit.
 
 from __future__ import annotations
 
+import base64
+import binascii
+import hashlib
 import math
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from pacavatar import msgs
 from pacavatar.perceive.slam import _kernels
 from pacavatar.perceive.slam.grid import LogOddsGrid, OccupancyGrid
 
@@ -107,6 +112,58 @@ class SavedMap:
             u8 = np.pad(u8, ((pad_low_cells, 0), (pad_low_cells, 0)))
             origin = origin - pad_low_cells * self.resolution_m
         return np.ascontiguousarray(u8), origin
+
+    # --- on the bus (the live operator sends its model's map to the robot) -------------------
+    def digest(self) -> str:
+        """A name for this map: the first 16 hex digits of the sha256 of its arrays."""
+        h = hashlib.sha256()
+        origin = np.asarray(self.origin_xy, dtype=np.float64)
+        for a in (self.logodds, origin, np.array(self.resolution_m, dtype=np.float64), self.node_xy):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:16]
+
+    def to_prior(self, t_s: float) -> msgs.SlamPrior:
+        """The map as a bus message (``msgs.SlamPrior``): the log-odds compressed (zlib, base64)."""
+        cells = np.ascontiguousarray(self.logodds, dtype="<f4").tobytes()
+        h, w = self.shape
+        return msgs.SlamPrior(
+            t_s=t_s,
+            map_id=self.digest(),
+            resolution_m=float(self.resolution_m),
+            origin_x_m=float(self.origin_xy[0]),
+            origin_y_m=float(self.origin_xy[1]),
+            width=int(w),
+            height=int(h),
+            logodds_zlib=base64.b64encode(zlib.compress(cells, 6)).decode("ascii"),
+            node_xy_m=tuple(float(v) for v in np.asarray(self.node_xy, dtype=np.float64).ravel()),
+        )
+
+    @classmethod
+    def from_prior(cls, msg: msgs.SlamPrior) -> SavedMap:
+        """The map a ``to_prior`` message carries; ValueError when it does not decode, does not fit
+        its size, is larger than ``MAX_CELLS`` or is not the map its ``map_id`` names."""
+        h, w = int(msg.height), int(msg.width)
+        if h <= 0 or w <= 0 or h * w > MAX_CELLS:
+            raise ValueError(f"map of {w} x {h} cells refused")
+        if len(msg.node_xy_m) % 2:
+            raise ValueError("map node positions must be (x, y) pairs")
+        try:
+            packed = base64.b64decode(msg.logodds_zlib.encode("ascii"), validate=True)
+            d = zlib.decompressobj()
+            cells = d.decompress(packed, 4 * h * w + 1)  # never more than the declared size (plus one to see it)
+        except (binascii.Error, UnicodeEncodeError, zlib.error) as exc:
+            raise ValueError(f"map cells do not decode: {exc}") from None
+        if len(cells) != 4 * h * w or not d.eof:
+            raise ValueError(f"map cells are not {w} x {h} float32 values")
+        saved = cls(
+            logodds=np.frombuffer(cells, dtype="<f4").astype(np.float32).reshape(h, w),
+            origin_xy=(float(msg.origin_x_m), float(msg.origin_y_m)),
+            resolution_m=float(msg.resolution_m),
+            node_xy=np.asarray(msg.node_xy_m, dtype=np.float64).reshape(-1, 2),
+        )
+        if saved.digest() != msg.map_id:
+            raise ValueError(f"map digest {saved.digest()} is not its map_id {msg.map_id!r}")
+        return saved
 
     # --- files ------------------------------------------------------------------------------
     def to_arrays(self) -> dict[str, np.ndarray]:

@@ -51,7 +51,14 @@ from pacavatar.perceive.slam.grid import OccupancyGrid
 from pacavatar.perceive.slam.mapfile import SavedMap
 from pacavatar.perceive.slam.slam import Slam, SlamConfig
 
-__all__ = ["RelocaliseConfig", "Relocalisation", "GlobalLocaliser", "RelocalisingSlam"]
+__all__ = [
+    "RelocaliseConfig",
+    "Relocalisation",
+    "GlobalLocaliser",
+    "RelocalisingSlam",
+    "relocalisation_event",
+    "relocalise_from_scans",
+]
 
 
 @dataclass(frozen=True)
@@ -96,7 +103,7 @@ class Relocalisation:
     n_points: int
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _bound(lvl, cells, j, tx, ty, pad):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
     h, w = lvl.shape
     acc = 0
@@ -108,7 +115,7 @@ def _bound(lvl, cells, j, tx, ty, pad):  # type: ignore[no-untyped-def]  # numba
     return acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # the live robot searches on a thread beside its loop
 def global_branch_and_bound(levels, pad, w, h, cells, min_sum, ex_tx, ex_ty, ex_j, ex_r2, ex_dj):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
     """Best (heading index, robot cell) over the whole map by branch and bound (module docstring).
 
@@ -220,7 +227,7 @@ def global_branch_and_bound(levels, pad, w, h, cells, min_sum, ex_tx, ex_ty, ex_
     return best_j, best_x, best_y, best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def discretise(pts_c, n_a, step):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
     """(n_a, n, 2) int64 cells ``floor(R(j step) p)`` of points ``pts_c`` (cell units)."""
     n = pts_c.shape[0]
@@ -338,6 +345,63 @@ def _finite_or_none(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
+def relocalise_from_scans(
+    saved: SavedMap,
+    kept: list[tuple[msgs.Odometry, np.ndarray]],
+    config: SlamConfig | None = None,
+    reloc: RelocaliseConfig | None = None,
+) -> tuple[Relocalisation, Slam]:
+    """Localise in ``saved`` from scans kept with their odometry (``(odometry, base-frame hit
+    points)``, oldest first; merged into the last one's frame by odometry) and return the outcome
+    with a new ``Slam``: localised, it continues the saved map from the pose found at the last
+    kept scan's odometry (``Slam.continue_map``); not localised, it is a new, empty one."""
+    last = kept[-1][0]
+    o = np.array([last.x_m, last.y_m, last.theta_rad])
+    merged = np.concatenate(
+        [transform_points(relative(o, np.array([od.x_m, od.y_m, od.theta_rad])), p) for od, p in kept]
+    )
+    r = GlobalLocaliser(saved, reloc).localise(merged)
+    slam = Slam(config)
+    if r.ok:
+        slam.continue_map(saved, r.pose, last)
+    return r, slam
+
+
+def relocalisation_event(t_s: float, r: Relocalisation, source: str = "slam") -> msgs.Event:
+    """``slam.relocalised`` (with the pose, its score and the CPU time) or
+    ``slam.relocalisation_failed`` (with the reason)."""
+    if r.ok:
+        x, y, th = (float(v) for v in r.pose)
+        return msgs.Event(
+            t_s=t_s,
+            kind=msgs.EventKind.SLAM_RELOCALISED,
+            source=source,
+            detail=f"in the saved map at ({x:.2f}, {y:.2f}) m, {math.degrees(th):.1f} deg; "
+            f"score {r.score:.2f}, "
+            f"{r.cpu_s * 1e3:.0f} ms",
+            data={
+                "x_m": x,
+                "y_m": y,
+                "theta_rad": th,
+                "score": r.score,
+                "second_score": _finite_or_none(r.second_score),
+                "cpu_s": r.cpu_s,
+            },
+        )
+    return msgs.Event(
+        t_s=t_s,
+        kind=msgs.EventKind.SLAM_RELOCALISATION_FAILED,
+        source=source,
+        detail=f"not localised in the saved map ({r.reason}); starting a new map",
+        data={
+            "score": _finite_or_none(r.score),
+            "second_score": _finite_or_none(r.second_score),
+            "cpu_s": r.cpu_s,
+            "reason": r.reason,
+        },
+    )
+
+
 class RelocalisingSlam:
     """``Slam`` for a returning session: the first ``config.scans`` scans are kept, the robot is
     localised in ``saved`` with them, then SLAM continues the saved map from the found pose (or,
@@ -374,54 +438,16 @@ class RelocalisingSlam:
         if len(self._kept) < self.reloc_config.scans:
             # not placed yet: the odometry's pose in a provisional frame
             return msgs.Pose2D(scan.t_s, float(o[0]), float(o[1]), float(o[2]))
-        merged = np.concatenate(
-            [transform_points(relative(o, np.array([od.x_m, od.y_m, od.theta_rad])), p) for _, od, p in self._kept]
+        self.result, self.slam = r, slam = relocalise_from_scans(
+            self.saved, [(od, p) for _, od, p in self._kept], self.config, self.reloc_config
         )
-        loc = GlobalLocaliser(self.saved, self.reloc_config)
-        self.result = r = loc.localise(merged)
-        self.slam = Slam(self.config)
-        x, y, th = (float(v) for v in r.pose)
-        if r.ok:
-            self.slam.continue_map(self.saved, r.pose, odom)
-            self._emit(
-                msgs.Event(
-                    t_s=scan.t_s,
-                    kind="slam.relocalised",
-                    source="slam",
-                    detail=f"in the saved map at ({x:.2f}, {y:.2f}) m, {math.degrees(th):.1f} deg; "
-                    f"score {r.score:.2f}, "
-                    f"{r.cpu_s * 1e3:.0f} ms",
-                    data={
-                        "x_m": x,
-                        "y_m": y,
-                        "theta_rad": th,
-                        "score": r.score,
-                        "second_score": _finite_or_none(r.second_score),
-                        "cpu_s": r.cpu_s,
-                    },
-                )
-            )
-        else:
-            self._emit(
-                msgs.Event(
-                    t_s=scan.t_s,
-                    kind="slam.relocalisation_failed",
-                    source="slam",
-                    detail=f"not localised in the saved map ({r.reason}); starting a new map",
-                    data={
-                        "score": _finite_or_none(r.score),
-                        "second_score": _finite_or_none(r.second_score),
-                        "cpu_s": r.cpu_s,
-                        "reason": r.reason,
-                    },
-                )
-            )
+        self._emit(relocalisation_event(scan.t_s, r))
         kept, self._kept = self._kept, []
         if r.ok:  # the pose found is the last kept scan's: continue from it
-            return self.slam.update(scan, odom)
+            return slam.update(scan, odom)
         pose = None
         for s, od, _ in kept:  # a new map from the first scan on
-            pose = self.slam.update(s, od)
+            pose = slam.update(s, od)
         assert pose is not None
         return pose
 
