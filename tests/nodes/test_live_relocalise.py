@@ -13,7 +13,14 @@ from pacavatar.bus import codec, keys
 from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.msgs import EventKind, Pose2D, SlamPrior
 from pacavatar.nodes.assembly import make_world
-from pacavatar.nodes.live.relocalise import FAILED, RELOCALISED, SEARCHING, LiveRelocaliser, PriorSender
+from pacavatar.nodes.live.relocalise import (
+    COLLECTING,
+    FAILED,
+    RELOCALISED,
+    SEARCHING,
+    LiveRelocaliser,
+    PriorSender,
+)
 from pacavatar.nodes.session import Session
 from pacavatar.perceive.slam.mapfile import SavedMap
 from pacavatar.perceive.slam.relocalise import GlobalLocaliser, RelocaliseConfig
@@ -113,8 +120,8 @@ def test_the_robot_finds_itself_in_the_saved_map_beside_its_loop_and_continues_i
     def pace(now: float, _next: float) -> None:
         if reloc.map_id == "":
             reloc.offer(saved.to_prior(now), now, robot)
-        if reloc.state == SEARCHING:
-            searching.append(now)  # the loop goes on while the worker searches
+        if reloc.state in (COLLECTING, SEARCHING):
+            searching.append(now)  # the loop goes on while the worker decodes and searches
         reloc.poll(robot)
 
     session.run(pace=pace)
@@ -134,6 +141,11 @@ def test_the_robot_finds_itself_in_the_saved_map_beside_its_loop_and_continues_i
     other = LiveRelocaliser(lambda t, m: events.append(m))
     other.offer(saved.to_prior(0.0), 0.0, type("NoSlam", (), {"slam": None})())
     assert other.state == FAILED and "no SLAM" in events[-1].detail
+    small = LiveRelocaliser(lambda t, m: events.append(m), max_cells=1000)  # a map larger than the robot takes
+    small.offer(saved.to_prior(0.0), 0.0, robot)
+    small.close()
+    small.poll(robot)
+    assert small.state == FAILED and "refused" in events[-1].detail and small.counters["priors_refused"] == 1
 
 
 @pytest.mark.slow

@@ -36,6 +36,7 @@ from pacavatar.bus import codec, keys
 from pacavatar.msgs import Event, EventKind
 from pacavatar.perceive.slam.mapfile import SavedMap
 from pacavatar.perceive.slam.relocalise import (
+    GlobalLocaliser,
     Relocalisation,
     RelocaliseConfig,
     relocalisation_event,
@@ -51,28 +52,34 @@ Publish = Callable[[str, Any], None]
 # the robot's relocalisation states (its status's ``relocalisation.state``)
 IDLE, COLLECTING, SEARCHING, RELOCALISED, FAILED = "idle", "collecting", "searching", "relocalised", "failed"
 DONE = (RELOCALISED, FAILED)
+MAX_LIVE_CELLS = 16_000_000  # a map sent to the robot larger than this (200 m x 200 m at 5 cm) is refused
 
 
 class LiveRelocaliser:
     """The robot side: ``offer`` a received ``SlamPrior`` (loop thread), ``scan`` every scan with
     its odometry (the robot node's ``scan_hook``), ``poll`` once per loop to take the worker's
-    outcome into the robot node, ``status()`` for the robot's status."""
+    outcome into the robot node, ``status()`` for the robot's status. Everything that grows with
+    the map (decoding it, the search pyramid, the search, the continuing SLAM) runs on the worker;
+    the loop only keeps ``config.scans`` scans' points."""
 
-    def __init__(self, publish: Publish, config: RelocaliseConfig | None = None) -> None:
+    def __init__(
+        self, publish: Publish, config: RelocaliseConfig | None = None, max_cells: int = MAX_LIVE_CELLS
+    ) -> None:
         self.publish = publish
         self.config = config or RelocaliseConfig()
+        self.max_cells = max_cells
         self.state = IDLE
         self.map_id = ""
         self.result: Relocalisation | None = None
         self.counters = {"priors_rx": 0, "priors_refused": 0}
-        self._saved: SavedMap | None = None
-        self._slam_config: Any = None
         self._points: Callable[[msgs.LaserScan], tuple[np.ndarray, np.ndarray]] | None = None
         self._kept: list[tuple[msgs.Odometry, np.ndarray]] = []
+        self._scans = threading.Event()  # the kept scans are complete: the worker may search
         self._t_s = math.nan
         self._thread: threading.Thread | None = None
         self._outcome: tuple[Relocalisation, Any] | None = None
         self._error = ""
+        self._closing = False
 
     # -- the loop thread -----------------------------------------------------------------------
     def offer(self, msg: Any, now: float, node: Any) -> None:
@@ -89,39 +96,34 @@ class LiveRelocaliser:
         if slam is None:
             self._fail(now, "the robot runs no SLAM (start it with --slam)")
             return
-        try:
-            saved = SavedMap.from_prior(msg)
-        except ValueError as exc:
-            self.counters["priors_refused"] += 1
-            self._fail(now, f"the saved map does not decode: {exc}")
-            return
-        self._saved, self._slam_config = saved, slam.config
         self._points = slam._scan_points  # noqa: SLF001 - the SLAM's own reading of a scan
-        self._kept = []
+        self._kept, self._t_s, self._outcome, self._error = [], now, None, ""
+        self._scans.clear()
         self.state = COLLECTING
-        h, w = saved.shape
-        log.info("relocalising in the operator's saved map %s (%d x %d cells)", msg.map_id, w, h)
+        self._thread = threading.Thread(target=self._work, args=(msg, slam.config), name="relocalise", daemon=True)
+        self._thread.start()
+        log.info("relocalising in the operator's saved map %s (%d x %d cells)", msg.map_id, msg.width, msg.height)
 
     def scan(self, scan: msgs.LaserScan, odom: msgs.Odometry) -> None:
-        """One scan with the odometry at it (the robot node's hook); the search starts once
-        ``config.scans`` are kept."""
-        if self.state != COLLECTING or self._points is None:
+        """One scan with the odometry at it (the robot node's hook): kept until ``config.scans``."""
+        if self.state != COLLECTING or self._points is None or self._scans.is_set():
             return
         pts, hit = self._points(scan)
         self._kept.append((odom, pts[hit]))
         if len(self._kept) >= self.config.scans:
-            self.state, self._t_s = SEARCHING, scan.t_s
-            kept, self._kept = self._kept, []
-            self._thread = threading.Thread(target=self._search, args=(kept,), name="relocalise", daemon=True)
-            self._thread.start()
+            self._t_s = scan.t_s
+            self._scans.set()
 
     def poll(self, node: Any) -> None:
-        """Take a finished search into the robot node (its SLAM and motion filter) and say so."""
-        if self.state != SEARCHING or (self._thread is not None and self._thread.is_alive()):
+        """Take a finished worker's outcome into the robot node (its SLAM and motion filter) and
+        say so."""
+        if self.state not in (COLLECTING, SEARCHING) or (self._thread is not None and self._thread.is_alive()):
+            if self.state == COLLECTING and self._scans.is_set():
+                self.state = SEARCHING
             return
         self._thread = None
         if self._outcome is None:
-            self._fail(self._t_s, f"the search failed: {self._error}")
+            self._fail(self._t_s, self._error or "the search did not finish")
             return
         r, slam = self._outcome
         self._outcome = None
@@ -147,6 +149,8 @@ class LiveRelocaliser:
         return out
 
     def close(self) -> None:
+        self._closing = True
+        self._scans.set()
         if self._thread is not None:
             self._thread.join(5.0)
 
@@ -164,13 +168,23 @@ class LiveRelocaliser:
         )
 
     # -- the worker thread -----------------------------------------------------------------------
-    def _search(self, kept: list[tuple[msgs.Odometry, np.ndarray]]) -> None:
-        assert self._saved is not None
+    def _work(self, msg: msgs.SlamPrior, slam_config: Any) -> None:
+        """Decode the map and build its search pyramid while the scans come in, then search."""
         try:
-            self._outcome = relocalise_from_scans(self._saved, kept, self._slam_config, self.config)
-        except Exception as exc:
+            saved = SavedMap.from_prior(msg, self.max_cells)
+        except ValueError as exc:
+            self.counters["priors_refused"] += 1
+            self._error = f"the saved map does not decode: {exc}"
+            return
+        try:
+            localiser = GlobalLocaliser(saved, self.config)
+            self._scans.wait()
+            if self._closing:
+                return
+            self._outcome = relocalise_from_scans(saved, self._kept, slam_config, self.config, localiser)
+        except Exception as exc:  # a failed search must not take the robot down: it is reported
             log.exception("relocalisation failed")
-            self._error = f"{type(exc).__name__}: {exc}"
+            self._error = f"the search failed: {type(exc).__name__}: {exc}"
 
 
 class PriorSender:

@@ -139,11 +139,11 @@ class SavedMap:
         )
 
     @classmethod
-    def from_prior(cls, msg: msgs.SlamPrior) -> SavedMap:
+    def from_prior(cls, msg: msgs.SlamPrior, max_cells: int = MAX_CELLS) -> SavedMap:
         """The map a ``to_prior`` message carries; ValueError when it does not decode, does not fit
-        its size, is larger than ``MAX_CELLS`` or is not the map its ``map_id`` names."""
+        its size, is larger than ``max_cells`` or is not the map its ``map_id`` names."""
         h, w = int(msg.height), int(msg.width)
-        if h <= 0 or w <= 0 or h * w > MAX_CELLS:
+        if h <= 0 or w <= 0 or h * w > min(max_cells, MAX_CELLS):
             raise ValueError(f"map of {w} x {h} cells refused")
         if len(msg.node_xy_m) % 2:
             raise ValueError("map node positions must be (x, y) pairs")

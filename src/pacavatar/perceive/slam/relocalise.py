@@ -350,17 +350,19 @@ def relocalise_from_scans(
     kept: list[tuple[msgs.Odometry, np.ndarray]],
     config: SlamConfig | None = None,
     reloc: RelocaliseConfig | None = None,
+    localiser: GlobalLocaliser | None = None,
 ) -> tuple[Relocalisation, Slam]:
     """Localise in ``saved`` from scans kept with their odometry (``(odometry, base-frame hit
     points)``, oldest first; merged into the last one's frame by odometry) and return the outcome
     with a new ``Slam``: localised, it continues the saved map from the pose found at the last
-    kept scan's odometry (``Slam.continue_map``); not localised, it is a new, empty one."""
+    kept scan's odometry (``Slam.continue_map``); not localised, it is a new, empty one.
+    ``localiser``: one already built on ``saved`` (its pyramid), else one is built here."""
     last = kept[-1][0]
     o = np.array([last.x_m, last.y_m, last.theta_rad])
     merged = np.concatenate(
         [transform_points(relative(o, np.array([od.x_m, od.y_m, od.theta_rad])), p) for od, p in kept]
     )
-    r = GlobalLocaliser(saved, reloc).localise(merged)
+    r = (localiser if localiser is not None else GlobalLocaliser(saved, reloc)).localise(merged)
     slam = Slam(config)
     if r.ok:
         slam.continue_map(saved, r.pose, last)
