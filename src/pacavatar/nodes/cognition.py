@@ -93,8 +93,12 @@ class CognitionNode:
         self._fs = FreeSpaceConfig()
         self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
 
-    topics = (keys.SLAM_MAP, keys.SLAM_POSE, keys.WORLD_POSE, keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
-    """What the node listens to on the bus."""
+    @property
+    def topics(self) -> tuple[str, ...]:
+        """What the node listens to on the bus: the map and place of its ``map_source`` (not the
+        other one's 50 Hz poses, which it would only drop), gaze, the centre of gravity, events."""
+        place = (keys.SLAM_MAP, keys.SLAM_POSE) if self.map_source == "slam" else (keys.WORLD_POSE,)
+        return (*place, keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
 
     # -- bus inputs -------------------------------------------------------------------------------
     def _pose(self, msg: Pose2D) -> None:
