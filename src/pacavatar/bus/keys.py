@@ -25,6 +25,7 @@ SLAM_POSE = "slam/pose"
 SLAM_MAP = "slam/map"
 COGNITION_GRAPH = "cognition/graph"  # the perceptual GNG and attentional points, ~1 Hz (msgs.PerceptualGraph)
 OPERATOR_WAYPOINT = "operator/waypoint"  # the waypoint mode's state, goal and planned path (act/waypoint.py)
+SLAM_PRIOR = "slam/prior"  # operator -> robot: the saved map of the operator's model, to relocalise in
 EVENTS = "events"
 TF = "tf"
 CONTROL = "control"  # arm / disarm requests
@@ -52,6 +53,7 @@ TOPICS = (
     SLAM_MAP,
     COGNITION_GRAPH,
     OPERATOR_WAYPOINT,
+    SLAM_PRIOR,
     EVENTS,
     TF,
     CONTROL,
