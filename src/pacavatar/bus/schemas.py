@@ -35,6 +35,7 @@ MESSAGE_TYPES: dict[str, type] = {
         msgs.GazeSample,
         msgs.Event,
         msgs.PerceptualGraph,
+        msgs.SlamPrior,
     )
 }
 
@@ -309,6 +310,21 @@ JSON_SCHEMAS: dict[str, dict] = {
         },
         ["t_s", "mode", "state"],
     ),
+    keys.SLAM_PRIOR: _schema(
+        "SlamPrior",
+        {
+            "t_s": _NUM,
+            "map_id": _STR,
+            "resolution_m": _NUM,
+            "origin_x_m": _NUM,
+            "origin_y_m": _NUM,
+            "width": _INT,
+            "height": _INT,
+            "logodds_zlib": {"type": "string", "contentEncoding": "base64"},
+            "node_xy_m": {"type": "array", "items": _NUM},
+        },
+        ["t_s", "map_id", "resolution_m", "origin_x_m", "origin_y_m", "width", "height", "logodds_zlib"],
+    ),
     keys.TIME_PING: _schema("TimePing", {"t_op_s": _NUM, "n": _INT}, ["t_op_s", "n"]),
     keys.TIME_PONG: _schema("TimePong", {"t_op_s": _NUM, "n": _INT, "t_robot_s": _NUM}, ["t_op_s", "n", "t_robot_s"]),
 }
@@ -324,4 +340,5 @@ JSON_TOPIC_TYPES: dict[str, str] = {
     keys.EVENTS: "Event",
     keys.OPERATOR_GAZE: "GazeSample",
     keys.COGNITION_GRAPH: "PerceptualGraph",
+    keys.SLAM_PRIOR: "SlamPrior",
 }

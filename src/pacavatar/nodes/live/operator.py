@@ -78,6 +78,7 @@ from pacavatar.nodes.live.link import (
     run_program,
     write_summary,
 )
+from pacavatar.nodes.live.relocalise import PriorSender
 from pacavatar.nodes.live_config import (
     OperatorLiveConfig,
     device_spec,
@@ -94,6 +95,9 @@ log = logging.getLogger(__name__)
 
 TAKEOVER = "takeover"  # the display's TAKE OVER, on the inbox: the next lease request takes control
 NEXT = "next"  # the display's "ready/next", on the inbox: the current calibration phase ends now
+OWN_COGNITION_TOPICS = (keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
+"""What the cognition hears from this side itself: handed to it as published (``_publish``), not
+over the bus (Zenoh delivers a session's own publications back to it, late and decoded again)."""
 
 
 def operator_name(cfg: OperatorLiveConfig) -> str:
@@ -253,6 +257,8 @@ class OperatorRunner:
         self.mouse: Any = None  # the MouseGaze the display page feeds (--gaze mouse)
         self.next_requests = {"accepted": 0, "refused": 0}
         self._empty_frames = 0  # loop iterations with mattress frames in the empty phase
+        self.prior: PriorSender | None = None  # the model's SLAM map on its way to the robot
+        self._own_cognition: Any = None  # on_message of the cognition, for OWN_COGNITION_TOPICS
 
     # -- building -------------------------------------------------------------------------------
     def build(self) -> None:
@@ -310,7 +316,11 @@ class OperatorRunner:
                 use_saved_calibration=c.model_calibration,
             )
             log.info("model %s: %s", c.model_dir, "; ".join(applied) or "nothing to apply")
-        self.keeper = DeviceKeeper(
+            if self.model.slam_map is not None:  # the robot relocalises in it (nodes/live/relocalise.py)
+                self.prior = PriorSender(self.model.slam_map, self.bus.config.payload_limit(keys.SLAM_PRIOR))
+        if cognition is not None:
+            self._own_cognition = cognition.on_message
+        self.keeper = DeviceKeeper(  # (the eye tracker too: a gaze device never connected reads nothing)
             {"mat": self.node.mat, "belt": self.node.belt, "gaze": self.gaze},
             self._publish,
             "operator",
@@ -425,6 +435,8 @@ class OperatorRunner:
             return
         elif topic == keys.MAT_PRESSURE:
             self._mat_frame = True
+        if self._own_cognition is not None and topic in OWN_COGNITION_TOPICS:
+            self._own_cognition(topic, msg)  # gaze, centre of gravity and events, as in the lockstep session
         self._seen(topic, msg)
         if self._deferred is not None and topic in (keys.MAT_PRESSURE, keys.OPERATOR_COG):
             self._deferred.append((topic, msg))
@@ -621,6 +633,9 @@ class OperatorRunner:
         st["mat"] = node.mat.stats()
         if self.side.cognition is not None and hasattr(self.side.cognition, "summary"):
             st["cognition"] = self.side.cognition.summary()
+        if self.prior is not None:
+            p = self.prior
+            st["relocalisation"] = {"map_id": p.map_id, "sent": p.sent, "outcome": p.outcome}
         return st
 
     # -- the loop -------------------------------------------------------------------------------
@@ -641,6 +656,9 @@ class OperatorRunner:
             self.bus.subscribe(TIME_PONG, self._on_pong)
             self.bus.subscribe(LINK_STATUS, self._on_status)
             handlers = dict(self.side.inputs())  # what the operator side takes from the bus
+            for topic in OWN_COGNITION_TOPICS:  # ... except what it publishes itself (_publish)
+                if self._own_cognition is not None and handlers.get(topic) == self._own_cognition:
+                    del handlers[topic]
             for topic in (*handlers, keys.EVENTS, keys.BASE_STATE, keys.BASE_CMD_SENT, keys.LIDAR_SCAN):
                 self.bus.subscribe(topic, self.inbox.put)
             if c.display or c.http:
@@ -705,6 +723,8 @@ class OperatorRunner:
                     next_ping = now + 1.0 / c.ping_rate_hz
                 self._arm_step(now)
                 self._lease_step(now)
+                if self.prior is not None:  # the model's saved map to the robot, until it says how it went
+                    self.prior.step(now, self.link.state(now) == "up", self.link.robot_status, self._publish)
                 if now >= next_status:
                     self._status = self.status()
                     if self.hub is not None:
@@ -758,6 +778,8 @@ class OperatorRunner:
                 log.warning("display request refused: %s", exc)
             return
         self._seen(topic, msg)
+        if self.prior is not None and self.prior.holds(topic):
+            return  # the robot's map and pose in a frame about to be replaced by the saved map's
         handler = handlers.get(topic)
         if handler is not None:
             handler(topic, msg)
