@@ -33,7 +33,7 @@ T = 20.0  # seconds for a dwell to happen: on a loaded machine a stalled session
 pytestmark = [
     pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} is absent (scripts/ci_browser_setup.sh)"),
     pytest.mark.slow,
-    pytest.mark.realtime,  # paced to the wall clock: a dwell needs the gaze steady for a second of it (tests/conftest.py)
+    pytest.mark.realtime,  # paced to the wall clock: a dwell needs a steady second of it (conftest.py)
 ]
 
 
