@@ -4,34 +4,19 @@ dwell targets act through them, ui/dwell.py)."""
 import math
 
 import numpy as np
+from tests.nodes.test_operator import OneFrameMat
 
 from pacavatar.config import SessionConfig
 from pacavatar.devices.belt.base import NullBelt
-from pacavatar.devices.pressure_mat.base import PressureMat
-from pacavatar.msgs import PressureFrame, WheelCommand
+from pacavatar.msgs import WheelCommand
 from pacavatar.nodes.assembly import CalibrationScript
 from pacavatar.nodes.operator import OperatorNode
 from pacavatar.perceive.pressure import MatCalibration, OperatorCalibration
 
 
-class LeaningMat(PressureMat):
-    """Front-right pressure only: a lean forward and to the right."""
-
-    def connect(self) -> None:
-        pass
-
-    def disconnect(self) -> None:
-        pass
-
-    def read(self):
-        c = np.zeros(16, dtype=np.uint16)
-        c[3] = 2000
-        return [PressureFrame(t_s=1.0, seq=1, counts=c)]
-
-
 def test_rest_commands_zero_while_leaning_and_drive_restores_equation_1():
     out: list = []
-    node = OperatorNode(LeaningMat(), NullBelt(), lambda topic, msg: out.append((topic, msg)), lambda: 1.0)
+    node = OperatorNode(OneFrameMat(), NullBelt(), lambda topic, msg: out.append((topic, msg)), lambda: 1.0)
     cal = OperatorCalibration(0.0, 0.0, 0.45, 0.1, 0.45, 0.1, 0.0)
     node.load_calibration(MatCalibration(curve="linear"), cal)
     node.begin_phase("drive", 10.0)
