@@ -48,6 +48,9 @@ MAX_SEED = 2**63 - 1  # seeds are written into config.toml, whose integers are 6
 class SessionConfig:
     duration_s: float = 180.0
     seed: int = 0
+    # which session of the same person this is; 0 = the first. The seed draws who the person is
+    # (parameters, mattress); session k > 0 draws new noise of the moment (world/seeds.py)
+    repeat: int = 0
     profile: str = "healthy"
     scenario: str = ""  # a TOML file; empty = the packaged default course
     mat_rate_hz: float = 100.0
@@ -95,6 +98,8 @@ class SessionConfig:
             raise ConfigError(f"session.jpeg_quality = {self.jpeg_quality} is out of range 1..100")
         if not 0 <= self.seed <= MAX_SEED:
             raise ConfigError(f"session.seed = {self.seed} must be in 0..2**63-1")
+        if not 0 <= self.repeat <= MAX_SEED:
+            raise ConfigError(f"session.repeat = {self.repeat} must be in 0..2**63-1 (0 = the person's first session)")
         for name in ("calib_empty_s", "calib_neutral_s", "calib_lean_s"):
             v = getattr(self, name)
             if not 0 < v <= 600:

@@ -3,10 +3,18 @@
 A chain is (profile, seed, mode): the same person (the profile drawn with the seed) in the same
 world, ``sessions`` times in a row, each session starting from the model folder the previous one
 saved (``Session(..., model_dir=...)``, ``nodes/model_store.py``). The seed is the same in every
-session of a chain, so the person, the world and the person's noise are the same every time and
-the only thing that differs from one session to the next is what the model learnt before it
-(in mode ``off`` the model is not used for driving, so its sessions drive identically and only
-the prediction scores change: a built-in check that nothing else carries over).
+session of a chain, so the person (their drawn parameters, their mattress) and the course are the
+same every time. What happens from moment to moment is ``session_noise``:
+
+* ``"new"`` (the default): session k runs with ``SessionConfig.repeat = k - 1``, so the person's
+  sway, tremor phase, decisions and sensor noise, and the world's encoder slip, lidar and camera
+  noise, are drawn afresh each session (``world/seeds.py``), as a real person coming back would not
+  repeat themselves to the millimetre. A place->lean regression (the kNN baseline) can then no
+  longer look up last session's lean at the same spot and second.
+* ``"same"``: every session replays the first one's noise, and the only thing that differs from
+  one session to the next is what the model learnt before it (in mode ``off`` the model is not
+  used for driving, so its sessions drive identically and only the prediction scores change: a
+  built-in check that nothing else carries over).
 
 ``run_chain`` is the task: it runs in a worker process or a Ray worker and returns one row (a
 dict of the ``COLUMNS``) per session. Its model folder lives and dies with the task (a temporary
@@ -31,6 +39,7 @@ import numpy as np
 __all__ = [
     "COLUMNS",
     "MODES",
+    "SESSION_NOISE",
     "TIMING_COLUMNS",
     "Chain",
     "ExperimentError",
@@ -42,6 +51,7 @@ __all__ = [
 
 # Experiment modes (COORDINATION.md interface 2), in table order.
 MODES = ("off", "filter", "full", "lowpass", "no_gate", "no_anticipation", "no_gaze")
+SESSION_NOISE = ("new", "same")  # each session of a chain draws new noise of the moment / replays the first's
 SWITCHES = ("use_prediction", "anticipation", "gaze_attention")
 _ABLATED = {"no_gate": "use_prediction", "no_anticipation": "anticipation", "no_gaze": "gaze_attention"}
 
@@ -53,6 +63,7 @@ COLUMNS = (
     "seed",
     "session",
     "mode",
+    "session_noise",
     "rms_m",
     "p95_m",
     "mean_abs_m",
@@ -132,6 +143,7 @@ class Chain:
     scenario: str = ""
     lowpass_cutoffs_hz: tuple[float, ...] = ()  # mode "lowpass": the cutoff of each session
     model_root: str = ""  # keep the model folder under this folder ("" = a temporary folder)
+    session_noise: str = "new"  # SESSION_NOISE: session k draws new noise (repeat = k - 1) or replays session 1's
     on_result: Callable[[Any], object] | None = field(default=None, compare=False)  # each SessionResult, in the worker
 
     @property
@@ -141,6 +153,12 @@ class Chain:
     @property
     def label(self) -> str:
         return f"{self.profile} seed {self.seed} {self.mode}"
+
+    def repeat(self, k: int) -> int:
+        """``SessionConfig.repeat`` of session ``k`` (1-based) of the chain."""
+        if self.session_noise not in SESSION_NOISE:
+            raise ExperimentError(f"session noise {self.session_noise!r} must be one of {', '.join(SESSION_NOISE)}")
+        return k - 1 if self.session_noise == "new" else 0
 
 
 def steering_throughput(progress_speed_mps: float, rms_m: float) -> float:
@@ -192,6 +210,7 @@ def _row(
         "seed": chain.seed,
         "session": k,
         "mode": chain.mode,
+        "session_noise": chain.session_noise,
         "rms_m": s.rms_m,
         "p95_m": s.p95_m,
         "mean_abs_m": s.mean_abs_m,
@@ -237,6 +256,7 @@ def run_chain(chain: Chain) -> list[dict[str, Any]]:
             sc = SessionConfig(
                 duration_s=chain.duration_s,
                 seed=chain.seed,
+                repeat=chain.repeat(k),
                 profile=chain.profile,
                 devices="sim",
                 scenario=chain.scenario,

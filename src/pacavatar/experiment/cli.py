@@ -24,7 +24,15 @@ import numpy as np
 
 from pacavatar.cliargs import ArgumentParser
 from pacavatar.experiment.backends import ChainFailure, make_backend, run_chains
-from pacavatar.experiment.chain import COLUMNS, MODES, Chain, ExperimentError, check_build, run_chain
+from pacavatar.experiment.chain import (
+    COLUMNS,
+    MODES,
+    SESSION_NOISE,
+    Chain,
+    ExperimentError,
+    check_build,
+    run_chain,
+)
 from pacavatar.experiment.summary import failure_groups, summarise
 
 __all__ = ["Plan", "code_version", "main", "read_results", "write_results"]
@@ -48,6 +56,13 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         help="consecutive sessions per person and mode, each from the previous one's model (default 1)",
+    )
+    ap.add_argument(
+        "--session-noise",
+        choices=SESSION_NOISE,
+        default="new",
+        help="new (default): session k of a chain is the same person with new noise of the moment (sway, tremor, "
+        "decisions, sensors; SessionConfig.repeat = k-1); same: every session replays session 1's noise",
     )
     ap.add_argument("--modes", default=",".join(MODES), help=f"comma-separated, from {', '.join(MODES)} (default: all)")
     ap.add_argument("--duration", type=float, default=180.0, help="simulated seconds per session")
@@ -132,7 +147,9 @@ class Plan:
         model_root: str = "",
         ablation_seeds: int | None = None,
         on_result: Callable[[Any], object] | None = None,
+        session_noise: str = "new",
     ) -> None:
+        self.session_noise = session_noise
         self.on_result = on_result  # called with each finished session, in its worker (the clinic's --patient)
         self.profiles, self.seeds, self.modes, self.sessions = profiles, seeds, modes, sessions
         self.duration_s, self.scenario, self.model_root = duration_s, scenario, model_root
@@ -142,7 +159,16 @@ class Plan:
 
     def chain(self, profile: str, seed: int, mode: str, cutoffs: tuple[float, ...] = ()) -> Chain:
         return Chain(
-            profile, seed, mode, self.sessions, self.duration_s, self.scenario, cutoffs, self.model_root, self.on_result
+            profile,
+            seed,
+            mode,
+            self.sessions,
+            self.duration_s,
+            self.scenario,
+            cutoffs,
+            self.model_root,
+            session_noise=self.session_noise,
+            on_result=self.on_result,
         )
 
     def seeds_of(self, mode: str) -> int:
@@ -261,8 +287,9 @@ def read_results(path: Path) -> list[dict[str, Any]]:
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     for r in rows:
+        r.setdefault("session_noise", "same")  # a run from before --session-noise replayed session 1's noise
         for k, v in r.items():
-            if k in ("profile", "mode"):
+            if k in ("profile", "mode", "session_noise"):
                 continue
             r[k] = int(float(v)) if k in ("seed", "session", "departures", "collisions", "n_scored") else float(v)
     return rows
@@ -338,7 +365,8 @@ def _head(meta: dict[str, Any]) -> str:
     return (
         f"{len(meta['profiles'])} profiles x {a['seeds']} seeds x {a['sessions']} sessions x {len(meta['modes'])} "
         "modes "
-        f"({', '.join(meta['modes'])}), {a['duration']:g} s sessions, backend {a['backend']}, commit "
+        f"({', '.join(meta['modes'])}), {a['duration']:g} s sessions, session noise {a.get('session_noise', 'same')}, "
+        f"backend {a['backend']}, commit "
         f"{meta['commit'][:10]}"
         + (f"; ablations on seeds 0..{a['ablation_seeds'] - 1}" if a.get("ablation_seeds") else "")
         + "\n\n"
@@ -460,6 +488,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
         args.models,
         args.ablation_seeds,
         on_result,
+        args.session_noise,
     )
     progress["total"] = plan.total_sessions
     from tqdm import tqdm
@@ -508,6 +537,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
                 "scenario",
                 "ablation_seeds",
                 "time_budget",
+                "session_noise",
             )
         },
         "workers": backend.workers,

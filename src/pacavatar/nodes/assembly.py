@@ -296,7 +296,7 @@ def make_world(cfg: SystemConfig) -> Any:
     from pacavatar.world.world import World
 
     sc = cfg.session
-    return World(load_scenario(sc.scenario or None), seed=sc.seed)
+    return World(load_scenario(sc.scenario or None), seed=sc.seed, repeat=sc.repeat)
 
 
 def make_patient(cfg: SystemConfig) -> Any:
@@ -309,7 +309,9 @@ def make_patient(cfg: SystemConfig) -> Any:
     v_per = d.alpha_pwm / 255.0 * 0.5
     w_per = 2.0 * d.turn_scale * d.alpha_pwm / 255.0 * 0.5 / 0.235
     sc = cfg.session
-    return Patient(load_profile(sc.profile), seed=sc.seed, speed_per_lean_mps=v_per, turn_per_lean_radps=w_per)
+    return Patient(
+        load_profile(sc.profile), seed=sc.seed, repeat=sc.repeat, speed_per_lean_mps=v_per, turn_per_lean_radps=w_per
+    )
 
 
 class PersonAtDisplay:

@@ -93,6 +93,14 @@ def parse_spec(spec: str) -> tuple[str, str]:
     return kind, arg
 
 
+def _noise_seed(ctx: DeviceContext) -> int:
+    """The seed of an emulated device's noise: the session's seed, new for a repeated session."""
+    from pacavatar.world.seeds import noise_seed
+
+    sc = ctx.config.session
+    return noise_seed(sc.seed, sc.repeat)
+
+
 def create(registry: Registry[Any], spec: str, ctx: DeviceContext, what: str) -> Any:
     """The device a spec names; a bad spec is a ``ConfigError`` naming ``what``."""
     kind, arg = parse_spec(spec)
@@ -156,7 +164,7 @@ def _lidar_emulated(ctx: DeviceContext, arg: str) -> Lidar:
         world.lidar_body,
         sample_rate_hz=int(ls.sample_rate_hz),
         scan_frequency_hz=ls.scan_frequency_hz,
-        seed=ctx.config.session.seed,
+        seed=_noise_seed(ctx),
     )
     port = ctx.ports["lidar"] = MemoryPort(emu, ctx.clock.now)
     cfg = G4Config(scan_frequency_hz=ls.scan_frequency_hz, range_min_m=ls.range_min_m, range_max_m=ls.range_max_m)
@@ -288,7 +296,7 @@ def _gaze_sim(ctx: DeviceContext, arg: str) -> GazeSource:
 
     if ctx.person is None:
         raise ConfigError("the simulated eyes need the simulated patient (mat sim or emulated)")
-    return SimGaze(ctx.person.gaze_target, ctx.clock, seed=ctx.config.session.seed)
+    return SimGaze(ctx.person.gaze_target, ctx.clock, seed=_noise_seed(ctx))
 
 
 @GAZES.register("mouse")

@@ -21,7 +21,12 @@ What it does, at each step, the way a person would:
 
 Profiles (``world/profiles/*.toml``, or any TOML file with the same fields) give each parameter
 as a value or a ``[low, high]`` range with its source; ``Patient(profile, seed)`` draws one person.
-Everything random comes from one seeded ``numpy.random.Generator``.
+Everything random comes from one seeded ``numpy.random.Generator``: first who the person is (their
+parameters) and the mattress's sensor spreads, then the moment-to-moment noise (tremor phase, sway,
+decisions, ADC noise). ``Patient(profile, seed, repeat=k)`` is the same person on the same mattress
+coming back for another session: for ``k > 0`` the generator is re-seeded after those draws from
+``world/seeds.py``'s ``repeat_sequence(seed, k)``, so the noise is new while who they are stays (``k = 0``
+is the first session, byte for byte what ``Patient(profile, seed)`` always gave).
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ import numpy as np
 from pacavatar.msgs import N_FSR
 from pacavatar.perceive.line import LineObservation
 from pacavatar.perceive.pressure import MatGeometry, sensor_positions
+from pacavatar.world.seeds import check_repeat, repeat_sequence
 
 __all__ = ["PatientProfile", "PatientParams", "Patient", "ProfileError", "load_profile", "profile_names"]
 
@@ -253,6 +259,7 @@ class Patient:
         self,
         profile: PatientProfile,
         seed: int = 0,
+        repeat: int = 0,
         *,
         speed_per_lean_mps: float = 0.176,
         turn_per_lean_radps: float = 1.2,
@@ -268,6 +275,9 @@ class Patient:
         ph = physics
         self._f_half = ph.f_half_n * (1.0 + ph.f_half_spread * self.rng.uniform(-1, 1, N_FSR))
         self._offset = self.rng.uniform(*ph.offset_counts, N_FSR)
+        self.repeat = check_repeat(repeat)
+        if self.repeat > 0:  # the same person and mattress, a new session's moment-to-moment noise
+            self.rng = np.random.default_rng(repeat_sequence(seed, self.repeat))
         self._force_scale = self.params.weight_kg * G * ph.seat_fraction * ph.sensor_area_m2
         # What the person has learned of the interface (equation (1) as they feel it).
         err = 1.0 + self.params.steering_gain_error

@@ -10,7 +10,10 @@
 
 One seed drives three independent ``numpy.random.Generator`` streams (spawned from one
 ``SeedSequence``): the robot's encoder slip, the lidar's noise and the camera's sensor noise, so
-rendering a frame more or less often does not change the robot's path.
+rendering a frame more or less often does not change the robot's path. All three are noise of the
+moment: ``World(scenario, seed=s, repeat=k)`` with ``k > 0`` (another session in the same world) spawns
+them from ``world/seeds.py``'s ``repeat_sequence(s, k)`` instead, and the course, which comes from the scenario
+alone, stays the same; ``repeat = 0`` is what the seed always gave.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from pacavatar.world.robot import (
     RobotConfig,
 )
 from pacavatar.world.scenario import Scenario
+from pacavatar.world.seeds import check_repeat, repeat_sequence
 
 __all__ = ["World", "WorldConfig"]
 
@@ -55,9 +59,10 @@ class WorldConfig(RobotConfig):
 class World:
     """The simulated physical world for one scenario (see the module docstring)."""
 
-    def __init__(self, scenario: Scenario, config: WorldConfig = WorldConfig(), seed: int = 0) -> None:
+    def __init__(self, scenario: Scenario, config: WorldConfig = WorldConfig(), seed: int = 0, repeat: int = 0) -> None:
         if not config.physics_rate_hz > 0:
             raise ValueError(f"physics_rate_hz must be > 0, got {config.physics_rate_hz}")
+        self.repeat = check_repeat(repeat)
         self.scenario = scenario
         self.config = config
         self.line: Line = scenario.line
@@ -78,9 +83,9 @@ class World:
         self._alloc(16)
         self.reset(seed)
 
-    @staticmethod
-    def _spawn(seed: int) -> list[np.random.Generator]:
-        return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)]
+    def _spawn(self, seed: int) -> list[np.random.Generator]:
+        root = repeat_sequence(seed, self.repeat) if self.repeat else np.random.SeedSequence(seed)
+        return [np.random.default_rng(s) for s in root.spawn(3)]
 
     # --- Gymnasium-shaped lifecycle --------------------------------------------------------
 
