@@ -34,6 +34,7 @@ ROWS: list[tuple[str, list[str], str]] = [
     ("demo missing scenario", ["demo", "--scenario", "missing.toml"], "missing.toml"),
     ("demo config wrong type", ["demo", "--config", "wrongtype.toml"], "duration_s"),
     ("demo config section not a table", ["demo", "--config", "notable.toml"], "session"),
+    ("demo config negative repeat", ["demo", "--config", "badrepeat.toml"], "session.repeat"),
     ("demo out is a file", ["demo", "--out", "afile"], "afile"),
     ("demo out unwritable", ["demo", "--out", "/proc/pacavatar-nope"], "--out"),
     # -- robot -----------------------------------------------------------------------------------
@@ -117,6 +118,7 @@ ROWS: list[tuple[str, list[str], str]] = [
     ("experiment binary scenario", ["experiment", "--scenario", BIN, "--out", "e"], BIN),
     ("experiment jobs 0", ["experiment", "--jobs", "0", "--out", "e"], "--jobs"),
     ("experiment out is a file", ["experiment", "--out", "afile"], "afile"),
+    ("experiment session noise", ["experiment", "--session-noise", "fresh", "--out", "e"], "--session-noise"),
     # -- demo --live -----------------------------------------------------------------------------
     ("live demo duration 1e12", ["demo", "--live", "--duration", "1e12"], "3600"),
     ("live demo unknown profile", ["demo", "--live", "--profile", "nobody"], "nobody"),
@@ -134,6 +136,7 @@ def _prepare(d: Path) -> None:
     (d / "afile").write_text("a plain file\n")
     (d / "wrongtype.toml").write_text('[session]\nduration_s = "long"\n')
     (d / "notable.toml").write_text("session = 3\n")
+    (d / "badrepeat.toml").write_text("[session]\nrepeat = -1\n")
     (d / "notcalib.json").write_text('{"mat": 1}\n')
     (d / "x.mcap.part").write_bytes(b"\x00" * 64)
 

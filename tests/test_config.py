@@ -27,6 +27,9 @@ def test_overrides_and_file(tmp_path):
         ({"session": {"mat_rate_hz": 500.0}}, "mat_rate_hz"),
         ({"session": {"devices": "real"}}, "devices"),
         ({"session": {"record_camera": 1}}, "record_camera"),
+        ({"session": {"repeat": -1}}, "session.repeat"),
+        ({"session": {"repeat": "again"}}, "session.repeat"),
+        ({"session": {"repeat": 1.5}}, "session.repeat"),
     ],
 )
 def test_bad_values_name_the_field(data, field):
@@ -39,3 +42,8 @@ def test_malformed_toml(tmp_path):
     f.write_text("[drive\nalpha_pwm = ")
     with pytest.raises(ConfigError, match="bad.toml"):
         load_config(f)
+
+
+def test_repeat_is_the_session_of_the_same_person_and_defaults_to_the_first():
+    assert SystemConfig().session.repeat == 0
+    assert from_dict(SystemConfig, {"session": {"repeat": 2}}).session.repeat == 2

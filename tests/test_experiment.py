@@ -19,7 +19,7 @@ import pytest
 from pacavatar.act.sensitivity import equivalent_lowpass_cutoff_hz
 from pacavatar.experiment import COLUMNS, MODES, TIMING_COLUMNS, Chain, main, run_chain
 from pacavatar.experiment.backends import ChainFailure, ProcessBackend, run_chains
-from pacavatar.experiment.chain import sensitivity_kwargs, steering_throughput
+from pacavatar.experiment.chain import ExperimentError, sensitivity_kwargs, steering_throughput
 from pacavatar.experiment.cli import Plan, read_results, write_results
 from pacavatar.experiment.docs import BEGIN, END, write_docs
 from pacavatar.experiment.summary import compare, goal_verdicts, group, summarise
@@ -73,6 +73,7 @@ def test_each_mode_is_the_sensitivity_config_of_interface_2():
         (["--profiles", "nobody"], "nobody"),
         (["--seeds", "2", "--ablation-seeds", "3"], "--ablation-seeds"),
         (["--time-budget", "0"], "--time-budget"),
+        (["--session-noise", "fresh"], "--session-noise"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2_and_writes_nothing(tmp_path, capsys, args, word):
@@ -116,6 +117,7 @@ def test_the_options_are_there():
         "--out",
         "--no-progress",
         "--write-docs",
+        "--session-noise",
     ):
         assert opt in p.stdout, opt
 
@@ -171,6 +173,7 @@ class _FakeSession:
     'saves' it grown at the end of run(), as interface 4 does with the real model."""
 
     calls: list = []
+    repeats: list = []
 
     def __init__(self, config, mcap_path=None, cognition=None, sensitivity=None, model_dir=None):
         self.model_dir = Path(model_dir)
@@ -183,6 +186,7 @@ class _FakeSession:
         self.config = config
         self.world = SimpleNamespace(line=SimpleNamespace(length_m=12.0))  # the real Session's world (the lap)
         _FakeSession.calls.append((str(self.model_dir), n, config.sensitivity.mode))
+        _FakeSession.repeats.append((config.session.seed, config.session.repeat))
 
     def run(self):
         self.model_dir.mkdir(parents=True, exist_ok=True)
@@ -223,6 +227,34 @@ def test_each_session_of_a_chain_starts_from_the_model_the_previous_one_saved(mo
     # another chain (another seed or mode) has its own model folder
     run_chain(Chain("healthy", 4, "off", 1, 30.0, model_root=str(tmp_path)))
     assert _FakeSession.calls[-1][0] != _FakeSession.calls[0][0] and _FakeSession.calls[-1][1] == 0
+
+
+def test_session_noise_new_gives_session_k_repeat_k_minus_1_and_same_replays_session_1(monkeypatch, tmp_path):
+    import pacavatar.nodes.session as session_mod
+
+    monkeypatch.setattr(session_mod, "Session", _FakeSession)
+    for noise, want in (("new", [0, 1, 2]), ("same", [0, 0, 0])):
+        _FakeSession.repeats = []
+        rows = run_chain(Chain("healthy", 3, "full", 3, 30.0, model_root=str(tmp_path / noise), session_noise=noise))
+        assert _FakeSession.repeats == [(3, r) for r in want]  # the seed (the person) stays
+        assert [r["session_noise"] for r in rows] == [noise] * 3
+    assert Chain("p", 0, "off", 2, 1.0).session_noise == "new"  # the default
+    with pytest.raises(ExperimentError, match="session noise"):
+        run_chain(Chain("healthy", 3, "off", 1, 30.0, model_root=str(tmp_path / "bad"), session_noise="fresh"))
+    plan = Plan(["healthy"], 2, ["off", "full"], 2, 30.0, session_noise="same")
+    assert {c.session_noise for c in plan.initial()} == {"same"}
+
+
+@pytest.mark.slow
+def test_new_session_noise_changes_session_2_and_leaves_session_1_as_it_was():
+    same = run_chain(Chain("essential_tremor", 0, "off", 1, 20.0, session_noise="same"))
+    new = run_chain(Chain("essential_tremor", 0, "off", 2, 20.0, session_noise="new"))
+    skip = {*TIMING_COLUMNS, "session_noise"}
+    assert {c: v for c, v in same[0].items() if c not in skip} == {c: v for c, v in new[0].items() if c not in skip}
+    # off drives without the model, so with replayed noise session 2 drives as session 1 did (the test
+    # below); with new noise the same person drives the same course a little differently
+    assert new[1]["rms_m"] != new[0]["rms_m"] and new[1]["mean_speed_mps"] != new[0]["mean_speed_mps"]
+    assert new[1]["rms_m"] == pytest.approx(new[0]["rms_m"], rel=0.5)  # but it is the same person
 
 
 @pytest.mark.slow
@@ -362,6 +394,7 @@ def test_results_csv_has_a_fixed_column_order_and_round_trips(tmp_path):
     row = dict.fromkeys(COLUMNS, 0.1) | {
         "profile": "p",
         "mode": "full",
+        "session_noise": "new",
         "seed": 1,
         "session": 2,
         "departures": 0,
@@ -374,6 +407,13 @@ def test_results_csv_has_a_fixed_column_order_and_round_trips(tmp_path):
     (tmp_path / "r.csv").write_text(text)
     back = read_results(tmp_path / "r.csv")[0]
     assert back["session"] == 2 and math.isnan(back["knn_rmse"]) and write_results([back]) == text
+    assert back["session_noise"] == "new"
+    # a results.csv from before --session-noise: its sessions replayed session 1's noise
+    cols = text.splitlines()[0].split(",")
+    i = cols.index("session_noise")
+    old = "\n".join(",".join(f for j, f in enumerate(line.split(",")) if j != i) for line in text.splitlines())
+    (tmp_path / "old.csv").write_text(old + "\n")
+    assert read_results(tmp_path / "old.csv")[0]["session_noise"] == "same"
 
 
 # -- the backends: retry, report, never drop ----------------------------------------------------
@@ -494,6 +534,8 @@ def test_sessions_and_modes_give_one_row_each_with_the_named_columns(tmp_path):
             "20",
             "--jobs",
             "2",
+            "--session-noise",
+            "same",
             "--out",
             str(out),
             "--no-progress",
@@ -502,6 +544,7 @@ def test_sessions_and_modes_give_one_row_each_with_the_named_columns(tmp_path):
     assert rc == 0
     with open(out / "results.csv", newline="") as f:
         rows = list(csv.DictReader(f))
+    assert {r["session_noise"] for r in rows} == {"same"}
     assert [(r["session"], r["mode"]) for r in rows] == [
         ("1", "off"),
         ("1", "full"),
@@ -518,7 +561,7 @@ def test_sessions_and_modes_give_one_row_each_with_the_named_columns(tmp_path):
             equivalent_lowpass_cutoff_hz(max(lag_s, 1e-4))
         )
         assert float(by[(k, "off")]["added_lag_ms"]) == 0.0
-    # off does not use the model for driving: its two sessions drive identically
+    # off does not use the model for driving: with the noise replayed its two sessions drive identically
     for c in ("rms_m", "p95_m", "mean_speed_mps", "progress_laps"):
         assert by[("1", "off")][c] == by[("2", "off")][c]
     assert float(by[("2", "full")]["start_perceptual_nodes"]) > 0 == float(by[("1", "full")]["start_perceptual_nodes"])

@@ -63,6 +63,30 @@ def test_same_seed_same_person_and_pressure():
     assert all((x == y).all() for x, y in zip(ca, cb))
 
 
+def _trace(p: Patient, n: int = 200) -> np.ndarray:
+    p.instruct("neutral")
+    return np.array([p.counts(t / 100) for t in range(1, n)])
+
+
+def test_repeat_0_is_the_seed_as_before_and_a_repeat_is_the_same_person_with_new_noise():
+    prof = load_profile("essential_tremor")
+    first = Patient(prof, seed=11)
+    zero, again, third = (Patient(prof, seed=11, repeat=r) for r in (0, 1, 2))
+    # who they are and their mattress: from the seed alone
+    for p in (zero, again, third):
+        assert p.params == first.params
+        np.testing.assert_array_equal(p._offset, first._offset)
+        np.testing.assert_array_equal(p._f_half, first._f_half)
+    t_first, t_zero, t_again, t_third = (_trace(p) for p in (first, zero, again, third))
+    np.testing.assert_array_equal(t_zero, t_first)  # repeat 0: byte for byte what the seed gave
+    assert not np.array_equal(t_again, t_first) and not np.array_equal(t_third, t_again)
+    # the new noise is the same kind of noise: the seated pressure stays that person's
+    assert abs(float(t_again.mean()) - float(t_first.mean())) < 0.02 * float(t_first.mean())
+    np.testing.assert_array_equal(_trace(Patient(prof, seed=11, repeat=1)), t_again)  # and it is seeded
+    with pytest.raises(ValueError, match="repeat"):
+        Patient(prof, seed=11, repeat=-1)
+
+
 def test_empty_mattress_reads_offsets_only_and_seated_reads_weight():
     p = Patient(load_profile("healthy"), seed=0)
     empty = p.counts(0.1)

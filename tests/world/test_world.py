@@ -48,6 +48,24 @@ def test_different_seed_different_noise_same_physics_without_slip():
     assert not np.array_equal(sa[2], sb[2])
 
 
+def test_a_repeat_is_the_same_world_with_new_noise_and_repeat_0_is_the_seed():
+    sc = load_scenario(None)
+    a, z, r = World(sc, seed=5), World(sc, seed=5, repeat=0), World(sc, seed=5, repeat=1)
+    for w in (a, z, r):
+        drive_session(w)
+    sa, sz, sr = snapshot(a), snapshot(z), snapshot(r)
+    for x, y in zip(sa, sz):
+        np.testing.assert_array_equal(x, y)
+    assert a.pose() == r.pose()  # the same course and physics; only the noise differs
+    assert a.body.encoder_counts != r.body.encoder_counts
+    assert not np.array_equal(np.nan_to_num(sa[1]), np.nan_to_num(sr[1]))
+    assert not np.array_equal(sa[2], sr[2])
+    first = r.body.encoder_counts
+    r.reset(seed=5)  # a reset keeps the session's repeat
+    drive_session(r)
+    assert r.body.encoder_counts == first
+
+
 def test_reset_restores_the_start_and_reseeds():
     sc = load_scenario(None)
     w = World(sc, seed=4)
