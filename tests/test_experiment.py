@@ -247,14 +247,16 @@ def test_session_noise_new_gives_session_k_repeat_k_minus_1_and_same_replays_ses
 
 @pytest.mark.slow
 def test_new_session_noise_changes_session_2_and_leaves_session_1_as_it_was():
-    same = run_chain(Chain("essential_tremor", 0, "off", 1, 20.0, session_noise="same"))
-    new = run_chain(Chain("essential_tremor", 0, "off", 2, 20.0, session_noise="new"))
+    same = run_chain(Chain("essential_tremor", 0, "off", 1, 30.0, session_noise="same"))
+    new = run_chain(Chain("essential_tremor", 0, "off", 2, 30.0, session_noise="new"))
+    assert new[0]["mean_speed_mps"] > 0 and new[1]["mean_speed_mps"] > 0  # both sessions drove
     skip = {*TIMING_COLUMNS, "session_noise"}
     assert {c: v for c, v in same[0].items() if c not in skip} == {c: v for c, v in new[0].items() if c not in skip}
     # off drives without the model, so with replayed noise session 2 drives as session 1 did (the test
     # below); with new noise the same person drives the same course a little differently
-    assert new[1]["rms_m"] != new[0]["rms_m"] and new[1]["mean_speed_mps"] != new[0]["mean_speed_mps"]
-    assert new[1]["rms_m"] == pytest.approx(new[0]["rms_m"], rel=0.5)  # but it is the same person
+    for c in ("mean_speed_mps", "progress_laps", "constant_rmse"):
+        assert new[1][c] != new[0][c], c
+    assert new[1]["mean_speed_mps"] == pytest.approx(new[0]["mean_speed_mps"], rel=0.5)  # but the same person
 
 
 @pytest.mark.slow
