@@ -2,7 +2,8 @@
 
 For each patient profile x seed x mode, a chain of ``--sessions`` consecutive sessions of the same
 simulated person on the same course, each session starting from the model the previous one saved
-(``chain.py``). Modes (COORDINATION.md, interface 2): ``off`` (plain equation (1)), ``filter`` (the
+and, with ``--session-noise new`` (the default), drawing new noise of the moment (``chain.py``).
+Modes (COORDINATION.md, interface 2): ``off`` (plain equation (1)), ``filter`` (the
 adaptive tremor filter with no prediction), ``full`` (everything), ``lowpass`` (a first-order
 low-pass whose mean added lag equals ``full``'s measured lag for that profile and session: any
 smoothing helps against tremor, the question is whether the model helps more for the same lag),

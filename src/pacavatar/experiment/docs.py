@@ -113,10 +113,12 @@ _DESIGN = """\
 **Consecutive sessions.** One chain of sessions per profile x seed x mode is one task: session 1 starts with no
 model, each later session loads the model folder the previous session of the same chain saved
 (`Session(..., model_dir=...)`: both GNGs, the network and its weights, the association, the calibration, the
-SLAM map) and keeps learning on top of it. Every session of a chain has the same seed, so the person, the world
-and the person's noise are identical and the only thing that differs between sessions is what was learnt
-before; in `off` the model is learnt but not used, so `off`'s sessions drive identically and only its prediction
-scores change (a check that nothing else carries over). Each mode learns from its own driving. The low-pass
+SLAM map) and keeps learning on top of it. Every session of a chain has the same seed, so the person (their drawn
+parameters, their mattress) and the course are the same. With `--session-noise new` (the default) session k draws
+new noise of the moment (sway, tremor, decisions, sensors: `SessionConfig.repeat = k - 1`), as a person coming
+back does not repeat themselves; with `same` the noise is replayed too, the only thing that differs between
+sessions is what was learnt before, and `off` (the model learnt but not used) drives identically in every
+session (a check that nothing else carries over). Each mode learns from its own driving. The low-pass
 cutoff of session k is the equal-lag one for `full`'s mean added lag over the seeds at session k
 (`equivalent_lowpass_cutoff_hz`).
 
