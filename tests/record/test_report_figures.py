@@ -80,3 +80,20 @@ def test_fork_only_beside_daemon_threads(monkeypatch):
         release.clear()
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
     assert not report._can_fork()  # no second core: nothing to gain
+
+
+def test_the_worker_ends_even_where_the_parent_ignores_sigterm(monkeypatch):
+    """A program that handles SIGTERM for its own clean shutdown (the live programs do) forks the
+    worker with that handler: the worker still ends, and none is left behind (a multiprocessing
+    Pool's terminate() waited forever on such a worker inside a pytest-xdist worker)."""
+    import multiprocessing
+    import signal
+
+    monkeypatch.setattr(report, "_can_fork", lambda: True)
+    old = signal.signal(signal.SIGTERM, lambda *_: None)
+    try:
+        out = report.draw_figures({"y": 2}, [_job(k) for k in range(3)], plt, parallel=True, child_from=1)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert [t for t, _ in out] == ["0 drawn in parent", "1 drawn in child", "2 drawn in child"]
+    assert multiprocessing.active_children() == []

@@ -13,6 +13,7 @@ import html
 import io
 import logging
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -615,6 +616,28 @@ def _draw_in_child(indices: list[int]) -> list[list[tuple[str, str]]]:
     return [jobs[i](result, plt) for i in indices]
 
 
+def _child_main(send: Any, indices: list[int]) -> None:
+    """The forked worker: draw, send the figures (or the error) and leave at once. The signal
+    handlers the parent installed (a program's clean shutdown on SIGTERM) are put back to the
+    defaults, so the parent can always end it; ``os._exit`` skips the parent's atexit hooks and
+    the threads it did not inherit."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    code = 0
+    try:
+        send.send(("ok", _draw_in_child(indices)))
+    except BaseException as exc:  # noqa: BLE001 - whatever it is, the parent draws this share
+        code = 1
+        try:
+            send.send(("error", repr(exc)))
+        except BaseException:  # noqa: BLE001 - the pipe is gone: the exit code says it
+            pass
+    finally:
+        os._exit(code)
+
+
 def _can_fork() -> bool:
     """A forked worker is useful only with a second core, and safe only when every other thread
     of this process is a daemon thread (a progress bar's monitor, a camera's frame thread: idle
@@ -642,16 +665,29 @@ def draw_figures(
         import multiprocessing
 
         _FORK_JOBS = (jobs, result)
+        ctx = multiprocessing.get_context("fork")
+        recv, send = ctx.Pipe(duplex=False)
+        child = ctx.Process(target=_child_main, args=(send, list(range(split, len(jobs)))), daemon=True)
         try:
-            with multiprocessing.get_context("fork").Pool(1) as pool:
-                pending = pool.apply_async(_draw_in_child, (list(range(split, len(jobs))),))
-                mine = [job(result, plt) for job in jobs[:split]]
-                try:
-                    theirs = pending.get(timeout=600)
-                except Exception as exc:  # noqa: BLE001 - any failure of the worker: draw its share here
-                    log.warning("report: the figure worker failed (%s); drawing its figures here", exc)
+            child.start()
+            send.close()
+            mine = [job(result, plt) for job in jobs[:split]]
+            try:
+                if not recv.poll(600):
+                    raise TimeoutError("no figures within 600 s")
+                kind, payload = recv.recv()
+                if kind != "ok":
+                    raise RuntimeError(payload)
+                theirs = payload
+            except Exception as exc:  # noqa: BLE001 - any failure of the worker: draw its share here
+                log.warning("report: the figure worker failed (%s); drawing its figures here", exc)
         finally:
             _FORK_JOBS = None
+            recv.close()
+            child.join(5.0)
+            if child.is_alive():  # never left waiting on it
+                child.kill()
+                child.join()
     else:
         mine, split = [], 0
     if theirs is None:
