@@ -19,12 +19,11 @@ so a shared machine's load affects both alike. Compare CPU seconds, not wall tim
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
-import sys
 import tempfile
 import textwrap
+
+from _child import run_child  # bench/_child.py: the shared child-process runner
 
 CHILD = textwrap.dedent(
     """
@@ -67,19 +66,9 @@ CHILD = textwrap.dedent(
 
 
 def run_row(src: str, duration: float, seed: int, devices: str, record: bool) -> dict | str:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([src, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     with tempfile.TemporaryDirectory() as d:
         mcap = os.path.join(d, "s.mcap") if record else ""
-        p = subprocess.run(
-            [sys.executable, "-c", CHILD, str(duration), str(seed), devices, mcap],
-            capture_output=True,
-            text=True,
-            env=env,
-        )
-    if p.returncode != 0:
-        return p.stderr[-2000:]
-    return json.loads(p.stdout.strip().splitlines()[-1])
+        return run_child(CHILD, [str(duration), str(seed), devices, mcap], src=src)
 
 
 def main() -> int:

@@ -22,12 +22,12 @@ Goals: >= 20x real time for the default session, <= 30 s for the first run, peak
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
 import sys
 import tempfile
 import textwrap
+
+from _child import run_child  # bench/_child.py: the shared child-process runner
 
 CHILD = textwrap.dedent(
     """
@@ -69,21 +69,9 @@ ROWS = {
 
 
 def run_row(src: str | None, devices: str, record: str, cold: bool, duration: float, seed: int) -> dict | str:
-    env = dict(os.environ)
-    if src is not None:
-        env["PYTHONPATH"] = os.pathsep.join([src, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     with tempfile.TemporaryDirectory() as d:
-        if cold:
-            env["NUMBA_CACHE_DIR"] = os.path.join(d, "numba-cache")
-        p = subprocess.run(
-            [sys.executable, "-c", CHILD, str(duration), str(seed), devices, record, d],
-            capture_output=True,
-            text=True,
-            env=env,
-        )
-    if p.returncode != 0:
-        return p.stderr[-2000:]
-    return json.loads(p.stdout.strip().splitlines()[-1])
+        env = {"NUMBA_CACHE_DIR": os.path.join(d, "numba-cache")} if cold else None
+        return run_child(CHILD, [str(duration), str(seed), devices, record, d], src=src, env=env)
 
 
 def main() -> int:
