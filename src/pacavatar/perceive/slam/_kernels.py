@@ -23,6 +23,8 @@ __all__ = [
     "correlative_search",
     "gauss_newton_refine",
     "max_pool_levels",
+    "discretise_scan",
+    "branch_and_bound_search",
     "branch_and_bound",
     "score_pose",
 ]
@@ -351,13 +353,31 @@ def max_pool_levels(prob_u8, n_levels):
     return out
 
 
-@numba.njit(cache=True)
-def _level_score(levels, L, cells, a, ox, oy):
-    lvl = levels[L]
+@numba.njit(cache=True, nogil=True)
+def discretise_scan(pts, x_c, y_c, theta, ang_step, n_a, j0, offset):
+    """Discretised scans, one per angle (Hess et al. 2016, eq. 14): (n_a, n, 2) int64 cells
+    ``floor(u) - offset`` of the points ``pts`` (cell units) placed at ``(x_c, y_c)`` (cells),
+    heading ``theta + (j - j0) * ang_step`` for ``j`` in ``0 .. n_a - 1``."""
+    n = pts.shape[0]
+    cells = np.empty((n_a, n, 2), dtype=np.int64)
+    for j in range(n_a):
+        a = theta + (j - j0) * ang_step
+        c = math.cos(a)
+        s = math.sin(a)
+        for k in range(n):
+            u = x_c + c * pts[k, 0] - s * pts[k, 1]
+            v = y_c + s * pts[k, 0] + c * pts[k, 1]
+            cells[j, k, 0] = int(math.floor(u)) - offset
+            cells[j, k, 1] = int(math.floor(v)) - offset
+    return cells
+
+
+@numba.njit(cache=True, nogil=True)
+def _level_score(lvl, cells, a, ox, oy):
+    """Sum over the scan points of one pyramid level's cells under them (eq. 15); 0 off the grid."""
     h, w = lvl.shape
     acc = 0
-    n = cells.shape[1]
-    for k in range(n):
+    for k in range(cells.shape[1]):
         ix = cells[a, k, 0] + ox
         iy = cells[a, k, 1] + oy
         if 0 <= ix < w and 0 <= iy < h:
@@ -365,69 +385,63 @@ def _level_score(levels, L, cells, a, ox, oy):
     return acc
 
 
-@numba.njit(cache=True)
-def branch_and_bound(levels, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, min_score_u8):
-    """Branch-and-bound correlative scan matching (Hess et al. 2016, Algorithm 3, DFS).
+@numba.njit(cache=True, nogil=True)  # the live robot relocalises on a thread beside its loop
+def branch_and_bound_search(levels, cells, pad, w, h, min_sum, ex_tx, ex_ty, ex_j, ex_r2, ex_dj):
+    """Branch-and-bound search over (heading, cell) candidates (Hess et al. 2016, Algorithm 3, DFS),
+    shared by the windowed matcher (:func:`branch_and_bound`) and the global relocalisation
+    (``relocalise.GlobalLocaliser``).
 
-    ``levels`` from :func:`max_pool_levels` (uint8 probabilities); ``pts`` in cell units;
-    search window: offsets ``[-lin_cells, lin_cells]^2`` cells around ``(x_c, y_c)`` and angles
-    ``theta + j * ang_step``, ``|j| <= n_ang``. A candidate's bound at level ``L`` is the sum of
-    the level-``L`` maxima (eq. 15), an upper bound of every leaf below it. Returns
-    ``(dx_cells, dy_cells, dtheta_rad, mean score 0..1)``; score -1 when nothing beats
-    ``min_score_u8`` (mean, 0..255).
+    ``levels``: (L, H, W) uint8 max-pyramid (:func:`max_pool_levels`) of a grid padded by ``pad``
+    cells on its low sides; candidates are cells ``0 <= tx < w``, ``0 <= ty < h`` and every heading
+    of ``cells``, the (n_a, n, 2) int64 scan from :func:`discretise_scan`. A candidate block's
+    bound at level ``L`` is the sum of the level-``L`` maxima under its points, an upper bound of
+    every leaf below it; depth-first from the top level, best child first, pruning what does not
+    beat the best leaf so far (initially ``min_sum``, a sum over points of 0..255 each). Leaves
+    within ``ex_r2`` (cells^2) of ``(ex_tx, ex_ty)`` and within ``ex_dj`` heading indices of
+    ``ex_j`` (cyclic) are skipped (``ex_r2 < 0``: no exclusion). Returns ``(j, tx, ty, sum)``,
+    ``sum = -1`` if no leaf scores more than ``min_sum``.
     """
     n_levels = levels.shape[0]
-    n = pts.shape[0]
-    n_a = 2 * n_ang + 1
-    # Discretised scans, one per angle (eq. 14): cells relative to the window's lower-left corner.
-    cells = np.empty((n_a, n, 2), dtype=np.int64)
-    for j in range(n_a):
-        a = theta + (j - n_ang) * ang_step
-        c = math.cos(a)
-        s = math.sin(a)
-        for k in range(n):
-            u = x_c + c * pts[k, 0] - s * pts[k, 1]
-            v = y_c + s * pts[k, 0] + c * pts[k, 1]
-            cells[j, k, 0] = int(math.floor(u)) - lin_cells
-            cells[j, k, 1] = int(math.floor(v)) - lin_cells
-    side = 2 * lin_cells + 1
+    n_a = cells.shape[0]
     top = n_levels - 1
-    step_top = 1 << top
-    n_top = (side + step_top - 1) // step_top
-    # Stack of candidates (level, angle index, ox, oy, bound); DFS pops the best child first.
-    cap = n_a * n_top * n_top + 4 * n_levels * 64 + 16
-    st_l = np.empty(cap, dtype=np.int64)
-    st_a = np.empty(cap, dtype=np.int64)
-    st_x = np.empty(cap, dtype=np.int64)
-    st_y = np.empty(cap, dtype=np.int64)
-    st_s = np.empty(cap, dtype=np.int64)
-    # Top-level candidates, sorted ascending so the best is on top of the stack.
-    m = n_a * n_top * n_top
+    s_top = 1 << top
+    nbx = (w + s_top - 1) // s_top
+    nby = (h + s_top - 1) // s_top
+    # top-level candidates, pushed in ascending order so that the best is on top of the stack
+    m = n_a * nbx * nby
     sc = np.empty(m, dtype=np.int64)
     ca = np.empty(m, dtype=np.int64)
     cx = np.empty(m, dtype=np.int64)
     cy = np.empty(m, dtype=np.int64)
     q = 0
     for j in range(n_a):
-        for by in range(n_top):
-            for bx in range(n_top):
-                sc[q] = _level_score(levels, top, cells, j, bx * step_top, by * step_top)
+        for by in range(nby):
+            for bx in range(nbx):
+                sc[q] = _level_score(levels[top], cells, j, bx * s_top + pad, by * s_top + pad)
                 ca[q] = j
-                cx[q] = bx * step_top
-                cy[q] = by * step_top
+                cx[q] = bx * s_top
+                cy[q] = by * s_top
                 q += 1
     order = np.argsort(sc)
+    # stack of candidates (level, heading, tx, ty, bound): each expansion pops one and pushes <= 4
+    cap = m + 4 * n_levels + 16
+    st_l = np.empty(cap, dtype=np.int64)
+    st_a = np.empty(cap, dtype=np.int64)
+    st_x = np.empty(cap, dtype=np.int64)
+    st_y = np.empty(cap, dtype=np.int64)
+    st_s = np.empty(cap, dtype=np.int64)
     sp = 0
     for i in range(m):
         o = order[i]
-        st_l[sp] = top
-        st_a[sp] = ca[o]
-        st_x[sp] = cx[o]
-        st_y[sp] = cy[o]
-        st_s[sp] = sc[o]
-        sp += 1
-    best = min_score_u8 * n
-    best_a = -1
+        if sc[o] > min_sum:
+            st_l[sp] = top
+            st_a[sp] = ca[o]
+            st_x[sp] = cx[o]
+            st_y[sp] = cy[o]
+            st_s[sp] = sc[o]
+            sp += 1
+    best = min_sum
+    best_j = -1
     best_x = 0
     best_y = 0
     csc = np.empty(4, dtype=np.int64)
@@ -439,12 +453,16 @@ def branch_and_bound(levels, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, m
         j = st_a[sp]
         bx = st_x[sp]
         by = st_y[sp]
-        s0 = st_s[sp]
-        if s0 <= best:
+        if st_s[sp] <= best:
             continue
         if L == 0:
-            best = s0
-            best_a = j
+            if ex_r2 >= 0:
+                dj = abs(j - ex_j)
+                dj = min(dj, n_a - dj)
+                if dj <= ex_dj and (bx - ex_tx) ** 2 + (by - ex_ty) ** 2 <= ex_r2:
+                    continue
+            best = st_s[sp]
+            best_j = j
             best_x = bx
             best_y = by
             continue
@@ -454,14 +472,13 @@ def branch_and_bound(levels, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, m
             for ox in range(2):
                 xx = bx + ox * half
                 yy = by + oy * half
-                if xx >= side or yy >= side:
+                if xx >= w or yy >= h:
                     continue
-                csc[nc] = _level_score(levels, L - 1, cells, j, xx, yy)
+                csc[nc] = _level_score(levels[L - 1], cells, j, xx + pad, yy + pad)
                 cxx[nc] = xx
                 cyy[nc] = yy
                 nc += 1
-        # push ascending (insertion sort of <= 4 children)
-        for i1 in range(1, nc):
+        for i1 in range(1, nc):  # ascending insertion sort of <= 4 children
             k1 = i1
             while k1 > 0 and csc[k1 - 1] > csc[k1]:
                 t = csc[k1 - 1]
@@ -482,6 +499,26 @@ def branch_and_bound(levels, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, m
                 st_y[sp] = cyy[i1]
                 st_s[sp] = csc[i1]
                 sp += 1
-    if best_a < 0:
+    if best_j < 0:
+        return 0, 0, 0, -1
+    return best_j, best_x, best_y, best
+
+
+@numba.njit(cache=True)
+def branch_and_bound(levels, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, min_score_u8):
+    """Branch-and-bound correlative scan matching (Hess et al. 2016, Algorithm 3, DFS) in a window.
+
+    ``levels`` from :func:`max_pool_levels` (uint8 probabilities); ``pts`` in cell units;
+    search window: offsets ``[-lin_cells, lin_cells]^2`` cells around ``(x_c, y_c)`` and angles
+    ``theta + j * ang_step``, ``|j| <= n_ang`` (:func:`branch_and_bound_search` on the scan
+    discretised relative to the window's lower-left corner). Returns
+    ``(dx_cells, dy_cells, dtheta_rad, mean score 0..1)``; score -1 when nothing beats
+    ``min_score_u8`` (mean, 0..255).
+    """
+    n = pts.shape[0]
+    side = 2 * lin_cells + 1
+    cells = discretise_scan(pts, x_c, y_c, theta, ang_step, 2 * n_ang + 1, n_ang, lin_cells)
+    j, bx, by, best = branch_and_bound_search(levels, cells, 0, side, side, min_score_u8 * n, 0, 0, 0, -1, 0)
+    if best < 0:
         return 0, 0, 0.0, -1.0
-    return best_x - lin_cells, best_y - lin_cells, (best_a - n_ang) * ang_step, best / (255.0 * n)
+    return bx - lin_cells, by - lin_cells, (j - n_ang) * ang_step, best / (255.0 * n)

@@ -13,12 +13,14 @@ manner of the global localisation of Hess et al. 2016 (Cartographer, sec. V), wr
    bound exact for blocks that reach past the map's low edges;
 2. the scan (base frame, the first ``scans`` scans merged by odometry, voxel-filtered) is rotated
    to each of ``n_a = ceil(2 pi / step)`` headings, ``step`` the angle at which the farthest point
-   (capped at 10 m) moves one coarse cell (Hess et al. eq. 7), and discretised to cell offsets;
+   (capped at 10 m) moves one coarse cell (Hess et al. eq. 7), and discretised to cell offsets
+   (``_kernels.discretise_scan``);
 3. candidates are (heading, block of ``2^L x 2^L`` robot cells); a candidate's bound is the sum,
    over the scan points, of the level-``L`` maxima under them: no pose in the block can score
    more. Depth-first from the top level (every heading, every block of the map), best child first,
    pruning every candidate whose bound is not above the best leaf found so far (initially the
-   threshold ``min_score``). The leaf score is the mean coarse field value at the points (0..1);
+   threshold ``min_score``). The leaf score is the mean coarse field value at the points (0..1).
+   The search is ``_kernels.branch_and_bound_search``, the one the SLAM's windowed matcher runs;
 4. the best leaf is searched again at the map's resolution (exhaustive, a few cells and one coarse
    angle step around it, ``matcher.correlative_match``), refined by Gauss-Newton on the
    interpolated field (``matcher.refine``) and scored there (mean field value at the points);
@@ -41,7 +43,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 
 from pacavatar import msgs
@@ -103,144 +104,6 @@ class Relocalisation:
     n_points: int
 
 
-@numba.njit(cache=True, nogil=True)
-def _bound(lvl, cells, j, tx, ty, pad):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
-    h, w = lvl.shape
-    acc = 0
-    for k in range(cells.shape[1]):
-        ix = tx + cells[j, k, 0] + pad
-        iy = ty + cells[j, k, 1] + pad
-        if 0 <= ix < w and 0 <= iy < h:
-            acc += lvl[iy, ix]
-    return acc
-
-
-@numba.njit(cache=True, nogil=True)  # the live robot searches on a thread beside its loop
-def global_branch_and_bound(levels, pad, w, h, cells, min_sum, ex_tx, ex_ty, ex_j, ex_r2, ex_dj):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
-    """Best (heading index, robot cell) over the whole map by branch and bound (module docstring).
-
-    ``levels``: (L, H, W) uint8 max-pyramid of the map padded by ``pad`` cells on its low sides;
-    ``w``, ``h``: the unpadded map's size (robot cells searched: ``0 <= tx < w``, ``0 <= ty < h``);
-    ``cells``: (n_a, n, 2) int64 cell offsets of the scan points at each heading; ``min_sum``: a
-    leaf must score more than this (sum over points, 0..255 each). Leaves within ``ex_r2``
-    (cells^2) of ``(ex_tx, ex_ty)`` and within ``ex_dj`` heading indices of ``ex_j`` (cyclic) are
-    skipped (``ex_r2 < 0``: no exclusion). Returns ``(j, tx, ty, sum)``, ``sum = -1`` if none.
-    """
-    n_levels = levels.shape[0]
-    n_a = cells.shape[0]
-    top = n_levels - 1
-    s_top = 1 << top
-    nbx = (w + s_top - 1) // s_top
-    nby = (h + s_top - 1) // s_top
-    m = n_a * nbx * nby
-    sc = np.empty(m, dtype=np.int64)
-    ca = np.empty(m, dtype=np.int64)
-    cx = np.empty(m, dtype=np.int64)
-    cy = np.empty(m, dtype=np.int64)
-    q = 0
-    for j in range(n_a):
-        for by in range(nby):
-            for bx in range(nbx):
-                sc[q] = _bound(levels[top], cells, j, bx * s_top, by * s_top, pad)
-                ca[q] = j
-                cx[q] = bx * s_top
-                cy[q] = by * s_top
-                q += 1
-    order = np.argsort(sc)
-    cap = m + 4 * n_levels + 16
-    st_l = np.empty(cap, dtype=np.int64)
-    st_a = np.empty(cap, dtype=np.int64)
-    st_x = np.empty(cap, dtype=np.int64)
-    st_y = np.empty(cap, dtype=np.int64)
-    st_s = np.empty(cap, dtype=np.int64)
-    sp = 0
-    for i in range(m):  # ascending: the best candidate is on top of the stack
-        o = order[i]
-        if sc[o] > min_sum:
-            st_l[sp] = top
-            st_a[sp] = ca[o]
-            st_x[sp] = cx[o]
-            st_y[sp] = cy[o]
-            st_s[sp] = sc[o]
-            sp += 1
-    best = min_sum
-    best_j = -1
-    best_x = 0
-    best_y = 0
-    csc = np.empty(4, dtype=np.int64)
-    cxx = np.empty(4, dtype=np.int64)
-    cyy = np.empty(4, dtype=np.int64)
-    while sp > 0:
-        sp -= 1
-        L = st_l[sp]
-        j = st_a[sp]
-        bx = st_x[sp]
-        by = st_y[sp]
-        if st_s[sp] <= best:
-            continue
-        if L == 0:
-            if ex_r2 >= 0:
-                dj = abs(j - ex_j)
-                dj = min(dj, n_a - dj)
-                if dj <= ex_dj and (bx - ex_tx) ** 2 + (by - ex_ty) ** 2 <= ex_r2:
-                    continue
-            best = st_s[sp]
-            best_j = j
-            best_x = bx
-            best_y = by
-            continue
-        half = 1 << (L - 1)
-        nc = 0
-        for oy in range(2):
-            for ox in range(2):
-                xx = bx + ox * half
-                yy = by + oy * half
-                if xx >= w or yy >= h:
-                    continue
-                csc[nc] = _bound(levels[L - 1], cells, j, xx, yy, pad)
-                cxx[nc] = xx
-                cyy[nc] = yy
-                nc += 1
-        for i1 in range(1, nc):  # ascending insertion sort of <= 4 children
-            k1 = i1
-            while k1 > 0 and csc[k1 - 1] > csc[k1]:
-                t = csc[k1 - 1]
-                csc[k1 - 1] = csc[k1]
-                csc[k1] = t
-                t = cxx[k1 - 1]
-                cxx[k1 - 1] = cxx[k1]
-                cxx[k1] = t
-                t = cyy[k1 - 1]
-                cyy[k1 - 1] = cyy[k1]
-                cyy[k1] = t
-                k1 -= 1
-        for i1 in range(nc):
-            if csc[i1] > best:
-                st_l[sp] = L - 1
-                st_a[sp] = j
-                st_x[sp] = cxx[i1]
-                st_y[sp] = cyy[i1]
-                st_s[sp] = csc[i1]
-                sp += 1
-    if best_j < 0:
-        return 0, 0, 0, -1
-    return best_j, best_x, best_y, best
-
-
-@numba.njit(cache=True, nogil=True)
-def discretise(pts_c, n_a, step):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
-    """(n_a, n, 2) int64 cells ``floor(R(j step) p)`` of points ``pts_c`` (cell units)."""
-    n = pts_c.shape[0]
-    out = np.empty((n_a, n, 2), dtype=np.int64)
-    for j in range(n_a):
-        c = math.cos(j * step)
-        s = math.sin(j * step)
-        for k in range(n):
-            out[j, k, 0] = int(math.floor(c * pts_c[k, 0] - s * pts_c[k, 1]))
-            out[j, k, 1] = int(math.floor(s * pts_c[k, 0] + c * pts_c[k, 1]))
-    return out
-
-
 class GlobalLocaliser:
     """Branch-and-bound global localisation in one saved map (module docstring); the pyramid is
     built once here, each ``localise`` call searches the whole map."""
@@ -281,10 +144,12 @@ class GlobalLocaliser:
         step = matcher._angle_step(pts, res)  # noqa: SLF001 - the matcher's own angular step, shared in perceive/slam
         n_a = int(math.ceil(2.0 * math.pi / step))
         step = 2.0 * math.pi / n_a
-        cells = discretise(np.ascontiguousarray(pts / res), n_a, step)
+        cells = _kernels.discretise_scan(np.ascontiguousarray(pts / res), 0.0, 0.0, 0.0, step, n_a, 0, 0)
         n = len(pts)
         min_sum = int(c.min_score * 255.0 * n)
-        j, tx, ty, s = global_branch_and_bound(self.levels, self.pad, self.w, self.h, cells, min_sum, 0, 0, 0, -1, 0)
+        j, tx, ty, s = _kernels.branch_and_bound_search(
+            self.levels, cells, self.pad, self.w, self.h, min_sum, 0, 0, 0, -1, 0
+        )
         if s < 0:  # (the best score below the threshold is not searched for: that search prunes nothing)
             return Relocalisation(
                 False,
@@ -332,8 +197,8 @@ class GlobalLocaliser:
             r_cells = c.ambiguity_distance_m / res
             ex_dj = int(math.floor(math.radians(c.ambiguity_angle_deg) / step))
             alt_min = int(c.ambiguity_ratio * s)  # compared at the coarse resolution, like with like
-            _, _, _, s2 = global_branch_and_bound(
-                self.levels, self.pad, self.w, self.h, cells, alt_min - 1, tx, ty, j, int(r_cells * r_cells), ex_dj
+            _, _, _, s2 = _kernels.branch_and_bound_search(
+                self.levels, cells, self.pad, self.w, self.h, alt_min - 1, tx, ty, j, int(r_cells * r_cells), ex_dj
             )
             if s2 >= 0:
                 second = s2 / (255.0 * n) * score / coarse_score  # on the fine score's scale
