@@ -1,25 +1,6 @@
+from _fakes import base_state
 from pacavatar.act.safety import SafetyConfig, SafetyLayer
-from pacavatar.msgs import BaseMode, BaseState, WheelCommand
-
-
-def state(t, **kw):
-    d = dict(
-        t_s=t,
-        mode=BaseMode.SAFE,
-        bump_left=False,
-        bump_right=False,
-        wheel_drop_left=False,
-        wheel_drop_right=False,
-        cliffs=(False, False, False, False),
-        left_encoder=0,
-        right_encoder=0,
-        voltage_mv=16000,
-        current_ma=-500,
-        battery_charge_mah=2000,
-        battery_capacity_mah=2600,
-    )
-    d.update(kw)
-    return BaseState(**d)
+from pacavatar.msgs import BaseMode, WheelCommand
 
 
 def cmd(t, seq, r=100, l=100):
@@ -72,7 +53,7 @@ def test_bump_latches_until_neutral():
     s = SafetyLayer(SafetyConfig(bump_release_ms=400))
     s.arm(0.0)
     s.command(cmd(0.0, 1), 0.0)
-    s.base_state(state(0.01, bump_left=True))
+    s.base_state(base_state(0.01, bump_left=True))
     assert s.output(0.02).right_pwm == 0
     s.command(cmd(0.1, 2), 0.1)
     assert s.output(0.11).right_pwm == 0  # still leaning: stays stopped
@@ -87,7 +68,7 @@ def test_bump_latches_until_neutral():
 def test_cliff_blocks_forward_only():
     s = SafetyLayer()
     s.arm(0.0)
-    s.base_state(state(0.0, cliffs=(False, True, False, False)))
+    s.base_state(base_state(0.0, cliffs=(False, True, False, False)))
     s.command(cmd(0.0, 1, 100, 100), 0.0)
     assert s.output(0.01).right_pwm == 0
     s.command(cmd(0.02, 2, -100, -100), 0.02)
@@ -97,9 +78,9 @@ def test_cliff_blocks_forward_only():
 def test_wheel_drop_and_mode_fall_disarm():
     s = SafetyLayer()
     s.arm(0.0)
-    s.base_state(state(0.0, wheel_drop_right=True))
+    s.base_state(base_state(0.0, wheel_drop_right=True))
     assert not s.state.armed
     s2 = SafetyLayer()
     s2.arm(0.0)
-    s2.base_state(state(0.1, mode=BaseMode.PASSIVE), prev_mode=BaseMode.SAFE)
+    s2.base_state(base_state(0.1, mode=BaseMode.PASSIVE), prev_mode=BaseMode.SAFE)
     assert not s2.state.armed and "Passive" in s2.state.reason

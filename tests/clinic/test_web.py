@@ -9,21 +9,10 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from _browser import ARGS, CHROMIUM, needs_chromium
 from pacavatar.clinic import db, store, web
 from pacavatar.clinic.assessment import ESTIMATE_KEYS
 from pacavatar.ui.webguard import WebGuard
-
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 @pytest.fixture
@@ -91,9 +80,7 @@ def test_a_non_loopback_bind_needs_insecure(capsys, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(
-    not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} is absent (install it with scripts/ci_browser_setup.sh)"
-)
+@needs_chromium
 def test_in_chromium(filled, tmp_path):
     from playwright.sync_api import sync_playwright
 

@@ -18,29 +18,14 @@ import pytest
 import simplejpeg
 from playwright.sync_api import sync_playwright
 
+from _browser import ARGS, CHROMIUM, needs_chromium
+from _fakes import base_state
 from pacavatar.bus import keys
-from pacavatar.msgs import BaseMode, BaseState, BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
+from pacavatar.msgs import BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
 from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
 from pacavatar.ui.server import ServerThread, create_app
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
-
-pytestmark = [
-    pytest.mark.skipif(
-        not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} is absent (install it with scripts/ci_browser_setup.sh)"
-    ),
-    pytest.mark.slow,
-]
+pytestmark = [needs_chromium, pytest.mark.slow]
 
 W, H = 320, 240
 
@@ -84,21 +69,7 @@ def feed(hub: DisplayHub) -> None:
     hub.on_message(keys.BASE_ODOM, Odometry(t_s=t, x_m=0.0, y_m=0.0, theta_rad=0.0, v_mps=0.25, omega_radps=0.0))
     hub.on_message(
         keys.BASE_STATE,
-        BaseState(
-            t_s=t,
-            mode=int(BaseMode.SAFE),
-            bump_left=False,
-            bump_right=False,
-            wheel_drop_left=False,
-            wheel_drop_right=False,
-            cliffs=(False, False, False, False),
-            left_encoder=0,
-            right_encoder=0,
-            voltage_mv=15800,
-            current_ma=-400,
-            battery_charge_mah=2022,
-            battery_capacity_mah=2696,
-        ),
+        base_state(t, battery_charge_mah=2022),  # 75 % of 2696 mAh
     )
     hub.set_link("connected", 42.0)
     hub.set_session_info(profile="healthy", seed=0)

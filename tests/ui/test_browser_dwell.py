@@ -19,19 +19,18 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import sync_playwright
 
+from _browser import ARGS, CHROMIUM, needs_chromium
 from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.nodes.session import Session
 from pacavatar.nodes.watch import PacedSession, WatchConfig, make_hub
 from pacavatar.ui.server import ServerThread, create_app
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"]
 VIEW = {"width": 1600, "height": 900}
 SPEED = 0.5
 T = 20.0  # seconds for a dwell to happen: on a loaded machine a stalled session loses the gaze and the dwell restarts
 
 pytestmark = [
-    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} is absent (scripts/ci_browser_setup.sh)"),
+    needs_chromium,
     pytest.mark.slow,
     pytest.mark.realtime,  # paced to the wall clock: a dwell needs a steady second of it (conftest.py)
 ]

@@ -7,35 +7,16 @@ import numpy as np
 import pytest
 import simplejpeg
 
+from _fakes import base_state
 from pacavatar.bus import keys
 from pacavatar.bus.local import LocalBus
-from pacavatar.msgs import BaseMode, BaseState, BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
+from pacavatar.msgs import BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
 from pacavatar.perceive.pressure import OperatorCalibration
 from pacavatar.ui.hub import PHASE_INSTRUCTIONS, DisplayHub, DisplayHubConfig
 
 
 def jpeg(value: int, w: int = 32, h: int = 24) -> bytes:
     return simplejpeg.encode_jpeg(np.full((h, w, 3), value, np.uint8), 90, "RGB")
-
-
-def base_state(t_s: float, **kw) -> BaseState:
-    fields = dict(
-        t_s=t_s,
-        mode=int(BaseMode.SAFE),
-        bump_left=False,
-        bump_right=False,
-        wheel_drop_left=False,
-        wheel_drop_right=False,
-        cliffs=(False, False, False, False),
-        left_encoder=0,
-        right_encoder=0,
-        voltage_mv=15200,
-        current_ma=-300,
-        battery_charge_mah=1348,
-        battery_capacity_mah=2696,
-    )
-    fields.update(kw)
-    return BaseState(**fields)
 
 
 @pytest.fixture

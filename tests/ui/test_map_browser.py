@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.ui.test_browser import ARGS, CHROMIUM, H, W, frame_jpeg, wait_until
+from tests.ui.test_browser import H, W, frame_jpeg, wait_until
 
+from _browser import ARGS, CHROMIUM, needs_chromium
 from pacavatar.bus import keys
 from pacavatar.msgs import CameraFrame, OccupancyGrid, PerceptualGraph, Pose2D, SlamMap
 from pacavatar.perceive.camera_model import CameraModel
@@ -19,7 +20,7 @@ from pacavatar.ui.hub import DisplayHub
 from pacavatar.ui.server import ServerThread, create_app
 
 pytestmark = [
-    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} is absent (scripts/ci_browser_setup.sh)"),
+    needs_chromium,
     pytest.mark.slow,
 ]
 

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from _fakes import RampSource
 from pacavatar.clock import SimClock, WallClock
 from pacavatar.devices.pressure_mat.base import PressureMat
 from pacavatar.devices.pressure_mat.check import ConformanceError, check_pressure_mat
@@ -16,11 +17,6 @@ from pacavatar.devices.pressure_mat.fsr16_emulator import FSR16Emulator
 from pacavatar.devices.pressure_mat.sim import SimPressureMat
 from pacavatar.devices.transport import MemoryPort, PtyEmulator
 from pacavatar.msgs import PressureFrame
-
-
-class RampSource:
-    def counts(self, t_s: float) -> np.ndarray:
-        return ((np.arange(16) * 250 + round(t_s * 1000)) % 4096).astype(np.uint16)
 
 
 def test_sim_mattress_conforms():

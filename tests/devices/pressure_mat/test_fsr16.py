@@ -7,6 +7,7 @@ import logging
 import numpy as np
 import pytest
 
+from _fakes import RampSource, ramp_counts
 from pacavatar.clock import SimClock
 from pacavatar.devices.base import DeviceError, DeviceTimeout
 from pacavatar.devices.boards_codec import GetInfo, SetRate, Start, Stop
@@ -15,17 +16,6 @@ from pacavatar.devices.pressure_mat.fsr16_emulator import FSR16Emulator
 from pacavatar.devices.transport import MemoryPort
 
 FAST = FSR16Config(answer_timeout_ms=20, answer_retries=0)
-
-
-class RampSource:
-    """Counts that tell the time: channel k at t reads (k * 250 + round(t * 1000)) % 4096."""
-
-    def counts(self, t_s: float) -> np.ndarray:
-        return ((np.arange(16) * 250 + round(t_s * 1000)) % 4096).astype(np.uint16)
-
-
-def ramp_counts(t_s: float) -> np.ndarray:
-    return RampSource().counts(t_s)
 
 
 def make(config: FSR16Config = FSR16Config(), board_time0_us: int = 0, t0_s: float = 0.0):

@@ -5,20 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _fakes import RampSource, ramp_counts
 from pacavatar.devices import boards_codec as bc
 from pacavatar.devices.boards_codec import Ack, ErrorFrame, GetInfo, Info, Sample, SetRate, SetVibration, Start, Stop
 from pacavatar.devices.pressure_mat.fsr16_emulator import FSR16Emulator
-
-
-class RampSource:
-    """Counts that tell the time: channel k at t reads (k * 250 + round(t * 1000)) % 4096."""
-
-    def counts(self, t_s: float) -> np.ndarray:
-        return ((np.arange(16) * 250 + round(t_s * 1000)) % 4096).astype(np.uint16)
-
-
-def ramp_counts(t_s: float) -> np.ndarray:
-    return RampSource().counts(t_s)
 
 
 def talk(emu: FSR16Emulator, frame: bc.Frame, t_s: float = 0.0) -> list[bc.Frame]:

@@ -5,19 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _fakes import RampSource, ramp_counts
 from pacavatar.clock import SimClock
 from pacavatar.devices.pressure_mat.sim import SimPressureMat
-
-
-class RampSource:
-    """Counts that tell the time: channel k at t reads (k * 250 + round(t * 1000)) % 4096."""
-
-    def counts(self, t_s: float) -> np.ndarray:
-        return ((np.arange(16) * 250 + round(t_s * 1000)) % 4096).astype(np.uint16)
-
-
-def ramp_counts(t_s: float) -> np.ndarray:
-    return RampSource().counts(t_s)
 
 
 def test_frames_at_rate_with_source_counts():
