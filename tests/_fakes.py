@@ -2,18 +2,24 @@
 is on the path by ``pythonpath`` in pyproject.toml's pytest section).
 
 - ``base_state``: a mobile base report (``msgs.BaseState``) of a Create 2 at rest in SAFE mode;
-- ``RampSource`` / ``ramp_counts``: a mattress whose counts tell the time.
+- ``RampSource`` / ``ramp_counts``: a mattress whose counts tell the time;
+- ``WheelSpy``: a Create 2 (its emulator) that logs when its wheels were told to move;
+- ``SlowDevice``: a device whose ``connect()`` is slow and fails a few times first.
 """
 
 from __future__ import annotations
 
+import threading
+import time
 from typing import Any
 
 import numpy as np
 
+from pacavatar.devices.base import Device, DeviceTimeout
+from pacavatar.devices.mobile_base.create2_emulator import Create2Emulator, StandaloneBody
 from pacavatar.msgs import BaseMode, BaseState
 
-__all__ = ["base_state", "RampSource", "ramp_counts"]
+__all__ = ["base_state", "RampSource", "ramp_counts", "WheelSpy", "SlowDevice"]
 
 
 def base_state(t_s: float, **changes: Any) -> BaseState:
@@ -48,3 +54,67 @@ class RampSource:
 def ramp_counts(t_s: float) -> np.ndarray:
     """``RampSource().counts(t_s)``."""
     return RampSource().counts(t_s)
+
+
+class WheelSpy:
+    """The Create 2 emulator on the wall clock, as a ``PtyEmulator`` device: logs (time, wheels
+    commanded to move) after each write it receives."""
+
+    def __init__(self) -> None:
+        self.body = StandaloneBody(time.monotonic)
+        self.emu = Create2Emulator(self.body)
+        self.log: list[tuple[float, bool]] = []
+        self.lock = threading.Lock()
+
+    def receive(self, data: bytes, t_s: float) -> None:
+        self.emu.receive(data, t_s)
+        moving = any(v != 0.0 for v in self.body.v_cmd_mmps)
+        with self.lock:
+            self.log.append((t_s, moving))
+
+    def poll(self, t_s: float) -> bytes:
+        return self.emu.poll(t_s)
+
+    def is_moving(self) -> bool:
+        """The wheels were told to move by the last write."""
+        with self.lock:
+            return bool(self.log) and self.log[-1][1]
+
+    def moving_since(self, t0: float) -> bool:
+        """Some write at or after ``t0`` told the wheels to move."""
+        with self.lock:
+            return any(m for t, m in self.log if t >= t0)
+
+    def last_moving_after(self, t0: float) -> float | None:
+        """The time of the last write at or after ``t0`` that told the wheels to move."""
+        with self.lock:
+            ts = [t for t, m in self.log if m and t >= t0]
+        return ts[-1] if ts else None
+
+    def stopped_after(self, t0: float) -> float | None:
+        """The time of the first write at or after ``t0`` that stopped the wheels."""
+        with self.lock:
+            return next((t for t, m in self.log if t >= t0 and not m), None)
+
+
+class SlowDevice(Device):
+    """``connect()`` takes ``delay_s`` and fails (``DeviceTimeout``) ``fails`` times first; counts its
+    calls (``connects``) and records the threads it ran on (``threads``)."""
+
+    def __init__(self, delay_s: float, fails: int = 0) -> None:
+        super().__init__()
+        self.delay_s = delay_s
+        self.fails = fails
+        self.connects = 0
+        self.threads: set[str] = set()
+
+    def connect(self) -> None:
+        self.connects += 1
+        self.threads.add(threading.current_thread().name)
+        time.sleep(self.delay_s)
+        if self.fails > 0:
+            self.fails -= 1
+            raise DeviceTimeout("no answer")
+
+    def disconnect(self) -> None:
+        pass

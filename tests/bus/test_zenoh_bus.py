@@ -2,32 +2,16 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
 
+from _live import free_port, poll
 from pacavatar import msgs
 from pacavatar.bus import keys
 from pacavatar.bus.zenoh_bus import ZenohBus, ZenohBusConfig
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(cond: Callable[[], bool], timeout_s: float = 3.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return cond()
 
 
 class Inbox:
@@ -83,7 +67,7 @@ def test_subscribe_all_names_topics_and_garbage_is_counted(pair) -> None:
     n_before = len(inbox.items)
     for junk in (b"", b"garbage", b"PV\x01\x00\x00\xff\xff\xff\xff", b"\x00" * 1000):
         b.publish_raw(keys.BASE_CMD, junk)
-    assert wait_for(lambda: a.stats()["rejected"] >= 4)
+    assert poll(lambda: a.stats()["rejected"] >= 4)
     time.sleep(0.05)
     assert len(inbox.items) == n_before  # nothing malformed reached a handler
     assert {t for t, _ in inbox.items} == {keys.MAT_PRESSURE}
@@ -119,9 +103,9 @@ def test_liveliness_appears_and_goes_with_the_peer() -> None:
     try:
         b.connect()
         b.declare_alive("operator")
-        assert wait_for(lambda: seen[-1:] == [True])
+        assert poll(lambda: seen[-1:] == [True])
         b.close()
-        assert wait_for(lambda: seen[-1:] == [False], timeout_s=3.0)
+        assert poll(lambda: seen[-1:] == [False], timeout_s=3.0)
     finally:
         b.close()
         a.close()

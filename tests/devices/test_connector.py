@@ -6,33 +6,13 @@ import time
 
 import pytest
 
-from pacavatar.devices.base import Device, DeviceTimeout
+from _fakes import SlowDevice
 from pacavatar.devices.connector import DeviceConnector
-
-
-class Slow(Device):
-    """A device whose connect() takes ``delay_s`` and fails ``fails`` times first."""
-
-    def __init__(self, delay_s: float, fails: int) -> None:
-        super().__init__()
-        self.delay_s = delay_s
-        self.fails = fails
-        self.connects = 0
-
-    def connect(self) -> None:
-        self.connects += 1
-        time.sleep(self.delay_s)
-        if self.fails > 0:
-            self.fails -= 1
-            raise DeviceTimeout("no answer")
-
-    def disconnect(self) -> None:
-        pass
 
 
 @pytest.mark.realtime  # a 50 ms bound on the caller's wait: alone under pytest -n
 def test_a_device_that_does_not_answer_is_retried_without_blocking_the_caller() -> None:
-    slow, quick = Slow(0.3, fails=2), Slow(0.0, fails=0)
+    slow, quick = SlowDevice(0.3, fails=2), SlowDevice(0.0, fails=0)
     conn = DeviceConnector({"lidar": slow, "base": quick}, retry_s=0.05)
     t0 = time.monotonic()
     conn.start()
@@ -51,7 +31,7 @@ def test_a_device_that_does_not_answer_is_retried_without_blocking_the_caller() 
 
 
 def test_a_lost_device_is_handed_back_and_connected_again() -> None:
-    dev = Slow(0.0, fails=0)
+    dev = SlowDevice(0.0, fails=0)
     conn = DeviceConnector({"lidar": dev}, retry_s=0.05)
     conn.start()
     end = time.monotonic() + 2.0

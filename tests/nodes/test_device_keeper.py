@@ -10,31 +10,9 @@ from typing import Any
 
 import pytest
 
+from _fakes import SlowDevice
 from pacavatar.bus import keys
-from pacavatar.devices.base import Device, DeviceTimeout
 from pacavatar.nodes.live.link import DeviceKeeper
-
-
-class Slow(Device):
-    """connect() takes ``delay_s`` and fails ``fails`` times first; records the thread it ran on."""
-
-    def __init__(self, delay_s: float, fails: int = 0) -> None:
-        super().__init__()
-        self.delay_s = delay_s
-        self.fails = fails
-        self.connects = 0
-        self.threads: set[str] = set()
-
-    def connect(self) -> None:
-        self.connects += 1
-        self.threads.add(threading.current_thread().name)
-        time.sleep(self.delay_s)
-        if self.fails > 0:
-            self.fails -= 1
-            raise DeviceTimeout("no answer")
-
-    def disconnect(self) -> None:
-        pass
 
 
 def _run(keeper: DeviceKeeper, until: Any, timeout_s: float = 5.0) -> float:
@@ -51,7 +29,7 @@ def _run(keeper: DeviceKeeper, until: Any, timeout_s: float = 5.0) -> float:
 @pytest.mark.realtime  # a 0.2 s bound on a loop step: alone under pytest -n
 def test_real_devices_connect_off_the_loop_inline_ones_in_it() -> None:
     events: list[Any] = []
-    lidar, base = Slow(0.4, fails=2), Slow(0.0)
+    lidar, base = SlowDevice(0.4, fails=2), SlowDevice(0.0)
     keeper = DeviceKeeper(
         {"lidar": lidar, "base": base, "camera": None},
         lambda topic, msg: events.append((topic, msg)),
@@ -74,7 +52,7 @@ def test_real_devices_connect_off_the_loop_inline_ones_in_it() -> None:
 
 @pytest.mark.realtime
 def test_a_lost_port_is_reconnected_off_the_loop() -> None:
-    lidar = Slow(0.3)
+    lidar = SlowDevice(0.3)
     keeper = DeviceKeeper({"lidar": lidar}, lambda topic, msg: None, "robot", retry_ms=50)
     try:
         _run(keeper, lambda: keeper("lidar"))

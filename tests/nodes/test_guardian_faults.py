@@ -32,11 +32,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _fakes import WheelSpy
+from _live import wait_for
 from pacavatar.devices.transport import PtyEmulator
 from pacavatar.msgs import BaseMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the rig of the live fault tests, shared
-from tests.nodes.test_live_faults import Rig, WheelSpy, wait_for
+from tests.nodes.test_live_faults import Rig
 
 pytestmark = pytest.mark.slow
 

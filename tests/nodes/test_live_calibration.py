@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _live import wait_for
 from pacavatar.bus import keys
 from pacavatar.config import ConfigError, SessionConfig
 from pacavatar.msgs import GazeSample, Phase
@@ -32,15 +33,6 @@ from pacavatar.ui.prompts import PHASE_PROMPTS, prompt_line
 
 SRC = str(Path(__file__).resolve().parents[2] / "src")
 QUICK = SessionConfig(run_cognition=False, calib_script="adaptive")
-
-
-def wait_for(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def run_for(cfg: OperatorLiveConfig, seconds: float, during: Callable[[OperatorRunner], None] | None = None):

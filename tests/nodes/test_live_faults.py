@@ -18,35 +18,19 @@ import sys
 import threading
 import time
 import urllib.request
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from _fakes import WheelSpy
+from _live import free_port, wait_for
 from pacavatar.bus import keys
 from pacavatar.bus.zenoh_bus import LINK_STATUS, TIME_PING, ZenohBus, ZenohBusConfig
-from pacavatar.devices.mobile_base.create2_emulator import Create2Emulator, StandaloneBody
 from pacavatar.devices.pressure_mat.fsr16_emulator import FSR16Emulator
 from pacavatar.devices.transport import PtyEmulator
 
 STOP_WITHIN_S = 0.300
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.01)
-    if not cond():
-        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 class LeanSource:
@@ -60,45 +44,6 @@ class LeanSource:
         if self.lean:
             c[0:4] += 1800  # row 0 is the operator's front (boards.md)
         return c
-
-
-class WheelSpy:
-    """Wraps the Create 2 emulator: logs (time, wheels commanded to move) after each write."""
-
-    def __init__(self) -> None:
-        self.body = StandaloneBody(time.monotonic)
-        self.emu = Create2Emulator(self.body)
-        self.log: list[tuple[float, bool]] = []
-        self.lock = threading.Lock()
-
-    def receive(self, data: bytes, t_s: float) -> None:
-        self.emu.receive(data, t_s)
-        moving = any(v != 0.0 for v in self.body.v_cmd_mmps)
-        with self.lock:
-            self.log.append((t_s, moving))
-
-    def poll(self, t_s: float) -> bytes:
-        return self.emu.poll(t_s)
-
-    def moving_since(self, t0: float) -> bool:
-        with self.lock:
-            return any(m for t, m in self.log if t >= t0)
-
-    def is_moving(self) -> bool:
-        with self.lock:
-            return bool(self.log) and self.log[-1][1]
-
-    def last_moving_after(self, t0: float) -> float | None:
-        with self.lock:
-            ts = [t for t, m in self.log if m and t >= t0]
-        return ts[-1] if ts else None
-
-    def stopped_after(self, t0: float) -> float | None:
-        with self.lock:
-            for t, m in self.log:
-                if t >= t0 and not m:
-                    return t
-        return None
 
 
 class Rig:
@@ -297,6 +242,16 @@ def _assert_stopped_within(spy: WheelSpy, t_fault: float, limit_s: float = STOP_
     assert not spy.moving_since(stop + 0.001), "the wheels moved again after the stop"
 
 
+def _assert_still_until_rearmed(rig: Rig, settle_s: float, what: str) -> None:
+    """The wheels stay still for ``settle_s`` from now (``what``: the failure if they move), and
+    the operator's re-arm sets them moving again."""
+    t0 = time.monotonic()
+    time.sleep(settle_s)
+    assert not rig.spy.moving_since(t0), what
+    rig.post("/arm")
+    wait_for(lambda: rig.spy.is_moving(), 3.0, "the robot to drive after the re-arm")
+
+
 @pytest.mark.slow
 def test_operator_killed_robot_stops_within_300_ms(rig: Rig) -> None:
     rig.start_robot()
@@ -387,11 +342,7 @@ def test_base_unplugged_robot_keeps_running_and_reconnects(rig: Rig) -> None:
     rig.base_pty = PtyEmulator(rig.spy)
     os.symlink(rig.base_pty.path, rig.base_link)
     wait_for(lambda: rig.status.get("base_port_lost") is False, 8.0, "the robot to reconnect the base")
-    t_back = time.monotonic()
-    time.sleep(0.5)
-    assert not rig.spy.moving_since(t_back), "drove after the reconnect without a re-arm"
-    rig.post("/arm")
-    wait_for(lambda: rig.spy.is_moving(), 3.0, "the robot to drive after the re-arm")
+    _assert_still_until_rearmed(rig, 0.5, "drove after the reconnect without a re-arm")
 
 
 @pytest.mark.slow
@@ -441,11 +392,7 @@ def test_mattress_unplugged_operator_keeps_running_robot_stops_and_waits(rig: Ri
     os.symlink(rig.mat_pty.path, rig.mat_link)
     wait_for(lambda: rig.operator_status()["mat_stale"] is False, 8.0, "the mattress to reconnect")
     assert rig.operator_status()["mat"]["reconnects"] >= 1
-    t_back = time.monotonic()
-    time.sleep(0.5)
-    assert not rig.spy.moving_since(t_back), "drove on the re-plugged mattress without a re-arm"
-    rig.post("/arm")
-    wait_for(lambda: rig.spy.is_moving(), 3.0, "the robot to drive after the re-arm")
+    _assert_still_until_rearmed(rig, 0.5, "drove on the re-plugged mattress without a re-arm")
 
 
 @pytest.mark.slow

@@ -11,7 +11,6 @@ operators only the lease holder; every refusal is counted.
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from _live import free_port, wait_for
 from pacavatar.act.lease import LeaseClaim
 from pacavatar.bus import keys
 from pacavatar.bus.zenoh_bus import (
@@ -37,20 +37,6 @@ from pacavatar.msgs import WheelCommand
 from pacavatar.nodes.live import RobotRunner
 from pacavatar.nodes.live_config import LinkConfig, RobotLiveConfig
 from pacavatar.security import common_name, make_certificates, write_credentials
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 class Wheels:
@@ -168,15 +154,34 @@ def _ep(scheme: str, port: int) -> str:
     return f"{scheme}/127.0.0.1:{port}"
 
 
+def _cannot_drive(robot: RobotThread, cfg: ZenohBusConfig, what: str) -> None:
+    """A peer connecting with ``cfg`` (``what``: how it is wrong) hears nothing from the robot and
+    cannot move its wheels."""
+    peer = Peer(cfg, "intruder")
+    try:
+        assert not peer.sync(1.5), f"the robot answered a peer with {what}"
+        peer.drive(1.0)
+    finally:
+        peer.close()
+    assert not robot.wheels.moved.is_set(), what
+
+
+def _drives(robot: RobotThread, cfg: ZenohBusConfig, name: str = "operator@test") -> None:
+    """A peer connecting with ``cfg`` moves the robot's wheels (so a refusal could have failed)."""
+    peer = Peer(cfg, name)
+    try:
+        peer.drive(5.0, until=robot.wheels.moved.is_set)
+        assert robot.wheels.moved.is_set()
+    finally:
+        peer.close()
+
+
 def test_without_authentication_an_intruder_drives() -> None:
     port = free_port()
     robot = RobotThread(LinkConfig(listen=_ep("tcp", port)))
-    intruder = Peer(ZenohBusConfig(connect=(_ep("tcp", port),)), "intruder")
-    try:
-        intruder.drive(5.0, until=robot.wheels.moved.is_set)
-        assert robot.wheels.moved.is_set()  # the attack is real when nothing stops it (loopback only)
+    try:  # the attack is real when nothing stops it (loopback only)
+        _drives(robot, ZenohBusConfig(connect=(_ep("tcp", port),)), "intruder")
     finally:
-        intruder.close()
         robot.close()
 
 
@@ -203,21 +208,10 @@ def test_usrpwd_only_the_operator_identity_can_drive(tmp_path: Path) -> None:
             ({"user": "robot", "password": users["robot"]}, "the robot's own credentials"),
             ({"user": "clinician", "password": users["clinician"]}, "a user not among the robot's peers"),
         ]:
-            peer = Peer(ZenohBusConfig(connect=ep, **kw), "intruder")
-            try:
-                assert not peer.sync(1.5), f"the robot answered a peer with {what}"
-                peer.drive(1.0)
-            finally:
-                peer.close()
-            assert not robot.wheels.moved.is_set(), what
+            _cannot_drive(robot, ZenohBusConfig(connect=ep, **kw), what)
         assert robot.runner.counters["commands_rx"] == 0 and robot.lease()["counters"]["granted"] == 0
         # the right password does drive it (the test could fail)
-        op = Peer(ZenohBusConfig(connect=ep, user="operator", password=users["operator"]), "operator@test")
-        try:
-            op.drive(5.0, until=robot.wheels.moved.is_set)
-            assert robot.wheels.moved.is_set()
-        finally:
-            op.close()
+        _drives(robot, ZenohBusConfig(connect=ep, user="operator", password=users["operator"]))
     finally:
         robot.close()
 
@@ -255,24 +249,10 @@ def test_mutual_tls_only_the_operator_certificate_can_drive(tmp_path: Path) -> N
             ),
         ]
         for cfg, what in attempts:
-            peer = Peer(cfg, "intruder")
-            try:
-                assert not peer.sync(1.5), f"the robot answered a peer with {what}"
-                peer.drive(1.0)
-            finally:
-                peer.close()
-            assert not robot.wheels.moved.is_set(), what
+            _cannot_drive(robot, cfg, what)
         assert robot.runner.counters["commands_rx"] == 0
         cert, key = paths.certs["operator"]
-        op = Peer(
-            ZenohBusConfig(connect=ep, tls_root_ca_path=ca, tls_cert_path=str(cert), tls_key_path=str(key)),
-            "operator@test",
-        )
-        try:
-            op.drive(5.0, until=robot.wheels.moved.is_set)
-            assert robot.wheels.moved.is_set()
-        finally:
-            op.close()
+        _drives(robot, ZenohBusConfig(connect=ep, tls_root_ca_path=ca, tls_cert_path=str(cert), tls_key_path=str(key)))
     finally:
         robot.close()
 

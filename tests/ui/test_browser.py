@@ -20,6 +20,7 @@ from playwright.sync_api import sync_playwright
 
 from _browser import ARGS, CHROMIUM, needs_chromium
 from _fakes import base_state
+from _live import wait_for
 from pacavatar.bus import keys
 from pacavatar.msgs import BeltPattern, CameraFrame, CenterOfGravity, Event, GazeSample, Odometry
 from pacavatar.ui.hub import DisplayHub, DisplayHubConfig
@@ -48,14 +49,6 @@ class Calls:
     def on_gaze(self, x: float, y: float) -> None:
         with self.lock:
             self.gaze.append((time.monotonic(), x, y))
-
-
-def wait_until(pred, timeout_s: float = 5.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 def feed(hub: DisplayHub) -> None:
@@ -189,14 +182,14 @@ def test_display_in_chromium(served, page, tmp_path):
 
     # -- ARM and STOP reach the callbacks -------------------------------------------------------
     page.click("#arm")
-    wait_until(lambda: calls.arm == ["clinician button"], what="the arm callback")
+    wait_for(lambda: calls.arm == ["clinician button"], 5.0, "the arm callback")
     page.wait_for_function(
         "() => document.getElementById('request-result').textContent.startsWith('ARM sent')", timeout=5_000
     )
     page.click("#stop")
-    wait_until(lambda: calls.stop == ["STOP pressed on the display"], what="the stop callback")
+    wait_for(lambda: calls.stop == ["STOP pressed on the display"], 5.0, "the stop callback")
     page.keyboard.press("Escape")
-    wait_until(lambda: len(calls.stop) == 2, what="the stop from the Esc key")
+    wait_for(lambda: len(calls.stop) == 2, 5.0, "the stop from the Esc key")
 
     # -- the pointer over the whole page is sent as gaze, steadily, display-normalised -------------
     page.mouse.move(0.1 * VIEW["width"], 0.1 * VIEW["height"])
@@ -206,9 +199,9 @@ def test_display_in_chromium(served, page, tmp_path):
         with calls.lock:
             return bool(calls.gaze) and abs(calls.gaze[-1][1] - x) < 0.003 and abs(calls.gaze[-1][2] - y) < 0.003
 
-    wait_until(lambda: last_is(0.25, 0.5), what="the pointer's last point")
+    wait_for(lambda: last_is(0.25, 0.5), 5.0, "the pointer's last point")
     page.mouse.move(0.9 * VIEW["width"], 0.95 * VIEW["height"])  # over the side column and the targets too
-    wait_until(lambda: last_is(0.9, 0.95), what="a point off the camera view")
+    wait_for(lambda: last_is(0.9, 0.95), 5.0, "a point off the camera view")
     # a pointer at rest is still a gaze: samples go on at a steady rate, at most ~60 Hz
     with calls.lock:
         n0 = len(calls.gaze)
@@ -237,7 +230,7 @@ def test_who_holds_control_take_over_and_a_foreign_page_cannot_arm(served, page)
     page.wait_for_function("() => document.getElementById('control').textContent === 'alice@pc1'", timeout=10_000)
     assert page.locator("#takeover").is_visible()
     page.click("#takeover")
-    wait_until(lambda: calls.takeover == ["clinician button"], what="the take-over callback")
+    wait_for(lambda: calls.takeover == ["clinician button"], 5.0, "the take-over callback")
     hub.set_control("clinic@pc2", mine=True, me="clinic@pc2")
     page.wait_for_function(
         "() => document.getElementById('control').textContent.startsWith('this display')", timeout=5_000

@@ -13,13 +13,13 @@ CI installs Chromium with ``scripts/ci_browser_setup.sh``; never ``playwright in
 
 import math
 import os
-import time
 from pathlib import Path
 
 import pytest
 from playwright.sync_api import sync_playwright
 
 from _browser import ARGS, CHROMIUM, needs_chromium
+from _live import wait_for
 from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.nodes.session import Session
 from pacavatar.nodes.watch import PacedSession, WatchConfig, make_hub
@@ -34,15 +34,6 @@ pytestmark = [
     pytest.mark.slow,
     pytest.mark.realtime,  # paced to the wall clock: a dwell needs a steady second of it (conftest.py)
 ]
-
-
-def wait_until(pred, timeout_s: float, what: str, hub=None) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            extra = "" if hub is None else f" (dwell: {hub.status()['dwell']})"
-            raise AssertionError(f"timed out waiting for {what}{extra}")
-        time.sleep(0.02)
 
 
 @pytest.fixture
@@ -68,7 +59,7 @@ def test_a_session_by_gaze_alone(watched, tmp_path):
     robot = session.robot
 
     def wait(pred, timeout_s: float, what: str) -> None:
-        wait_until(pred, timeout_s, what, hub)
+        wait_for(pred, timeout_s, lambda: f"{what} (dwell: {hub.status()['dwell']})")
 
     def sim_sleep(dt_s: float) -> None:
         """Wait ``dt_s`` seconds of session time."""

@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.ui.test_browser import H, W, frame_jpeg, wait_until
+from tests.ui.test_browser import H, W, frame_jpeg
 
 from _browser import ARGS, CHROMIUM, needs_chromium
+from _live import wait_for
 from pacavatar.bus import keys
 from pacavatar.msgs import CameraFrame, OccupancyGrid, PerceptualGraph, Pose2D, SlamMap
 from pacavatar.perceive.camera_model import CameraModel
@@ -102,9 +103,9 @@ def test_map_panel_in_chromium(served, page, tmp_path) -> None:
     page.screenshot(path=str(shots / "display_map.png"))
     # the mode buttons and a target clicked on the floor (the page is in waypoint mode)
     page.click("#mode-lean")
-    wait_until(lambda: modes == ["lean"], what="the lean mode request")
+    wait_for(lambda: modes == ["lean"], 5.0, "the lean mode request")
     page.wait_for_function("() => document.getElementById('camera').naturalWidth > 0", timeout=5_000)
     rect = image_rect(page)
     page.mouse.click(rect["x"] + 0.25 * rect["width"], rect["y"] + 0.7 * rect["height"])
-    wait_until(lambda: len(targets) == 1, what="the waypoint request")
+    wait_for(lambda: len(targets) == 1, 5.0, "the waypoint request")
     assert targets[0] == pytest.approx((0.25, 0.7), abs=0.01)

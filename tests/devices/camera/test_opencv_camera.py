@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import simplejpeg
 
+from _live import poll
 from pacavatar.devices.base import DeviceError, DeviceTimeout
 from pacavatar.devices.camera.check import check_camera
 from pacavatar.devices.camera.opencv import (
@@ -76,15 +77,6 @@ class FakeCapture:
         return True, img
 
 
-def wait_until(cond, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return False
-
-
 def test_constructor_opens_nothing_and_needs_no_opencv():
     cam = FakeWebcam()
     OpenCVCamera(capture_factory=cam.factory)
@@ -115,7 +107,7 @@ def test_connect_sets_size_and_rate_and_frames_are_jpeg_rgb():
         assert f.rgb[10, 10].tolist() == [0, 0, 255]
         assert dev.read() is None  # no new frame yet
         cam.give()
-        assert wait_until(lambda: dev.stats()["frames"] == 2)
+        assert poll(lambda: dev.stats()["frames"] == 2)
         f2 = dev.read()
         assert f2 is not None and f2.seq == 2 and f2.t_s >= f.t_s
     finally:
@@ -130,7 +122,7 @@ def test_only_the_newest_frame_is_kept():
     try:
         assert dev.read().seq == 1
         cam.give(5)
-        assert wait_until(lambda: dev.stats()["frames"] == 6)
+        assert poll(lambda: dev.stats()["frames"] == 6)
         f = dev.read()
         assert f.seq == 6
         assert dev.stats()["overwritten"] == 4
@@ -160,9 +152,9 @@ def test_unplugged_camera_is_reported_and_reconnected_with_backoff():
     dev = OpenCVCamera(cfg, capture_factory=cam.factory)
     dev.connect()
     try:
-        assert wait_until(lambda: dev.read() is not None)
+        assert poll(lambda: dev.read() is not None)
         cam.plugged = False
-        assert wait_until(lambda: dev.stats()["lost"] == 1)
+        assert poll(lambda: dev.stats()["lost"] == 1)
         opened_at_loss = cam.opened
         time.sleep(0.4)  # let a few reconnect attempts fail: backoff 20, 40, 80, 80... ms
         attempts = cam.opened - opened_at_loss
@@ -170,7 +162,7 @@ def test_unplugged_camera_is_reported_and_reconnected_with_backoff():
         kinds = [e.kind for e in dev.events()]
         assert kinds == ["camera.lost"]
         cam.plugged = True
-        assert wait_until(lambda: dev.stats()["reconnects"] == 1)
+        assert poll(lambda: dev.stats()["reconnects"] == 1)
         assert read_within(dev) is not None
         assert [e.kind for e in dev.events()] == ["camera.reconnected"]
     finally:
@@ -179,7 +171,7 @@ def test_unplugged_camera_is_reported_and_reconnected_with_backoff():
 
 def read_within(dev, timeout_s=3.0):
     got = []
-    wait_until(lambda: bool(got.append(dev.read()) or got[-1] is not None), timeout_s)
+    poll(lambda: bool(got.append(dev.read()) or got[-1] is not None), timeout_s)
     return got[-1]
 
 

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from _live import poll
 from pacavatar.clock import SimClock
 from pacavatar.devices.camera.base import Camera
 from pacavatar.devices.camera.check import check_camera
@@ -22,15 +23,6 @@ def _image() -> np.ndarray:
     return img
 
 
-def _wait_for(cond, timeout_s: float = 5.0) -> bool:
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        if cond():
-            return True
-        time.sleep(0.002)
-    return False
-
-
 def test_passes_the_camera_checks():
     clock = SimClock()
     cam = ThreadedCamera(SimCamera(_image, clock), clock.now, poll_s=0.002)
@@ -38,7 +30,7 @@ def test_passes_the_camera_checks():
     def advance(dt: float) -> None:
         made = cam.stats().get("frames_made", 0)
         clock.advance(dt)
-        _wait_for(lambda: cam.stats()["frames_made"] > made, 2.0)  # the thread's frame for this instant
+        poll(lambda: cam.stats()["frames_made"] > made, 2.0)  # the thread's frame for this instant
 
     res = check_camera(cam, advance, duration_s=1.0, step_s=0.1, min_frames=8)
     assert res["frames"] >= 8
@@ -95,10 +87,10 @@ def test_failures_are_counted_reported_once_and_retried():
     cam = ThreadedCamera(inner, lambda: 7.0, poll_s=0.001)
     cam.connect()
     try:
-        assert _wait_for(lambda: cam.stats()["read_errors"] >= 5)
+        assert poll(lambda: cam.stats()["read_errors"] >= 5, 5.0)
         evs = cam.events()
         assert [e.kind for e in evs] == ["camera.error"] and evs[0].t_s == 7.0 and "render failed" in evs[0].detail
         inner.fail.clear()
-        assert _wait_for(lambda: cam.read() is not None)  # frames again after the failures
+        assert poll(lambda: cam.read() is not None, 5.0)  # frames again after the failures
     finally:
         cam.disconnect()

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from websockets.sync.server import serve
 
+from _live import poll
 from pacavatar.devices.base import DeviceTimeout
 from pacavatar.devices.gaze.check import check_gaze
 from pacavatar.devices.gaze.websocket import (
@@ -66,15 +67,6 @@ def bridge_factory():
         b.close()
 
 
-def wait_until(cond, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return False
-
-
 def hold(ws):
     """Keep the connection open until the client goes away."""
     try:
@@ -100,7 +92,7 @@ def test_sends_screen_size_and_normalises_pixels(bridge_factory):
     g.connect()
     try:
         assert b.received.get(timeout=2) == {"action": "set_screen_size", "width": 1000, "height": 500}
-        assert wait_until(lambda: g.stats()["samples"] == 4)
+        assert poll(lambda: g.stats()["samples"] == 4)
         got = g.read()
         assert [(s.x, s.y) for s in got] == [(0.5, 0.5), (0.0, 0.0), (1.0, 1.0), (1.2, -0.1)]
         ts = [s.t_s for s in got]
@@ -136,7 +128,7 @@ def test_malformed_messages_are_rejected_and_the_stream_goes_on(bridge_factory, 
     g = WebSocketGaze(cfg(b))
     g.connect()
     try:
-        assert wait_until(lambda: g.stats()["messages"] == 2 * len(BAD))
+        assert poll(lambda: g.stats()["messages"] == 2 * len(BAD))
         got = g.read()
         assert [s.x for s in got] == pytest.approx([0.1 * i for i in range(len(BAD))])
         st_ = g.stats()
@@ -160,8 +152,8 @@ def test_reconnects_after_the_server_drops_the_connection(bridge_factory):
     g = WebSocketGaze(cfg(b, reconnect_backoff_ms=20))
     g.connect()
     try:
-        assert wait_until(lambda: g.stats()["connects"] == 2)
-        assert wait_until(lambda: g.stats()["samples"] == 2)
+        assert poll(lambda: g.stats()["connects"] == 2)
+        assert poll(lambda: g.stats()["samples"] == 2)
         assert [s.x for s in g.read()] == [0.01, 0.02]
         assert [e.kind for e in g.events()] == ["gaze.connected", "gaze.disconnected", "gaze.connected"]
         assert b.received.qsize() == 2  # the screen size is sent again on every connection

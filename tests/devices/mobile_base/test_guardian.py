@@ -13,11 +13,11 @@ import socket
 import struct
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
 
+from _fakes import WheelSpy
 from pacavatar.devices.mobile_base import create2_codec as oi
 from pacavatar.devices.mobile_base import guardian as g
 from pacavatar.devices.mobile_base.check import check_mobile_base
@@ -80,34 +80,9 @@ def test_split_oi_takes_whole_allowed_commands_only() -> None:
 # -- the process, driven by this test ------------------------------------------------------------
 
 
-class WheelLog:
-    """The Create 2 emulator; records (time, wheels commanded to move, opcode START seen) per chunk."""
-
-    def __init__(self) -> None:
-        self.body = StandaloneBody(time.monotonic)
-        self.emu = Create2Emulator(self.body)
-        self.log: list[tuple[float, bool]] = []
-        self.lock = threading.Lock()
-
-    def receive(self, data: bytes, t_s: float) -> None:
-        self.emu.receive(data, t_s)
-        with self.lock:
-            self.log.append((t_s, any(v != 0.0 for v in self.body.v_cmd_mmps)))
-
-    def poll(self, t_s: float) -> bytes:
-        return self.emu.poll(t_s)
-
-    def moving(self) -> bool:
-        with self.lock:
-            return bool(self.log) and self.log[-1][1]
-
-    def first_stop_after(self, t0: float) -> float | None:
-        with self.lock:
-            return next((t for t, m in self.log if t >= t0 and not m), None)
-
-    def moved_after(self, t0: float) -> bool:
-        with self.lock:
-            return any(m for t, m in self.log if t >= t0)
+def guardian_argv(fd: int, port: str, *options: str) -> list[str]:
+    """The command line of a guardian process on socket ``fd`` and serial port ``port``."""
+    return [sys.executable, "-m", "pacavatar.devices.mobile_base.guardian", "--fd", str(fd), "--port", port, *options]
 
 
 class Harness:
@@ -116,18 +91,7 @@ class Harness:
     def __init__(self, port: str, timeout_ms: float = 150.0) -> None:
         self.sock, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "pacavatar.devices.mobile_base.guardian",
-                "--fd",
-                str(child.fileno()),
-                "--port",
-                port,
-                "--command-timeout-ms",
-                str(timeout_ms),
-            ],
-            pass_fds=(child.fileno(),),
+            guardian_argv(child.fileno(), port, "--command-timeout-ms", str(timeout_ms)), pass_fds=(child.fileno(),)
         )
         child.close()
         self.seq = 0
@@ -175,7 +139,7 @@ class Harness:
 
 @pytest.fixture
 def wheels():
-    w = WheelLog()
+    w = WheelSpy()
     pty = PtyEmulator(w)
     try:
         yield w, pty.path
@@ -183,13 +147,13 @@ def wheels():
         pty.close()
 
 
-def _drive_until_moving(h: Harness, w: WheelLog, pwm: int = 120) -> None:
+def _drive_until_moving(h: Harness, w: WheelSpy, pwm: int = 120) -> None:
     h.send(g.Kind.OI, bytes([oi.Opcode.START, oi.Opcode.SAFE]))
     end = time.monotonic() + 3.0
-    while not w.moving() and time.monotonic() < end:
+    while not w.is_moving() and time.monotonic() < end:
         h.drive(pwm, pwm)
         time.sleep(0.02)
-    assert w.moving() and w.emu.mode == BaseMode.SAFE
+    assert w.is_moving() and w.emu.mode == BaseMode.SAFE
 
 
 def test_no_command_for_the_lease_stops_the_base_and_motion_waits_for_safe(wheels) -> None:
@@ -200,7 +164,7 @@ def test_no_command_for_the_lease_stops_the_base_and_motion_waits_for_safe(wheel
         t_last = time.monotonic()
         h.drive(120, 120)
         time.sleep(0.4)
-        stop = w.first_stop_after(t_last)
+        stop = w.stopped_after(t_last)
         assert stop is not None and 0.1 <= stop - t_last <= 0.3, stop and stop - t_last
         assert w.emu.mode == BaseMode.PASSIVE  # zero PWM, then Start
         beat = h.last_beat()
@@ -209,13 +173,13 @@ def test_no_command_for_the_lease_stops_the_base_and_motion_waits_for_safe(wheel
         for _ in range(5):  # fresh drives are refused until the robot program sends Safe again
             h.drive(120, 120)
             time.sleep(0.02)
-        assert not w.moved_after(t) and h.last_beat()[4] >= 5
+        assert not w.moving_since(t) and h.last_beat()[4] >= 5
         _drive_until_moving(h, w)
         t = time.monotonic()
         for _ in range(10):  # keep-alives hold the lease without new drives
             h.send(g.Kind.KEEP, g.KEEP_PAYLOAD.pack(time.monotonic()))
             time.sleep(0.04)
-        assert w.moving() and w.first_stop_after(t) is None
+        assert w.is_moving() and w.stopped_after(t) is None
     finally:
         h.close()
 
@@ -235,7 +199,7 @@ def test_damaged_replayed_and_stale_frames_move_nothing(wheels) -> None:
         h.send(g.Kind.DRIVE, g.DRIVE_PAYLOAD.pack(0, 0, time.monotonic()), seq=50)
         h.send(g.Kind.DRIVE, g.DRIVE_PAYLOAD.pack(200, 200, time.monotonic()), seq=50)  # replayed seq
         time.sleep(0.1)
-        assert not w.moved_after(0.0)
+        assert not w.moving_since(0.0)
         beat = h.last_beat()
         assert beat[5] >= 2 and beat[4] >= 2  # bad frames (CRC, replay); refused (stale, OI Drive)
     finally:
@@ -249,7 +213,7 @@ def test_robot_program_gone_or_guardian_terminated_stops_the_base(wheels) -> Non
     t = time.monotonic()
     h.sock.close()  # what a SIGKILL of the robot program does to the channel
     assert h.proc.wait(timeout=2) == 0
-    stop = w.first_stop_after(t)
+    stop = w.stopped_after(t)
     assert stop is not None and stop - t < 0.1 and w.emu.mode == BaseMode.PASSIVE
     h = Harness(path, timeout_ms=250.0)
     try:
@@ -257,7 +221,7 @@ def test_robot_program_gone_or_guardian_terminated_stops_the_base(wheels) -> Non
         t = time.monotonic()
         h.proc.send_signal(signal.SIGTERM)
         assert h.proc.wait(timeout=2) == 0
-        stop = w.first_stop_after(t)
+        stop = w.stopped_after(t)
         assert stop is not None and stop - t < 0.1 and w.emu.mode == BaseMode.PASSIVE
     finally:
         h.sock.close()
@@ -266,15 +230,7 @@ def test_robot_program_gone_or_guardian_terminated_stops_the_base(wheels) -> Non
 def test_a_guardian_that_cannot_open_the_port_says_so_and_exits_3(tmp_path) -> None:
     sock, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pacavatar.devices.mobile_base.guardian",
-            "--fd",
-            str(child.fileno()),
-            "--port",
-            str(tmp_path / "nope"),
-        ],
+        guardian_argv(child.fileno(), str(tmp_path / "nope")),
         pass_fds=(child.fileno(),),
         capture_output=True,
         timeout=10,
@@ -302,7 +258,7 @@ def test_guarded_base_conforms_over_a_pty() -> None:
 
 
 def test_guarded_base_replaces_a_killed_guardian_and_reports_a_lost_port() -> None:
-    w = WheelLog()
+    w = WheelSpy()
     with PtyEmulator(w) as pty:
         base = GuardedBase(pty.path)
         base.connect()
@@ -315,7 +271,7 @@ def test_guarded_base_replaces_a_killed_guardian_and_reports_a_lost_port() -> No
                 seq += 1
                 base.drive_pwm(WheelCommand(time.monotonic(), seq, 100, 100))
                 time.sleep(0.02)
-            assert w.moving()
+            assert w.is_moving()
             first = base.link.pid
             t = time.monotonic()
             os.kill(first, signal.SIGKILL)
@@ -327,7 +283,7 @@ def test_guarded_base_replaces_a_killed_guardian_and_reports_a_lost_port() -> No
                 base.drive_pwm(WheelCommand(time.monotonic(), seq, 0, 0))
                 kinds += [e.kind for e in base.events()]
                 time.sleep(0.02)
-            stop = w.first_stop_after(t)
+            stop = w.stopped_after(t)
             assert stop is not None and stop - t < 0.3
             assert {"base.guardian_lost", "base.port_lost", "base.reconnected"} <= set(kinds)
             assert base.link.pid not in (None, first) and base.stats()["direct_stops"] == 1
