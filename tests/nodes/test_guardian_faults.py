@@ -123,16 +123,13 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
     r.lidar_link = tmp / "g4"
     os.symlink(r.lidar_pty.path, r.lidar_link)
     try:
-        r.start_robot("--lidar", f"g4:{r.lidar_link}")
-        r.start_operator()
-        r.watch_robot()
-        rearm(r, timeout_s=30.0)  # the operator arms on start; again if a stall on a loaded machine disarmed it
-        yield r
-    except BaseException:
-        print(r.logs())
-        raise
+        with r.closing_with_logs():
+            r.start_robot("--lidar", f"g4:{r.lidar_link}")
+            r.start_operator()
+            r.watch_robot()
+            rearm(r, timeout_s=30.0)  # the operator arms on start; again if a stall on a loaded machine disarmed it
+            yield r
     finally:
-        r.close()
         r.lidar_pty.close()
 
 

@@ -8,6 +8,7 @@ so "stops within 300 ms" is measured where it matters: at the robot's serial por
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -18,6 +19,7 @@ import sys
 import threading
 import time
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +132,17 @@ class Rig:
     def logs(self) -> str:
         return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in self.tmp.glob("*.log"))
 
+    @contextlib.contextmanager
+    def closing_with_logs(self) -> Iterator[Rig]:
+        """The rig for a block, closed after it; if the block fails, the programs' logs are printed."""
+        try:
+            yield self
+        except BaseException:
+            print(self.logs())
+            raise
+        finally:
+            self.close()
+
     def close(self) -> None:
         for p in self.procs.values():
             _kill(p)
@@ -217,14 +230,8 @@ class TcpProxy:
 
 @pytest.fixture
 def rig(tmp_path: Path):
-    r = Rig(tmp_path)
-    try:
+    with Rig(tmp_path).closing_with_logs() as r:
         yield r
-    except BaseException:
-        print(r.logs())
-        raise
-    finally:
-        r.close()
 
 
 def _assert_stopped_within(spy: WheelSpy, t_fault: float, limit_s: float = STOP_WITHIN_S) -> None:
@@ -284,8 +291,7 @@ def test_operator_frozen_robot_stops_and_stays_stopped(rig: Rig) -> None:
 
 @pytest.mark.slow
 def test_network_cut_robot_stops(tmp_path: Path) -> None:
-    rig = Rig(tmp_path, via_proxy=True)
-    try:
+    with Rig(tmp_path, via_proxy=True).closing_with_logs() as rig:
         rig.start_robot()
         rig.start_operator()
         rig.wait_driving()
@@ -293,11 +299,6 @@ def test_network_cut_robot_stops(tmp_path: Path) -> None:
         rig.proxy.cut()
         _assert_stopped_within(rig.spy, t_cut)
         wait_for(lambda: rig.operator_status()["link"] != "up", 3.0, "the operator to show the link down")
-    except BaseException:
-        print(rig.logs())
-        raise
-    finally:
-        rig.close()
 
 
 @pytest.mark.slow
