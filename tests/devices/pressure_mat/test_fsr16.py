@@ -14,6 +14,7 @@ from pacavatar.devices.boards_codec import GetInfo, SetRate, Start, Stop
 from pacavatar.devices.pressure_mat.fsr16 import FSR16Config, FSR16Mat
 from pacavatar.devices.pressure_mat.fsr16_emulator import FSR16Emulator
 from pacavatar.devices.transport import MemoryPort
+from pacavatar.msgs import PressureFrame
 
 FAST = FSR16Config(answer_timeout_ms=20, answer_retries=0)
 
@@ -23,6 +24,15 @@ def make(config: FSR16Config = FSR16Config(), board_time0_us: int = 0, t0_s: flo
     emu = FSR16Emulator(RampSource(), board_time0_us=board_time0_us)
     port = MemoryPort(emu, clock.now)
     return clock, emu, port, FSR16Mat(port, config, clock=clock)
+
+
+def read_ticks(clock: SimClock, mat: FSR16Mat, n: int) -> list[PressureFrame]:
+    """``n`` reads of the mattress, 10 ms of simulated time apart: the frames they return."""
+    frames: list[PressureFrame] = []
+    for _ in range(n):
+        clock.advance(0.01)
+        frames += mat.read()
+    return frames
 
 
 def test_constructor_does_not_touch_the_port():
@@ -48,10 +58,7 @@ def test_connect_handshake_in_order():
 def test_frames_carry_counts_and_sample_times():
     clock, emu, port, mat = make(t0_s=5.0)
     mat.connect()
-    frames = []
-    for _ in range(50):
-        clock.advance(0.01)
-        frames += mat.read()
+    frames = read_ticks(clock, mat, 50)
     assert len(frames) == 50
     assert [f.seq for f in frames] == list(range(50))
     # in lockstep each frame is read when it is taken: t_s is the exact sample time
@@ -76,10 +83,7 @@ def test_late_reads_still_time_frames_by_board_clock():
 def test_board_time_wrap_is_unwrapped():
     clock, emu, port, mat = make(board_time0_us=2**32 - 30_000)
     mat.connect()
-    frames = []
-    for _ in range(6):
-        clock.advance(0.01)
-        frames += mat.read()
+    frames = read_ticks(clock, mat, 6)
     times = [f.board_time_us for f in frames]
     assert np.all(np.diff(times) == 10_000)
     assert times[-1] > 2**32
@@ -204,10 +208,7 @@ def test_port_vanishing_is_survived_with_backoff_and_reconnect(caplog):
     cfg = FSR16Config(reconnect_backoff_ms=100, reconnect_backoff_max_ms=400)
     clock, emu, port, mat = make(cfg)
     mat.connect()
-    frames = []
-    for _ in range(10):
-        clock.advance(0.01)
-        frames += mat.read()
+    frames = read_ticks(clock, mat, 10)
     port.is_open = False  # the cable is pulled: every read and write raises OSError
     attempts = []
     with caplog.at_level(logging.WARNING):
@@ -223,9 +224,7 @@ def test_port_vanishing_is_survived_with_backoff_and_reconnect(caplog):
     assert "mattress" in caplog.text
     emu.poll(clock.now())  # what the board sent while unplugged never arrived
     port.is_open = True  # plugged back in
-    for _ in range(60):
-        clock.advance(0.01)
-        frames += mat.read()
+    frames += read_ticks(clock, mat, 60)
     assert [e.kind for e in mat.events()] == ["mat.reconnected"]
     s = mat.stats()
     assert s["reconnects"] == 1 and s["port_lost"] == 1
@@ -240,48 +239,31 @@ def test_port_vanishing_is_survived_with_backoff_and_reconnect(caplog):
 def test_board_going_silent_counts_as_lost_and_comes_back():
     clock, emu, port, mat = make(FSR16Config(silence_timeout_ms=100, reconnect_backoff_ms=50))
     mat.connect()
-    for _ in range(10):
-        clock.advance(0.01)
-        mat.read()
+    read_ticks(clock, mat, 10)
     emu.reboot()  # the board resets: streaming stops until a new START
-    for _ in range(40):
-        clock.advance(0.01)
-        mat.read()
+    read_ticks(clock, mat, 40)
     assert [e.kind for e in mat.events()] == ["mat.port_lost", "mat.reconnected"]
     assert emu.streaming
-    n = 0
-    for _ in range(10):
-        clock.advance(0.01)
-        n += len(mat.read())
-    assert n == 10
+    assert len(read_ticks(clock, mat, 10)) == 10
 
 
 def test_lockstep_path_runs_18000_frames():
     clock, emu, port, mat = make()
     mat.connect()
-    n = 0
-    for _ in range(18_000):
-        clock.advance(0.01)
-        n += len(mat.read())
-    assert n == 18_000
+    assert len(read_ticks(clock, mat, 18_000)) == 18_000
     assert mat.stats()["lost"] == 0 and mat.stats()["dropped"] == 0
 
 
 def test_connect_again_after_a_board_reboot_keeps_time_increasing():
     clock, emu, port, mat = make(board_time0_us=3_000_000_000)
     mat.connect()
-    frames = []
-    for _ in range(20):
-        clock.advance(0.01)
-        frames += mat.read()
+    frames = read_ticks(clock, mat, 20)
     mat.disconnect()
     emu.reboot()
     emu.board_time0_us = 0  # the rebooted board's clock starts again near 0
     clock.advance(1.0)
     mat.connect()
-    for _ in range(20):
-        clock.advance(0.01)
-        frames += mat.read()
+    frames += read_ticks(clock, mat, 20)
     assert len(frames) == 40
     assert all(
         b.board_time_us > a.board_time_us and b.seq > a.seq and b.t_s > a.t_s for a, b in zip(frames, frames[1:])
@@ -312,9 +294,7 @@ def test_a_caller_port_with_open_is_reopened_not_closed():
     clock.advance(0.01)
     assert len(mat.read()) == 1
     port.is_open = False  # the port object reports closed (e.g. pyserial after an I/O error)
-    for _ in range(20):
-        clock.advance(0.01)
-        mat.read()
+    read_ticks(clock, mat, 20)
     assert port.opens == 1
     assert [e.kind for e in mat.events()] == ["mat.port_lost", "mat.reconnected"]
     mat.disconnect()
