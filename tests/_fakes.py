@@ -3,6 +3,7 @@ is on the path by ``pythonpath`` in pyproject.toml's pytest section).
 
 - ``base_state``: a mobile base report (``msgs.BaseState``) of a Create 2 at rest in SAFE mode;
 - ``RampSource`` / ``ramp_counts``: a mattress whose counts tell the time;
+- ``OneFrameMat``: a mattress that always reads one frame, pressure on its front-right sensor;
 - ``WheelSpy``: a Create 2 (its emulator) that logs when its wheels were told to move;
 - ``SlowDevice``: a device whose ``connect()`` is slow and fails a few times first.
 """
@@ -17,9 +18,10 @@ import numpy as np
 
 from pacavatar.devices.base import Device, DeviceTimeout
 from pacavatar.devices.mobile_base.create2_emulator import Create2Emulator, StandaloneBody
-from pacavatar.msgs import BaseMode, BaseState
+from pacavatar.devices.pressure_mat.base import PressureMat
+from pacavatar.msgs import BaseMode, BaseState, PressureFrame
 
-__all__ = ["base_state", "RampSource", "ramp_counts", "WheelSpy", "SlowDevice"]
+__all__ = ["base_state", "RampSource", "ramp_counts", "OneFrameMat", "WheelSpy", "SlowDevice"]
 
 
 def base_state(t_s: float, **changes: Any) -> BaseState:
@@ -54,6 +56,21 @@ class RampSource:
 def ramp_counts(t_s: float) -> np.ndarray:
     """``RampSource().counts(t_s)``."""
     return RampSource().counts(t_s)
+
+
+class OneFrameMat(PressureMat):
+    """Front-right pressure only (sensor 3 at 2000 counts): the CoG sits at (+0.225, +0.225) m."""
+
+    def connect(self) -> None:
+        pass
+
+    def disconnect(self) -> None:
+        pass
+
+    def read(self) -> list[PressureFrame]:
+        c = np.zeros(16, dtype=np.uint16)
+        c[3] = 2000
+        return [PressureFrame(t_s=1.0, seq=1, counts=c)]
 
 
 class WheelSpy:

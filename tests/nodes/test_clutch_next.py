@@ -4,8 +4,8 @@ dwell targets act through them, ui/dwell.py)."""
 import math
 
 import numpy as np
-from tests.nodes.test_operator import OneFrameMat
 
+from _fakes import OneFrameMat
 from pacavatar.config import SessionConfig
 from pacavatar.devices.belt.base import NullBelt
 from pacavatar.msgs import WheelCommand

@@ -1,25 +1,7 @@
-import numpy as np
-
+from _fakes import OneFrameMat
 from pacavatar.devices.belt.base import NullBelt
-from pacavatar.devices.pressure_mat.base import PressureMat
-from pacavatar.msgs import PressureFrame
 from pacavatar.nodes.operator import OperatorNode
 from pacavatar.perceive.pressure import MatCalibration, OperatorCalibration
-
-
-class OneFrameMat(PressureMat):
-    """Front-right pressure only: the CoG sits at (+0.225, +0.225) m."""
-
-    def connect(self) -> None:
-        pass
-
-    def disconnect(self) -> None:
-        pass
-
-    def read(self):
-        c = np.zeros(16, dtype=np.uint16)
-        c[3] = 2000
-        return [PressureFrame(t_s=1.0, seq=1, counts=c)]
 
 
 def test_a_saved_calibration_is_used_without_calibrating_again():
