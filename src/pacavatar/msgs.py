@@ -384,6 +384,7 @@ class EventKind:
     SLAM_RELOCALISED = "slam.relocalised"  # the robot found itself in a saved map (perceive/slam/relocalise.py)
     SLAM_RELOCALISATION_FAILED = "slam.relocalisation_failed"  # ... or did not: a new map goes on
     SLAM_PRIOR_SENT = "slam.prior_sent"  # the live operator sent its model's saved map to the robot
+    COGNITION_NEW_PERCEPTION = "cognition.new_perception"  # the map's frame changed: a fresh perceptual GNG
     PORT_LOST = "port_lost"  # the <what> of a device whose port vanished
     SAFETY_PREFIX = "safety."
 

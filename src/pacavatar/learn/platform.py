@@ -671,6 +671,27 @@ class CognitivePlatform:
         if fed_a or changed:
             self._act.refresh(self.snn)
 
+    def new_perception(self, seed: int | None = None) -> int:
+        """Forget every place: a fresh perceptual GNG, the perceptual neurons removed from the SNN
+        with their synapses (the place -> lean association), the place samples of the k-NN peer
+        cleared. The action GNG (the operator's leans), its neurons and the weights among them stay.
+        For a map whose frame changed under the platform (a failed relocalisation in a saved map:
+        the places learnt in the old frame would sit at the wrong places of the new one). Returns
+        how many place nodes were dropped."""
+        perc = self._perc
+        dropped = perc.gng.n_nodes
+        self.snn.remove_neurons(sorted(perc.neuron_of.values()))
+        perc.gng = GrowingNeuralGas(self.config.perceptual_gng, seed=seed)
+        perc.neuron_of = {}
+        perc.buffer.clear()
+        perc.n_buffered = 0
+        self._act.refresh(self.snn)  # its neurons' array positions moved
+        perc.refresh(self.snn)
+        self._groups = self.snn.groups
+        self._align_trace(self._z_t if self._z_t is not None else 0.0, ids_changed=True)
+        self.association_samples.clear()  # (in place: the scorer holds this deque)
+        return dropped
+
     # --- report --------------------------------------------------------------------------
     def snapshot(self) -> dict[str, np.ndarray]:
         """Plain arrays for the report: both GNGs, the SNN's neurons and weights, the raster.

@@ -34,6 +34,7 @@ from pacavatar.learn.scoring import PredictionScorer
 from pacavatar.msgs import (
     CenterOfGravity,
     Event,
+    EventKind,
     GazeSample,
     LeanPrediction,
     PerceptualGraph,
@@ -96,6 +97,7 @@ class CognitionNode:
         self._graph_t = -math.inf
         self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
         self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
+        self._new_frame = False  # the places were dropped for a new map frame (new_map_frame)
 
     graph_period_s = 1.0
     """How often (session clock) the perceptual GNG goes out on ``cognition/graph``."""
@@ -127,6 +129,9 @@ class CognitionNode:
             self.reaction.phase(msg.t_s, msg.detail, float(msg.data.get("duration_s", math.inf)))
             self._calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
             return
+        if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == EventKind.SLAM_RELOCALISATION_FAILED:
+            self.new_map_frame(msg.t_s, msg.detail)
+            return
         if topic == keys.SLAM_MAP and isinstance(msg, SlamMap) and self.map_source == "slam":
             self._last_map = msg
             mask = free_space(msg.grid, self._fs)
@@ -141,6 +146,32 @@ class CognitionNode:
             if msg.t_s - self._world_fed >= 2.0:
                 self._world_fed = msg.t_s
                 self.platform.observe_free_space(self.world.free_points(self.samples_per_map, self.rng))
+
+    def new_map_frame(self, t_s: float, why: str) -> bool:
+        """The robot was not localised in the saved map (``slam.relocalisation_failed``): its SLAM
+        goes on in a frame of its own, so the places learnt in the saved map's frame would sit at
+        the wrong places. They are dropped and a fresh perceptual GNG learns the new map
+        (``CognitivePlatform.new_perception``); the operator's leans (the action GNG) and the
+        response time stay. Once per session (after it the platform learns in the robot's current
+        frame); ``cognition.new_perception`` on ``events`` says why. True if it happened now."""
+        if self._new_frame:
+            return False
+        self._new_frame = True
+        dropped = self.platform.new_perception(seed=int(self.rng.integers(1 << 32)))
+        self.place = None
+        self._poses.clear()
+        self.attention = None
+        self._recent_attention.clear()
+        self._last_map = None
+        self._graph_t = -math.inf
+        if self.publish is not None:
+            detail = f"{dropped} places learnt in the saved map's frame dropped: a fresh perceptual GNG ({why})"
+            data = {"places_dropped": dropped, "action_nodes": self.platform.action.n_nodes}
+            self.publish(
+                keys.EVENTS,
+                Event(t_s=t_s, kind=EventKind.COGNITION_NEW_PERCEPTION, detail=detail, source="cognition", data=data),
+            )
+        return True
 
     # -- the operator node's cognition -------------------------------------------------------------
     def step(self, t_s: float, robot_xy: Any, cog_nxy: np.ndarray) -> Any:
