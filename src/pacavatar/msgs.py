@@ -521,7 +521,9 @@ class SlamPrior:
     little-endian, zlib-compressed and base64-encoded; ``origin_*`` is the world position of the
     lower-left corner of cell (0, 0); ``node_xy_m`` the flattened (x, y) positions of the
     trajectory nodes that built it; ``map_id`` names the map (a digest of its arrays), by which
-    the robot's status acknowledges it."""
+    the robot's status acknowledges it. ``claim`` is the sender's secret control-lease claim
+    (``act/lease.py``): the robot takes a map only from the operator holding the lease, and
+    recordings keep its public tag only (``lease.redact``); ``t_s`` is in the robot's clock."""
 
     t_s: float
     map_id: str
@@ -532,6 +534,7 @@ class SlamPrior:
     height: int
     logodds_zlib: str
     node_xy_m: tuple[float, ...] = ()
+    claim: str = ""
 
 
 @dataclass(frozen=True, slots=True)

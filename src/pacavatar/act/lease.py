@@ -11,6 +11,7 @@ request; times in the robot's clock, as the operator's commands; the wire form i
     operator -> robot  ControlRequest(T, "lease", operator="alice@pc1", claim=C, seq_base=B, takeover=False)
     operator -> robot  ControlRequest(T, "arm", claim=C)
     operator -> robot  ControlRequest(T, "release", claim=C)
+    operator -> robot  SlamPrior(T, ..., claim=C)   on slam/prior: the saved map, only from the holder
     anyone   -> robot  ControlRequest(T, "disarm", reason="...")    (a stop is never refused)
     robot    -> all    robot/status["lease"] = {"holder": "alice@pc1", "tag": H, "number": N,
                         "expires_in_s": 1.8, "counters": {...}, "last_refusal": {...}}
@@ -50,7 +51,7 @@ import secrets
 from dataclasses import dataclass, replace
 from typing import Any
 
-from pacavatar.msgs import ControlRequest, Event, EventKind, WheelCommand
+from pacavatar.msgs import ControlRequest, Event, EventKind, SlamPrior, WheelCommand
 
 __all__ = [
     "SEQ_WINDOW",
@@ -83,6 +84,7 @@ REFUSALS = (
     "held",
     "arm_not_holder",
     "release_not_holder",
+    "prior_not_holder",
 )
 
 
@@ -94,7 +96,7 @@ def claim_tag(claim: str) -> str:
 def redact(msg: Any) -> Any:
     """A control request as it may be recorded or shown: its secret claim replaced by the tag
     (a ``ControlRequest`` or its wire form; anything else unchanged)."""
-    if isinstance(msg, ControlRequest):
+    if isinstance(msg, (ControlRequest, SlamPrior)):
         return replace(msg, claim=f"tag:{claim_tag(msg.claim)}") if msg.claim else msg
     if isinstance(msg, dict) and isinstance(msg.get("claim"), str):
         return {**msg, "claim": f"tag:{claim_tag(msg['claim'])}"}
@@ -267,14 +269,26 @@ class ControlLease:
 
     def admit_arm(self, req: ControlRequest, now_s: float) -> bool:
         """An arm request passes only from the holder, stamped in time."""
-        bad_time = self._time_refusal(req.t_s, now_s)
+        return self._admit_holder("arm request", req.t_s, req.claim, now_s, "arm_not_holder")
+
+    def admit_prior(self, prior: SlamPrior, now_s: float) -> bool:
+        """A saved map to relocalise in (``slam/prior``) passes only from the holder, stamped in
+        time: another operator's map would move the robot's frame under the one driving."""
+        return self._admit_holder(f"saved map {prior.map_id[:16]!r}", prior.t_s, prior.claim, now_s, "prior_not_holder")
+
+    def _admit_holder(self, what: str, t_s: Any, claim: Any, now_s: float, refusal: str) -> bool:
+        bad_time = self._time_refusal(t_s, now_s)
         lease = self.current(now_s)
         if bad_time is not None:
-            self._refuse(bad_time, now_s, "?", f"arm request stamped {req.t_s!r} at robot time {now_s:.3f}")
+            self._refuse(bad_time, now_s, "?", f"{what} stamped {t_s!r} at robot time {now_s:.3f}")
             return False
-        claim = req.claim
-        if lease is None or not claim or not secrets.compare_digest(lease.claim, claim):
-            self._refuse("arm_not_holder", now_s, "?", f"arm request from a non-holder; {self._holder_text(now_s)}")
+        if (
+            lease is None
+            or not isinstance(claim, str)
+            or not _CLAIM_RE.fullmatch(claim)  # (compare_digest takes ASCII only)
+            or not secrets.compare_digest(lease.claim, claim)
+        ):
+            self._refuse(refusal, now_s, "?", f"{what} from a non-holder; {self._holder_text(now_s)}")
             return False
         return True
 

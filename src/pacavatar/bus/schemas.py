@@ -322,6 +322,7 @@ JSON_SCHEMAS: dict[str, dict] = {
             "height": _INT,
             "logodds_zlib": {"type": "string", "contentEncoding": "base64"},
             "node_xy_m": {"type": "array", "items": _NUM},
+            "claim": _STR,
         },
         ["t_s", "map_id", "resolution_m", "origin_x_m", "origin_y_m", "width", "height", "logodds_zlib"],
     ),

@@ -651,10 +651,16 @@ def apply_operator_model(
 
 
 def save_operator_model(
-    model_dir: str | Path, previous: Any, *, robot: RobotNode | None = None, operator_side: OperatorSide | None = None
+    model_dir: str | Path,
+    previous: Any,
+    *,
+    robot: RobotNode | None = None,
+    operator_side: OperatorSide | None = None,
+    slam_map: Any = None,
 ) -> Any:
     """Collect the parts' state into the operator's model (falling back to ``previous`` for what
-    this side did not have) and save it atomically; returns the saved model."""
+    this side did not have) and save it atomically; returns the saved model. ``slam_map``: the
+    robot's map where the robot node is elsewhere (the live operator's, heard on the bus)."""
     from pacavatar.nodes import model_store
 
     model = model_store.collect_model(
@@ -662,6 +668,7 @@ def save_operator_model(
         robot=robot,
         operator=None if operator_side is None else operator_side.node,
         previous=previous,
+        slam_map=slam_map,
     )
     model_store.save_model(model_dir, model)
     return model

@@ -339,10 +339,17 @@ def apply_model(
 
 
 def collect_model(
-    *, cognition: Any = None, robot: Any = None, operator: Any = None, previous: OperatorModel | None = None
+    *,
+    cognition: Any = None,
+    robot: Any = None,
+    operator: Any = None,
+    previous: OperatorModel | None = None,
+    slam_map: SavedMap | None = None,
 ) -> OperatorModel:
     """The model to save after a session: the parts' current state, falling back to ``previous``
-    for what this session did not have (no cognition, no SLAM, no finished calibration)."""
+    for what this session did not have (no cognition, no SLAM, no finished calibration).
+    ``slam_map``: the robot's map as a runner without the robot node has it (the live operator:
+    from the bus, ``nodes/live/relocalise.RobotMap``), in place of ``robot``'s SLAM's."""
     prev = previous or OperatorModel()
     model = OperatorModel(
         platform=prev.platform,
@@ -358,6 +365,8 @@ def collect_model(
             model.cognition_state = cognition.state_dict()
     slam = getattr(robot, "slam", None) if robot is not None else None
     saved_map = slam.saved_map() if slam is not None and hasattr(slam, "saved_map") else None
+    if slam_map is not None:
+        saved_map = slam_map
     if saved_map is not None:
         model.slam_map = saved_map
     if operator is not None and getattr(operator, "calibration", None) is not None:

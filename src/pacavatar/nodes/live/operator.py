@@ -49,7 +49,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from pacavatar.act.lease import LeaseClaim
+from pacavatar.act.lease import LeaseClaim, redact
 from pacavatar.bus import keys
 from pacavatar.bus.zenoh_bus import LINK_STATUS, TIME_PING, TIME_PONG, ZenohBus
 from pacavatar.cliargs import ArgumentParser
@@ -78,7 +78,7 @@ from pacavatar.nodes.live.link import (
     run_program,
     write_summary,
 )
-from pacavatar.nodes.live.relocalise import PriorSender
+from pacavatar.nodes.live.relocalise import FAILED, RELOCALISED, PriorSender, RobotMap
 from pacavatar.nodes.live_config import (
     OperatorLiveConfig,
     device_spec,
@@ -258,6 +258,7 @@ class OperatorRunner:
         self.next_requests = {"accepted": 0, "refused": 0}
         self._empty_frames = 0  # loop iterations with mattress frames in the empty phase
         self.prior: PriorSender | None = None  # the model's SLAM map on its way to the robot
+        self.robot_map = RobotMap()  # the robot's live SLAM map, heard on the bus: saved into the model
         self._own_cognition: Any = None  # on_message of the cognition, for OWN_COGNITION_TOPICS
 
     # -- building -------------------------------------------------------------------------------
@@ -317,7 +318,8 @@ class OperatorRunner:
             )
             log.info("model %s: %s", c.model_dir, "; ".join(applied) or "nothing to apply")
             if self.model.slam_map is not None:  # the robot relocalises in it (nodes/live/relocalise.py)
-                self.prior = PriorSender(self.model.slam_map, self.bus.config.payload_limit(keys.SLAM_PRIOR))
+                limit = self.bus.config.payload_limit(keys.SLAM_PRIOR)
+                self.prior = PriorSender(self.model.slam_map, limit, claim=self.claim.claim)  # lease-gated
         if cognition is not None:
             self._own_cognition = cognition.on_message
         self.keeper = DeviceKeeper(  # (the eye tracker too: a gaze device never connected reads nothing)
@@ -339,19 +341,52 @@ class OperatorRunner:
         return self.model is not None and self.cfg.model_calibration and self.node.calibration is not None
 
     def save_model(self) -> bool:
-        """Save the operator's model (``--model DIR``): the cognition node's platform and state and
-        this session's calibration, on top of the loaded model (whose SLAM map is kept as it was:
-        the robot's map does not come back over the bus). Call once the cognition thread has
-        stopped. True if a model was saved."""
+        """Save the operator's model (``--model DIR``): the cognition node's platform and state,
+        this session's calibration and the robot's live SLAM map as it last came over the bus
+        (``RobotMap``; the loaded model's map when none came, or none in the final frame), on top
+        of the loaded model. Call once the cognition thread has stopped. True if a model was saved."""
         if not self.cfg.model_dir or self.side is None:
             return False
+        live_map = self.robot_map.saved_map()
         try:
-            self.model = save_operator_model(self.cfg.model_dir, self.model, operator_side=self._inner_side())
+            self.model = save_operator_model(
+                self.cfg.model_dir, self.model, operator_side=self._inner_side(), slam_map=live_map
+            )
         except OSError as exc:
             log.error("model not saved to %s: %s", self.cfg.model_dir, exc)
             return False
-        log.info("model saved to %s", self.cfg.model_dir)
+        where = "no robot map heard: the saved one kept" if live_map is None else f"map {live_map.shape[::-1]} cells"
+        log.info("model saved to %s (%s)", self.cfg.model_dir, where)
         return True
+
+    def _prior_step(self, now: float) -> None:
+        """The model's saved map to the robot (``nodes/live/relocalise.py``): only while this run
+        holds the lease (the robot refuses anyone else's map), stamped in the robot's clock. Once
+        the robot says how it went: localised, its map continues the saved one (``RobotMap``);
+        not, the cognition is told before it hears the robot's map in a frame of its own (its
+        places of the saved map's frame go: ``CognitionNode.new_map_frame``)."""
+        p = self.prior
+        assert p is not None
+        off = self.link.offset_s
+        may = self.link.state(now) == "up" and off is not None and self.holds_control()
+        before = p.outcome
+        p.step(now, may, self.link.robot_status, self._publish, robot_t_s=None if off is None else now + off)
+        if before or not p.outcome:
+            return
+        if p.outcome == RELOCALISED:
+            self.robot_map.continues(p.saved.node_xy)
+        elif p.outcome == FAILED and self._own_cognition is not None:
+            # (a map too large to send said so on events, which the cognition hears as published)
+            reloc = self.link.robot_status.get("relocalisation") or {}
+            why = reloc.get("reason") or "the robot's relocalisation failed"
+            ev = Event(
+                t_s=now,
+                kind=EventKind.SLAM_RELOCALISATION_FAILED,
+                detail=f"not localised in the saved map ({why})",
+                source="robot",
+                data={"map_id": p.map_id},
+            )
+            self._own_cognition(keys.EVENTS, ev)  # the robot's own event is recorded as it arrives
 
     # -- calibration ----------------------------------------------------------------------------
     def _load_calibration(self, path: str) -> None:
@@ -437,7 +472,7 @@ class OperatorRunner:
             self._mat_frame = True
         if self._own_cognition is not None and topic in OWN_COGNITION_TOPICS:
             self._own_cognition(topic, msg)  # gaze, centre of gravity and events, as in the lockstep session
-        self._seen(topic, msg)
+        self._seen(topic, redact(msg) if topic == keys.SLAM_PRIOR else msg)  # (the lease claim: its tag only)
         if self._deferred is not None and topic in (keys.MAT_PRESSURE, keys.OPERATOR_COG):
             self._deferred.append((topic, msg))
         else:
@@ -659,7 +694,10 @@ class OperatorRunner:
             for topic in OWN_COGNITION_TOPICS:  # ... except what it publishes itself (_publish)
                 if self._own_cognition is not None and handlers.get(topic) == self._own_cognition:
                     del handlers[topic]
-            for topic in (*handlers, keys.EVENTS, keys.BASE_STATE, keys.BASE_CMD_SENT, keys.LIDAR_SCAN):
+            robot_map = (keys.SLAM_MAP, keys.SLAM_POSE) if c.model_dir else ()  # for the model (RobotMap)
+            for topic in dict.fromkeys(
+                (*handlers, keys.EVENTS, keys.BASE_STATE, keys.BASE_CMD_SENT, keys.LIDAR_SCAN, *robot_map)
+            ):
                 self.bus.subscribe(topic, self.inbox.put)
             if c.display or c.http:
                 self._start_server(c.display or c.http)
@@ -724,7 +762,7 @@ class OperatorRunner:
                 self._arm_step(now)
                 self._lease_step(now)
                 if self.prior is not None:  # the model's saved map to the robot, until it says how it went
-                    self.prior.step(now, self.link.state(now) == "up", self.link.robot_status, self._publish)
+                    self._prior_step(now)
                 if now >= next_status:
                     self._status = self.status()
                     if self.hub is not None:
@@ -780,6 +818,10 @@ class OperatorRunner:
         self._seen(topic, msg)
         if self.prior is not None and self.prior.holds(topic):
             return  # the robot's map and pose in a frame about to be replaced by the saved map's
+        if topic == keys.SLAM_MAP:
+            self.robot_map.on_map(msg)
+        elif topic == keys.SLAM_POSE:
+            self.robot_map.on_pose(msg)
         handler = handlers.get(topic)
         if handler is not None:
             handler(topic, msg)

@@ -4,14 +4,18 @@
 (``nodes/model_store.py``). The lockstep session puts it into the robot's SLAM before the first
 scan (``RelocalisingSlam``); the live robot is another program, started before the operator, so:
 
-* **The operator** (:class:`PriorSender`) publishes the map once the robot is alive on the link,
-  as one ``msgs.SlamPrior`` on ``keys.SLAM_PRIOR`` (the log-odds zlib-compressed: a room is a few
-  kB; a map whose frame exceeds the topic's payload limit is not sent, and an event says so). It
+* **The operator** (:class:`PriorSender`) publishes the map once the robot is alive on the link
+  and the operator holds its control lease, as one ``msgs.SlamPrior`` on ``keys.SLAM_PRIOR``
+  stamped in the robot's clock with the operator's lease claim (the log-odds zlib-compressed: a
+  room is a few kB; a map whose frame exceeds the topic's payload limit is not sent, and an event
+  says so). It
   sends it again every ``resend_s`` until the robot's status names its ``map_id``, because a
   subscriber declared after the publication hears nothing of it. Until the robot's status says
   how relocalisation went, the operator's cognition does not learn from the robot's SLAM map and
   pose (``holds``): those are in a provisional frame that is about to be replaced.
-* **The robot** (:class:`LiveRelocaliser`) decodes and checks the map, keeps the next
+* **The robot** takes a map only from the lease holder (``ControlLease.admit_prior``, in
+  ``nodes/live/robot.py``; anyone else's is refused, logged and counted like a command, and the
+  robot goes on). :class:`LiveRelocaliser` decodes and checks the map, keeps the next
   ``RelocaliseConfig.scans`` scans with their odometry (``scan``, the robot node's hook), and
   runs the global search (``relocalise.relocalise_from_scans``) on a worker thread, off the
   control loop, whose heavy kernel releases the GIL. The loop picks the outcome up (``poll``):
@@ -27,6 +31,7 @@ import logging
 import math
 import threading
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -43,7 +48,7 @@ from pacavatar.perceive.slam.relocalise import (
     relocalise_from_scans,
 )
 
-__all__ = ["LiveRelocaliser", "PriorSender"]
+__all__ = ["LiveRelocaliser", "PriorSender", "RobotMap"]
 
 log = logging.getLogger(__name__)
 
@@ -188,15 +193,17 @@ class LiveRelocaliser:
 
 
 class PriorSender:
-    """The operator side: ``step`` once per loop publishes the saved map while the robot is alive
-    and has not acknowledged it; ``holds(topic)`` says whether the cognition should not hear the
-    robot's SLAM ``topic`` yet."""
+    """The operator side: ``step`` once per loop publishes the saved map while it may (the robot
+    alive, the lease held) and the robot has not acknowledged it; ``holds(topic)`` says whether
+    the cognition should not hear the robot's SLAM ``topic`` yet. ``claim``: the operator's lease
+    claim, which every copy carries."""
 
-    def __init__(self, saved: SavedMap, limit_bytes: int, resend_s: float = 2.0) -> None:
+    def __init__(self, saved: SavedMap, limit_bytes: int, resend_s: float = 2.0, claim: str = "") -> None:
         self.saved = saved
         self.map_id = saved.digest()
         self.limit_bytes = limit_bytes
         self.resend_s = resend_s
+        self.claim = claim
         self.sent = 0
         self.outcome = ""  # the robot's relocalisation state for this map once done, or "too large"
         self._next_s = -math.inf
@@ -206,8 +213,17 @@ class PriorSender:
     def holds(self, topic: str) -> bool:
         return not self.outcome and topic in (keys.SLAM_MAP, keys.SLAM_POSE)
 
-    def step(self, now: float, robot_alive: bool, robot_status: dict[str, Any], publish: Publish) -> None:
-        """``publish(topic, msg)`` sends on the bus and records (the runner's ``_publish``)."""
+    def step(
+        self,
+        now: float,
+        may_send: bool,
+        robot_status: dict[str, Any],
+        publish: Publish,
+        robot_t_s: float | None = None,
+    ) -> None:
+        """``publish(topic, msg)`` sends on the bus and records (the runner's ``_publish``);
+        ``may_send``: the robot is alive and this operator holds the lease; ``robot_t_s``: the
+        robot's clock now (each copy is stamped with it; None: ``now``)."""
         if self.outcome:
             return
         reloc = robot_status.get("relocalisation")
@@ -218,12 +234,13 @@ class PriorSender:
                 return
             if state in (COLLECTING, SEARCHING):
                 return  # the robot has it: no more copies
-        if not robot_alive or now < self._next_s:
+        if not may_send or now < self._next_s:
             return
+        t = now if robot_t_s is None else robot_t_s
         if self._msg is None or self._frame is None:  # compressed and framed once
-            self._msg = msg = self.saved.to_prior(now)
-            self._frame = codec.encode(keys.SLAM_PRIOR, msg)
-        msg = self._msg
+            self._msg = replace(self.saved.to_prior(t), claim=self.claim)
+            self._frame = codec.encode(keys.SLAM_PRIOR, self._msg)
+        msg = replace(self._msg, t_s=t)  # stamped afresh: the robot refuses a stale copy
         if len(self._frame) > self.limit_bytes:
             self.outcome = "too large"
             h, w = self.saved.shape
@@ -254,3 +271,46 @@ class PriorSender:
             )
         self.sent += 1
         self._next_s = now + self.resend_s
+
+
+class RobotMap:
+    """The operator side's copy of the robot's live SLAM map, for the model folder at the end.
+
+    The robot publishes its map on ``slam/map`` (every ``RobotNode.map_period_s``) and its pose on
+    ``slam/pose``; the operator keeps the latest map (``on_map``) and where the robot went, a node
+    every ``node_spacing_m`` (``on_pose``: the loop-closure search of the next session's
+    ``Slam.continue_map`` looks for the old map from there). Only what the cognition hears goes
+    in (``PriorSender.holds``: not the provisional frame before the relocalisation's outcome).
+    ``continues(node_xy)``: the robot was localised in the saved map, so its map continues that
+    one and the saved trajectory is in the same frame. ``saved_map()``: the map to save (log-odds
+    from the grid's percentages: ``SavedMap.from_occupancy``), None before any map arrived."""
+
+    def __init__(self, node_spacing_m: float = 0.25) -> None:
+        self.node_spacing_m = node_spacing_m
+        self.latest: msgs.SlamMap | None = None
+        self.maps = 0
+        self._base_xy = np.zeros((0, 2))
+        self._xy: list[tuple[float, float]] = []
+
+    def on_map(self, msg: Any) -> None:
+        if isinstance(msg, msgs.SlamMap):
+            self.latest = msg
+            self.maps += 1
+
+    def on_pose(self, msg: Any) -> None:
+        if not isinstance(msg, msgs.Pose2D) or not (math.isfinite(msg.x_m) and math.isfinite(msg.y_m)):
+            return
+        if self._xy:
+            x, y = self._xy[-1]
+            if math.hypot(msg.x_m - x, msg.y_m - y) < self.node_spacing_m:
+                return
+        self._xy.append((float(msg.x_m), float(msg.y_m)))
+
+    def continues(self, node_xy: np.ndarray) -> None:
+        self._base_xy = np.asarray(node_xy, dtype=np.float64).reshape(-1, 2)
+
+    def saved_map(self) -> SavedMap | None:
+        if self.latest is None:
+            return None
+        xy = np.concatenate([self._base_xy, np.array(self._xy, dtype=np.float64).reshape(-1, 2)])
+        return SavedMap.from_occupancy(self.latest.grid, xy)

@@ -10,6 +10,9 @@
 * **One operator at a time.** The control lease (``act/lease.py``) admits only its holder's
   commands (renumbered into the lease's sequence space) and arm requests; lease and release
   requests end at the lease; a takeover disarms. ``_lease_gate`` is the hook, the rules are there.
+* **The saved map** of a returning operator (``slam/prior``) is taken only from the lease holder
+  (``ControlLease.admit_prior``): it sets the frame the robot maps in. Anyone else's is refused,
+  logged and counted (``prior_refused``, the lease's ``prior_not_holder``) and the robot goes on.
 * **Status.** The robot publishes its safety state at 10 Hz (``robot/status``) with a boot id and
   answers the operator's time probes at once.
 * **Simulation on the wall clock.** With ``sim`` devices the simulated world runs inside this
@@ -31,7 +34,7 @@ from pacavatar.bus import keys
 from pacavatar.bus.zenoh_bus import LINK_STATUS, TIME_PING, TIME_PONG, ZenohBus
 from pacavatar.cliargs import ArgumentParser
 from pacavatar.devices.camera.threaded import ThreadedCamera
-from pacavatar.msgs import ControlRequest, Event, EventKind, WheelCommand
+from pacavatar.msgs import ControlRequest, Event, EventKind, SlamPrior, WheelCommand
 from pacavatar.nodes.assembly import RobotDevices, build_robot
 from pacavatar.nodes.live.link import (
     DeviceKeeper,
@@ -76,6 +79,7 @@ class RobotRunner:
             "bad_ping": 0,
             "liveliness_stops": 0,
             "port_stops": 0,
+            "prior_refused": 0,
         }
         self.started = False  # True once run() has connected the bus and opened the recording
         self.lease = ControlLease()  # act/lease.py: one operator at a time (see _lease_gate)
@@ -193,11 +197,18 @@ class RobotRunner:
                 node.safety.disarm(now, "operator liveliness lost")
             return False
         req = ControlRequest.parse(msg) if topic == keys.CONTROL else None
-        # a control request is recorded with the lease claim replaced by its tag: no secret on disk
+        # a control request (and a saved map) is recorded with its lease claim replaced by the tag
         self.recorder.on_message(
-            topic, redact(req.to_dict() if req is not None else msg) if topic == keys.CONTROL else msg
+            topic,
+            redact(req.to_dict() if req is not None else msg) if topic in (keys.CONTROL, keys.SLAM_PRIOR) else msg,
         )
         if topic == keys.SLAM_PRIOR:
+            if isinstance(msg, SlamPrior):  # (anything else: the relocaliser counts it refused)
+                admitted = self.lease.admit_prior(msg, now)  # only the holder moves the robot's frame
+                self._lease_events()
+                if not admitted:
+                    self.counters["prior_refused"] += 1
+                    return False
             if self.reloc is not None:
                 self.reloc.offer(msg, now, node)
             return False

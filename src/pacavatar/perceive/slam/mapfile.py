@@ -202,18 +202,43 @@ class SavedMap:
     @classmethod
     def from_grid(cls, grid: LogOddsGrid, node_xy: np.ndarray, crop_margin_cells: int = 20) -> SavedMap:
         """The observed part of a rendered grid (plus a margin) and the node positions."""
-        lo = grid.logodds
-        origin = np.asarray(grid.origin_xy, dtype=np.float64)
+        return cls._cropped(grid.logodds, grid.origin_xy, grid.resolution_m, node_xy, crop_margin_cells)
+
+    @classmethod
+    def from_occupancy(
+        cls,
+        grid: OccupancyGrid,
+        node_xy: np.ndarray,
+        p_min: float = 0.12,
+        p_max: float = 0.97,
+        crop_margin_cells: int = 20,
+    ) -> SavedMap:
+        """The map a bus grid shows (``slam/map``, the robot's SLAM as the live operator hears it)
+        with the node positions: each occupancy percentage back to ``l = log(p / (1 - p))``,
+        clipped to the grid's clamps ``[p_min, p_max]`` (``to_log_odds_grid``'s defaults), unknown
+        (-1) as never observed. ``to_occupancy`` made 0 and 100 of the cells past its thresholds,
+        so those come back at the clamps: the same cells free and occupied, each one's certainty
+        lost (what relocalisation and ``Slam.continue_map`` read is which cells are occupied)."""
+        d = np.asarray(grid.data)
+        p = np.clip(d.astype(np.float64) / 100.0, p_min, p_max)
+        lo = np.where(d < 0, 0.0, np.log(p / (1.0 - p)))
+        return cls._cropped(lo, grid.origin_xy, grid.resolution_m, node_xy, crop_margin_cells)
+
+    @classmethod
+    def _cropped(
+        cls, lo: np.ndarray, origin_xy: object, resolution_m: float, node_xy: np.ndarray, crop_margin_cells: int
+    ) -> SavedMap:
+        origin = np.asarray(origin_xy, dtype=np.float64)
         known = lo != 0.0
         if known.any():
             rows, cols = np.flatnonzero(known.any(axis=1)), np.flatnonzero(known.any(axis=0))
             y0, x0 = max(rows[0] - crop_margin_cells, 0), max(cols[0] - crop_margin_cells, 0)
             y1, x1 = rows[-1] + crop_margin_cells + 1, cols[-1] + crop_margin_cells + 1
             lo = lo[y0:y1, x0:x1]
-            origin = origin + np.array([x0, y0]) * grid.resolution_m
+            origin = origin + np.array([x0, y0]) * resolution_m
         return cls(
             logodds=np.ascontiguousarray(lo, dtype=np.float32),
             origin_xy=(float(origin[0]), float(origin[1])),
-            resolution_m=float(grid.resolution_m),
+            resolution_m=float(resolution_m),
             node_xy=np.asarray(node_xy, dtype=np.float64).reshape(-1, 2),
         )
