@@ -187,4 +187,81 @@ def test_live_operator_with_a_model_relocalises_the_robot_and_its_cognition_hear
     assert sent and all(isinstance(m, SlamPrior) and m.map_id == saved.digest() for m in sent)
     cog = op["cognition"]
     assert cog["perceptual_nodes"] > 5 and cog["attentional_points"] > 0, cog
-    assert load_model(d).sessions == 2
+    # the map came from the lease holder, and no recording holds its secret claim
+    got = [m for _, m in read_messages(out / "robot.mcap", topics=[keys.SLAM_PRIOR])]
+    assert got and all(m.claim.startswith("tag:") for m in sent + got)
+    assert rb["lease"]["counters"]["prior_not_holder"] == 0 and rb["counters"]["prior_refused"] == 0
+    # the model now holds the robot's live map: the saved one continued in its frame, with the
+    # saved trajectory and this session's
+    after = load_model(d)
+    assert after.sessions == 2 and after.slam_map.digest() != saved.digest()
+    assert np.array_equal(after.slam_map.node_xy[: len(saved.node_xy)], saved.node_xy)
+    assert len(after.slam_map.node_xy) > len(saved.node_xy)
+    walls = _occupied_xy(saved)
+    assert _occupied_at(after.slam_map, walls) > 0.9  # the saved map's walls are the live map's
+
+
+def _occupied_xy(m: SavedMap) -> np.ndarray:
+    iy, ix = np.nonzero(m.probability() > 0.65)
+    return np.stack([m.origin_xy[0] + (ix + 0.5) * m.resolution_m, m.origin_xy[1] + (iy + 0.5) * m.resolution_m], 1)
+
+
+def _occupied_at(m: SavedMap, xy: np.ndarray) -> float:
+    """The share of the points ``xy`` that fall on occupied cells of ``m`` (outside it: not)."""
+    cells = np.floor((xy - np.asarray(m.origin_xy)) / m.resolution_m).astype(int)
+    h, w = m.shape
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < w) & (cells[:, 1] >= 0) & (cells[:, 1] < h)
+    occ = np.zeros(len(xy), dtype=bool)
+    occ[inside] = m.probability()[cells[inside, 1], cells[inside, 0]] > 0.5
+    return float(occ.mean())
+
+
+@pytest.mark.slow
+def test_live_robot_not_localised_gives_the_operators_cognition_a_fresh_perceptual_gng(tmp_path: Path) -> None:
+    """The operator's model holds places learnt far from the room and a map of elsewhere: the
+    robot is not localised, says so, and maps in its own frame; the operator's cognition drops
+    the old places, learns the robot's map, and the model keeps the robot's map and the leans."""
+    from pacavatar.learn.platform import CognitionConfig, CognitivePlatform
+    from pacavatar.nodes.live import run_live_demo
+    from pacavatar.nodes.model_store import OperatorModel, load_model, save_model
+    from pacavatar.record.reader import read_messages
+
+    far = np.array([42.0, 42.0])
+    platform = CognitivePlatform(CognitionConfig(), seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        platform.observe_free_space(far + rng.uniform(-2, 2, (400, 2)))
+        platform.observe_action(rng.uniform(-1, 1, (200, 2)))
+        platform.flush()
+    n_places, n_leans = platform.perceptual.n_nodes, platform.action.n_nodes
+    lo = np.zeros((60, 80), dtype=np.float32)  # another room: one long wall and free floor
+    lo[5, 5:75] = 3.0
+    lo[10:50, 10:70] = -1.5
+    elsewhere = SavedMap(lo, (40.0, 40.0), 0.05, np.array([[42.0, 42.0]]))
+    d = tmp_path / "model"
+    save_model(d, OperatorModel(platform=platform, slam_map=elsewhere, sessions=1))
+    cfg = tmp_path / "short.toml"
+    cfg.write_text("[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\n")
+    out = tmp_path / "run"
+    res = run_live_demo(
+        out,
+        duration_s=18.0,
+        extra_operator=("--config", str(cfg), "--model", str(d)),
+        extra_robot=("--camera", "none"),
+    )
+    logs = (out / "operator.log").read_text()[-2000:] + (out / "robot.log").read_text()[-2000:]
+    assert res["ok"], logs
+    op, rb = res["summaries"]["operator"], res["summaries"]["robot"]
+    assert rb["relocalisation"]["state"] == FAILED, logs
+    assert op["relocalisation"]["outcome"] == FAILED
+    events = [m for _, m in read_messages(out / "operator.mcap", topics=[keys.EVENTS])]
+    (ev,) = [e for e in events if e.kind == EventKind.COGNITION_NEW_PERCEPTION]
+    assert ev.data["places_dropped"] == n_places and "not localised" in ev.detail
+    after = load_model(d)
+    assert after.sessions == 2
+    p = after.platform
+    assert p.perceptual.n_nodes > 2 and np.min(np.hypot(*(p.perceptual.nodes - far).T)) > 20.0
+    assert p.action.n_nodes >= n_leans - 2  # the operator's leans kept
+    # the robot's own map (in its frame, the room around its start), not the saved one
+    assert after.slam_map.digest() != elsewhere.digest()
+    assert np.all(np.abs(after.slam_map.node_xy) < 10.0) and len(after.slam_map.node_xy) >= 1

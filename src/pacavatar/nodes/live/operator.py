@@ -11,7 +11,10 @@
   the holder; its sequence numbers live in the lease's random window (``LeaseClaim.seq_base``).
   At exit it releases the lease.
 * **Cognition on the robot's map.** The cognition node of the operator side learns from the
-  robot's SLAM map and pose as they arrive over the bus (when the robot runs ``--slam``).
+  robot's SLAM map and pose as they arrive over the bus (when the robot runs ``--slam``). With
+  ``--model DIR`` the folder's saved map goes to the robot as the lease holder (``_prior_step``),
+  and the robot's live map comes back into the folder at the end (``RobotMap``); a robot not
+  localised in the saved map gives the cognition a fresh perceptual GNG (``nodes/live/relocalise.py``).
 * **One HTTP server** (the display's FastAPI app, ``ui/server.py``): the page, its ``/api/...``
   endpoints and ``/ws``, plus ``GET /status`` (the link state up / degraded / down, the round trip,
   the robot's safety state, who holds control) and ``POST /arm`` / ``POST /disarm``. All of it is
