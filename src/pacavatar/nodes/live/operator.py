@@ -967,7 +967,8 @@ def operator_main(argv: list[str] | None = None, hook: SessionHook | None = None
         "--model",
         metavar="DIR",
         dest="model_dir",
-        help="the operator's model folder (cognitive platform, calibration): loaded when present, saved at the end",
+        help="the operator's model folder (cognitive platform, calibration, the robot's SLAM map): loaded when "
+        "present (its map sent to the robot to relocalise in), saved at the end",
     )
     p.add_argument(
         "--model-calibration",
