@@ -161,3 +161,46 @@ def test_operator_sends_the_map_as_the_holder_and_a_failed_relocalisation_resets
     assert back.slam_map.digest() == op.robot_map.saved_map().digest()  # the robot's live map ...
     assert back.slam_map.node_xy.tolist() == [[0.2, 0.1]]  # ... in its own frame (not the saved trajectory)
     assert back.platform.perceptual.n_nodes == p.perceptual.n_nodes
+
+
+def test_a_restarted_robot_maps_in_a_new_frame_the_saved_map_goes_again(tmp_path) -> None:
+    """A new boot id: the robot map kept for the model starts again and the saved map is sent to
+    the new robot program; the places stay while they are the saved map's (the first robot was
+    localised in it) and go when they were the first robot's own frame (it was not)."""
+    d, _ = _model_dir(tmp_path)
+    for first_outcome, kept in (("relocalised", True), (FAILED, False)):
+        op = OperatorRunner(OperatorLiveConfig(http="", model_dir=str(d)))
+        op.build()
+        sent: list[tuple[str, object]] = []
+        op._publish = lambda topic, msg, sent=sent: sent.append((topic, msg))  # no bus in this test
+        cog = op.side.cognition
+        try:
+            now = time.monotonic()
+            op.link.robot_alive, op.link.last_pong_s, op.link.offset_s, op.link.boot_id = True, now, 0.0, "boot1"
+            lease = {"holder": "op", "tag": op.claim.tag}
+            reloc = {"map_id": op.prior.map_id, "state": first_outcome, "reason": "no pose scores 0.55 or more"}
+            op.link.robot_status = {"boot_id": "boot1", "lease": lease, "relocalisation": reloc}
+            op._robot_restart_step(now)
+            op._prior_step(now)
+            assert op.prior.outcome == first_outcome and cog.flush()
+            handlers = dict(op.side.inputs())
+            op._handle(keys.SLAM_POSE, Pose2D(t_s=now, x_m=0.2, y_m=0.1, theta_rad=0.0), now, handlers)
+            op._handle(keys.SLAM_MAP, SlamMap(t_s=now, grid=_grid()), now, handlers)  # the first robot's map
+            for i in range(60):
+                cog.step(1.0 + 0.02 * i, None, np.array([0.2, 0.4]))
+                assert cog.flush()
+            places = cog.node.platform.perceptual.n_nodes
+            assert places > 0 and op.robot_map.latest is not None
+            # the robot program restarts; its old status is still the last one heard
+            op.link.boot_id, op.link.last_pong_s = "boot2", now + 1.0
+            op._robot_restart_step(now + 1.0)
+            assert op.robot_map.latest is None and op.prior.outcome == "" and op.prior.holds(keys.SLAM_MAP)
+            n = len(sent)
+            op._prior_step(now + 1.0)
+            assert len(sent) == n  # the old robot's status names no lease of the new one: nothing sent yet
+            op.link.robot_status = {"boot_id": "boot2", "lease": lease}
+            op._prior_step(now + 1.1)
+            assert [t for t, _ in sent[n:]] == [keys.SLAM_PRIOR, keys.EVENTS]  # the saved map, to the new robot
+            assert cog.flush() and cog.node.platform.perceptual.n_nodes == (places if kept else 0)
+        finally:
+            cog.close()

@@ -62,13 +62,15 @@ def test_a_failed_relocalisation_gives_the_cognition_a_fresh_perceptual_gng() ->
     assert np.array_equal(ids2, ids) and np.array_equal(w2, w)
     (ev,) = [e for e in events if e.kind == EventKind.COGNITION_NEW_PERCEPTION]
     assert ev.data["places_dropped"] == n_places and "no pose scores" in ev.detail and ev.source == "cognition"
-    # once per session: a second failure does not throw away what the new frame has learnt
+    # each call is another new frame (the live operator's restarted robot): what was learnt since goes too
     p.observe_free_space(np.random.default_rng(1).uniform(-1.0, 1.0, (200, 2)))
     p.flush()
-    kept = p.perceptual.n_nodes
+    learnt = p.perceptual.n_nodes
     node.on_message(keys.EVENTS, failed)
-    assert p.perceptual.n_nodes == kept > 0 and len(events) == 1
+    assert learnt > 0 and p.perceptual.n_nodes == 0 and len(events) == 2 and node.new_frames == 2
+    assert events[1].data["places_dropped"] == learnt and np.array_equal(p.action.nodes, action_nodes)
     # and the platform steps on with the new places (neurons follow the fresh GNG)
+    p.observe_free_space(np.random.default_rng(2).uniform(-1.0, 1.0, (200, 2)))
     for k in range(100):
         st = p.step(10.0 + 0.02 * k, np.array([0.2, 0.1]), np.array([0.3, 0.1]))
     assert st.active_perceptual.size > 0 and p.snn.n_neurons == len(ids) + p.perceptual.n_nodes

@@ -97,7 +97,7 @@ class CognitionNode:
         self._graph_t = -math.inf
         self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
         self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
-        self._new_frame = False  # the places were dropped for a new map frame (new_map_frame)
+        self.new_frames = 0  # how often the places were dropped for a new map frame (new_map_frame)
 
     graph_period_s = 1.0
     """How often (session clock) the perceptual GNG goes out on ``cognition/graph``."""
@@ -147,16 +147,14 @@ class CognitionNode:
                 self._world_fed = msg.t_s
                 self.platform.observe_free_space(self.world.free_points(self.samples_per_map, self.rng))
 
-    def new_map_frame(self, t_s: float, why: str) -> bool:
+    def new_map_frame(self, t_s: float, why: str) -> int:
         """The robot was not localised in the saved map (``slam.relocalisation_failed``): its SLAM
         goes on in a frame of its own, so the places learnt in the saved map's frame would sit at
         the wrong places. They are dropped and a fresh perceptual GNG learns the new map
         (``CognitivePlatform.new_perception``); the operator's leans (the action GNG) and the
-        response time stay. Once per session (after it the platform learns in the robot's current
-        frame); ``cognition.new_perception`` on ``events`` says why. True if it happened now."""
-        if self._new_frame:
-            return False
-        self._new_frame = True
+        response time stay; ``cognition.new_perception`` on ``events`` says why. Each call is a new
+        frame (the live operator also calls it for a restarted robot); returns how many places went."""
+        self.new_frames += 1
         dropped = self.platform.new_perception(seed=int(self.rng.integers(1 << 32)))
         self.place = None
         self._poses.clear()
@@ -171,7 +169,7 @@ class CognitionNode:
                 keys.EVENTS,
                 Event(t_s=t_s, kind=EventKind.COGNITION_NEW_PERCEPTION, detail=detail, source="cognition", data=data),
             )
-        return True
+        return dropped
 
     # -- the operator node's cognition -------------------------------------------------------------
     def step(self, t_s: float, robot_xy: Any, cog_nxy: np.ndarray) -> Any:

@@ -262,6 +262,7 @@ class OperatorRunner:
         self._empty_frames = 0  # loop iterations with mattress frames in the empty phase
         self.prior: PriorSender | None = None  # the model's SLAM map on its way to the robot
         self.robot_map = RobotMap()  # the robot's live SLAM map, heard on the bus: saved into the model
+        self._boot_seen: str | None = None  # the robot program's boot id the SLAM frame is of
         self._own_cognition: Any = None  # on_message of the cognition, for OWN_COGNITION_TOPICS
 
     # -- building -------------------------------------------------------------------------------
@@ -371,25 +372,55 @@ class OperatorRunner:
         p = self.prior
         assert p is not None
         off = self.link.offset_s
-        may = self.link.state(now) == "up" and off is not None and self.holds_control()
+        status = self.link.robot_status
+        if status.get("boot_id") != self.link.boot_id:
+            status = {}  # the status of a robot program that has since restarted says nothing of this one
+        may = self.link.state(now) == "up" and off is not None and self.claim.holds(status.get("lease"))
         before = p.outcome
-        p.step(now, may, self.link.robot_status, self._publish, robot_t_s=None if off is None else now + off)
+        p.step(now, may, status, self._publish, robot_t_s=None if off is None else now + off)
         if before or not p.outcome:
             return
         if p.outcome == RELOCALISED:
             self.robot_map.continues(p.saved.node_xy)
-        elif p.outcome == FAILED and self._own_cognition is not None:
+        elif p.outcome == FAILED:
             # (a map too large to send said so on events, which the cognition hears as published)
-            reloc = self.link.robot_status.get("relocalisation") or {}
+            reloc = status.get("relocalisation") or {}
             why = reloc.get("reason") or "the robot's relocalisation failed"
-            ev = Event(
-                t_s=now,
-                kind=EventKind.SLAM_RELOCALISATION_FAILED,
-                detail=f"not localised in the saved map ({why})",
-                source="robot",
-                data={"map_id": p.map_id},
-            )
-            self._own_cognition(keys.EVENTS, ev)  # the robot's own event is recorded as it arrives
+            self._new_map_frame(now, f"not localised in the saved map ({why})", p.map_id)
+
+    def _new_map_frame(self, now: float, detail: str, map_id: str = "") -> None:
+        """Tell the cognition (through its queue, before anything of the new frame) that the robot
+        maps in a frame of its own: it drops the places of the old one (``CognitionNode.new_map_frame``).
+        The robot's own event, if any, is recorded as it arrives; this one goes to the cognition only."""
+        if self._own_cognition is None:
+            return
+        ev = Event(
+            t_s=now, kind=EventKind.SLAM_RELOCALISATION_FAILED, detail=detail, source="robot", data={"map_id": map_id}
+        )
+        self._own_cognition(keys.EVENTS, ev)
+
+    def _robot_restart_step(self, now: float) -> None:
+        """A restarted robot program (a new boot id) maps from scratch, in a frame of its own
+        (its odometry starts again wherever it stands), so the robot map kept for the model starts
+        again. With a saved map it is sent again and the robot's new SLAM topics wait for the
+        outcome; the places learnt so far stay when they are the saved map's (the robot was
+        localised in it, or not told yet: a success puts the new robot in that frame, a failure
+        drops them then). Otherwise (not localised in it before, or no saved map) the places are
+        of the old robot's own frame and go now."""
+        boot = self.link.boot_id
+        if boot is None or boot == self._boot_seen:
+            return
+        first, self._boot_seen = self._boot_seen is None, boot
+        if first:
+            return
+        log.warning("the robot restarted (boot %s): its SLAM maps in a new frame", boot)
+        self.robot_map = RobotMap()
+        p = self.prior
+        if p is not None:
+            self.prior = PriorSender(p.saved, p.limit_bytes, p.resend_s, claim=p.claim)
+            if p.outcome != FAILED:  # ("too large" says so again, from the new sender)
+                return
+        self._new_map_frame(now, f"the robot restarted (boot {boot}): its SLAM maps in a new frame")
 
     # -- calibration ----------------------------------------------------------------------------
     def _load_calibration(self, path: str) -> None:
@@ -764,6 +795,7 @@ class OperatorRunner:
                     next_ping = now + 1.0 / c.ping_rate_hz
                 self._arm_step(now)
                 self._lease_step(now)
+                self._robot_restart_step(now)
                 if self.prior is not None:  # the model's saved map to the robot, until it says how it went
                     self._prior_step(now)
                 if now >= next_status:
