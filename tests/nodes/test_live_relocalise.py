@@ -191,6 +191,7 @@ def test_live_operator_with_a_model_relocalises_the_robot_and_its_cognition_hear
     got = [m for _, m in read_messages(out / "robot.mcap", topics=[keys.SLAM_PRIOR])]
     assert got and all(m.claim.startswith("tag:") for m in sent + got)
     assert rb["lease"]["counters"]["prior_not_holder"] == 0 and rb["counters"]["prior_refused"] == 0
+    assert op["robot_map"]["maps"] >= 2 and op["robot_map"]["nodes"] >= 1, op["robot_map"]
     # the model now holds the robot's live map: the saved one continued in its frame, with the
     # saved trajectory and this session's
     after = load_model(d)

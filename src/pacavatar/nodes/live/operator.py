@@ -705,6 +705,8 @@ class OperatorRunner:
         if self.prior is not None:
             p = self.prior
             st["relocalisation"] = {"map_id": p.map_id, "sent": p.sent, "outcome": p.outcome}
+        if self.cfg.model_dir:  # the robot's live map for the model (RobotMap)
+            st["robot_map"] = {"maps": self.robot_map.maps, "nodes": self.robot_map.nodes}
         return st
 
     # -- the loop -------------------------------------------------------------------------------

@@ -8,9 +8,8 @@ scan (``RelocalisingSlam``); the live robot is another program, started before t
   and the operator holds its control lease, as one ``msgs.SlamPrior`` on ``keys.SLAM_PRIOR``
   stamped in the robot's clock with the operator's lease claim (the log-odds zlib-compressed: a
   room is a few kB; a map whose frame exceeds the topic's payload limit is not sent, and an event
-  says so). It
-  sends it again every ``resend_s`` until the robot's status names its ``map_id``, because a
-  subscriber declared after the publication hears nothing of it. Until the robot's status says
+  says so). It sends it again every ``resend_s`` until the robot's status names its ``map_id``,
+  because a subscriber declared after the publication hears nothing of it. Until the robot's status says
   how relocalisation went, the operator's cognition does not learn from the robot's SLAM map and
   pose (``holds``): those are in a provisional frame that is about to be replaced.
 * **The robot** takes a map only from the lease holder (``ControlLease.admit_prior``, in
@@ -305,6 +304,11 @@ class RobotMap:
             if math.hypot(msg.x_m - x, msg.y_m - y) < self.node_spacing_m:
                 return
         self._xy.append((float(msg.x_m), float(msg.y_m)))
+
+    @property
+    def nodes(self) -> int:
+        """Trajectory nodes of this robot program's frame so far."""
+        return len(self._xy)
 
     def continues(self, node_xy: np.ndarray) -> None:
         self._base_xy = np.asarray(node_xy, dtype=np.float64).reshape(-1, 2)
