@@ -384,6 +384,7 @@ class EventKind:
     SLAM_RELOCALISED = "slam.relocalised"  # the robot found itself in a saved map (perceive/slam/relocalise.py)
     SLAM_RELOCALISATION_FAILED = "slam.relocalisation_failed"  # ... or did not: a new map goes on
     SLAM_PRIOR_SENT = "slam.prior_sent"  # the live operator sent its model's saved map to the robot
+    COGNITION_NEW_PERCEPTION = "cognition.new_perception"  # the map's frame changed: a fresh perceptual GNG
     PORT_LOST = "port_lost"  # the <what> of a device whose port vanished
     SAFETY_PREFIX = "safety."
 
@@ -520,7 +521,9 @@ class SlamPrior:
     little-endian, zlib-compressed and base64-encoded; ``origin_*`` is the world position of the
     lower-left corner of cell (0, 0); ``node_xy_m`` the flattened (x, y) positions of the
     trajectory nodes that built it; ``map_id`` names the map (a digest of its arrays), by which
-    the robot's status acknowledges it."""
+    the robot's status acknowledges it. ``claim`` is the sender's secret control-lease claim
+    (``act/lease.py``): the robot takes a map only from the operator holding the lease, and
+    recordings keep its public tag only (``lease.redact``); ``t_s`` is in the robot's clock."""
 
     t_s: float
     map_id: str
@@ -531,6 +534,7 @@ class SlamPrior:
     height: int
     logodds_zlib: str
     node_xy_m: tuple[float, ...] = ()
+    claim: str = ""
 
 
 @dataclass(frozen=True, slots=True)

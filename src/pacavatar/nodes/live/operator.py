@@ -11,7 +11,10 @@
   the holder; its sequence numbers live in the lease's random window (``LeaseClaim.seq_base``).
   At exit it releases the lease.
 * **Cognition on the robot's map.** The cognition node of the operator side learns from the
-  robot's SLAM map and pose as they arrive over the bus (when the robot runs ``--slam``).
+  robot's SLAM map and pose as they arrive over the bus (when the robot runs ``--slam``). With
+  ``--model DIR`` the folder's saved map goes to the robot as the lease holder (``_prior_step``),
+  and the robot's live map comes back into the folder at the end (``RobotMap``); a robot not
+  localised in the saved map gives the cognition a fresh perceptual GNG (``nodes/live/relocalise.py``).
 * **One HTTP server** (the display's FastAPI app, ``ui/server.py``): the page, its ``/api/...``
   endpoints and ``/ws``, plus ``GET /status`` (the link state up / degraded / down, the round trip,
   the robot's safety state, who holds control) and ``POST /arm`` / ``POST /disarm``. All of it is
@@ -49,7 +52,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from pacavatar.act.lease import LeaseClaim
+from pacavatar.act.lease import LeaseClaim, redact
 from pacavatar.bus import keys
 from pacavatar.bus.zenoh_bus import LINK_STATUS, TIME_PING, TIME_PONG, ZenohBus
 from pacavatar.cliargs import ArgumentParser
@@ -78,7 +81,7 @@ from pacavatar.nodes.live.link import (
     run_program,
     write_summary,
 )
-from pacavatar.nodes.live.relocalise import PriorSender
+from pacavatar.nodes.live.relocalise import FAILED, RELOCALISED, PriorSender, RobotMap
 from pacavatar.nodes.live_config import (
     OperatorLiveConfig,
     device_spec,
@@ -258,6 +261,8 @@ class OperatorRunner:
         self.next_requests = {"accepted": 0, "refused": 0}
         self._empty_frames = 0  # loop iterations with mattress frames in the empty phase
         self.prior: PriorSender | None = None  # the model's SLAM map on its way to the robot
+        self.robot_map = RobotMap()  # the robot's live SLAM map, heard on the bus: saved into the model
+        self._boot_seen: str | None = None  # the robot program's boot id the SLAM frame is of
         self._own_cognition: Any = None  # on_message of the cognition, for OWN_COGNITION_TOPICS
 
     # -- building -------------------------------------------------------------------------------
@@ -317,7 +322,8 @@ class OperatorRunner:
             )
             log.info("model %s: %s", c.model_dir, "; ".join(applied) or "nothing to apply")
             if self.model.slam_map is not None:  # the robot relocalises in it (nodes/live/relocalise.py)
-                self.prior = PriorSender(self.model.slam_map, self.bus.config.payload_limit(keys.SLAM_PRIOR))
+                limit = self.bus.config.payload_limit(keys.SLAM_PRIOR)
+                self.prior = PriorSender(self.model.slam_map, limit, claim=self.claim.claim)  # lease-gated
         if cognition is not None:
             self._own_cognition = cognition.on_message
         self.keeper = DeviceKeeper(  # (the eye tracker too: a gaze device never connected reads nothing)
@@ -339,19 +345,82 @@ class OperatorRunner:
         return self.model is not None and self.cfg.model_calibration and self.node.calibration is not None
 
     def save_model(self) -> bool:
-        """Save the operator's model (``--model DIR``): the cognition node's platform and state and
-        this session's calibration, on top of the loaded model (whose SLAM map is kept as it was:
-        the robot's map does not come back over the bus). Call once the cognition thread has
-        stopped. True if a model was saved."""
+        """Save the operator's model (``--model DIR``): the cognition node's platform and state,
+        this session's calibration and the robot's live SLAM map as it last came over the bus
+        (``RobotMap``; the loaded model's map when none came, or none in the final frame), on top
+        of the loaded model. Call once the cognition thread has stopped. True if a model was saved."""
         if not self.cfg.model_dir or self.side is None:
             return False
+        live_map = self.robot_map.saved_map()
         try:
-            self.model = save_operator_model(self.cfg.model_dir, self.model, operator_side=self._inner_side())
+            self.model = save_operator_model(
+                self.cfg.model_dir, self.model, operator_side=self._inner_side(), slam_map=live_map
+            )
         except OSError as exc:
             log.error("model not saved to %s: %s", self.cfg.model_dir, exc)
             return False
-        log.info("model saved to %s", self.cfg.model_dir)
+        where = "no robot map heard: the saved one kept" if live_map is None else f"map {live_map.shape[::-1]} cells"
+        log.info("model saved to %s (%s)", self.cfg.model_dir, where)
         return True
+
+    def _prior_step(self, now: float) -> None:
+        """The model's saved map to the robot (``nodes/live/relocalise.py``): only while this run
+        holds the lease (the robot refuses anyone else's map), stamped in the robot's clock. Once
+        the robot says how it went: localised, its map continues the saved one (``RobotMap``);
+        not, the cognition is told before it hears the robot's map in a frame of its own (its
+        places of the saved map's frame go: ``CognitionNode.new_map_frame``)."""
+        p = self.prior
+        assert p is not None
+        off = self.link.offset_s
+        status = self.link.robot_status
+        if status.get("boot_id") != self.link.boot_id:
+            status = {}  # the status of a robot program that has since restarted says nothing of this one
+        may = self.link.state(now) == "up" and off is not None and self.claim.holds(status.get("lease"))
+        before = p.outcome
+        p.step(now, may, status, self._publish, robot_t_s=None if off is None else now + off)
+        if before or not p.outcome:
+            return
+        if p.outcome == RELOCALISED:
+            self.robot_map.continues(p.saved.node_xy)
+        elif p.outcome == FAILED:
+            # (a map too large to send said so on events, which the cognition hears as published)
+            reloc = status.get("relocalisation") or {}
+            why = reloc.get("reason") or "the robot's relocalisation failed"
+            self._new_map_frame(now, f"not localised in the saved map ({why})", p.map_id)
+
+    def _new_map_frame(self, now: float, detail: str, map_id: str = "") -> None:
+        """Tell the cognition (through its queue, before anything of the new frame) that the robot
+        maps in a frame of its own: it drops the places of the old one (``CognitionNode.new_map_frame``).
+        The robot's own event, if any, is recorded as it arrives; this one goes to the cognition only."""
+        if self._own_cognition is None:
+            return
+        ev = Event(
+            t_s=now, kind=EventKind.SLAM_RELOCALISATION_FAILED, detail=detail, source="robot", data={"map_id": map_id}
+        )
+        self._own_cognition(keys.EVENTS, ev)
+
+    def _robot_restart_step(self, now: float) -> None:
+        """A restarted robot program (a new boot id) maps from scratch, in a frame of its own
+        (its odometry starts again wherever it stands), so the robot map kept for the model starts
+        again. With a saved map it is sent again and the robot's new SLAM topics wait for the
+        outcome; the places learnt so far stay when they are the saved map's (the robot was
+        localised in it, or not told yet: a success puts the new robot in that frame, a failure
+        drops them then). Otherwise (not localised in it before, or no saved map) the places are
+        of the old robot's own frame and go now."""
+        boot = self.link.boot_id
+        if boot is None or boot == self._boot_seen:
+            return
+        first, self._boot_seen = self._boot_seen is None, boot
+        if first:
+            return
+        log.warning("the robot restarted (boot %s): its SLAM maps in a new frame", boot)
+        self.robot_map = RobotMap()
+        p = self.prior
+        if p is not None:
+            self.prior = PriorSender(p.saved, p.limit_bytes, p.resend_s, claim=p.claim)
+            if p.outcome != FAILED:  # ("too large" says so again, from the new sender)
+                return
+        self._new_map_frame(now, f"the robot restarted (boot {boot}): its SLAM maps in a new frame")
 
     # -- calibration ----------------------------------------------------------------------------
     def _load_calibration(self, path: str) -> None:
@@ -437,7 +506,7 @@ class OperatorRunner:
             self._mat_frame = True
         if self._own_cognition is not None and topic in OWN_COGNITION_TOPICS:
             self._own_cognition(topic, msg)  # gaze, centre of gravity and events, as in the lockstep session
-        self._seen(topic, msg)
+        self._seen(topic, redact(msg) if topic == keys.SLAM_PRIOR else msg)  # (the lease claim: its tag only)
         if self._deferred is not None and topic in (keys.MAT_PRESSURE, keys.OPERATOR_COG):
             self._deferred.append((topic, msg))
         else:
@@ -636,6 +705,8 @@ class OperatorRunner:
         if self.prior is not None:
             p = self.prior
             st["relocalisation"] = {"map_id": p.map_id, "sent": p.sent, "outcome": p.outcome}
+        if self.cfg.model_dir:  # the robot's live map for the model (RobotMap)
+            st["robot_map"] = {"maps": self.robot_map.maps, "nodes": self.robot_map.nodes}
         return st
 
     # -- the loop -------------------------------------------------------------------------------
@@ -659,7 +730,10 @@ class OperatorRunner:
             for topic in OWN_COGNITION_TOPICS:  # ... except what it publishes itself (_publish)
                 if self._own_cognition is not None and handlers.get(topic) == self._own_cognition:
                     del handlers[topic]
-            for topic in (*handlers, keys.EVENTS, keys.BASE_STATE, keys.BASE_CMD_SENT, keys.LIDAR_SCAN):
+            robot_map = (keys.SLAM_MAP, keys.SLAM_POSE) if c.model_dir else ()  # for the model (RobotMap)
+            for topic in dict.fromkeys(
+                (*handlers, keys.EVENTS, keys.BASE_STATE, keys.BASE_CMD_SENT, keys.LIDAR_SCAN, *robot_map)
+            ):
                 self.bus.subscribe(topic, self.inbox.put)
             if c.display or c.http:
                 self._start_server(c.display or c.http)
@@ -723,8 +797,9 @@ class OperatorRunner:
                     next_ping = now + 1.0 / c.ping_rate_hz
                 self._arm_step(now)
                 self._lease_step(now)
+                self._robot_restart_step(now)
                 if self.prior is not None:  # the model's saved map to the robot, until it says how it went
-                    self.prior.step(now, self.link.state(now) == "up", self.link.robot_status, self._publish)
+                    self._prior_step(now)
                 if now >= next_status:
                     self._status = self.status()
                     if self.hub is not None:
@@ -780,6 +855,10 @@ class OperatorRunner:
         self._seen(topic, msg)
         if self.prior is not None and self.prior.holds(topic):
             return  # the robot's map and pose in a frame about to be replaced by the saved map's
+        if topic == keys.SLAM_MAP:
+            self.robot_map.on_map(msg)
+        elif topic == keys.SLAM_POSE:
+            self.robot_map.on_pose(msg)
         handler = handlers.get(topic)
         if handler is not None:
             handler(topic, msg)
@@ -922,7 +1001,8 @@ def operator_main(argv: list[str] | None = None, hook: SessionHook | None = None
         "--model",
         metavar="DIR",
         dest="model_dir",
-        help="the operator's model folder (cognitive platform, calibration): loaded when present, saved at the end",
+        help="the operator's model folder (cognitive platform, calibration, the robot's SLAM map): loaded when "
+        "present (its map sent to the robot to relocalise in), saved at the end",
     )
     p.add_argument(
         "--model-calibration",
