@@ -73,19 +73,27 @@ def _floor_tone(wx, wy, texture, tone_tab):
         fx = (wx + off) * (1.0 / 1.1) + 1000.0
         col = int(fx)
         rx = fx - col
-        if ry < 0.035 or rx < 0.006:
-            return 0.5  # the gap between boards
-        tone = tone_tab[row & 63, col & 63]
-        return tone * (0.94 + 0.08 * rx)  # each board a little lighter towards one end
+        tone = tone_tab[row & 63, col & 63] * (0.94 + 0.08 * rx)  # each board a little lighter towards one end
+        return 0.5 if (ry < 0.035) | (rx < 0.006) else tone  # 0.5: the gap between boards (branch-free)
     if texture == 2:  # 0.3 m tiles with grout
         fx = wx * (1.0 / 0.3) + 1000.0
         fy = wy * (1.0 / 0.3) + 1000.0
         ix = int(fx)
         iy = int(fy)
-        if fx - ix < 0.03 or fy - iy < 0.03:
-            return 0.6
-        return 0.9 + 0.5 * (tone_tab[iy & 63, ix & 63] - 0.82)
+        tone = 0.9 + 0.5 * (tone_tab[iy & 63, ix & 63] - 0.82)
+        return 0.6 if (fx - ix < 0.03) | (fy - iy < 0.03) else tone
     return 1.0
+
+
+@njit(cache=True, fastmath=True, nogil=True)
+def _row_tone(gx, gy, x, y, c, s, texture, tone_tab, wx_out, wy_out, tone_out):
+    """World point and floor tone of each pixel of a row (branch-free, so it vectorises)."""
+    for i in range(gx.shape[0]):
+        wx = x + gx[i] * c - gy[i] * s
+        wy = y + gx[i] * s + gy[i] * c
+        wx_out[i] = wx
+        wy_out[i] = wy
+        tone_out[i] = _floor_tone(wx, wy, texture, tone_tab)
 
 
 @njit(cache=True, fastmath=True, nogil=True)  # nogil: the live robot renders on a thread of its own
@@ -149,19 +157,33 @@ def _render(
     c_inv = 1.0 / c_res
     n_spots = spots.shape[0]
     buf = np.empty((H, W, 3), dtype=np.float32)
+    # the constants in locals: the stores into buf would otherwise make every one a reload per pixel
+    fl_r = floor_rgb[0]
+    fl_g = floor_rgb[1]
+    fl_b = floor_rgb[2]
+    ln_r = line_rgb[0]
+    ln_g = line_rgb[1]
+    ln_b = line_rgb[2]
+    far_r = wall_far_rgb[0]
+    far_g = wall_far_rgb[1]
+    far_b = wall_far_rgb[2]
+    wx_row = np.empty(W)
+    wy_row = np.empty(W)
+    tone_row = np.empty(W)
     for j in range(H):
+        _row_tone(gx[j], gy[j], x, y, c, s, texture, tone_tab, wx_row, wy_row, tone_row)
         for i in range(W):
             k = az_idx[j, i]
             d_w = d_tab[k]
             hd = hdist[j, i]
             if hd < d_w:
                 # 3. floor point in the world frame
-                wx = x + gx[j, i] * c - gy[j, i] * s
-                wy = y + gx[j, i] * s + gy[j, i] * c
-                tone = _floor_tone(wx, wy, texture, tone_tab)
-                r = floor_rgb[0] * tone
-                g = floor_rgb[1] * tone
-                b = floor_rgb[2] * tone
+                wx = wx_row[i]
+                wy = wy_row[i]
+                tone = tone_row[i]
+                r = fl_r * tone
+                g = fl_g * tone
+                b = fl_b * tone
                 # coarse cell: is the line near? (then the fine field is read; near cells lie
                 # well inside the field, which extends 0.1 m beyond the walls)
                 cxi = int((wx - f_x0) * c_inv)
@@ -182,9 +204,9 @@ def _render(
                         if cov > 1.0:
                             cov = 1.0
                         # the tape covers the texture (boards' gaps, grout) completely
-                        r += (line_rgb[0] - r) * cov
-                        g += (line_rgb[1] - g) * cov
-                        b += (line_rgb[2] - b) * cov
+                        r += (ln_r - r) * cov
+                        g += (ln_g - g) * cov
+                        b += (ln_b - b) * cov
                 # cliff spots: dark holes with a soft rim
                 for q in range(n_spots):  # (only the cliff spots in view are passed)
                     ex = wx - spots[q, 0]
@@ -201,9 +223,9 @@ def _render(
                 hit = hit_tab[k]
                 m = prim_mat[hit]
                 if z > mat_h[m] or z < 0.0:
-                    r = wall_far_rgb[0]
-                    g = wall_far_rgb[1]
-                    b = wall_far_rgb[2]
+                    r = far_r
+                    g = far_g
+                    b = far_b
                 else:
                     shade = (0.5 + 0.5 * cos_tab[k]) / (1.0 + 0.03 * d_w * d_w)
                     if z < 0.08:
@@ -212,9 +234,9 @@ def _render(
                     g = mat_rgb[m, 1] * shade
                     b = mat_rgb[m, 2] * shade
             else:
-                r = wall_far_rgb[0]
-                g = wall_far_rgb[1]
-                b = wall_far_rgb[2]
+                r = far_r
+                g = far_g
+                b = far_b
             gn = floor_gain[j, i] if hd < d_w else gain[j, i]
             buf[j, i, 0] = r * gn
             buf[j, i, 1] = g * gn

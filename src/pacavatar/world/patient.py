@@ -50,6 +50,8 @@ from pacavatar.world.seeds import check_repeat, repeat_sequence
 __all__ = ["PatientProfile", "PatientParams", "Patient", "ProfileError", "load_profile", "profile_names"]
 
 G = 9.81
+_NO_OFFSET = np.zeros(2)
+_NO_OFFSET.flags.writeable = False
 
 
 class ProfileError(ValueError):
@@ -272,6 +274,11 @@ class Patient:
         self.params = self._draw(profile)
         self.physics = physics
         self._pos = sensor_positions(geom)
+        self._pos_x = np.ascontiguousarray(self._pos[:, 0])
+        self._pos_y = np.ascontiguousarray(self._pos[:, 1])
+        self._seat_arg = np.empty((3, N_FSR))
+        self._seat_physics: MattressPhysics | None = None
+        self._seat_k: tuple[Any, ...] = ()
         ph = physics
         self._f_half = ph.f_half_n * (1.0 + ph.f_half_spread * self.rng.uniform(-1, 1, N_FSR))
         self._offset = self.rng.uniform(*ph.offset_counts, N_FSR)
@@ -399,28 +406,32 @@ class Patient:
         return p.rom_forward_m * f, p.rom_back_m * f, l, r
 
     def _step(self) -> None:
+        # (scalar float arithmetic in the order the vector form had: the same bits, a third of the time)
         p = self.params
         dt = self._dt
         self.t_s += dt
         while self._decisions and self._decisions[0][0] <= self.t_s:
             self._intent = self._decisions.popleft()[1]
         fwd, back, left, right = self._rom(self.t_s)
-        nx, ny = self._intent
-        target = np.array([nx * (right if nx >= 0 else left), ny * (fwd if ny >= 0 else back)])
+        nx, ny = self._intent.tolist()
+        tx = nx * (right if nx >= 0 else left)
+        ty = ny * (fwd if ny >= 0 else back)
         # Posture lag (first order); toward the weak side it is slower too.
         tau = p.posture_time_constant_s
-        if (p.weak_side == "left" and target[0] < self._posture[0]) or (
-            p.weak_side == "right" and target[0] > self._posture[0]
-        ):
+        px, py = prev = self._posture.tolist()
+        if (p.weak_side == "left" and tx < px) or (p.weak_side == "right" and tx > px):
             tau /= max(0.2, p.weak_side_factor)
-        prev = self._posture.copy()
-        self._posture += (target - self._posture) * (1.0 - math.exp(-dt / tau))
+        k = 1.0 - math.exp(-dt / tau)
+        px += (tx - px) * k
+        py += (ty - py) * k
+        self._posture = np.array((px, py))
         # Postural sway: Ornstein-Uhlenbeck with stationary RMS sway_rms_m per axis.
         ts = p.sway_time_constant_s
         a = math.exp(-dt / ts)
-        self._sway = a * self._sway + p.sway_rms_m * math.sqrt(1 - a * a) * self.rng.standard_normal(2)
+        sx, sy = self._sway.tolist()
+        nsx, nsy = (p.sway_rms_m * math.sqrt(1 - a * a) * self.rng.standard_normal(2)).tolist()
+        self._sway = np.array((a * sx + nsx, a * sy + nsy))
         # Tremor: narrow-band oscillation in its frequency band.
-        self._tremor_offset = np.zeros(2)
         if p.tremor_amp_m > 0 and p.tremor_freq_hz > 0:
             self._tremor_phase += (
                 2 * math.pi * p.tremor_freq_hz * dt
@@ -428,7 +439,7 @@ class Patient:
             )
             am = math.exp(-dt / 2.0)
             self._tremor_amp_mod = am * self._tremor_amp_mod + 0.3 * math.sqrt(1 - am * am) * self.rng.standard_normal()
-            speed = float(np.hypot(*(self._posture - prev))) / dt  # voluntary movement, m/s
+            speed = float(np.hypot(px - prev[0], py - prev[1])) / dt  # voluntary movement, m/s
             move = min(1.0, speed / 0.05)
             if p.tremor_type == "rest":
                 mod = 1.0 - 0.6 * move
@@ -444,6 +455,8 @@ class Patient:
             s = amp * math.sin(self._tremor_phase)
             th = p.tremor_direction_rad
             self._tremor_offset = np.array([s * math.cos(th), s * math.sin(th)])
+        else:
+            self._tremor_offset = _NO_OFFSET
 
     def advance_to(self, t_s: float) -> None:
         while self.t_s + 1e-12 < t_s:
@@ -451,7 +464,7 @@ class Patient:
 
     def centre_of_pressure(self) -> np.ndarray:
         """Where the seat's pressure is centred now (metres, mattress frame)."""
-        return self.neutral + self._posture + self._sway + getattr(self, "_tremor_offset", np.zeros(2))
+        return self.neutral + self._posture + self._sway + getattr(self, "_tremor_offset", _NO_OFFSET)
 
     # -- the mattress -----------------------------------------------------------------------------
     def counts(self, t_s: float) -> np.ndarray:
@@ -461,19 +474,54 @@ class Patient:
         noise = self.rng.normal(0.0, ph.adc_noise_counts, N_FSR)
         if self.phase == "empty":
             c = self._offset + noise
-            return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
-        cx, cy = self.centre_of_pressure()
-        dx = self._pos[:, 0] - cx
-        dy = self._pos[:, 1] - cy
-        s = ph.ischial_sigma_m
-        hs = ph.ischial_half_spacing_m
-        k_i = -1.0 / (2 * s * s)
-        dy2 = dy * dy
-        isch = (np.exp(k_i * ((dx - hs) ** 2 + dy2)) + np.exp(k_i * ((dx + hs) ** 2 + dy2))) / (2 * math.pi * s * s)
-        sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
-        ty = dy - ph.thigh_offset_m
-        thigh = np.exp(-(dx * dx) / (2 * sx * sx) - (ty * ty) / (2 * sy * sy)) / (2 * math.pi * sx * sy)
-        density = (1 - ph.thigh_weight) * 0.5 * isch + ph.thigh_weight * thigh
+        else:
+            c = self._seat_counts(ph, noise)
+        # (np.maximum / np.minimum: what np.clip does, without its slow wrapper)
+        np.rint(c, out=c)
+        np.maximum(c, 0.0, out=c)
+        np.minimum(c, 4095.0, out=c)
+        return c.astype(np.uint16)
+
+    def _seat_counts(self, ph: MattressPhysics, noise: np.ndarray) -> np.ndarray:
+        """The seat's pressure integrated over each sensor, through its divider curve, plus its zero
+        offset and ``noise`` (unrounded counts). The two ischial Gaussians and the thighs' go through
+        one ``np.exp`` (rows of ``arg``); every other operation is the one of the plain formula
+        ``isch = (exp(k (dx - hs)^2 + k dy^2) + exp(...)) / (2 pi s^2)`` etc., in its order."""
+        if self._seat_physics is not ph:  # constants of the seat model (the physics may be replaced)
+            s = ph.ischial_sigma_m
+            sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
+            self._seat_k = (
+                np.array([[ph.ischial_half_spacing_m], [-ph.ischial_half_spacing_m]]),
+                -1.0 / (2 * s * s),
+                2 * math.pi * s * s,
+                2 * sx * sx,
+                2 * sy * sy,
+                2 * math.pi * sx * sy,
+                (1 - ph.thigh_weight) * 0.5,
+                ph.thigh_weight,
+                ph.thigh_offset_m,
+            )
+            self._seat_physics = ph
+        hs, k_i, norm_i, two_sx2, two_sy2, norm_t, w_i, w_t, t_off = self._seat_k
+        cx, cy = self.centre_of_pressure().tolist()
+        dx = self._pos_x - cx
+        dy = self._pos_y - cy
+        arg = self._seat_arg
+        # rows 0, 1: k_i ((dx -+ hs)^2 + dy^2) (dx - (-hs) is dx + hs exactly)
+        isch_arg = arg[:2]
+        np.subtract(dx, hs, out=isch_arg)
+        np.square(isch_arg, out=isch_arg)
+        isch_arg += dy * dy
+        isch_arg *= k_i
+        # row 2: -dx^2 / (2 sx^2) - ty^2 / (2 sy^2)
+        ty = dy - t_off
+        np.subtract(-(dx * dx) / two_sx2, (ty * ty) / two_sy2, out=arg[2])
+        e = np.exp(arg)
+        isch = (e[0] + e[1]) / norm_i
+        thigh = e[2] / norm_t
+        density = w_i * isch + w_t * thigh
         force = self._force_scale * density
-        c = 4095.0 * force / (force + self._f_half) + self._offset + noise
-        return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
+        c = 4095.0 * force / (force + self._f_half)
+        c += self._offset
+        c += noise
+        return c
