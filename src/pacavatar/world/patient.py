@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from pacavatar.msgs import N_FSR
 from pacavatar.perceive.line import LineObservation
@@ -472,56 +473,66 @@ class Patient:
         self.advance_to(t_s)
         ph = self.physics
         noise = self.rng.normal(0.0, ph.adc_noise_counts, N_FSR)
+        out = np.empty(N_FSR, dtype=np.uint16)
         if self.phase == "empty":
-            c = self._offset + noise
-        else:
-            c = self._seat_counts(ph, noise)
-        # (np.maximum / np.minimum: what np.clip does, without its slow wrapper)
-        np.rint(c, out=c)
-        np.maximum(c, 0.0, out=c)
-        np.minimum(c, 4095.0, out=c)
-        return c.astype(np.uint16)
-
-    def _seat_counts(self, ph: MattressPhysics, noise: np.ndarray) -> np.ndarray:
-        """The seat's pressure integrated over each sensor, through its divider curve, plus its zero
-        offset and ``noise`` (unrounded counts). The two ischial Gaussians and the thighs' go through
-        one ``np.exp`` (rows of ``arg``); every other operation is the one of the plain formula
-        ``isch = (exp(k (dx - hs)^2 + k dy^2) + exp(...)) / (2 pi s^2)`` etc., in its order."""
+            _counts_out(self._offset + noise, out)
+            return out
         if self._seat_physics is not ph:  # constants of the seat model (the physics may be replaced)
             s = ph.ischial_sigma_m
             sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
             self._seat_k = (
-                np.array([[ph.ischial_half_spacing_m], [-ph.ischial_half_spacing_m]]),
-                -1.0 / (2 * s * s),
-                2 * math.pi * s * s,
-                2 * sx * sx,
-                2 * sy * sy,
-                2 * math.pi * sx * sy,
-                (1 - ph.thigh_weight) * 0.5,
-                ph.thigh_weight,
-                ph.thigh_offset_m,
+                (ph.ischial_half_spacing_m, -1.0 / (2 * s * s), 2 * sx * sx, 2 * sy * sy, ph.thigh_offset_m),
+                (2 * math.pi * s * s, 2 * math.pi * sx * sy, (1 - ph.thigh_weight) * 0.5, ph.thigh_weight),
             )
             self._seat_physics = ph
-        hs, k_i, norm_i, two_sx2, two_sy2, norm_t, w_i, w_t, t_off = self._seat_k
-        cx, cy = self.centre_of_pressure().tolist()
-        dx = self._pos_x - cx
-        dy = self._pos_y - cy
+        (hs, k_i, two_sx2, two_sy2, t_off), (norm_i, norm_t, w_i, w_t) = self._seat_k
+        # the centre of pressure (centre_of_pressure()'s sum, on floats in its order)
+        (nx, ny), (px, py), (sx_, sy_), (tx, ty) = (
+            self.neutral.tolist(),
+            self._posture.tolist(),
+            self._sway.tolist(),
+            getattr(self, "_tremor_offset", _NO_OFFSET).tolist(),
+        )
         arg = self._seat_arg
-        # rows 0, 1: k_i ((dx -+ hs)^2 + dy^2) (dx - (-hs) is dx + hs exactly)
-        isch_arg = arg[:2]
-        np.subtract(dx, hs, out=isch_arg)
-        np.square(isch_arg, out=isch_arg)
-        isch_arg += dy * dy
-        isch_arg *= k_i
-        # row 2: -dx^2 / (2 sx^2) - ty^2 / (2 sy^2)
+        _seat_exponents(
+            self._pos_x, self._pos_y, nx + px + sx_ + tx, ny + py + sy_ + ty, hs, k_i, two_sx2, two_sy2, t_off, arg
+        )
+        np.exp(arg, out=arg)  # (numpy's exp, as ever: the same bits on every machine numpy gives them)
+        _seat_counts(arg, norm_i, norm_t, w_i, w_t, self._force_scale, self._f_half, self._offset, noise, out)
+        return out
+
+
+# The seat's pressure in two numba kernels around one np.exp: every operation is the one of the
+# plain numpy formula, in its order, with no fast-math (IEEE results identical to numpy's):
+#   dx = x - cx, dy = y - cy; isch = (exp(k_i ((dx - hs)^2 + dy^2)) + exp(k_i ((dx + hs)^2 + dy^2))) / (2 pi s^2)
+#   thigh = exp(-dx^2 / (2 sx^2) - (dy - t_off)^2 / (2 sy^2)) / (2 pi sx sy)
+#   force = scale ((1 - w_t) 0.5 isch + w_t thigh); c = 4095 force / (force + F_half) + offset + noise
+@njit(cache=True)
+def _seat_exponents(pos_x, pos_y, cx, cy, hs, k_i, two_sx2, two_sy2, t_off, arg):  # pragma: no cover - numba
+    for i in range(pos_x.shape[0]):
+        dx = pos_x[i] - cx
+        dy = pos_y[i] - cy
+        dy2 = dy * dy
+        a = dx - hs
+        b = dx + hs
+        arg[0, i] = k_i * (a * a + dy2)
+        arg[1, i] = k_i * (b * b + dy2)
         ty = dy - t_off
-        np.subtract(-(dx * dx) / two_sx2, (ty * ty) / two_sy2, out=arg[2])
-        e = np.exp(arg)
-        isch = (e[0] + e[1]) / norm_i
-        thigh = e[2] / norm_t
-        density = w_i * isch + w_t * thigh
-        force = self._force_scale * density
-        c = 4095.0 * force / (force + self._f_half)
-        c += self._offset
-        c += noise
-        return c
+        arg[2, i] = -(dx * dx) / two_sx2 - (ty * ty) / two_sy2
+
+
+@njit(cache=True)
+def _seat_counts(e, norm_i, norm_t, w_i, w_t, force_scale, f_half, offset, noise, out):  # pragma: no cover - numba
+    for i in range(out.shape[0]):
+        isch = (e[0, i] + e[1, i]) / norm_i
+        thigh = e[2, i] / norm_t
+        force = force_scale * (w_i * isch + w_t * thigh)
+        c = 4095.0 * force / (force + f_half[i]) + offset[i] + noise[i]
+        out[i] = np.uint16(min(max(np.rint(c), 0.0), 4095.0))
+
+
+@njit(cache=True)
+def _counts_out(c, out):  # pragma: no cover - numba
+    """np.clip(np.rint(c), 0, 4095).astype(np.uint16)"""
+    for i in range(out.shape[0]):
+        out[i] = np.uint16(min(max(np.rint(c[i]), 0.0), 4095.0))
