@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -165,3 +167,48 @@ def test_custom_profile_file(tmp_path):
 def test_unknown_profile_name():
     with pytest.raises(ProfileError, match="unknown profile 'nobody'"):
         load_profile("nobody")
+
+
+def plain_counts(p: Patient, noise: np.ndarray) -> np.ndarray:
+    """The seat model as the plain numpy formula (what ``counts`` computed before its kernels)."""
+    ph = p.physics
+    cx, cy = p.centre_of_pressure()
+    dx = p._pos[:, 0] - cx
+    dy = p._pos[:, 1] - cy
+    s, hs = ph.ischial_sigma_m, ph.ischial_half_spacing_m
+    k_i = -1.0 / (2 * s * s)
+    dy2 = dy * dy
+    isch = (np.exp(k_i * ((dx - hs) ** 2 + dy2)) + np.exp(k_i * ((dx + hs) ** 2 + dy2))) / (2 * np.pi * s * s)
+    sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
+    ty = dy - ph.thigh_offset_m
+    thigh = np.exp(-(dx * dx) / (2 * sx * sx) - (ty * ty) / (2 * sy * sy)) / (2 * np.pi * sx * sy)
+    force = p._force_scale * ((1 - ph.thigh_weight) * 0.5 * isch + ph.thigh_weight * thigh)
+    c = 4095.0 * force / (force + p._f_half) + p._offset + noise
+    return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
+
+
+@pytest.mark.parametrize("name", ["essential_tremor", "hemiparesis", "healthy"])
+def test_counts_are_bit_for_bit_the_plain_seat_formula(name):
+    """The numba kernels around np.exp compute exactly what the numpy formula does, step by step,
+    through leans, sway and tremor (a speed-up that changed a bit would change every seed)."""
+    p = Patient(load_profile(name), seed=11)
+    twin = Patient(load_profile(name), seed=11)  # draws the same noise, for the reference
+    for k, phase in enumerate(["empty", "neutral", "forward", "left", "right", "back"]):
+        p.instruct(phase)
+        twin.instruct(phase)
+        for i in range(150):
+            t = (k * 150 + i + 1) * 0.01
+            got = p.counts(t)
+            twin.advance_to(t)
+            noise = twin.rng.normal(0.0, twin.physics.adc_noise_counts, 16)
+            if phase == "empty":
+                want = np.clip(np.rint(twin._offset + noise), 0, 4095).astype(np.uint16)
+            else:
+                want = plain_counts(twin, noise)
+            assert got.dtype == np.uint16 and np.array_equal(got, want), (phase, i)
+    # a replaced physics (clinic/validate does so) is taken up
+    p.physics = dataclasses.replace(p.physics, thigh_weight=0.5, adc_noise_counts=0.0)
+    twin.physics = p.physics
+    got = p.counts(p.t_s + 0.01)
+    twin.advance_to(p.t_s)
+    assert np.array_equal(got, plain_counts(twin, twin.rng.normal(0.0, 0.0, 16)))
