@@ -16,7 +16,9 @@ Per frame:
    motion is visible, the red line from a precomputed 1-cm distance field to its polyline
    (bilinear) with an anti-aliased edge (coverage over the pixel's floor footprint), cliff spots
    dark, and light falling off softly with distance; a 5-cm coarse grid flags the cells near the
-   line, so only those pixels read the fine field (speed: it avoids cache misses).
+   line, so only those pixels read the fine field (speed: it avoids cache misses). Each row's
+   world points and floor tones are computed first, in a branch-free loop of their own (the
+   boards' gaps and the grout are too frequent for a branch).
 4. Vignetting (radial gain) and seeded sensor noise: a counter-based hash of the pixel index and
    a per-frame seed drawn from the world's camera Generator gives two uniforms per pixel, whose
    sum is scaled to ``noise_sigma_dn`` grey levels; this last pass (noise, clamp, round to
