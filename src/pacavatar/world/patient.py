@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from pacavatar.msgs import N_FSR
 from pacavatar.perceive.line import LineObservation
@@ -50,6 +51,8 @@ from pacavatar.world.seeds import check_repeat, repeat_sequence
 __all__ = ["PatientProfile", "PatientParams", "Patient", "ProfileError", "load_profile", "profile_names"]
 
 G = 9.81
+_NO_OFFSET = np.zeros(2)
+_NO_OFFSET.flags.writeable = False
 
 
 class ProfileError(ValueError):
@@ -272,6 +275,11 @@ class Patient:
         self.params = self._draw(profile)
         self.physics = physics
         self._pos = sensor_positions(geom)
+        self._pos_x = np.ascontiguousarray(self._pos[:, 0])
+        self._pos_y = np.ascontiguousarray(self._pos[:, 1])
+        self._seat_arg = np.empty((3, N_FSR))
+        self._seat_physics: MattressPhysics | None = None
+        self._seat_k: tuple[Any, ...] = ()
         ph = physics
         self._f_half = ph.f_half_n * (1.0 + ph.f_half_spread * self.rng.uniform(-1, 1, N_FSR))
         self._offset = self.rng.uniform(*ph.offset_counts, N_FSR)
@@ -399,28 +407,32 @@ class Patient:
         return p.rom_forward_m * f, p.rom_back_m * f, l, r
 
     def _step(self) -> None:
+        # (scalar float arithmetic in the order the vector form had: the same bits, a third of the time)
         p = self.params
         dt = self._dt
         self.t_s += dt
         while self._decisions and self._decisions[0][0] <= self.t_s:
             self._intent = self._decisions.popleft()[1]
         fwd, back, left, right = self._rom(self.t_s)
-        nx, ny = self._intent
-        target = np.array([nx * (right if nx >= 0 else left), ny * (fwd if ny >= 0 else back)])
+        nx, ny = self._intent.tolist()
+        tx = nx * (right if nx >= 0 else left)
+        ty = ny * (fwd if ny >= 0 else back)
         # Posture lag (first order); toward the weak side it is slower too.
         tau = p.posture_time_constant_s
-        if (p.weak_side == "left" and target[0] < self._posture[0]) or (
-            p.weak_side == "right" and target[0] > self._posture[0]
-        ):
+        px, py = prev = self._posture.tolist()
+        if (p.weak_side == "left" and tx < px) or (p.weak_side == "right" and tx > px):
             tau /= max(0.2, p.weak_side_factor)
-        prev = self._posture.copy()
-        self._posture += (target - self._posture) * (1.0 - math.exp(-dt / tau))
+        k = 1.0 - math.exp(-dt / tau)
+        px += (tx - px) * k
+        py += (ty - py) * k
+        self._posture = np.array((px, py))
         # Postural sway: Ornstein-Uhlenbeck with stationary RMS sway_rms_m per axis.
         ts = p.sway_time_constant_s
         a = math.exp(-dt / ts)
-        self._sway = a * self._sway + p.sway_rms_m * math.sqrt(1 - a * a) * self.rng.standard_normal(2)
+        sx, sy = self._sway.tolist()
+        nsx, nsy = (p.sway_rms_m * math.sqrt(1 - a * a) * self.rng.standard_normal(2)).tolist()
+        self._sway = np.array((a * sx + nsx, a * sy + nsy))
         # Tremor: narrow-band oscillation in its frequency band.
-        self._tremor_offset = np.zeros(2)
         if p.tremor_amp_m > 0 and p.tremor_freq_hz > 0:
             self._tremor_phase += (
                 2 * math.pi * p.tremor_freq_hz * dt
@@ -428,7 +440,7 @@ class Patient:
             )
             am = math.exp(-dt / 2.0)
             self._tremor_amp_mod = am * self._tremor_amp_mod + 0.3 * math.sqrt(1 - am * am) * self.rng.standard_normal()
-            speed = float(np.hypot(*(self._posture - prev))) / dt  # voluntary movement, m/s
+            speed = float(np.hypot(px - prev[0], py - prev[1])) / dt  # voluntary movement, m/s
             move = min(1.0, speed / 0.05)
             if p.tremor_type == "rest":
                 mod = 1.0 - 0.6 * move
@@ -444,6 +456,8 @@ class Patient:
             s = amp * math.sin(self._tremor_phase)
             th = p.tremor_direction_rad
             self._tremor_offset = np.array([s * math.cos(th), s * math.sin(th)])
+        else:
+            self._tremor_offset = _NO_OFFSET
 
     def advance_to(self, t_s: float) -> None:
         while self.t_s + 1e-12 < t_s:
@@ -451,7 +465,7 @@ class Patient:
 
     def centre_of_pressure(self) -> np.ndarray:
         """Where the seat's pressure is centred now (metres, mattress frame)."""
-        return self.neutral + self._posture + self._sway + getattr(self, "_tremor_offset", np.zeros(2))
+        return self.neutral + self._posture + self._sway + getattr(self, "_tremor_offset", _NO_OFFSET)
 
     # -- the mattress -----------------------------------------------------------------------------
     def counts(self, t_s: float) -> np.ndarray:
@@ -459,21 +473,66 @@ class Patient:
         self.advance_to(t_s)
         ph = self.physics
         noise = self.rng.normal(0.0, ph.adc_noise_counts, N_FSR)
+        out = np.empty(N_FSR, dtype=np.uint16)
         if self.phase == "empty":
-            c = self._offset + noise
-            return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
-        cx, cy = self.centre_of_pressure()
-        dx = self._pos[:, 0] - cx
-        dy = self._pos[:, 1] - cy
-        s = ph.ischial_sigma_m
-        hs = ph.ischial_half_spacing_m
-        k_i = -1.0 / (2 * s * s)
+            _counts_out(self._offset + noise, out)
+            return out
+        if self._seat_physics is not ph:  # constants of the seat model (the physics may be replaced)
+            s = ph.ischial_sigma_m
+            sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
+            self._seat_k = (
+                (ph.ischial_half_spacing_m, -1.0 / (2 * s * s), 2 * sx * sx, 2 * sy * sy, ph.thigh_offset_m),
+                (2 * math.pi * s * s, 2 * math.pi * sx * sy, (1 - ph.thigh_weight) * 0.5, ph.thigh_weight),
+            )
+            self._seat_physics = ph
+        (hs, k_i, two_sx2, two_sy2, t_off), (norm_i, norm_t, w_i, w_t) = self._seat_k
+        # the centre of pressure (centre_of_pressure()'s sum, on floats in its order)
+        (nx, ny), (px, py), (sx_, sy_), (tx, ty) = (
+            self.neutral.tolist(),
+            self._posture.tolist(),
+            self._sway.tolist(),
+            getattr(self, "_tremor_offset", _NO_OFFSET).tolist(),
+        )
+        arg = self._seat_arg
+        _seat_exponents(
+            self._pos_x, self._pos_y, nx + px + sx_ + tx, ny + py + sy_ + ty, hs, k_i, two_sx2, two_sy2, t_off, arg
+        )
+        np.exp(arg, out=arg)  # (numpy's exp, as ever: the same bits on every machine numpy gives them)
+        _seat_counts(arg, norm_i, norm_t, w_i, w_t, self._force_scale, self._f_half, self._offset, noise, out)
+        return out
+
+
+# The seat's pressure in two numba kernels around one np.exp: every operation is the one of the
+# plain numpy formula, in its order, with no fast-math (IEEE results identical to numpy's):
+#   dx = x - cx, dy = y - cy; isch = (exp(k_i ((dx - hs)^2 + dy^2)) + exp(k_i ((dx + hs)^2 + dy^2))) / (2 pi s^2)
+#   thigh = exp(-dx^2 / (2 sx^2) - (dy - t_off)^2 / (2 sy^2)) / (2 pi sx sy)
+#   force = scale ((1 - w_t) 0.5 isch + w_t thigh); c = 4095 force / (force + F_half) + offset + noise
+@njit(cache=True)
+def _seat_exponents(pos_x, pos_y, cx, cy, hs, k_i, two_sx2, two_sy2, t_off, arg):  # pragma: no cover - numba
+    for i in range(pos_x.shape[0]):
+        dx = pos_x[i] - cx
+        dy = pos_y[i] - cy
         dy2 = dy * dy
-        isch = (np.exp(k_i * ((dx - hs) ** 2 + dy2)) + np.exp(k_i * ((dx + hs) ** 2 + dy2))) / (2 * math.pi * s * s)
-        sx, sy = ph.thigh_sigma_x_m, ph.thigh_sigma_y_m
-        ty = dy - ph.thigh_offset_m
-        thigh = np.exp(-(dx * dx) / (2 * sx * sx) - (ty * ty) / (2 * sy * sy)) / (2 * math.pi * sx * sy)
-        density = (1 - ph.thigh_weight) * 0.5 * isch + ph.thigh_weight * thigh
-        force = self._force_scale * density
-        c = 4095.0 * force / (force + self._f_half) + self._offset + noise
-        return np.clip(np.rint(c), 0, 4095).astype(np.uint16)
+        a = dx - hs
+        b = dx + hs
+        arg[0, i] = k_i * (a * a + dy2)
+        arg[1, i] = k_i * (b * b + dy2)
+        ty = dy - t_off
+        arg[2, i] = -(dx * dx) / two_sx2 - (ty * ty) / two_sy2
+
+
+@njit(cache=True)
+def _seat_counts(e, norm_i, norm_t, w_i, w_t, force_scale, f_half, offset, noise, out):  # pragma: no cover - numba
+    for i in range(out.shape[0]):
+        isch = (e[0, i] + e[1, i]) / norm_i
+        thigh = e[2, i] / norm_t
+        force = force_scale * (w_i * isch + w_t * thigh)
+        c = 4095.0 * force / (force + f_half[i]) + offset[i] + noise[i]
+        out[i] = np.uint16(min(max(np.rint(c), 0.0), 4095.0))
+
+
+@njit(cache=True)
+def _counts_out(c, out):  # pragma: no cover - numba
+    """np.clip(np.rint(c), 0, 4095).astype(np.uint16)"""
+    for i in range(out.shape[0]):
+        out[i] = np.uint16(min(max(np.rint(c[i]), 0.0), 4095.0))
