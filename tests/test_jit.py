@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -44,25 +45,96 @@ def test_the_helper_is_off_when_asked(monkeypatch):
     assert jit.warm_in_background() is None
 
 
+class _FakeHelper:
+    def poll(self):
+        return 0
+
+    def wait(self, timeout=None):
+        return 0
+
+
 def test_the_helper_starts_once_per_process(monkeypatch):
+    from numba.core import dispatcher
+
     calls = []
     monkeypatch.setattr(jit, "_started", False)
     monkeypatch.delenv("PACAVATAR_JIT_WARM", raising=False)
     monkeypatch.setattr(jit, "cold_kernels", lambda entries=None: [{"module": "m", "qualname": "q"}])
-    monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: calls.append((a, k)) or "proc")
+    helper = _FakeHelper()
+    monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: calls.append((a, k)) or helper)
     monkeypatch.setattr(jit, "_helper", None)
-    assert jit.warm_in_background() == "proc"
+    monkeypatch.setattr(jit, "_queue", None)
+    original = dispatcher.Dispatcher.compile
+    assert jit.warm_in_background() is helper
     assert jit.warm_in_background() is None
     assert len(calls) == 1
     argv, kw = calls[0]
-    assert argv[0][1:] == ["-m", "pacavatar.jit", "--reverse"]
+    assert argv[0][1:] == ["-m", "pacavatar.jit", "--helper"]
     assert kw["env"]["PACAVATAR_JIT_WARM"] == "0" and kw["stdout"] is subprocess.DEVNULL
+    folder = Path(kw["env"]["PACAVATAR_JIT_CLAIMS"])
+    # the helper has ended (poll() == 0): the compile wrapper goes and the claims folder with it
+    for _ in range(200):
+        if dispatcher.Dispatcher.compile is original and not folder.exists():
+            break
+        time.sleep(0.01)
+    assert dispatcher.Dispatcher.compile is original
+    assert not folder.exists()
+
+
+def test_a_kernel_is_taken_by_one_process_only(tmp_path):
+    claims = jit._Claims(tmp_path)
+    assert claims.take("a.k") and not claims.take("a.k")
+    assert not claims.is_done("a.k")
+    claims.finish("a.k")
+    assert claims.is_done("a.k")
+    gone = jit._Claims(tmp_path / "gone")  # no folder (the session ended): nobody coordinates
+    assert gone.take("a.k") and gone.is_done("a.k")
+
+
+_QUEUE_PROBE = """
+import json, subprocess, sys, time
+from pathlib import Path
+from pacavatar import jit
+entries = jit.load_kernel_list(Path(sys.argv[1]))
+claims = jit._Claims(sys.argv[2])
+held = jit._key(entries[0])
+assert claims.take(held)  # the helper holds the first kernel and never finishes it, then ends
+helper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(float(__import__('sys').argv[1]))",
+                           sys.argv[3]])
+side = jit._SessionSide(entries, claims, helper)
+disp = jit._dispatcher(entries[0])
+t0 = time.monotonic()
+disp.compile(jit._signatures(entries[0])[0])
+print(json.dumps({"stolen": side.stolen, "waited_s": side.waited_s,
+                  "second_claimed": (claims.folder / (jit._key(entries[1]) + ".claim")).exists(),
+                  "compiled": len(disp.overloads)}))
+side.uninstall()
+"""
+
+
+@pytest.mark.slow
+def test_the_session_compiles_the_next_free_kernel_while_the_helper_holds_one(tmp_path):
+    """The session needs a kernel the helper holds: it compiles the next free one meanwhile (and
+    claims it, so the helper skips it), waits while the helper lives, then has its kernel."""
+    names = ("_hash01", "project_on_closed_polyline")
+    entries = [next(e for e in jit.load_kernel_list() if e["qualname"] == n) for n in names]
+    (tmp_path / "two.json").write_text(json.dumps({"kernels": entries}))
+    (tmp_path / "claims").mkdir()
+    out = _run_args(_QUEUE_PROBE, tmp_path / "cache", [str(tmp_path / "two.json"), str(tmp_path / "claims"), "2"])
+    r = json.loads(out.strip().splitlines()[-1])
+    assert r["stolen"] == ["pacavatar.world.geometry.project_on_closed_polyline"]
+    assert r["second_claimed"] and r["compiled"] == 1
+    assert r["waited_s"] > 0.5  # it waited for the (fake) helper holding the kernel until that ended
 
 
 def _run(code: str, cache: Path) -> str:
+    return _run_args(code, cache, [])
+
+
+def _run_args(code: str, cache: Path, args: list[str]) -> str:
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=SRC, PACAVATAR_JIT_WARM="0")
     return subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, timeout=300
+        [sys.executable, "-c", code, *args], env=env, capture_output=True, text=True, check=True, timeout=300
     ).stdout
 
 

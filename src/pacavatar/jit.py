@@ -2,19 +2,28 @@
 
 Every kernel is ``@njit(cache=True)``: compiled on first use, then loaded from the cache beside the
 sources (``__pycache__``) by later runs. A fresh clone has no cache, and a session compiles its
-~40 kernels one after the other as it first needs them (~40 s of CPU: the world and the camera at
-the start, SLAM with the first scan, the cognitive platform when the drive begins).
+~20 top-level kernels (~32 s of CPU on this machine; the largest: the GNG's ``fit_batch`` 8 s,
+SLAM's ``gauss_newton_refine`` 5.6 s, the platform's ``_cycle`` 4.3 s, the camera's ``_render``
+2.4 s, the robot's ``advance`` 2.3 s) one after the other as it first needs them (the world and the
+camera at the start, SLAM with the first scan, the cognitive platform when the drive begins).
 
 ``warm_in_background()`` (called once per process when a session is built) starts one helper
-process, ``python -m pacavatar.jit``, when some of the kernels a default session uses are not in
-the cache. The helper compiles them **in the reverse order of first use** (``jit_kernels.json``,
-recorded from a default demo by ``python -m pacavatar.jit --record``), so while the session
-compiles the world's kernels it needs now, the helper compiles the cognitive platform's it will
-need later, and each process loads from the cache what the other has already written (numba reads
-a kernel's cache index at its first call). Nothing depends on the helper: a kernel it has not
-compiled yet is compiled by the session as before, a stale entry in the list (a kernel renamed or
-a signature changed) is skipped, and results are the same bit for bit (the same code is compiled
-either way). ``PACAVATAR_JIT_WARM=0`` turns the helper off.
+process, ``python -m pacavatar.jit --helper``, when some of the kernels a default session uses are
+not in the cache, and the two processes share the list (``jit_kernels.json``, recorded from a
+default demo by ``python -m pacavatar.jit --record``, in order of first use) as a two-worker queue:
+whoever is free takes the next kernel nobody has taken, by creating its claim file in a folder
+both know (``PACAVATAR_JIT_CLAIMS``), and writes its ``.done`` file when the kernel is in the
+cache. The session takes a kernel when it first calls it (a wrapper around numba's
+``Dispatcher.compile``, installed only while a helper runs); when the helper holds the one it
+needs, it compiles the next free kernels of the list meanwhile (which it will need soon) and then
+loads the helper's from the cache (numba reads a kernel's cache index at its first call). So no
+kernel is compiled twice and both cores compile from the start; with one shared order the helper
+runs ahead of the session into the platform's kernels while the session calibrates.
+
+Nothing depends on the helper: if it dies or is stopped, the session compiles what is left as
+before; a stale entry in the list (a kernel renamed or a signature changed) is skipped; results
+are the same bit for bit (the same code is compiled either way). ``PACAVATAR_JIT_WARM=0`` turns
+the helper off.
 """
 
 from __future__ import annotations
@@ -27,6 +36,8 @@ import os
 import pickle
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -37,8 +48,11 @@ log = logging.getLogger(__name__)
 
 KERNELS_FILE = Path(__file__).with_name("jit_kernels.json")
 _ENV = "PACAVATAR_JIT_WARM"
+_CLAIMS_ENV = "PACAVATAR_JIT_CLAIMS"
+_WAIT_S = 300.0  # the longest the session waits for one kernel the helper holds
 _started = False
 _helper: subprocess.Popen | None = None
+_queue: _SessionSide | None = None  # the session's side of the shared queue while a helper runs
 
 
 def load_kernel_list(path: Path = KERNELS_FILE) -> list[dict[str, Any]]:
@@ -80,6 +94,143 @@ def _is_cached(disp: Any, sig: tuple) -> bool:
     return key in impl._load_index()  # noqa: SLF001
 
 
+def _key(entry: dict[str, Any]) -> str:
+    return f"{entry['module']}.{entry['qualname']}"
+
+
+class _Claims:
+    """The shared queue: one folder, ``KEY.claim`` (created exclusively: the taker) and
+    ``KEY.done`` (the kernel is in the cache, or its compilation failed) per kernel."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+
+    def take(self, key: str) -> bool:
+        """True if this process now holds ``key`` (or the folder is gone: nobody coordinates)."""
+        try:
+            os.close(os.open(self.folder / f"{key}.claim", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return False
+        except OSError:
+            return True
+        return True
+
+    def finish(self, key: str) -> None:
+        try:
+            (self.folder / f"{key}.done").touch()
+        except OSError:
+            pass
+
+    def is_done(self, key: str) -> bool:
+        return (self.folder / f"{key}.done").exists() or not self.folder.is_dir()
+
+
+def _compile_entry(disp: Any, entry: dict[str, Any], skip_cached: bool, compile_fn: Any = None) -> None:
+    for sig in _signatures(entry):
+        if skip_cached and _is_cached(disp, sig):
+            continue  # written meanwhile by the session (or another helper)
+        (compile_fn or disp.compile)(sig)
+
+
+def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool) -> None:
+    """The helper's loop: the list in order of first use, each kernel nobody has taken."""
+    for e in entries:
+        key = _key(e)
+        if not claims.take(key):
+            continue
+        t0 = time.process_time()
+        try:
+            disp = _dispatcher(e)
+            if disp is not None:
+                _compile_entry(disp, e, skip_cached=True)
+        except Exception as exc:  # noqa: BLE001 - a stale entry: the session compiles what it really needs
+            log.debug("jit helper: %s skipped: %s", key, exc)
+        finally:
+            claims.finish(key)
+        if verbose:
+            print(f"{time.process_time() - t0:7.2f} s  {key}", flush=True)
+
+
+class _SessionSide:
+    """The session's side of the queue: wraps ``Dispatcher.compile`` (numba has no hook before a
+    compilation) for the top-level kernels of the list while the helper runs."""
+
+    def __init__(self, entries: list[dict[str, Any]], claims: _Claims, helper: subprocess.Popen) -> None:
+        from numba.core import dispatcher
+
+        self.entries = entries
+        self.claims = claims
+        self.helper = helper
+        self.index = {_key(e): i for i, e in enumerate(entries)}
+        self.lock = threading.RLock()
+        self.depth = 0  # > 0 inside a compilation (a callee's: passed through)
+        self.waited_s = 0.0
+        self.stolen: list[str] = []
+        self._cls = dispatcher.Dispatcher
+        self._orig = dispatcher.Dispatcher.compile
+        side = self
+
+        def compile_hook(disp: Any, sig: Any) -> Any:
+            return side.compile(disp, sig)
+
+        self._cls.compile = compile_hook  # type: ignore[method-assign,assignment]
+
+    def uninstall(self) -> None:
+        if self._cls.compile is not self._orig:
+            self._cls.compile = self._orig  # type: ignore[method-assign]
+
+    def _helper_alive(self) -> bool:
+        return self.helper.poll() is None
+
+    def compile(self, disp: Any, sig: Any) -> Any:
+        key = f"{disp.py_func.__module__}.{disp.py_func.__qualname__}"
+        i = self.index.get(key)
+        with self.lock:
+            if i is None or self.depth:  # not a listed kernel, or a callee compiled inside another kernel
+                return self._compile(disp, sig)
+            if self.claims.take(key):
+                try:
+                    return self._compile(disp, sig)
+                finally:
+                    self.claims.finish(key)
+            # the helper holds it: compile the next free kernels meanwhile, then load its from the cache
+            t0 = time.monotonic()
+            nxt = i + 1
+            while not self.claims.is_done(key) and self._helper_alive() and time.monotonic() - t0 < _WAIT_S:
+                nxt = self._steal_from(nxt)
+                if nxt < 0:
+                    time.sleep(0.01)
+                    nxt = len(self.entries)
+            self.waited_s += time.monotonic() - t0
+            return self._compile(disp, sig)
+
+    def _compile(self, disp: Any, sig: Any) -> Any:
+        self.depth += 1
+        try:
+            return self._orig(disp, sig)
+        finally:
+            self.depth -= 1
+
+    def _steal_from(self, start: int) -> int:
+        """Compile the first free kernel from ``start`` on; returns where to go on, -1 if none is."""
+        for j in range(start, len(self.entries)):
+            e = self.entries[j]
+            k = _key(e)
+            if not self.claims.take(k):
+                continue
+            try:
+                disp = _dispatcher(e)
+                if disp is not None:
+                    _compile_entry(disp, e, skip_cached=True, compile_fn=lambda s, d=disp: self._compile(d, s))
+                    self.stolen.append(k)
+            except Exception as exc:  # noqa: BLE001 - a stale entry: skipped, as the helper does
+                log.debug("jit: %s skipped: %s", k, exc)
+            finally:
+                self.claims.finish(k)
+            return j + 1
+        return -1
+
+
 def cold_kernels(entries: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
     """The entries with at least one signature not in the cache (stale entries are dropped)."""
     out = []
@@ -106,10 +257,7 @@ def compile_kernels(entries: list[dict[str, Any]], skip_cached: bool = True) -> 
             disp = _dispatcher(e)
             if disp is None:
                 continue
-            for sig in _signatures(e):
-                if skip_cached and _is_cached(disp, sig):
-                    continue  # written meanwhile by the session (or another helper)
-                disp.compile(sig)
+            _compile_entry(disp, e, skip_cached)
         except Exception as exc:  # noqa: BLE001 - a stale entry: the session compiles what it really needs
             log.debug("jit warm: %s.%s skipped: %s", e["module"], e["qualname"], exc)
             continue
@@ -118,8 +266,9 @@ def compile_kernels(entries: list[dict[str, Any]], skip_cached: bool = True) -> 
 
 
 def warm_in_background() -> subprocess.Popen | None:
-    """Start the helper process (once per process) if kernels of the list are not cached."""
-    global _started
+    """Start the helper process (once per process) if kernels of the list are not cached, and
+    share the list with it (``_SessionSide``)."""
+    global _started, _helper, _queue
     if _started or os.environ.get(_ENV, "1") == "0" or os.environ.get("NUMBA_DISABLE_JIT", "0") == "1":
         return None
     _started = True
@@ -129,11 +278,11 @@ def warm_in_background() -> subprocess.Popen | None:
     cold = cold_kernels(entries)
     if not cold:
         return None
-    env = dict(os.environ, **{_ENV: "0"})
-    global _helper
+    folder = tempfile.mkdtemp(prefix="pacavatar-jit-")
+    env = dict(os.environ, **{_ENV: "0", _CLAIMS_ENV: folder})
     try:
         _helper = subprocess.Popen(
-            [sys.executable, "-m", "pacavatar.jit", "--reverse"],
+            [sys.executable, "-m", "pacavatar.jit", "--helper"],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
@@ -142,8 +291,30 @@ def warm_in_background() -> subprocess.Popen | None:
         )
     except OSError as exc:
         log.debug("jit warm: cannot start the helper: %s", exc)
+        _remove(folder)
         return None
+    try:
+        side = _SessionSide(cold, _Claims(folder), _helper)
+    except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helper still fills the cache
+        log.debug("jit warm: no shared queue: %s", exc)
+        return _helper
+    _queue = side
+    threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
     return _helper
+
+
+def _remove(folder: str | Path) -> None:
+    import shutil
+
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _unhook_after_helper(side: _SessionSide, folder: str) -> None:
+    """When the helper has ended, the wrapper goes and the claims folder with it."""
+    side.helper.wait()
+    with side.lock:
+        side.uninstall()
+    _remove(folder)
 
 
 def stop_helper() -> None:
@@ -206,9 +377,11 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     ap = argparse.ArgumentParser(description="compile the session's numba kernels into the cache")
-    ap.add_argument("--reverse", action="store_true", help="last-used kernels first (the background helper)")
+    ap.add_argument("--reverse", action="store_true", help="last-used kernels first")
+    ap.add_argument("--helper", action="store_true", help=f"share the list through ${_CLAIMS_ENV}")
     ap.add_argument("--record", action="store_true", help=f"rewrite {KERNELS_FILE.name} from a default demo")
     ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds of the recorded demo")
+    ap.add_argument("--kernels", default=None, metavar="FILE", help=f"not {KERNELS_FILE.name}")
     ap.add_argument("--verbose", action="store_true")
     args = ap.parse_args(argv)
     if args.record:
@@ -218,7 +391,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"{KERNELS_FILE}: {len(kernels)} kernels")
         return 0
-    entries = cold_kernels()
+    entries = cold_kernels(load_kernel_list(Path(args.kernels)) if args.kernels else None)
+    claims = os.environ.get(_CLAIMS_ENV)
+    if args.helper and claims:
+        _helper_main(entries, _Claims(claims), args.verbose)
+        return 0
     if args.reverse:
         entries = entries[::-1]
     for name, dt in compile_kernels(entries):
