@@ -12,7 +12,6 @@ import json
 import sys
 from typing import Any
 
-from pacavatar.clinic import db
 from pacavatar.clinic.assessment import ESTIMATE_KEYS
 
 __all__ = ["add_db_arguments", "check_target", "main", "record_result"]
@@ -32,12 +31,19 @@ def add_db_arguments(p: argparse.ArgumentParser, patient: bool = True) -> None:
             "--patient", default=None, metavar="ID", help="record the session for this patient in the clinic database"
         )
     p.add_argument(
-        "--db", default=None, metavar="URL", help=f"clinic database, any SQLAlchemy URL (default {db.default_url()})"
+        "--db",
+        default=None,
+        metavar="URL",
+        # not db.default_url(): the database module imports SQLAlchemy, which a program that records nothing
+        # (pacavatar demo without --patient) need not load
+        help="clinic database, any SQLAlchemy URL (default sqlite:///$XDG_DATA_HOME/pacavatar/clinic.db, "
+        "~/.local/share when unset)",
     )
 
 
 def check_target(db_url: str | None, patient_id: str) -> str | None:
     """Before a session: the error line when it could not be recorded (bad ID, bad database)."""
+    from pacavatar.clinic import db
     from pacavatar.clinic.store import PatientError, check_patient_id
 
     try:
@@ -59,6 +65,7 @@ def record_result(
     """After a session: record a ``SessionResult``; returns the line to print."""
     import datetime as dt
 
+    from pacavatar.clinic import db
     from pacavatar.clinic.store import record_session
 
     wall = float(getattr(result, "wall_s", 0.0) or 0.0)
@@ -88,6 +95,8 @@ def _fmt(e: dict[str, Any]) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from pacavatar.clinic import db
+
     p = argparse.ArgumentParser(
         prog="pacavatar patients",
         description="Patients and their sessions in the clinic database.",
@@ -117,7 +126,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pacavatar.clinic import store
+    from pacavatar.clinic import db, store
 
     args = _parser().parse_args(argv)
     if args.cmd == "assess" and args.last < 1:
