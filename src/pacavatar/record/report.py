@@ -9,12 +9,14 @@ the calibration, the events, and â€” when the cognitive platform and SLAM ran â€
 from __future__ import annotations
 
 import base64
+import contextlib
+import gc
 import html
 import io
 import logging
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -713,6 +715,26 @@ SESSION_FIGURES: tuple[FigureJob, ...] = (
 CHILD_FROM = 6
 
 
+FAST_RC = {"axes.titley": 1.0}
+"""Matplotlib settings of the report's figures that change no pixel. ``axes.titley`` None (the
+default) moves each title above top tick labels or a y offset text, measuring every tick label of
+the axes and its siblings at each draw (a fifth of the drawing time); the report's axes have
+neither, so the title stays at 1.0 either way and the PNG bytes are the same."""
+
+
+@contextlib.contextmanager
+def _frozen_heap() -> Iterator[None]:
+    """The session's objects (hundreds of thousands of messages and samples) out of the garbage
+    collector's sight while the figures are drawn: its full collections then scan only the
+    figures' objects (they cost a tenth of the report's CPU), and a forked worker does not touch,
+    and so copy, the parent's pages (``gc.freeze``, which Python documents for this)."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def write_report(
     path: str | Path, result: Any, extra_sections: list[tuple[str, str]] | None = None, parallel: bool = True
 ) -> Path:
@@ -727,7 +749,8 @@ def write_report(
     sc = m.scenario
     cfg = result.config
     score = m.score
-    figs = draw_figures(result, SESSION_FIGURES, plt, parallel=parallel, child_from=CHILD_FROM)
+    with matplotlib.rc_context(FAST_RC), _frozen_heap():
+        figs = draw_figures(result, SESSION_FIGURES, plt, parallel=parallel, child_from=CHILD_FROM)
 
     rows = []
     if score is not None:
