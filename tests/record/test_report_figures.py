@@ -97,3 +97,31 @@ def test_the_worker_ends_even_where_the_parent_ignores_sigterm(monkeypatch):
         signal.signal(signal.SIGTERM, old)
     assert [t for t, _ in out] == ["0 drawn in parent", "1 drawn in child", "2 drawn in child"]
     assert multiprocessing.active_children() == []
+
+
+def test_the_fast_settings_change_no_pixel_of_a_titled_figure():
+    """``FAST_RC`` turns off the title's auto-placement: for axes like the report's (tick labels
+    below, no offset text) the PNG is the same bytes."""
+
+    def draw():
+        fig, axs = plt.subplots(1, 2, figsize=(5, 2.5))
+        axs[0].plot([0, 60, 180], [0.0, -4.0, 7.5])
+        axs[0].set_title("Lateral deviation from the line")
+        axs[1].semilogy([0.5, 5, 15], [1e-6, 1e-3, 1e-5])
+        axs[1].twinx().plot([0, 1], [3, 40], "g--")
+        axs[1].set_title("Spectrum")
+        return report.png(fig)
+
+    default = draw()
+    with matplotlib.rc_context(report.FAST_RC):
+        fast = draw()
+    assert fast == default
+
+
+def test_the_heap_is_frozen_only_while_the_figures_are_drawn():
+    import gc
+
+    before = gc.get_freeze_count()
+    with report._frozen_heap():
+        assert gc.get_freeze_count() > before
+    assert gc.get_freeze_count() == before
