@@ -90,8 +90,8 @@ def main() -> int:
     trees = [("", here)] + ([(" [baseline]", os.path.join(args.baseline, "src"))] if args.baseline else [])
     print(f"session of {args.duration:.0f} s simulated, seed {args.seed}, one process per row\n")
     print(
-        f"{'configuration':62s} {'wall s':>7s} {'(run s)':>8s} {'RTF':>6s} {'RTF run':>8s} "
-        f"{'cpu s':>7s} {'+child s':>8s} {'peak MB':>8s} {'child MB':>8s} {'RMS cm':>7s}"
+        f"{'configuration':62s} {'wall s':>7s} {'(run s)':>8s} {'import s':>8s} {'report s':>8s} {'RTF':>6s} "
+        f"{'RTF run':>8s} {'cpu s':>7s} {'+child s':>8s} {'peak MB':>8s} {'child MB':>8s} {'RMS cm':>7s}"
     )
     for key in names:
         name, devices, record, cold = ROWS[key]
@@ -101,12 +101,13 @@ def main() -> int:
                 print(f"{name + tag:62s} FAILED\n{r}")
                 return 1
             print(
-                f"{name + tag:62s} {r['total_s']:7.1f} {r['run_s']:8.1f} "
+                f"{name + tag:62s} {r['total_s']:7.1f} {r['run_s']:8.1f} {r['import_s']:8.2f} {r['report_s']:8.2f} "
                 f"{args.duration / r['total_s']:6.1f} {args.duration / r['run_s']:8.1f} "
                 f"{r['cpu_s']:7.1f} {r.get('child_cpu_s', 0.0):8.1f} {r['rss_mb']:8.0f} "
                 f"{r.get('child_mb', 0.0):8.0f} {r['rms_cm']:7.2f}"
             )
     print("\nRTF = simulated seconds / wall seconds of the whole process (imports, JIT cache, report included);")
+    print("import s = the imports of the session and the report's modules; report s = write_report (figures, HTML);")
     print(
         "RTF run = the session loop alone. "
         "Goals: RTF >= 20 for the default row, <= 30 s wall for the first run, peak < 400 MB."

@@ -1,16 +1,22 @@
 """Sessions per minute of ``pacavatar experiment`` on the process backend and on Ray, with 1 and
-2 workers, and the scaling efficiency from 1 to 2 (goal: >= 1.8x, issue 13).
+2 workers, and the scaling from 1 to 2 (goal: >= 1.8x, issue 13).
 
-    python bench/bench_experiment.py [--seeds 6] [--duration 45] [--modes full]
+    python bench/bench_experiment.py [--seeds 6] [--duration 45] [--modes full] [--repeat 1]
+    python bench/bench_experiment.py --quick          # 4 sessions of 20 s a row, each row twice
 
 Each row is one whole ``pacavatar experiment`` in a fresh subprocess (imports, the numba cache,
 Ray's start-up and the worker processes count, as they do for a user): ``--seeds`` chains of one
-session each, profile healthy, so every worker count runs the same sessions. "whole" rates divide
-by the subprocess's wall time; "run" rates by the scheduling time the experiment records in its
-run.json (from the first chain submitted to the last row back: the part that scales with workers).
-The last column checks that every row produced the same results.csv apart from the timing
-columns. The machine's load average is printed: on a shared machine the second worker only
-scales if a second core is free.
+session each, profile healthy, so every worker count runs the same sessions (an even number, so
+two workers can share them equally). "whole" rates divide by the subprocess's wall time; "run"
+rates by the scheduling time the experiment records in its run.json (from the first chain
+submitted to the last row back: the part that scales with workers). The session count is read
+from results.csv (a mode such as ``filter`` adds chains). With ``--repeat N`` the 1- and 2-worker
+runs of a backend alternate N times and each row keeps its fastest run, so a burst of load on a
+shared machine does not land on one worker count only. "cpu s/session" is the mean of the
+sessions' own CPU seconds: when it grows from 1 to 2 workers, the two workers did not each have a
+core (the scaling then measures the machine, not the backend). The load average is printed
+before each row; the last column checks that every row produced the same results.csv apart from
+the timing columns.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-TIMING = ("wall_s", "cpu_s")
+from pacavatar.experiment.chain import TIMING_COLUMNS as TIMING  # the columns that differ run to run
 
 
 def _results_without_timing(path: Path) -> str:
@@ -38,70 +44,102 @@ def _results_without_timing(path: Path) -> str:
     return buf.getvalue()
 
 
-def main() -> int:
+def _run_once(args: argparse.Namespace, backend: str, workers: int, out: Path, env: dict) -> dict | str:
+    cmd = [
+        sys.executable,
+        "-m",
+        "pacavatar.experiment",
+        "--profiles",
+        args.profile,
+        "--seeds",
+        str(args.seeds),
+        "--modes",
+        args.modes,
+        "--duration",
+        str(args.duration),
+        "--jobs",
+        str(workers),
+        "--backend",
+        backend,
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        return f"exit {p.returncode}: {p.stderr.strip()[-500:]}"
+    with open(out / "results.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    cpu = [float(r["cpu_s"]) for r in rows if r.get("cpu_s")]
+    return {
+        "wall": wall,
+        "run_s": json.loads((out / "run.json").read_text())["wall_s"],
+        "n": len(rows),
+        "cpu_per_session": sum(cpu) / len(cpu) if cpu else float("nan"),
+        "load": load,
+        "csv": _results_without_timing(out / "results.csv"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=6, help="chains (one session each) per row")
-    ap.add_argument("--duration", type=float, default=45.0, help="simulated seconds per session")
+    ap.add_argument("--seeds", type=int, default=None, help="chains (one session each) per row (default 6; quick 4)")
+    ap.add_argument("--duration", type=float, default=None, help="simulated seconds per session (default 45; quick 20)")
     ap.add_argument("--modes", default="full")
     ap.add_argument("--profile", default="healthy")
-    args = ap.parse_args()
+    ap.add_argument("--backends", default="process,ray", help="comma-separated, of process, ray")
+    ap.add_argument("--repeat", type=int, default=None, help="runs per row, alternating 1 and 2 workers; the fastest")
+    ap.add_argument("--quick", action="store_true", help="4 sessions of 20 s a row, each row twice (about 2 min quiet)")
+    args = ap.parse_args(argv)
+    args.seeds = args.seeds if args.seeds is not None else (4 if args.quick else 6)
+    args.duration = args.duration if args.duration is not None else (20.0 if args.quick else 45.0)
+    args.repeat = args.repeat if args.repeat is not None else (2 if args.quick else 1)
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    if args.seeds < 1 or args.repeat < 1 or not args.duration > 0 or any(b not in ("process", "ray") for b in backends):
+        print("bench_experiment: --seeds, --repeat >= 1, --duration > 0, --backends of process, ray", file=sys.stderr)
+        return 2
     src = str(Path(__file__).resolve().parents[1] / "src")
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    n = args.seeds * len(args.modes.split(","))
     print(
-        f"{n} sessions of {args.duration:.0f} s simulated a row ({args.profile}, modes {args.modes}), one process a row"
+        f"{args.seeds} chains of one {args.duration:.0f} s session a row ({args.profile}, modes {args.modes}), "
+        f"one process a run, fastest of {args.repeat} run(s) a row"
     )
     print(f"load average at start: {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} cores\n")
     hdr = (
-        f"{'backend':8s} {'workers':>7s} {'wall s':>7s} {'sess/min':>9s} {'run s':>7s} {'sess/min (run)':>15s} "
-        f"{'scaling (run)':>14s} {'same results':>13s}"
+        f"{'backend':8s} {'workers':>7s} {'load':>5s} {'sessions':>8s} {'wall s':>7s} {'sess/min':>9s} {'run s':>7s} "
+        f"{'sess/min (run)':>15s} {'cpu s/session':>14s} {'scaling (run)':>14s} {'same results':>13s}"
     )
     print(hdr)
     print("-" * len(hdr))
     ref_csv = None
-    rates: dict[tuple[str, int], float] = {}
     with tempfile.TemporaryDirectory() as d:
-        for backend in ("process", "ray"):
+        for backend in backends:
+            best: dict[int, dict] = {}
+            for k in range(args.repeat):
+                for workers in (1, 2) if k % 2 == 0 else (2, 1):
+                    r = _run_once(args, backend, workers, Path(d) / f"{backend}{workers}-{k}", env)
+                    if isinstance(r, str):
+                        print(f"{backend:8s} {workers:7d} FAILED ({r})")
+                        return 1
+                    if workers not in best or r["run_s"] < best[workers]["run_s"]:
+                        best[workers] = r
             for workers in (1, 2):
-                out = Path(d) / f"{backend}{workers}"
-                cmd = [
-                    sys.executable,
-                    "-m",
-                    "pacavatar.experiment",
-                    "--profiles",
-                    args.profile,
-                    "--seeds",
-                    str(args.seeds),
-                    "--modes",
-                    args.modes,
-                    "--duration",
-                    str(args.duration),
-                    "--jobs",
-                    str(workers),
-                    "--backend",
-                    backend,
-                    "--out",
-                    str(out),
-                    "--no-progress",
-                ]
-                t0 = time.perf_counter()
-                p = subprocess.run(cmd, capture_output=True, text=True, env=env)
-                wall = time.perf_counter() - t0
-                if p.returncode != 0:
-                    print(f"{backend:8s} {workers:7d} FAILED (exit {p.returncode}): {p.stderr.strip()[-500:]}")
-                    return 1
-                run_s = json.loads((out / "run.json").read_text())["wall_s"]
-                rates[(backend, workers)] = 60.0 * n / run_s
-                res = _results_without_timing(out / "results.csv")
-                ref_csv = ref_csv if ref_csv is not None else res
-                scaling = f"{rates[(backend, 2)] / rates[(backend, 1)]:.2f}x" if workers == 2 else ""
+                r = best[workers]
+                rate = 60.0 * r["n"] / r["run_s"]
+                r["rate"] = rate
+                ref_csv = ref_csv if ref_csv is not None else r["csv"]
+                scaling = f"{rate / best[1]['rate']:.2f}x" if workers == 2 else ""
                 print(
-                    f"{backend:8s} {workers:7d} {wall:7.1f} {60.0 * n / wall:9.1f} {run_s:7.1f} "
-                    f"{rates[(backend, workers)]:15.1f} "
-                    f"{scaling:>14s} {'yes' if res == ref_csv else 'NO':>13s}"
+                    f"{backend:8s} {workers:7d} {r['load']:5.1f} {r['n']:8d} {r['wall']:7.1f} "
+                    f"{60.0 * r['n'] / r['wall']:9.1f} {r['run_s']:7.1f} {rate:15.1f} {r['cpu_per_session']:14.2f} "
+                    f"{scaling:>14s} {'yes' if r['csv'] == ref_csv else 'NO':>13s}"
                 )
     print(f"\nload average at end: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
-    print("scaling = sessions/min with 2 workers over 1 worker, scheduling time (goal >= 1.8x).")
+    print("scaling = sessions/min with 2 workers over 1 worker, scheduling time (goal >= 1.8x);")
+    print("load = the 1-minute load average when the row's (fastest) run started: above ~0.5 the second core was busy.")
     return 0
 
 
