@@ -46,16 +46,19 @@ CHILD = textwrap.dedent(
         write_report(out + "/r.html", r)
     t3 = time.perf_counter()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    jit = None
     try:  # a background compile helper (cold cache) must not run on into the next row
-        from pacavatar.jit import stop_helper
-        stop_helper()
+        from pacavatar import jit as _jit
+        jit = _jit.queue_stats() if hasattr(_jit, "queue_stats") else None
+        _jit.stop_helper()
     except ImportError:
         pass
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
     print(json.dumps({"import_s": t1 - t0, "run_s": t2 - t1, "report_s": t3 - t2, "total_s": t3 - t0, "rss_mb": rss,
                       "cpu_s": time.process_time() - c0, "child_cpu_s": ch.ru_utime + ch.ru_stime,
                       "child_mb": ch.ru_maxrss / 1024.0,
-                      "rms_cm": r.metrics.score.rms_m * 100, "within10": r.metrics.score.within_10cm_pct}))
+                      "rms_cm": r.metrics.score.rms_m * 100, "within10": r.metrics.score.within_10cm_pct,
+                      "jit": jit}))
     """
 )
 
@@ -93,6 +96,7 @@ def main() -> int:
         f"{'configuration':62s} {'wall s':>7s} {'(run s)':>8s} {'import s':>8s} {'report s':>8s} {'RTF':>6s} "
         f"{'RTF run':>8s} {'cpu s':>7s} {'+child s':>8s} {'peak MB':>8s} {'child MB':>8s} {'RMS cm':>7s}"
     )
+    notes: list[str] = []
     for key in names:
         name, devices, record, cold = ROWS[key]
         for tag, src in trees:
@@ -106,6 +110,15 @@ def main() -> int:
                 f"{r['cpu_s']:7.1f} {r.get('child_cpu_s', 0.0):8.1f} {r['rss_mb']:8.0f} "
                 f"{r.get('child_mb', 0.0):8.0f} {r['rms_cm']:7.2f}"
             )
+            if r.get("jit"):
+                j = r["jit"]
+                notes.append(
+                    f"{name + tag}: the session compiled {j['compiled_here']} of {j['listed']} cold kernels itself "
+                    f"({j['compiled_ahead']} ahead while waiting), {j['compile_s']:.1f} s compiling, "
+                    f"{j['waited_s']:.1f} s waiting for the helper"
+                )
+    for line in notes:
+        print(line)
     print("\nRTF = simulated seconds / wall seconds of the whole process (imports, JIT cache, report included);")
     print("import s = the imports of the session and the report's modules; report s = write_report (figures, HTML);")
     print(

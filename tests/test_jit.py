@@ -99,10 +99,10 @@ entries = jit.load_kernel_list(Path(sys.argv[1]))
 claims = jit._Claims(sys.argv[2])
 held = jit._key(entries[0])
 assert claims.take(held)  # the helper holds the first kernel and never finishes it, then ends
+disp = jit._dispatcher(entries[0])  # imported before the (fake) helper starts: its seconds are all waiting
 helper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(float(__import__('sys').argv[1]))",
                            sys.argv[3]])
 side = jit._SessionSide(entries, claims, helper)
-disp = jit._dispatcher(entries[0])
 t0 = time.monotonic()
 disp.compile(jit._signatures(entries[0])[0])
 print(json.dumps({"stolen": side.stolen, "waited_s": side.waited_s,

@@ -42,7 +42,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["KERNELS_FILE", "cold_kernels", "compile_kernels", "load_kernel_list", "stop_helper", "warm_in_background"]
+__all__ = [
+    "KERNELS_FILE",
+    "cold_kernels",
+    "compile_kernels",
+    "load_kernel_list",
+    "queue_stats",
+    "stop_helper",
+    "warm_in_background",
+]
 
 log = logging.getLogger(__name__)
 
@@ -164,8 +172,10 @@ class _SessionSide:
         self.index = {_key(e): i for i, e in enumerate(entries)}
         self.lock = threading.RLock()
         self.depth = 0  # > 0 inside a compilation (a callee's: passed through)
-        self.waited_s = 0.0
-        self.stolen: list[str] = []
+        self.waited_s = 0.0  # wall seconds the session waited for kernels the helper held
+        self.compiled: list[str] = []  # the listed kernels this process compiled, in order
+        self.stolen: list[str] = []  # of which compiled ahead while waiting for the helper
+        self.compile_s = 0.0  # wall seconds this process spent compiling listed kernels
         self._cls = dispatcher.Dispatcher
         self._orig = dispatcher.Dispatcher.compile
         side = self
@@ -189,10 +199,13 @@ class _SessionSide:
             if i is None or self.depth:  # not a listed kernel, or a callee compiled inside another kernel
                 return self._compile(disp, sig)
             if self.claims.take(key):
+                t0 = time.monotonic()
                 try:
                     return self._compile(disp, sig)
                 finally:
                     self.claims.finish(key)
+                    self.compiled.append(key)
+                    self.compile_s += time.monotonic() - t0
             # the helper holds it: compile the next free kernels meanwhile, then load its from the cache
             t0 = time.monotonic()
             nxt = i + 1
@@ -218,15 +231,18 @@ class _SessionSide:
             k = _key(e)
             if not self.claims.take(k):
                 continue
+            t0 = time.monotonic()
             try:
                 disp = _dispatcher(e)
                 if disp is not None:
                     _compile_entry(disp, e, skip_cached=True, compile_fn=lambda s, d=disp: self._compile(d, s))
                     self.stolen.append(k)
+                    self.compiled.append(k)
             except Exception as exc:  # noqa: BLE001 - a stale entry: skipped, as the helper does
                 log.debug("jit: %s skipped: %s", k, exc)
             finally:
                 self.claims.finish(k)
+                self.compile_s += time.monotonic() - t0
             return j + 1
         return -1
 
@@ -301,6 +317,22 @@ def warm_in_background() -> subprocess.Popen | None:
     _queue = side
     threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
     return _helper
+
+
+def queue_stats() -> dict[str, Any] | None:
+    """What the session's process did of the shared queue (None when no helper ran): the listed
+    kernels it compiled itself, how many of them ahead while it waited, the wall seconds it spent
+    compiling and waiting for the helper (benchmarks print it)."""
+    if _queue is None:
+        return None
+    q = _queue
+    return {
+        "listed": len(q.entries),
+        "compiled_here": len(q.compiled),
+        "compiled_ahead": len(q.stolen),
+        "compile_s": q.compile_s,
+        "waited_s": q.waited_s,
+    }
 
 
 def _remove(folder: str | Path) -> None:
