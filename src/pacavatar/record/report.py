@@ -715,7 +715,7 @@ SESSION_FIGURES: tuple[FigureJob, ...] = (
 CHILD_FROM = 6
 
 
-FAST_RC = {"axes.titley": 1.0}
+FAST_RC: dict[Any, Any] = {"axes.titley": 1.0}
 """Matplotlib settings of the report's figures that change no pixel. ``axes.titley`` None (the
 default) moves each title above top tick labels or a y offset text, measuring every tick label of
 the axes and its siblings at each draw (a fifth of the drawing time); the report's axes have
