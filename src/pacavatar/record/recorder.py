@@ -144,6 +144,8 @@ class McapRecorder:
             )
         self.counts: dict[str, int] = {}
         self.skip_topics = frozenset(skip_topics)
+        self._lidar_offset = self._msgs.Vector3(x=0.0, y=0.0, z=0.2)  # base_link -> lidar, the same every pose
+        self._no_rotation = self._msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         if config is not None:
             self._writer.write_metadata("config", {k: json.dumps(v) for k, v in config.items()})
         if config_toml is not None:
@@ -229,29 +231,38 @@ class McapRecorder:
         elif topic == keys.BASE_ODOM and isinstance(msg, Odometry):
             self._odom.log(self._pose(msg.t_s, "odom", msg.x_m, msg.y_m, msg.theta_rad), log_time=ns)
         elif topic in (keys.WORLD_POSE, keys.SLAM_POSE) and isinstance(msg, Pose2D):
+            # one timestamp and one rotation for the pose and its transform (the SDK copies what a
+            # message is built from, so shared parts give the same bytes for a third of the objects)
+            stamp = self._stamp(msg.t_s)
+            th = msg.theta_rad
+            rot = m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2))
+            where = m.Vector3(x=msg.x_m, y=msg.y_m, z=0.0)
             ch = self._truth if topic == keys.WORLD_POSE else self._slam_pose
             ch.log(
-                self._pose(msg.t_s, "world" if topic == keys.WORLD_POSE else "map", msg.x_m, msg.y_m, msg.theta_rad),
+                m.PoseInFrame(
+                    timestamp=stamp,
+                    frame_id="world" if topic == keys.WORLD_POSE else "map",
+                    pose=m.Pose(position=where, orientation=rot),
+                ),
                 log_time=ns,
             )
             if topic == keys.WORLD_POSE:
-                th = msg.theta_rad
                 self._tf.log(
                     m.FrameTransforms(
                         transforms=[
                             m.FrameTransform(
-                                timestamp=self._stamp(msg.t_s),
+                                timestamp=stamp,
                                 parent_frame_id="world",
                                 child_frame_id="base_link",
-                                translation=m.Vector3(x=msg.x_m, y=msg.y_m, z=0.0),
-                                rotation=m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2)),
+                                translation=where,
+                                rotation=rot,
                             ),
                             m.FrameTransform(
-                                timestamp=self._stamp(msg.t_s),
+                                timestamp=stamp,
                                 parent_frame_id="base_link",
                                 child_frame_id="lidar",
-                                translation=m.Vector3(x=0.0, y=0.0, z=0.2),
-                                rotation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+                                translation=self._lidar_offset,
+                                rotation=self._no_rotation,
                             ),
                         ]
                     ),
