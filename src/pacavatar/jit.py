@@ -28,6 +28,7 @@ the helper off.
 
 from __future__ import annotations
 
+import atexit
 import base64
 import importlib
 import json
@@ -316,6 +317,9 @@ def warm_in_background() -> subprocess.Popen | None:
         return _helper
     _queue = side
     threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
+    # a session that ends before its helper leaves no claims behind: the helper, finding no folder,
+    # compiles the rest of the list on its own (``_Claims.take``)
+    atexit.register(_remove, folder)
     return _helper
 
 
