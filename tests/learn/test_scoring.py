@@ -8,7 +8,7 @@ from collections import deque
 import numpy as np
 import pytest
 
-from pacavatar.learn.scoring import PredictionScorer, ScoringConfig
+from pacavatar.learn.scoring import PredictionScorer, ScoringConfig, knn_predict
 
 DT = 0.02
 
@@ -79,3 +79,28 @@ def test_bad_config() -> None:
         ScoringConfig(horizon_s=0.0)
     with pytest.raises(ValueError):
         ScoringConfig(knn_k=0)
+
+
+def test_knn_peer_equals_scikit_learns_kneighborsregressor_without_ties() -> None:
+    """The scorer's k-NN (``knn_predict``) is scikit-learn's ``KNeighborsRegressor`` (uniform
+    weights, Euclidean), computed without a tree per instant: the same answer on places that never tie."""
+    from sklearn.neighbors import KNeighborsRegressor
+
+    rng = np.random.default_rng(3)
+    S = np.concatenate([rng.uniform(-2, 2, (700, 2)), rng.normal(0, 0.3, (700, 2))], axis=1)
+    for n in (5, 10, 11, 60, 700):
+        for q in rng.uniform(-2.5, 2.5, (20, 2)):
+            ref = KNeighborsRegressor(n_neighbors=min(10, n)).fit(S[:n, :2], S[:n, 2:]).predict(q[None, :])[0]
+            np.testing.assert_allclose(knn_predict(S[:n], q[0], q[1], 10), ref, rtol=0, atol=1e-12)
+
+
+def test_knn_peer_shares_a_tie_at_the_kth_distance_equally() -> None:
+    """A robot standing still leaves many samples at one place: those tied at the k-th distance
+    count equally, whatever their order (not the first or last k of them)."""
+    near = np.array([[0.0, 0.0, 1.0, 0.0]] * 2)  # two samples nearer than the tie
+    tied = np.array([[1.0, 0.0, 0.0, float(v)] for v in range(6)])  # six at distance 1, leans 0..5
+    S = np.concatenate([near, tied, [[5.0, 5.0, 9.0, 9.0]]])
+    got = knn_predict(S, 0.0, 0.0, 4)  # 2 near + 2 of the 6 tied places: each tied sample 1/3
+    np.testing.assert_allclose(got, [(2 * 1.0) / 4, (2 / 6) * 15 / 4], atol=1e-12)
+    np.testing.assert_allclose(knn_predict(S[::-1].copy(), 0.0, 0.0, 4), got, atol=1e-12)
+    np.testing.assert_allclose(knn_predict(S[:3], 0.0, 0.0, 4), S[:3, 2:].mean(axis=0), atol=1e-12)

@@ -6,9 +6,15 @@ operator's lean are frozen, each made from what was known before ``t``:
 * **prediction**: the cognitive platform's place-specific prediction, read out of the
   perceptual -> action association before the lean at ``t`` was learned;
 * **constant**: the mean of the leans of this session before ``t``;
-* **knn**: scikit-learn's ``KNeighborsRegressor`` (``knn_k`` neighbours, uniform weights) fitted
-  on the (place, lean) samples seen before ``t`` -- this session's, taken every
-  ``sample_period_s``, plus those carried over from earlier sessions -- queried at the place.
+* **knn**: a k-nearest-neighbour regression (``knn_k`` neighbours, Euclidean distance, uniform
+  weights: scikit-learn's ``KNeighborsRegressor`` is the peer) over the (place, lean) samples seen
+  before ``t`` -- this session's, taken every ``sample_period_s``, plus those carried over from
+  earlier sessions -- queried at the place. ``knn_predict`` computes it (the mean lean of the
+  ``knn_k`` samples nearest the place, samples tied at the k-th distance sharing the last places
+  equally): ``tests/learn/test_scoring.py`` requires ``KNeighborsRegressor``'s answer wherever no
+  two samples tie. It replaced a scikit-learn fit (a ball tree) at every instant, about 2 ms each,
+  1 % of a session's CPU; on recorded sessions the k-NN RMSE moved only where the robot stood
+  still, where scikit-learn picks among tied samples by its tree's layout (``docs/cognition.md``).
 
 The **target** is the operator's lean averaged over the next ``horizon_s`` (1 s): the mean of the
 leans sampled in ``(t, t + horizon_s]``. Why: the raw lean carries tremor (4-8 Hz) and sway that no
@@ -28,10 +34,27 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import sklearn
-from sklearn.neighbors import KNeighborsRegressor
 
-__all__ = ["PredictionScorer", "ScoringConfig"]
+__all__ = ["PredictionScorer", "ScoringConfig", "knn_predict"]
+
+
+def knn_predict(samples: np.ndarray, x: float, y: float, k: int) -> np.ndarray:
+    """The k-nearest-neighbour regression at ``(x, y)``: the mean ``(nx, ny)`` of the ``k`` rows of
+    ``samples`` (``(n, 4)``: ``x_m, y_m, nx, ny``) nearest in Euclidean distance; all rows when
+    n <= k. When several rows tie at the k-th distance (a robot standing still leaves many samples
+    at one place), they share the remaining places equally: the mean over every way of breaking
+    the tie, independent of the samples' order (scikit-learn breaks it by its tree's layout)."""
+    n = samples.shape[0]
+    if n <= k:
+        return np.asarray(samples[:, 2:].mean(axis=0))
+    d2 = (samples[:, 0] - x) ** 2 + (samples[:, 1] - y) ** 2
+    kth = d2[np.argpartition(d2, k - 1)[k - 1]]
+    inside = d2 < kth
+    tied = d2 == kth
+    m = int(np.count_nonzero(inside))
+    total = samples[inside, 2:].sum(axis=0)
+    total += samples[tied, 2:].sum(axis=0) * ((k - m) / np.count_nonzero(tied))
+    return np.asarray(total / k)
 
 
 @dataclass(frozen=True)
@@ -112,11 +135,7 @@ class PredictionScorer:
         # target is the leans recorded after it (the running sums from here on)
         if known and t_s >= self._next_score_t and self._lean_n > 0 and len(self._samples) >= c.knn_k:
             self._next_score_t = t_s + c.score_period_s
-            S = self.samples
-            # (the samples are finite and the parameters fixed: sklearn's checks cost more than the fit)
-            with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
-                knn = KNeighborsRegressor(n_neighbors=c.knn_k, algorithm="ball_tree").fit(S[:, :2], S[:, 2:])
-                k_pred = knn.predict(np.array([[px, py]]))[0]
+            k_pred = knn_predict(self.samples, px, py, c.knn_k)
             const = (self._lean_sx / self._lean_n, self._lean_sy / self._lean_n)
             pred = (float(prediction_nxy[0]), float(prediction_nxy[1]))
             self._pending.append((t_s, pred, const, (float(k_pred[0]), float(k_pred[1])),
