@@ -297,3 +297,49 @@ def test_the_readout_trace_survives_the_state() -> None:
     a, b = cog.step(6.0, here, np.array([0.3, 0.5])), back.step(6.0, here, np.array([0.3, 0.5]))
     assert a.prediction == b.prediction
     np.testing.assert_array_equal(a.spikes, b.spikes)
+
+
+def test_a_unit_inserted_next_to_an_associated_place_inherits_its_association() -> None:
+    """A perceptual unit inserted between associated units (eq. 10) starts with the mean of their
+    synapses, so the place does not lose its prediction to units born after the robot left."""
+    cog = CognitivePlatform(CognitionConfig(), seed=1)
+    rng = np.random.default_rng(1)
+    cog.observe_free_space(rng.uniform([0, 0], [2, 2], size=(2000, 2)))
+    cog.flush()
+    here = np.array([1.0, 1.0])
+    for k in range(300):
+        cog.observe_action(np.array([0.0, 0.8]))
+        cog.step(k * 0.02, here, np.array([0.0, 0.8]))
+    old = set(cog.perceptual.node_ids.tolist())
+    snn = cog.snn
+    post = np.array([snn.index_of(n) for n in cog._act.neuron_of.values()])
+
+    def mass(node_id: int) -> float:
+        return float(snn.weights_view[snn.index_of(cog._perc.neuron_of[node_id]), post].sum())
+
+    cog.observe_free_space(rng.uniform([0, 0], [2, 2], size=(3000, 2)))
+    cog.flush()
+    nodes, ids, edges = cog.perceptual.nodes, cog.perceptual.node_ids, cog.perceptual.edges
+    new_near = [r for r in range(ids.size) if int(ids[r]) not in old and np.linalg.norm(nodes[r] - here) < 0.6]
+    assert new_near, "no unit was inserted near the place"
+    checked = 0
+    for r in new_near:
+        nbr = np.concatenate([edges[edges[:, 0] == r, 1], edges[edges[:, 1] == r, 0]])
+        if any(int(ids[j]) in old and mass(int(ids[j])) > 0 for j in nbr):
+            assert mass(int(ids[r])) > 0.0
+            checked += 1
+    assert checked > 0
+
+
+def test_inherit_synapses_takes_the_mean_both_ways() -> None:
+    from pacavatar.learn.snn import SpikeResponseNetwork
+
+    W = np.arange(16, dtype=float).reshape(4, 4) / 100
+    np.fill_diagonal(W, 0.0)
+    net = SpikeResponseNetwork(n_neurons=4, weights=W)
+    net.inherit_synapses(3, [0, 1])
+    got = net.weights
+    np.testing.assert_allclose(got[3, 2], (W[0, 2] + W[1, 2]) / 2)
+    np.testing.assert_allclose(got[2, 3], (W[2, 0] + W[2, 1]) / 2)
+    assert got[3, 3] == 0.0 and got[3, 0] == got[0, 3] == got[3, 1] == 0.0
+    np.testing.assert_allclose(got[:3, :3], W[:3, :3])

@@ -382,17 +382,45 @@ class _Population:
         return True
 
     def sync(self, snn: SpikeResponseNetwork) -> bool:
-        """Follow the GNG's insertions and removals with SNN neurons; True if any."""
+        """Follow the GNG's insertions and removals with SNN neurons; True if any.
+
+        A perceptual unit inserted between two units (eq. 10) gets their association: its neuron
+        inherits the mean synapses of the neurons of its GNG neighbours (``inherit_synapses``), as
+        its reference vector is the mean of theirs. A unit born after the robot left a place would
+        otherwise be silent there, and a place whose nearest units are all such has no prediction
+        (measured: the start of a second session, whose nearest units were inserted in the first
+        after the robot had left). Action units do not inherit: a lean between two others is not
+        their mixture at every place, and the place-specificity test fails with it."""
         events = self.gng.drain_events()
         removed = []
+        inserted = []
         for kind, node_id in events:
             if kind == "insert":
                 self.neuron_of[node_id] = snn.add_neuron(self.group)
+                inserted.append(node_id)
             else:
                 removed.append(self.neuron_of.pop(node_id))
         if removed:
             snn.remove_neurons(removed)
+        if inserted and self.group == PERCEPTUAL and self.gng.n_nodes > 2:
+            self._inherit(snn, inserted)
         return bool(events)
+
+    def _inherit(self, snn: SpikeResponseNetwork, inserted: list[int]) -> None:
+        """The neurons of the ``inserted`` units take the mean synapses of their GNG neighbours'
+        (those that were there before this batch)."""
+        ids = self.gng.node_ids.tolist()
+        row_of = {node_id: r for r, node_id in enumerate(ids)}
+        edges = self.gng.edges
+        new = set(inserted)
+        for node_id in inserted:
+            row = row_of.get(node_id)
+            if row is None:
+                continue  # inserted and removed within the same batch
+            nbr = np.concatenate([edges[edges[:, 0] == row, 1], edges[edges[:, 1] == row, 0]]).tolist()
+            src = [self.neuron_of[ids[r]] for r in nbr if ids[r] not in new]
+            if src:
+                snn.inherit_synapses(self.neuron_of[node_id], src)
 
     def refresh(self, snn: SpikeResponseNetwork) -> None:
         self.nodes = self.gng.nodes if self.gng.n_nodes else np.zeros((0, 2))

@@ -254,6 +254,28 @@ class SpikeResponseNetwork:
             self._W = np.ascontiguousarray(W)
         self._recompute_synaptic_input()
 
+    def inherit_synapses(self, neuron_id: int, from_ids: np.ndarray | list[int]) -> None:
+        """Give a neuron the mean of other neurons' synapses, both ways: ``w_{n,i}`` = mean over
+        ``j`` in ``from_ids`` of ``w_{j,i}`` and ``w_{i,n}`` = mean of ``w_{i,j}`` (dense networks;
+        the self-connection stays 0, so do synapses between the sources and the neuron). The
+        platform uses it for a GNG unit inserted between units ``l`` and ``m`` (eq. 10): its
+        neuron starts with their association as its reference vector starts between theirs."""
+        if self._sparse:
+            raise TypeError("inherit_synapses needs a dense network")
+        n = self.index_of(int(neuron_id))
+        src = np.array([self.index_of(int(i)) for i in from_ids if int(i) != int(neuron_id)], dtype=np.int64)
+        if src.size == 0:
+            return
+        W = self._W
+        row = W[src].mean(axis=0)
+        col = W[:, src].mean(axis=1)
+        W[n] = row
+        W[:, n] = col
+        W[n, n] = 0.0
+        W[n, src] = 0.0
+        W[src, n] = 0.0
+        self._recompute_synaptic_input()
+
     def weight_block(self, pre_index: np.ndarray, post_index: np.ndarray) -> np.ndarray:
         """Dense weights between array indices: rows ``pre_index``, columns ``post_index``."""
         if self._sparse:

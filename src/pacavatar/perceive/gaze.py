@@ -30,7 +30,7 @@ the same code, so they give the same fixations for the same samples.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -339,23 +339,26 @@ class IVTFilter:
         self._buf.extend(new)
         if not self._buf:
             return []
-        t_last = self._buf[-1].t_s
-        out = self._settle(lambda ti: ti <= t_last - self.config.settle_s)
+        out = self._settle(self._buf[-1].t_s - self.config.settle_s)
         self.fixations.extend(out)
         return out
 
     def flush(self) -> list[Fixation]:
-        out = self._settle(lambda ti: True) if self._buf else []
+        out = self._settle(None) if self._buf else []
         out += self._grouper.flush()
         self.fixations.extend(out)
         return out
 
-    def _settle(self, is_settled: Callable[[float], bool]) -> list[Fixation]:
+    def _settle(self, settled_until_s: float | None) -> list[Fixation]:
+        """Feed the grouper the samples from the first unsettled one up to (not including) the
+        first later one not stamped at or before ``settled_until_s`` (None: every sample)."""
         t, x, y, valid = _as_arrays(self._buf)
         labels, xf, yf, _ = classify_samples(t, x, y, valid, self.config)
-        end = self._n_settled
-        while end < len(t) and is_settled(t[end]):
-            end += 1
+        end = len(t)
+        if settled_until_s is not None:  # one array pass, not a Python call per sample
+            late = np.flatnonzero(~(t[self._n_settled :] <= settled_until_s))  # (a NaN stamp is late)
+            if late.size:
+                end = self._n_settled + int(late[0])
         out = self._grouper.feed(
             t[self._n_settled : end],
             xf[self._n_settled : end],
@@ -366,8 +369,9 @@ class IVTFilter:
         # keep enough settled history for the windows of the samples still to settle
         keep_s = 2.0 * self.config.settle_s
         drop = 0
-        while drop < self._n_settled and t[drop] < t[self._n_settled - 1] - keep_s:
-            drop += 1
+        if self._n_settled:
+            kept = np.flatnonzero(~(t[: self._n_settled] < t[self._n_settled - 1] - keep_s))
+            drop = int(kept[0]) if kept.size else self._n_settled
         if drop:
             del self._buf[:drop]
             self._n_settled -= drop
