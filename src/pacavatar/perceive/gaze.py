@@ -328,7 +328,8 @@ class IVTFilter:
     def __init__(self, config: IVTConfig | None = None) -> None:
         self.config = config or IVTConfig()
         self._grouper = _Grouper(self.config)
-        self._buf: list[GazeSample] = []
+        # the samples not yet dropped, as arrays (t, x, y, valid): converted once, when pushed
+        self._buf: tuple[np.ndarray, ...] = _as_arrays([])
         self._n_settled = 0  # samples at the head of _buf already fed to the grouper
         self.fixations: list[Fixation] = []
         self.samples_seen = 0
@@ -336,15 +337,16 @@ class IVTFilter:
     def push(self, samples: Iterable[GazeSample]) -> list[Fixation]:
         new = list(samples)
         self.samples_seen += len(new)
-        self._buf.extend(new)
-        if not self._buf:
+        if new:
+            self._buf = tuple(np.concatenate([a, b]) for a, b in zip(self._buf, _as_arrays(new), strict=True))
+        if not len(self._buf[0]):
             return []
-        out = self._settle(self._buf[-1].t_s - self.config.settle_s)
+        out = self._settle(float(self._buf[0][-1]) - self.config.settle_s)
         self.fixations.extend(out)
         return out
 
     def flush(self) -> list[Fixation]:
-        out = self._settle(None) if self._buf else []
+        out = self._settle(None) if len(self._buf[0]) else []
         out += self._grouper.flush()
         self.fixations.extend(out)
         return out
@@ -352,7 +354,7 @@ class IVTFilter:
     def _settle(self, settled_until_s: float | None) -> list[Fixation]:
         """Feed the grouper the samples from the first unsettled one up to (not including) the
         first later one not stamped at or before ``settled_until_s`` (None: every sample)."""
-        t, x, y, valid = _as_arrays(self._buf)
+        t, x, y, valid = self._buf
         labels, xf, yf, _ = classify_samples(t, x, y, valid, self.config)
         end = len(t)
         if settled_until_s is not None:  # one array pass, not a Python call per sample
@@ -373,7 +375,7 @@ class IVTFilter:
             kept = np.flatnonzero(~(t[: self._n_settled] < t[self._n_settled - 1] - keep_s))
             drop = int(kept[0]) if kept.size else self._n_settled
         if drop:
-            del self._buf[:drop]
+            self._buf = tuple(a[drop:] for a in self._buf)
             self._n_settled -= drop
         return out
 
