@@ -192,7 +192,9 @@ class GrowingNeuralGas:
 
     def _views(self) -> tuple[np.ndarray, ...]:
         assert self._F is not None and self._G is not None and self._I is not None
-        views: tuple[np.ndarray, ...] = _k._views(self._F, self._G, self._I)  # noqa: SLF001 - the kernel module is this class's private half
+        # the kernels' own slicing, run as plain numpy (``py_func``): the same views, without a
+        # compiled call per property read (measured: ~20 us of dispatch, 600 reads a session)
+        views: tuple[np.ndarray, ...] = _k._views.py_func(self._F, self._G, self._I)  # noqa: SLF001 - the kernel module is this class's private half
         return views
 
     @property

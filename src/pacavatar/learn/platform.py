@@ -44,6 +44,7 @@ place- and lean-coded neurons fire, and ``activity()`` measures it (``docs/cogni
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -572,7 +573,7 @@ class CognitivePlatform:
         prediction = self._lean_prediction(out)
         ids = snn.ids
         if out[6]:
-            self._raster.extend((t_s, nid) for nid in ids[spikes].tolist())
+            self._raster.extend(zip(itertools.repeat(t_s), ids[spikes].tolist()))
         self._n_steps += 1
         kp = c.place_k
         return CognitionState(
