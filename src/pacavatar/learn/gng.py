@@ -46,9 +46,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -132,6 +133,7 @@ class GNGConfig:
 
 
 _EVENT_NAMES = {_k.EVENT_INSERT: "insert", _k.EVENT_REMOVE: "remove"}
+_VIEWS_PY = cast(Callable[..., tuple[np.ndarray, ...]], _k._views.py_func)  # noqa: SLF001 - the kernel module is this class's private half
 
 
 class GrowingNeuralGas:
@@ -194,7 +196,7 @@ class GrowingNeuralGas:
         assert self._F is not None and self._G is not None and self._I is not None
         # the kernels' own slicing, run as plain numpy (``py_func``): the same views, without a
         # compiled call per property read (measured: ~20 us of dispatch, 600 reads a session)
-        views: tuple[np.ndarray, ...] = _k._views.py_func(self._F, self._G, self._I)  # noqa: SLF001 - the kernel module is this class's private half
+        views: tuple[np.ndarray, ...] = _VIEWS_PY(self._F, self._G, self._I)
         return views
 
     @property
