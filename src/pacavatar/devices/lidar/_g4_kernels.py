@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["frame_packets", "sample_angles"]
+__all__ = ["fixed_point_step", "frame_packets", "sample_angles", "warm_start"]
 
 _PH = 0x55AA
 _MAX_LSN = 80
@@ -128,3 +128,44 @@ def sample_angles(fsa, lsa, lsn, offsets, samples, second_level_deg):  # pragma:
             angles[n] = a
             dist[n] = samples[n] * 0.25
     return angles, dist, needs_mod
+
+
+@njit(cache=True, nogil=True)
+def warm_start(a, warm_corr, slots_per_deg, to_rad, slot, bearing, rad):  # pragma: no cover - compiled
+    """The emulator's first guess for raw angles ``a`` (deg, [0, 360)): ``slot`` = the warm-start
+    slot of each angle, ``bearing`` = ``a`` + the correction found there one revolution earlier,
+    ``rad`` = ``bearing * to_rad`` (what the body is asked). The arithmetic of the numpy version
+    (``(a * slots).astype(int64)``, ``a + warm[slot]``, ``bearing * to_rad``), element by element."""
+    for k in range(a.shape[0]):
+        s = np.int64(a[k] * slots_per_deg)
+        slot[k] = s
+        b = a[k] + warm_corr[s]
+        bearing[k] = b
+        rad[k] = b * to_rad
+
+
+@njit(cache=True, nogil=True)
+def fixed_point_step(
+    a, r, bearing, lo_mm4, hi_mm4, second_level_deg, to_rad, slot, warm_corr, tol, last, words, new, rad
+):  # pragma: no cover - compiled; tested through G4Emulator
+    """One iteration of the emulator's fixed point ``b = a + c(D(b))`` on the ranges ``r`` (m)
+    measured at ``bearing``: ``words`` = the sample words (``rint(4000 r)`` within
+    ``[lo_mm4, hi_mm4]``, else 0), ``new`` = ``a`` + the correction of each valid word (an invalid
+    sample keeps its bearing), ``rad`` = ``new * to_rad``. Returns the largest
+    ``|new - bearing| * word`` (deg x 4 mm); when it is below ``tol`` or ``last``, the corrections
+    ``new - a`` go into ``warm_corr[slot]`` (later entries win, as numpy's fancy assignment)."""
+    err = 0.0
+    for k in range(a.shape[0]):
+        x = r[k] * 4000.0
+        w = np.uint16(np.rint(x)) if (x >= lo_mm4 and x <= hi_mm4) else np.uint16(0)
+        words[k] = w
+        b = a[k] + second_level_deg[w] if w > 0 else bearing[k]
+        e = abs(b - bearing[k]) * np.float64(w)
+        if e > err:
+            err = e
+        new[k] = b
+        rad[k] = b * to_rad
+    if last or err < tol:
+        for k in range(a.shape[0]):
+            warm_corr[slot[k]] = new[k] - a[k]
+    return err

@@ -22,7 +22,9 @@ It answers every §2 command of ``shared/protocols/g4.md`` with the exact bytes 
 * distances of ``nan``, below ``min_range_m`` or above ``max_range_m`` are sent as 0 (invalid).
 
 Packet generation is vectorised: each ``poll`` builds all due packets with a few numpy calls and
-one ``body.measure`` per group of at most ``max_samples_per_measure`` samples and iteration.
+one ``body.measure`` per group of at most ``max_samples_per_measure`` samples and iteration; the
+fixed-point arithmetic between body queries is one compiled pass per iteration
+(``_g4_kernels.fixed_point_step``, the numpy version's operations element by element).
 
 ``StaticRoomBody`` is a ``LidarBody`` for a fixed rectangular room (tests and demos).
 """
@@ -36,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pacavatar.devices.lidar._g4_kernels import fixed_point_step, warm_start
 from pacavatar.devices.lidar.body import LidarBody
 from pacavatar.devices.lidar.g4_codec import (
     FREQ_STEP_CMDS,
@@ -59,6 +62,7 @@ log = logging.getLogger(__name__)
 _WARM_SLOTS_PER_DEG = 10
 _FIXED_POINT_TOL_MM = 1.0  # fixed-point tolerance: 1 mm of arc at the sample's range
 _FIXED_POINT_TOL_MM4_DEG = _FIXED_POINT_TOL_MM * 4.0 * 180.0 / math.pi  # the same in (deg x 4 mm)
+_CW_DEG_TO_CCW_RAD = -math.pi / 180.0  # the G4's clockwise degrees -> the body's counter-clockwise radians
 _MIN_FREQ_CENTIHZ = 500  # §1: 5-12 Hz
 _MAX_FREQ_CENTIHZ = 1200
 
@@ -333,28 +337,34 @@ class G4Emulator:
         """
         g = self.max_samples_per_measure
         lo_mm4, hi_mm4 = self.min_range_m * 4000.0, self.max_range_m * 4000.0
+        warm = self._warm_corr
+        iterations = max(self.fixed_point_iterations, 1)
         parts = []
         for s in range(0, len(raw_deg), g):
             a = raw_deg[s : s + g]
-            t = self._scan_t0 + (k0 + s + 0.5 * (len(a) - 1)) / self._scan_fs  # group mid-time
-            slot = (a * _WARM_SLOTS_PER_DEG).astype(np.int64)  # a in [0, 360)
-            bearing = a + self._warm_corr[slot]
-            for _ in range(max(self.fixed_point_iterations, 1)):
-                r = np.asarray(self.body.measure(t, bearing * (-math.pi / 180.0)), np.float64)  # CW deg -> CCW rad
-                r_mm4 = r * 4000.0
-                words = np.rint(np.where((r_mm4 >= lo_mm4) & (r_mm4 <= hi_mm4), r_mm4, 0.0)).astype(
-                    np.uint16
-                )  # nan -> 0
+            n = len(a)
+            t = self._scan_t0 + (k0 + s + 0.5 * (n - 1)) / self._scan_fs  # group mid-time
+            slot = np.empty(n, np.int64)  # a in [0, 360)
+            bearing = np.empty(n)
+            rad = np.empty(n)
+            warm_start(a, warm, _WARM_SLOTS_PER_DEG, _CW_DEG_TO_CCW_RAD, slot, bearing, rad)
+            for it in range(iterations):
+                r = np.ascontiguousarray(self.body.measure(t, rad), np.float64)
+                words = np.empty(n, np.uint16)
+                new = np.empty(n)
+                rad = np.empty(n)
                 # b = a + c(D(b)); an invalid sample (sent as 0, so never corrected by the driver)
-                # keeps its bearing and does not hold up convergence.
-                new = np.where(words > 0, a + SECOND_LEVEL_TABLE_DEG.take(words), bearing)
-                # Converged when no sample moves more than the tolerance along its arc (range
-                # noise makes c(D) jitter by ~21.8 sigma / D mm of arc, below it beyond ~0.2 m).
-                converged = (np.abs(new - bearing) * words).max() < _FIXED_POINT_TOL_MM4_DEG
+                # keeps its bearing and does not hold up convergence. Converged when no sample
+                # moves more than the tolerance along its arc (range noise makes c(D) jitter by
+                # ~21.8 sigma / D mm of arc, below it beyond ~0.2 m); then (or after the last
+                # iteration) the corrections are kept as the next revolution's warm start.
+                err = fixed_point_step(
+                    a, r, bearing, lo_mm4, hi_mm4, SECOND_LEVEL_TABLE_DEG, _CW_DEG_TO_CCW_RAD,
+                    slot, warm, _FIXED_POINT_TOL_MM4_DEG, it == iterations - 1, words, new, rad,
+                )  # fmt: skip
                 bearing = new
-                if converged:
+                if err < _FIXED_POINT_TOL_MM4_DEG:
                     break
-            self._warm_corr[slot] = bearing - a
             parts.append(words)
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
