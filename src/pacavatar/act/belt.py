@@ -92,7 +92,8 @@ class BeltController:
             if phase < 0.5:
                 inten = inten.copy()
                 inten[obstacle_motor(ob[0])] = c.obstacle_intensity
-        changed = self._last is None or not np.array_equal(inten, self._last)
+        # (8,) uint8 both: comparing their lists is np.array_equal's answer without its overhead
+        changed = self._last is None or inten.tolist() != self._last.tolist()
         due = (t_s - self._last_sent_t) * 1000.0 >= self.config.resend_period_ms - 1e-6  # float tick jitter
         if not (changed or due):
             return None

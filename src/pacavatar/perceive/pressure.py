@@ -18,6 +18,7 @@ The chain, for each FSR16 frame (raw 12-bit counts, ``boards.md`` layout):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,7 +98,7 @@ def apply_dead_zone(n: float, dz: float) -> float:
     a = abs(n)
     if a <= dz:
         return 0.0
-    return float(np.copysign((a - dz) / (1.0 - dz), n))
+    return math.copysign((a - dz) / (1.0 - dz), n)
 
 
 class CogEstimator:
@@ -118,12 +119,23 @@ class CogEstimator:
         self.mat = mat
         self._off = np.asarray(mat.offsets, dtype=np.float64)
         self._gain = np.asarray(mat.gains, dtype=np.float64)
+        self._unit_gain = bool(np.all(self._gain == 1.0))
+        self._divider = mat.curve == "divider"
 
     def loads(self, counts: np.ndarray) -> np.ndarray:
-        """Calibrated load per channel (force units, >= 0)."""
+        """Calibrated load per channel (force units, >= 0).
+
+        ``gain * counts_to_force(max(counts - offset, 0))`` with fewer numpy calls (this runs for
+        every frame, 100 times a second): the clip to 0..4094 as two in-place bounds, and the
+        multiplications by a unit ``f_half`` or gain (exact) left out, so the same bits."""
         c = np.asarray(counts, dtype=np.float64) - self._off
         np.maximum(c, 0.0, out=c)
-        return np.asarray(self._gain * counts_to_force(c, self.mat.curve))
+        if self._divider:
+            np.minimum(c, ADC_MAX - 1.0, out=c)
+            c = c / (ADC_MAX - c)
+        else:
+            c = counts_to_force(c, self.mat.curve)  # linear, or an unknown curve's ValueError
+        return c if self._unit_gain else self._gain * c
 
     def raw_cog(self, counts: np.ndarray) -> tuple[float, float, float]:
         """(x_m, y_m, total_load) before the operator's calibration; x, y are nan when empty."""
@@ -136,7 +148,7 @@ class CogEstimator:
 
     def estimate(self, frame: PressureFrame) -> CenterOfGravity:
         x, y, total = self.raw_cog(frame.counts)
-        if not np.isfinite(x):
+        if not math.isfinite(x):
             return CenterOfGravity(t_s=frame.t_s, x_m=0.0, y_m=0.0, total_load=total, valid=False)
         op = self.operator
         nx, ny = op.normalise(x, y)

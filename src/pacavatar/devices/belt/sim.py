@@ -16,7 +16,8 @@ TTL_MAX_MS = 65535
 
 def clip_pattern(pattern: BeltPattern) -> BeltPattern:
     """The pattern a belt actually applies: intensities clipped to 0..255 (uint8), ttl to 1..65535 ms."""
-    levels = np.clip(np.asarray(pattern.intensities, dtype=np.int64).reshape(-1), 0, 255).astype(np.uint8)
+    levels = np.asarray(pattern.intensities, dtype=np.int64).reshape(-1)
+    levels = np.minimum(np.maximum(levels, 0), 255).astype(np.uint8)  # np.clip's result, without its overhead
     if levels.shape != (N_BELT,):
         raise ValueError(f"a belt pattern has {N_BELT} intensities, got {levels.shape[0]}")
     levels.flags.writeable = False
