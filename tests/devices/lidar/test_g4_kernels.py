@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from pacavatar.devices.lidar import _g4_kernels
 from pacavatar.devices.lidar.g4_codec import (
     SECOND_LEVEL_TABLE_DEG,
     G4PacketFramer,
@@ -93,3 +94,84 @@ def test_compiled_angles_follow_the_formulas() -> None:
             assert math.isclose(angles[n], a % 360.0, abs_tol=1e-9) or math.isclose(abs(angles[n] - a % 360.0), 360.0)
             assert dist[n] == v / 4.0
     assert angles.min() >= 0.0 and angles.max() < 360.0
+
+
+# -- the emulator's kernels against the numpy versions they replaced (same bits) -----------------
+
+
+def _numpy_layout(u, short, rest, k0, fc, fs):
+    """The emulator's revolution layout as numpy computed it before plan_layout."""
+    sizes = np.where(u < 0.7, 80, short)
+    cum = np.cumsum(sizes)
+    n_pk = int(np.searchsorted(cum, rest)) + 1
+    sizes = sizes[:n_pk].copy()
+    sizes[-1] -= int(cum[n_pk - 1]) - rest
+    lens = np.concatenate(([1], sizes[sizes > 0])).astype(np.int64)
+    m = len(lens)
+    offs = np.zeros(m + 1, np.int64)
+    np.cumsum(lens, out=offs[1:])
+    period = fs * 100
+    k_first = k0 + offs[:-1]
+    q_fsa = ((k_first * fc) % period) * (360 * 64) // period
+    q_lsa = (((k_first + lens - 1) * fc) % period) * (360 * 64) // period
+    step = (q_lsa - q_fsa) / 64.0 / np.maximum(lens - 1, 1)
+    pkt = np.repeat(np.arange(m), lens)
+    raw_deg = q_fsa[pkt] / 64.0 + step[pkt] * (np.arange(int(offs[-1])) - offs[:-1][pkt])
+    ct = np.zeros(m, np.uint16)
+    ct[0] = ((fc // 10) << 1) | 1
+    ctlsn = ct | (lens.astype(np.uint16) << 8)
+    fsa, lsa = ((q_fsa << 1) | 1).astype(np.uint16), ((q_lsa << 1) | 1).astype(np.uint16)
+    word0 = offs[:-1] + 5 * np.arange(m)
+    head = np.stack([np.full(m, 0x55AA, np.uint16), ctlsn, fsa, lsa], axis=1)
+    return offs, raw_deg, word0, np.arange(int(offs[-1])) + 5 * (pkt + 1), np.uint16(0x55AA) ^ ctlsn ^ fsa ^ lsa, head
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_plan_layout_is_the_numpy_layout_bit_for_bit(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    fc, fs = int(rng.integers(500, 1201)), int(rng.choice([4000, 8000, 9000]))
+    r = int(rng.integers(0, 100_000))
+    k0, k1 = -((-r * fs * 100) // fc), -((-(r + 1) * fs * 100) // fc)
+    rest = k1 - k0 - 1
+    n_draw = rest // 8 + 2
+    u, short = rng.random(n_draw), rng.integers(8, 80, n_draw)
+    words = np.zeros(rest + 1 + 5 * (n_draw + 1), np.uint16)
+    got = _g4_kernels.plan_layout(u, short, rest, k0, fc, fs, words)
+    want = _numpy_layout(u, short, rest, k0, fc, fs)
+    for g, w in zip(got, want[:5]):
+        assert g.dtype == w.dtype and np.array_equal(g, w)
+    assert got[1].tobytes() == want[1].tobytes()  # the float64 angles, bit for bit
+    head = np.stack([words[got[2] + i] for i in range(4)], axis=1)
+    assert np.array_equal(head, want[5]) and int(got[0][-1]) == rest + 1
+
+
+def test_fixed_point_step_is_the_numpy_iteration_bit_for_bit() -> None:
+    rng = np.random.default_rng(7)
+    n = 256
+    a = np.sort(rng.uniform(0.0, 360.0, n))
+    bearing = a + rng.normal(0.0, 0.3, n)
+    r = rng.uniform(0.05, 17.0, n)
+    r[::17] = np.nan  # invalid samples keep their bearing
+    lo, hi, to_rad, tol = 400.0, 64000.0, -math.pi / 180.0, 229.18
+    slot = (a * 10).astype(np.int64)
+    for last in (False, True):
+        warm = np.zeros(3600)
+        words, new, rad = np.empty(n, np.uint16), np.empty(n), np.empty(n)
+        err = _g4_kernels.fixed_point_step(
+            a, r, bearing, lo, hi, SECOND_LEVEL_TABLE_DEG, to_rad, slot, warm, tol, last, words, new, rad
+        )
+        r_mm4 = r * 4000.0
+        w_np = np.rint(np.where((r_mm4 >= lo) & (r_mm4 <= hi), r_mm4, 0.0)).astype(np.uint16)
+        new_np = np.where(w_np > 0, a + SECOND_LEVEL_TABLE_DEG.take(w_np), bearing)
+        assert np.array_equal(words, w_np) and new.tobytes() == new_np.tobytes()
+        assert rad.tobytes() == (new_np * to_rad).tobytes()
+        assert err == (np.abs(new_np - bearing) * w_np).max() and err > tol
+        warm_np = np.zeros(3600)
+        if last:
+            warm_np[slot] = new_np - a
+        assert warm.tobytes() == warm_np.tobytes()
+    bearing2 = np.empty(n)
+    rad2 = np.empty(n)
+    _g4_kernels.warm_start(a, warm, 10, to_rad, slot2 := np.empty(n, np.int64), bearing2, rad2)
+    assert np.array_equal(slot2, slot) and bearing2.tobytes() == (a + warm[slot]).tobytes()
+    assert rad2.tobytes() == (bearing2 * to_rad).tobytes()

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["fixed_point_step", "frame_packets", "sample_angles", "warm_start"]
+__all__ = ["fixed_point_step", "frame_packets", "plan_layout", "sample_angles", "warm_start"]
 
 _PH = 0x55AA
 _MAX_LSN = 80
@@ -169,3 +169,63 @@ def fixed_point_step(
         for k in range(a.shape[0]):
             warm_corr[slot[k]] = new[k] - a[k]
     return err
+
+
+@njit(cache=True, nogil=True)
+def plan_layout(u, short, rest, k0, freq_centihz, sample_rate_hz, words):  # pragma: no cover - compiled
+    """The wire layout of one emulated revolution, the arithmetic of the numpy version element
+    by element. Packet sizes: 80 samples where the uniform ``u`` < 0.7, else ``short``, cut so they
+    sum to ``rest``, after a one-sample zero packet; the revolution starts at sample index ``k0``.
+    Fills the four header words (PH, CT|LSN, FSA, LSA) of each packet in ``words`` (uint16, at
+    least ``rest + 1 + 5 (len(u) + 1)``) and returns ``(offs, raw_deg, word0, sample_word,
+    head_xor)``: sample offsets of the packets, the first-level raw angle (deg) of each sample,
+    the word index of each packet's PH and of each sample, and PH ^ CT|LSN ^ FSA ^ LSA."""
+    n_draw = u.shape[0]
+    lens = np.empty(n_draw + 1, np.int64)
+    lens[0] = 1  # the zero packet
+    m = 1
+    cum = 0
+    for i in range(n_draw):
+        size = np.int64(_MAX_LSN) if u[i] < 0.7 else short[i]
+        if cum + size >= rest:  # the last packet: cut to what is left
+            size = rest - cum
+            if size > 0:
+                lens[m] = size
+                m += 1
+            break
+        cum += size
+        if size > 0:
+            lens[m] = size
+            m += 1
+    offs = np.zeros(m + 1, np.int64)
+    for j in range(m):
+        offs[j + 1] = offs[j] + lens[j]
+    n = offs[m]
+    period = sample_rate_hz * 100
+    raw_deg = np.empty(n)
+    word0 = np.empty(m, np.int64)
+    sample_word = np.empty(n, np.int64)
+    head_xor = np.empty(m, np.uint16)
+    for j in range(m):
+        k_first = k0 + offs[j]
+        k_last = k_first + lens[j] - 1
+        q_fsa = ((k_first * freq_centihz) % period) * (360 * 64) // period
+        q_lsa = ((k_last * freq_centihz) % period) * (360 * 64) // period
+        step = (q_lsa - q_fsa) / 64.0 / max(lens[j] - 1, 1)
+        a_fsa = q_fsa / 64.0
+        for i in range(lens[j]):
+            s = offs[j] + i
+            raw_deg[s] = a_fsa + step * i
+            sample_word[s] = s + 5 * (j + 1)
+        ct = (((freq_centihz // 10) << 1) | 1) if j == 0 else 0  # zero packet: CT bits 7:1 = f in 0.1 Hz
+        ctlsn = np.uint16(ct | (lens[j] << 8))
+        fsa = np.uint16((q_fsa << 1) | 1)
+        lsa = np.uint16((q_lsa << 1) | 1)
+        w = offs[j] + 5 * j
+        word0[j] = w
+        words[w] = 0x55AA
+        words[w + 1] = ctlsn
+        words[w + 2] = fsa
+        words[w + 3] = lsa
+        head_xor[j] = np.uint16(0x55AA) ^ ctlsn ^ fsa ^ lsa
+    return offs, raw_deg, word0, sample_word, head_xor

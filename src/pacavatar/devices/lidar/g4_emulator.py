@@ -38,11 +38,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pacavatar.devices.lidar._g4_kernels import fixed_point_step, warm_start
+from pacavatar.devices.lidar._g4_kernels import fixed_point_step, plan_layout, warm_start
 from pacavatar.devices.lidar.body import LidarBody
 from pacavatar.devices.lidar.g4_codec import (
     FREQ_STEP_CMDS,
-    MAX_SAMPLES_PER_PACKET,
     RANGING_CODES_HZ,
     SCAN_START_HEADER,
     SECOND_LEVEL_TABLE_DEG,
@@ -238,39 +237,18 @@ class G4Emulator:
         self.revolutions_started += 1
         k0, k1 = self._rev_start(r), self._rev_start(r + 1)
         rest = k1 - k0 - 1
-        # Mixed packet sizes: mostly full (80), some shorter, like a real G4.
+        # Mixed packet sizes: mostly full (80), some shorter, like a real G4 (the draws in this
+        # order: uniforms, then the short sizes). Raw clockwise angle of each packet's first /
+        # last sample in 1/64 deg, floored so it stays below 360 deg; the samples between are at
+        # the first-level interpolation (§4). One compiled pass lays it all out.
         n_draw = rest // 8 + 2
-        sizes = np.where(self._rng.random(n_draw) < 0.7, MAX_SAMPLES_PER_PACKET, self._rng.integers(8, 80, n_draw))
-        cum = np.cumsum(sizes)
-        n_pk = int(np.searchsorted(cum, rest)) + 1
-        sizes = sizes[:n_pk].copy()
-        sizes[-1] -= int(cum[n_pk - 1]) - rest
-        lens = np.concatenate(([1], sizes[sizes > 0])).astype(np.int64)  # zero packet first
-        m = len(lens)
-        offs = np.zeros(m + 1, np.int64)
-        np.cumsum(lens, out=offs[1:])
-        # Raw clockwise angle of each packet's first / last sample in 1/64 deg, floored so it
-        # stays below 360 deg; the samples between are at the first-level interpolation (§4).
-        period = self._scan_fs * 100
-        k_first = k0 + offs[:-1]
-        k_last = k_first + lens - 1
-        q_fsa = ((k_first * self._scan_fc) % period) * (360 * 64) // period
-        q_lsa = ((k_last * self._scan_fc) % period) * (360 * 64) // period
-        step = (q_lsa - q_fsa) / 64.0 / np.maximum(lens - 1, 1)
-        pkt = np.repeat(np.arange(m), lens)
-        i_in = np.arange(int(offs[-1])) - offs[:-1][pkt]
-        raw_deg = q_fsa[pkt] / 64.0 + step[pkt] * i_in
-        ct = np.zeros(m, np.uint16)
-        ct[0] = ((self._scan_fc // 10) << 1) | 1  # zero packet: CT bits 7:1 = f in 0.1 Hz
-        ctlsn = ct | (lens.astype(np.uint16) << 8)
-        fsa = ((q_fsa << 1) | 1).astype(np.uint16)
-        lsa = ((q_lsa << 1) | 1).astype(np.uint16)
-        word0 = offs[:-1] + 5 * np.arange(m)  # first word (PH) of each packet
-        words = np.empty(int(offs[-1]) + 5 * m, "<u2")
-        words[word0] = 0x55AA
-        words[word0 + 1] = ctlsn
-        words[word0 + 2] = fsa
-        words[word0 + 3] = lsa
+        u = self._rng.random(n_draw)
+        short = self._rng.integers(8, 80, n_draw)
+        words = np.empty(rest + 1 + 5 * (n_draw + 1), "<u2")  # enough for any layout: cut below
+        offs, raw_deg, word0, sample_word, head_xor = plan_layout(
+            u, short, rest, k0, self._scan_fc, self._scan_fs, words
+        )
+        words = words[: int(offs[-1]) + 5 * len(word0)]
         return _Revolution(
             k0=k0,
             ends=k0 + offs[1:],
@@ -278,8 +256,8 @@ class G4Emulator:
             raw_deg=raw_deg,
             words=words,
             word0=word0,
-            sample_word=np.arange(int(offs[-1])) + 5 * (pkt + 1),
-            head_xor=np.uint16(0x55AA) ^ ctlsn ^ fsa ^ lsa,
+            sample_word=sample_word,
+            head_xor=head_xor,
         )
 
     def _scan_bytes(self, t_s: float) -> bytes:
