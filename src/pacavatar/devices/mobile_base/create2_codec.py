@@ -206,10 +206,6 @@ COUNTS_PER_REV = 508.8  # §6, Spec p.31
 MM_PER_COUNT = math.pi * WHEEL_DIAMETER_MM / COUNTS_PER_REV  # = 0.44456 mm per count (§6)
 
 
-def _i16(v: int) -> bytes:
-    return struct.pack(">h", v)
-
-
 def _clamp(v: float, lo: int, hi: int) -> int:
     if type(v) is not int:
         v = round(v)
@@ -238,22 +234,25 @@ def clamp_radius(radius_mm: int) -> int:
     return _clamp(radius_mm, -MAX_RADIUS_MM, MAX_RADIUS_MM)
 
 
+_OP_I16_I16 = struct.Struct(">Bhh")  # the drive commands: opcode, two int16 big-endian (one pack per 20 ms command)
+
+
 def encode_drive(velocity_mmps: int, radius_mm: int) -> bytes:
     """Drive (137): ``[137][vel hi][vel lo][rad hi][rad lo]``, values clamped (§3).
 
     Spec example: -200 mm/s at radius 500 mm -> ``[137][255][56][1][244]``.
     """
-    return bytes([Opcode.DRIVE]) + _i16(clamp_velocity(velocity_mmps)) + _i16(clamp_radius(radius_mm))
+    return _OP_I16_I16.pack(Opcode.DRIVE, clamp_velocity(velocity_mmps), clamp_radius(radius_mm))
 
 
 def encode_drive_direct(right_mmps: int, left_mmps: int) -> bytes:
     """Drive Direct (145): RIGHT wheel first, then left, int16 BE, -500..500 mm/s (§3)."""
-    return bytes([Opcode.DRIVE_DIRECT]) + _i16(clamp_velocity(right_mmps)) + _i16(clamp_velocity(left_mmps))
+    return _OP_I16_I16.pack(Opcode.DRIVE_DIRECT, clamp_velocity(right_mmps), clamp_velocity(left_mmps))
 
 
 def encode_drive_pwm(right_pwm: int, left_pwm: int) -> bytes:
     """Drive PWM (146): RIGHT wheel first, then left, int16 BE, -255..255 (§3, §6)."""
-    return bytes([Opcode.DRIVE_PWM]) + _i16(clamp_pwm(right_pwm)) + _i16(clamp_pwm(left_pwm))
+    return _OP_I16_I16.pack(Opcode.DRIVE_PWM, clamp_pwm(right_pwm), clamp_pwm(left_pwm))
 
 
 def encode_motors(
