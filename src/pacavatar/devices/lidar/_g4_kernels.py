@@ -186,7 +186,7 @@ def plan_layout(u, short, rest, k0, freq_centihz, sample_rate_hz, words):  # pra
     m = 1
     cum = 0
     for i in range(n_draw):
-        size = np.int64(_MAX_LSN) if u[i] < 0.7 else short[i]
+        size = _MAX_LSN if u[i] < 0.7 else int(short[i])
         if cum + size >= rest:  # the last packet: cut to what is left
             size = rest - cum
             if size > 0:
