@@ -22,7 +22,9 @@ It answers every §2 command of ``shared/protocols/g4.md`` with the exact bytes 
 * distances of ``nan``, below ``min_range_m`` or above ``max_range_m`` are sent as 0 (invalid).
 
 Packet generation is vectorised: each ``poll`` builds all due packets with a few numpy calls and
-one ``body.measure`` per group of at most ``max_samples_per_measure`` samples and iteration.
+one ``body.measure`` per group of at most ``max_samples_per_measure`` samples and iteration; the
+fixed-point arithmetic between body queries is one compiled pass per iteration
+(``_g4_kernels.fixed_point_step``, the numpy version's operations element by element).
 
 ``StaticRoomBody`` is a ``LidarBody`` for a fixed rectangular room (tests and demos).
 """
@@ -36,10 +38,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pacavatar.devices.lidar._g4_kernels import fixed_point_step, plan_layout, warm_start
 from pacavatar.devices.lidar.body import LidarBody
 from pacavatar.devices.lidar.g4_codec import (
     FREQ_STEP_CMDS,
-    MAX_SAMPLES_PER_PACKET,
     RANGING_CODES_HZ,
     SCAN_START_HEADER,
     SECOND_LEVEL_TABLE_DEG,
@@ -59,6 +61,7 @@ log = logging.getLogger(__name__)
 _WARM_SLOTS_PER_DEG = 10
 _FIXED_POINT_TOL_MM = 1.0  # fixed-point tolerance: 1 mm of arc at the sample's range
 _FIXED_POINT_TOL_MM4_DEG = _FIXED_POINT_TOL_MM * 4.0 * 180.0 / math.pi  # the same in (deg x 4 mm)
+_CW_DEG_TO_CCW_RAD = -math.pi / 180.0  # the G4's clockwise degrees -> the body's counter-clockwise radians
 _MIN_FREQ_CENTIHZ = 500  # §1: 5-12 Hz
 _MAX_FREQ_CENTIHZ = 1200
 
@@ -234,39 +237,18 @@ class G4Emulator:
         self.revolutions_started += 1
         k0, k1 = self._rev_start(r), self._rev_start(r + 1)
         rest = k1 - k0 - 1
-        # Mixed packet sizes: mostly full (80), some shorter, like a real G4.
+        # Mixed packet sizes: mostly full (80), some shorter, like a real G4 (the draws in this
+        # order: uniforms, then the short sizes). Raw clockwise angle of each packet's first /
+        # last sample in 1/64 deg, floored so it stays below 360 deg; the samples between are at
+        # the first-level interpolation (§4). One compiled pass lays it all out.
         n_draw = rest // 8 + 2
-        sizes = np.where(self._rng.random(n_draw) < 0.7, MAX_SAMPLES_PER_PACKET, self._rng.integers(8, 80, n_draw))
-        cum = np.cumsum(sizes)
-        n_pk = int(np.searchsorted(cum, rest)) + 1
-        sizes = sizes[:n_pk].copy()
-        sizes[-1] -= int(cum[n_pk - 1]) - rest
-        lens = np.concatenate(([1], sizes[sizes > 0])).astype(np.int64)  # zero packet first
-        m = len(lens)
-        offs = np.zeros(m + 1, np.int64)
-        np.cumsum(lens, out=offs[1:])
-        # Raw clockwise angle of each packet's first / last sample in 1/64 deg, floored so it
-        # stays below 360 deg; the samples between are at the first-level interpolation (§4).
-        period = self._scan_fs * 100
-        k_first = k0 + offs[:-1]
-        k_last = k_first + lens - 1
-        q_fsa = ((k_first * self._scan_fc) % period) * (360 * 64) // period
-        q_lsa = ((k_last * self._scan_fc) % period) * (360 * 64) // period
-        step = (q_lsa - q_fsa) / 64.0 / np.maximum(lens - 1, 1)
-        pkt = np.repeat(np.arange(m), lens)
-        i_in = np.arange(int(offs[-1])) - offs[:-1][pkt]
-        raw_deg = q_fsa[pkt] / 64.0 + step[pkt] * i_in
-        ct = np.zeros(m, np.uint16)
-        ct[0] = ((self._scan_fc // 10) << 1) | 1  # zero packet: CT bits 7:1 = f in 0.1 Hz
-        ctlsn = ct | (lens.astype(np.uint16) << 8)
-        fsa = ((q_fsa << 1) | 1).astype(np.uint16)
-        lsa = ((q_lsa << 1) | 1).astype(np.uint16)
-        word0 = offs[:-1] + 5 * np.arange(m)  # first word (PH) of each packet
-        words = np.empty(int(offs[-1]) + 5 * m, "<u2")
-        words[word0] = 0x55AA
-        words[word0 + 1] = ctlsn
-        words[word0 + 2] = fsa
-        words[word0 + 3] = lsa
+        u = self._rng.random(n_draw)
+        short = self._rng.integers(8, 80, n_draw)
+        words = np.empty(rest + 1 + 5 * (n_draw + 1), "<u2")  # enough for any layout: cut below
+        offs, raw_deg, word0, sample_word, head_xor = plan_layout(
+            u, short, rest, k0, self._scan_fc, self._scan_fs, words
+        )
+        words = words[: int(offs[-1]) + 5 * len(word0)]
         return _Revolution(
             k0=k0,
             ends=k0 + offs[1:],
@@ -274,8 +256,8 @@ class G4Emulator:
             raw_deg=raw_deg,
             words=words,
             word0=word0,
-            sample_word=np.arange(int(offs[-1])) + 5 * (pkt + 1),
-            head_xor=np.uint16(0x55AA) ^ ctlsn ^ fsa ^ lsa,
+            sample_word=sample_word,
+            head_xor=head_xor,
         )
 
     def _scan_bytes(self, t_s: float) -> bytes:
@@ -333,28 +315,34 @@ class G4Emulator:
         """
         g = self.max_samples_per_measure
         lo_mm4, hi_mm4 = self.min_range_m * 4000.0, self.max_range_m * 4000.0
+        warm = self._warm_corr
+        iterations = max(self.fixed_point_iterations, 1)
         parts = []
         for s in range(0, len(raw_deg), g):
             a = raw_deg[s : s + g]
-            t = self._scan_t0 + (k0 + s + 0.5 * (len(a) - 1)) / self._scan_fs  # group mid-time
-            slot = (a * _WARM_SLOTS_PER_DEG).astype(np.int64)  # a in [0, 360)
-            bearing = a + self._warm_corr[slot]
-            for _ in range(max(self.fixed_point_iterations, 1)):
-                r = np.asarray(self.body.measure(t, bearing * (-math.pi / 180.0)), np.float64)  # CW deg -> CCW rad
-                r_mm4 = r * 4000.0
-                words = np.rint(np.where((r_mm4 >= lo_mm4) & (r_mm4 <= hi_mm4), r_mm4, 0.0)).astype(
-                    np.uint16
-                )  # nan -> 0
+            n = len(a)
+            t = self._scan_t0 + (k0 + s + 0.5 * (n - 1)) / self._scan_fs  # group mid-time
+            slot = np.empty(n, np.int64)  # a in [0, 360)
+            bearing = np.empty(n)
+            rad = np.empty(n)
+            warm_start(a, warm, _WARM_SLOTS_PER_DEG, _CW_DEG_TO_CCW_RAD, slot, bearing, rad)
+            for it in range(iterations):
+                r = np.ascontiguousarray(self.body.measure(t, rad), np.float64)
+                words = np.empty(n, np.uint16)
+                new = np.empty(n)
+                rad = np.empty(n)
                 # b = a + c(D(b)); an invalid sample (sent as 0, so never corrected by the driver)
-                # keeps its bearing and does not hold up convergence.
-                new = np.where(words > 0, a + SECOND_LEVEL_TABLE_DEG.take(words), bearing)
-                # Converged when no sample moves more than the tolerance along its arc (range
-                # noise makes c(D) jitter by ~21.8 sigma / D mm of arc, below it beyond ~0.2 m).
-                converged = (np.abs(new - bearing) * words).max() < _FIXED_POINT_TOL_MM4_DEG
+                # keeps its bearing and does not hold up convergence. Converged when no sample
+                # moves more than the tolerance along its arc (range noise makes c(D) jitter by
+                # ~21.8 sigma / D mm of arc, below it beyond ~0.2 m); then (or after the last
+                # iteration) the corrections are kept as the next revolution's warm start.
+                err = fixed_point_step(
+                    a, r, bearing, lo_mm4, hi_mm4, SECOND_LEVEL_TABLE_DEG, _CW_DEG_TO_CCW_RAD,
+                    slot, warm, _FIXED_POINT_TOL_MM4_DEG, it == iterations - 1, words, new, rad,
+                )  # fmt: skip
                 bearing = new
-                if converged:
+                if err < _FIXED_POINT_TOL_MM4_DEG:
                     break
-            self._warm_corr[slot] = bearing - a
             parts.append(words)
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
