@@ -215,3 +215,29 @@ def test_the_t_quantile_of_the_trend_ci():
     from pacavatar.clinic.store import _t975
 
     assert max(abs(_t975(d) - t.ppf(0.975, d)) for d in range(1, 300)) < 3e-3
+
+
+def test_times_come_back_timezone_aware_in_utc(tmp_path):
+    """SQLite has no time zone type: a UTC-aware time must not come back naive (and a time given
+    in another zone is stored as the same instant, in UTC, so the sessions still sort by time)."""
+    u = url(tmp_path)
+    eng = db.open_db(u)
+    store.add_patient(eng, "p1")
+    cet = dt.timezone(dt.timedelta(hours=1))
+    t_utc = dt.datetime(2026, 3, 1, 9, 30, tzinfo=dt.UTC)
+    t_cet = dt.datetime(2026, 3, 1, 10, 0, tzinfo=cet)  # 09:00 UTC: before t_utc
+    with db.session(eng) as s, s.begin():
+        for t in (t_utc, t_cet):
+            s.add(db.SessionRecord(patient_id="p1", started_at=t, settings={}, calibration={}, metrics={}))
+    eng.dispose()
+    eng = db.open_db(u)
+    p = store.get_patient(eng, "p1")
+    assert p.created_at.tzinfo is not None and p.created_at.utcoffset() == dt.timedelta(0)
+    rows = store.patient_sessions(eng, "p1")
+    assert [r.started_at for r in rows] == [t_cet, t_utc]
+    assert all(r.started_at.utcoffset() == dt.timedelta(0) for r in rows)
+    ((_p, n, last),) = store.list_patients(eng)
+    assert n == 2 and last == t_utc and last.utcoffset() == dt.timedelta(0)
+    with db.session(eng) as s, pytest.raises(Exception, match="timezone-aware"), s.begin():
+        s.add(db.SessionRecord(patient_id="p1", started_at=dt.datetime(2026, 3, 2), settings={}, calibration={}))
+    eng.dispose()

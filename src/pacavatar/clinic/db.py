@@ -45,6 +45,7 @@ from sqlalchemy.exc import (
     OperationalError,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, relationship
+from sqlalchemy.types import TypeDecorator
 
 __all__ = [
     "HEAD",
@@ -53,6 +54,7 @@ __all__ = [
     "DbError",
     "Patient",
     "SessionRecord",
+    "UtcDateTime",
     "default_url",
     "open_db",
 ]
@@ -68,6 +70,32 @@ class DbError(RuntimeError):
     """The database cannot be used as it is; the message is one line."""
 
 
+class UtcDateTime(TypeDecorator[dt.datetime]):
+    """A point in time, stored in UTC and read back UTC-aware, on every backend.
+
+    ``DateTime(timezone=True)`` keeps the zone on PostgreSQL but SQLite has no zone type:
+    SQLAlchemy writes the digits and reads them back naive, so a time in another zone would be
+    stored as a different instant and sessions would sort wrongly. Here a time is converted to
+    UTC before it is written (a naive one is refused: its zone is unknown) and every value read
+    is UTC-aware. The column is still ``DateTime(timezone=True)``: no migration."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        if value is None:
+            return None
+        if not isinstance(value, dt.datetime) or value.tzinfo is None or value.utcoffset() is None:
+            raise ValueError(f"{value!r}: a stored time must be timezone-aware (e.g. datetime.now(UTC))")
+        utc = value.astimezone(dt.UTC)
+        return utc.replace(tzinfo=None) if dialect.name == "sqlite" else utc
+
+    def process_result_value(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=dt.UTC) if value.tzinfo is None else value.astimezone(dt.UTC)
+
+
 class Base(DeclarativeBase):
     type_annotation_map: ClassVar[dict[Any, Any]] = {dict[str, Any]: JSON}
 
@@ -78,7 +106,7 @@ class Patient(Base):
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
     name: Mapped[str] = mapped_column(String(200), default="")
     notes: Mapped[str] = mapped_column(Text, default="")
-    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    created_at: Mapped[dt.datetime] = mapped_column(UtcDateTime())
     sessions: Mapped[list[SessionRecord]] = relationship(back_populates="patient", order_by="SessionRecord.started_at")
 
 
@@ -90,7 +118,7 @@ class SessionRecord(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     patient_id: Mapped[str] = mapped_column(ForeignKey("patients.id"), index=False)
-    started_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    started_at: Mapped[dt.datetime] = mapped_column(UtcDateTime())
     source: Mapped[str] = mapped_column(String(32), default="demo")  # demo | watch | operator | experiment
     scenario: Mapped[str] = mapped_column(String(500), default="")
     profile: Mapped[str] = mapped_column(String(500), default="")  # the simulated patient, "" for a person
