@@ -69,6 +69,10 @@ class SessionConfig:
     calib_neutral_s: float = 4.0
     calib_lean_s: float = 2.5
     calib_settle_fraction: float = 0.45  # the first part of each lean phase is movement, not reach
+    # each lean (forward, back, left, right) is held this many times, in rounds of the four, each
+    # round after the first preceded by neutral again (calib_neutral_s): the range of motion
+    # averages the holds, so the slow postural sway of one hold weighs less
+    calib_lean_holds: int = 2
     # "timed": each phase lasts its time above (the paper's script; a seed's recording stays the
     # same); "adaptive": a posture phase ends once held steady (SystemConfig.steady) or on "next",
     # at the latest after calib_timeout_s (the live operator's default)
@@ -104,6 +108,8 @@ class SessionConfig:
             v = getattr(self, name)
             if not 0 < v <= 600:
                 raise ConfigError(f"session.{name} = {v} is out of range (0, 600]")
+        if isinstance(self.calib_lean_holds, bool) or self.calib_lean_holds not in range(1, 6):
+            raise ConfigError(f"session.calib_lean_holds = {self.calib_lean_holds!r} must be an integer in 1..5")
         if not 0 <= self.calib_settle_fraction <= 0.95:
             raise ConfigError(f"session.calib_settle_fraction = {self.calib_settle_fraction} is out of range [0, 0.95]")
         if self.calib_script not in ("timed", "adaptive"):
@@ -113,7 +119,9 @@ class SessionConfig:
 
     @property
     def calibration_s(self) -> float:
-        return self.calib_empty_s + self.calib_neutral_s + 4 * self.calib_lean_s + 1.0
+        """From the start until driving: the timed calibration script (``CalibrationScript``)."""
+        holds = self.calib_lean_holds
+        return self.calib_empty_s + holds * (self.calib_neutral_s + 4 * self.calib_lean_s) + 1.0
 
 
 @dataclass(frozen=True, slots=True)

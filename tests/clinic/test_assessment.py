@@ -83,34 +83,52 @@ def test_the_validation_profiles_are_fixed_values():
                 assert v[0] == v[1], f"{Path(p).name}: {k} is a range"
 
 
-@pytest.mark.slow  # 40 synthetic sessions assessed, ~10 s of CPU
-def test_range_of_motion_reference_averages_the_slow_sway_over_every_neutral_stretch(monkeypatch):
-    """A slow postural sway (Ornstein-Uhlenbeck, 4 mm RMS, 1.5 s) offsets a reference taken from the
-    neutral phase alone by about its RMS; the reference over every stretch the cues hold an axis at
-    neutral carries less, so the ranges of motion come closer to the truth. Without sway both agree."""
-    from tests.clinic.conftest import synthetic_session
+KEYS = ("rom_forward_m", "rom_back_m", "rom_left_m", "rom_right_m")
 
-    rom = (0.045, 0.032, 0.03, 0.04)
-    keys = ("rom_forward_m", "rom_back_m", "rom_left_m", "rom_right_m")
 
-    def errors(sway_m: float) -> np.ndarray:
-        out = []
-        for seed in range(10):
-            data = synthetic_session(seed=seed, drive_s=5.0, rom=rom, sway_m=0.0)
-            rng = np.random.default_rng(100 + seed)
-            a = np.exp(-0.01 / 1.5)
-            sway = np.zeros((len(data.cog), 2))
-            for i in range(1, len(sway)):
-                sway[i] = a * sway[i - 1] + sway_m * np.sqrt(1 - a * a) * rng.standard_normal(2)
-            data.cog[:, 1:3] += sway
-            est = assessment.assess(data, seed=seed)
-            out += [est[k].value / true - 1 for k, true in zip(keys, rom)]
-        return np.asarray(out)
+def _rom_errors(est, rom) -> np.ndarray:
+    return np.array([est[k].value / true - 1 for k, true in zip(KEYS, rom)])
 
-    new, still = errors(0.004), errors(0.0)
-    with monkeypatch.context() as m:  # the neutral phase alone, as before
-        m.setattr(assessment, "_neutral_reference", lambda data, fits, axis: None)
-        old, still_old = errors(0.004), errors(0.0)
-    assert np.abs(still).max() < 0.01 and np.abs(still_old).max() < 0.01
-    rms_new, rms_old = np.sqrt(np.mean(new**2)), np.sqrt(np.mean(old**2))
-    assert rms_new < 0.95 * rms_old, (rms_new, rms_old)
+
+def test_a_lateral_lean_does_not_count_as_neutral_forward_and_back(make_session, monkeypatch):
+    """The mattress is not separable: a full lateral lean moves the measured y too (here by 3 mm).
+    The neutral reference comes from the stretches at neutral on both axes only; counting the
+    lateral leans as neutral on y (as before) biased the forward range low and the backward high."""
+    rom = (0.06, 0.04, 0.05, 0.05)
+    data = make_session(seed=2, drive_s=5.0, rom=rom, holds=2, crosstalk_y_m=0.003, sway_m=0.0)
+    err = _rom_errors(assessment.assess(data), rom)
+    assert np.abs(err).max() < 0.01, err
+    monkeypatch.setattr(assessment, "STRICT_NEUTRAL", False)
+    old = _rom_errors(assessment.assess(data), rom)
+    assert old[0] < -0.015 and old[1] > 0.02, old  # forward low, back high by about 1.5 mm
+
+
+def test_the_neutral_reference_waits_for_a_slow_return(make_session):
+    """The way back to neutral from the right is slow (0.8 s: toward a weak left side); the
+    neutral stretch after it starts when the return, fitted on its own, is over, so its tail does
+    not shift the reference right (and the left range up)."""
+    rom = (0.06, 0.04, 0.03, 0.06)
+    data = make_session(seed=3, drive_s=5.0, rom=rom, holds=2, return_tau_s=0.8, sway_m=0.0)
+    err = _rom_errors(assessment.assess(data), rom)
+    assert np.abs(err).max() < 0.015, err
+
+
+@pytest.mark.slow  # 2 x 24 synthetic sessions assessed, ~10 s of CPU
+def test_two_holds_of_each_lean_halve_the_sways_share_and_the_ci_covers_the_truth(make_session):
+    """A slow postural sway (Ornstein-Uhlenbeck, 4 mm RMS, 1.5 s) offsets each hold of a lean by
+    about its RMS. Averaging two holds (and two neutral holds) brings the ranges closer to the truth
+    than the first round alone, and the 95 % CI, which adds the sway's share, covers the truth."""
+    rom = (0.045, 0.032, 0.035, 0.04)
+    two, one, covered = [], [], []
+    for seed in range(24):
+        data = make_session(seed=seed, drive_s=5.0, rom=rom, holds=2, sway_m=0.0005, sway_ou_m=0.004)
+        est = assessment.assess(data, seed=seed)
+        two.append(_rom_errors(est, rom))
+        covered += [est[k].ci95[0] <= true <= est[k].ci95[1] for k, true in zip(KEYS, rom)]
+        # the first round alone: its settling second, then driving (where the second round was)
+        first = [*data.phases[:6], (data.phases[6][0] + 1.0, "drive", 5.0)]
+        est1 = assessment.assess(assessment.SessionData(cog=data.cog, phases=first), seed=seed)
+        one.append(_rom_errors(est1, rom))
+    rms2, rms1 = np.sqrt(np.mean(np.square(two))), np.sqrt(np.mean(np.square(one)))
+    assert rms2 < 0.85 * rms1, (rms2, rms1)
+    assert np.mean(covered) >= 0.85, np.mean(covered)

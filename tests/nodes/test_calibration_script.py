@@ -45,18 +45,24 @@ def held_posture(phase: str, t: float) -> CenterOfGravity:
 
 
 def test_the_timed_script_is_the_papers_and_may_skip_the_empty_phase() -> None:
+    once = CalibrationScript.for_session(SessionConfig(duration_s=60.0, calib_lean_holds=1))
+    assert [(st.t_s, st.phase) for st in once.steps] == [
+        (0.0, "empty"), (1.0, "neutral"), (5.0, "forward"), (7.5, "back"), (10.0, "left"), (12.5, "right"),
+        (15.0, "settle"), (16.0, "drive"),
+    ]  # fmt: skip  (the paper's script, each posture held once)
     sc = SessionConfig(duration_s=60.0)
     s = CalibrationScript.for_session(sc)
     assert not s.adaptive
     assert [(st.t_s, st.phase) for st in s.steps] == [
         (0.0, "empty"), (1.0, "neutral"), (5.0, "forward"), (7.5, "back"), (10.0, "left"), (12.5, "right"),
-        (15.0, "settle"), (16.0, "drive"),
-    ]  # fmt: skip
-    assert s.steps[-1].duration_s == 44.0
+        (15.0, "neutral"), (19.0, "forward"), (21.5, "back"), (24.0, "left"), (26.5, "right"),
+        (29.0, "settle"), (30.0, "drive"),
+    ]  # fmt: skip  (each lean held twice by default, neutral again between the rounds)
+    assert s.steps[-1].duration_s == 30.0 and s.calibration_s == sc.calibration_s == 30.0
     skip = CalibrationScript.for_session(sc, t0_s=3.0, skip_empty=True)
     assert [st.phase for st in skip.steps][:2] == ["neutral", "forward"] and skip.steps[0].t_s == 3.0
-    began = run(s, held_posture, 20.0)  # the CoGs are not what ends a timed phase
-    assert [t for t, _ in began] == pytest.approx([0.0, 1.0, 5.0, 7.5, 10.0, 12.5, 15.0, 16.0])
+    began = run(s, held_posture, 32.0)  # the CoGs are not what ends a timed phase
+    assert [t for t, _ in began] == pytest.approx([st.t_s for st in s.steps])
     assert s.take_picked() == []  # the node picks a timed phase's samples itself
 
 
@@ -64,12 +70,14 @@ def test_a_steady_hold_ends_each_posture_phase_and_its_samples_calibrate() -> No
     s = CalibrationScript.for_session(ADAPTIVE, end_s=math.inf, steady=SteadyHoldConfig(hold_s=1.0))
     began = run(s, held_posture, 20.0)
     phases = [p for _, p in began]
-    assert phases == ["empty", "neutral", "forward", "back", "left", "right", "settle", "drive"]
-    assert s.ended_by == [(p, "hold") for p in ("neutral", "forward", "back", "left", "right")]
-    times = {p: t for t, p in began}
-    assert times["neutral"] == pytest.approx(1.0)  # the empty mattress stays timed
+    rounds = ["neutral", "forward", "back", "left", "right"] * 2  # every posture held twice
+    assert phases == ["empty", *rounds, "settle", "drive"]
+    assert s.ended_by == [(p, "hold") for p in rounds]
+    times = {p: t for t, p in began}  # the second hold of each
+    assert began[1] == (pytest.approx(1.0), "neutral")  # the empty mattress stays timed
     for a, b in (("neutral", "forward"), ("forward", "back"), ("right", "settle")):
         assert 1.0 <= times[b] - times[a] < 1.2  # a hold of 1 s, not the 10 s timeout
+    assert 1.0 <= times["neutral"] - began[5][0] < 1.2  # the first hold of right, then neutral again
     assert times["drive"] - times["settle"] == pytest.approx(1.0, abs=0.011)
     picked = dict(s.take_picked())
     assert set(picked) == {"neutral", "forward", "back", "left", "right"}
@@ -85,7 +93,7 @@ def test_next_ends_a_posture_phase_at_once_but_not_before_it_has_samples() -> No
     began: list[tuple[float, str]] = []
     presses: list[float] = []  # "next" half a second into each posture phase (the 30 s hold never comes)
     phase = None
-    for k in range(1200):
+    for k in range(1800):
         t = k * 0.01
         if presses and t >= presses[0] - 1e-9:
             assert s.request_next(t) is True
@@ -99,9 +107,9 @@ def test_next_ends_a_posture_phase_at_once_but_not_before_it_has_samples() -> No
         if phase is not None:
             s.observe(held_posture(phase, t))
     times = {p: t for t, p in began}
-    assert s.ended_by == [(p, "next") for p in ("neutral", "forward", "back", "left", "right")]
+    assert s.ended_by == [(p, "next") for p in ("neutral", "forward", "back", "left", "right")] * 2
     assert times["forward"] - times["neutral"] == pytest.approx(0.5, abs=0.011)
-    assert times["drive"] == pytest.approx(1.0 + 5 * 0.5 + 1.0, abs=0.06)
+    assert times["drive"] == pytest.approx(1.0 + 10 * 0.5 + 1.0, abs=0.1)
     assert s.request_next(times["drive"] + 1) is False  # driving: nothing to end
     picked = dict(s.take_picked())
     assert all(len(xy) >= MIN_PHASE_SAMPLES for xy in picked.values())
@@ -118,13 +126,13 @@ def test_a_timeout_ends_a_phase_never_held_and_repeats_one_with_nobody_seated() 
             return cog(t, 0.0, 0.0, valid=False)  # nobody on the mattress for the first neutral phase
         return cog(t, 0.03 * math.sin(2.0 * t), 0.03 * math.cos(2.0 * t))  # never still
 
-    began = run(s, restless, 16.0)
+    began = run(s, restless, 26.0)
     phases = [p for _, p in began]
     assert phases[:3] == ["empty", "neutral", "neutral"]  # the first neutral phase saw nobody: again
     assert s.ended_by[0] == ("neutral", "repeat") and s.ended_by[1] == ("neutral", "timeout")
-    assert [h for _, h in s.ended_by[1:]] == ["timeout"] * 5
+    assert [h for _, h in s.ended_by[1:]] == ["timeout"] * 10
     times = [t for t, p in began if p == "drive"]
-    assert times == [pytest.approx(1.0 + 2.0 + 5 * 2.0 + 1.0)]
+    assert times == [pytest.approx(1.0 + 2.0 + 10 * 2.0 + 1.0)]
     picked = dict(s.take_picked())
     # after a timeout the phase's last part calibrates, as in the timed script (settle_fraction 0.45)
     assert 100 <= len(picked["forward"]) <= 115
@@ -141,7 +149,9 @@ def test_next_on_the_timed_script_moves_the_later_steps_earlier_once_the_phase_i
     assert s.request_next(0.5 + 2.0) is False
     assert s.request_next(0.5 + 2.2) is True
     assert s.steps[1].duration_s == pytest.approx(2.2)
-    assert [st.t_s for st in s.steps] == pytest.approx([0.0, 0.5, 2.7, 5.2, 7.7, 10.2, 12.7, 13.7])
+    assert [st.t_s for st in s.steps] == pytest.approx(
+        [0.0, 0.5, 2.7, 5.2, 7.7, 10.2, 12.7, 16.7, 19.2, 21.7, 24.2, 26.7, 27.7]
+    )
     assert s.steps[-1].t_s + s.steps[-1].duration_s == pytest.approx(60.0)  # driving ends on time
     assert [st.phase for st in s.due(2.7)] == ["forward"]
     assert s.request_next(2.8) is False  # the forward phase has only just begun
@@ -152,7 +162,7 @@ def test_next_on_the_timed_script_moves_the_later_steps_earlier_once_the_phase_i
     assert sum(st.duration_s for st in s.steps) == pytest.approx(60.0)
 
 
-@pytest.mark.slow  # two 17 s simulated sessions, ~6 s CPU
+@pytest.mark.slow  # two 31 s simulated sessions, ~10 s CPU
 def test_the_adaptive_script_calibrates_the_simulated_patient_in_a_session_as_the_timed_one_does() -> None:
     from pacavatar.config import SystemConfig
     from pacavatar.nodes.session import Session
@@ -160,15 +170,15 @@ def test_the_adaptive_script_calibrates_the_simulated_patient_in_a_session_as_th
     cal = {}
     for kind in ("timed", "adaptive"):
         sc = SessionConfig(
-            duration_s=17.0, seed=3, profile="essential_tremor", devices="sim", run_slam=False,
+            duration_s=31.0, seed=3, profile="essential_tremor", devices="sim", run_slam=False,
             run_cognition=False, record_camera=False, calib_script=kind,
         )  # fmt: skip
         s = Session(SystemConfig(session=sc))
         s.run()
         cal[kind] = s.operator.calibration
         if kind == "adaptive":
-            assert [h for _, h in s.operator_side.script.ended_by] == ["hold"] * 5
-            assert s.operator_side.script.steps[-1].t_s < 16.0  # sooner than the timed script's 16 s
+            assert [h for _, h in s.operator_side.script.ended_by] == ["hold"] * 10
+            assert s.operator_side.script.steps[-1].t_s < 30.0  # sooner than the timed script's 30 s
     t, a = cal["timed"], cal["adaptive"]
     assert t is not None and a is not None
     for name in ("range_forward_m", "range_back_m", "range_left_m", "range_right_m"):

@@ -231,6 +231,7 @@ def _block_resample(r: np.ndarray, block: int, rng: np.random.Generator) -> np.n
 @dataclass
 class CueFit:
     phase: str
+    t_cue: float  # when the cue was shown (s)
     d_s: float
     tau_s: float
     reached: float  # CoG along the cued axis where the movement goes (c + A), m
@@ -239,7 +240,13 @@ class CueFit:
     completed: bool = True  # False: still approaching at the phase's end (reached = the fit there)
 
 
-def _fit_cues(data: SessionData, neutral: np.ndarray, rng: np.random.Generator) -> list[CueFit]:
+_COMPLETED_AFTER_TAU = 3.0
+"""The asymptote is the range only when the approach is essentially over within the phase (this
+many time constants after the onset); otherwise extrapolating it would guess, so the range is
+where the fit is at the phase's end (what was reached), flagged."""
+
+
+def _fit_cues(data: SessionData, rng: np.random.Generator) -> list[CueFit]:
     fits: list[CueFit] = []
     block = max(3, int(0.3 * data.mat_rate_hz))
     for i, (t_cue, phase, dur) in enumerate(data.phases):
@@ -261,11 +268,8 @@ def _fit_cues(data: SessionData, neutral: np.ndarray, rng: np.random.Generator) 
         )
         fitted = _model(t, d, tau, c, a)
         resid = x - fitted
-        # The asymptote is the range only when the approach is essentially over within the phase
-        # (three time constants after the onset); otherwise extrapolating it would guess, so the
-        # range is where the fit is at the phase's end (what was reached), flagged.
         t_len = float(t[-1])
-        completed = tau <= (t_len - d) / 3.0
+        completed = tau <= (t_len - d) / _COMPLETED_AFTER_TAU
         dg = np.arange(max(0.0, d - 0.06), d + 0.0601, 0.002)
         tg = tau * np.geomspace(1 / 1.6, 1.6, 9)  # odd and symmetric: tau itself is on it
         Xb = np.stack([fitted + _block_resample(resid, block, rng) for _ in range(N_BOOT // 2)])
@@ -276,55 +280,84 @@ def _fit_cues(data: SessionData, neutral: np.ndarray, rng: np.random.Generator) 
         else:
             br = np.array([_model(np.array([t_len]), *row)[0] for row in fb])
         reached = c + a if completed else float(_model(np.array([t_len]), d, tau, c, a)[0])
-        fits.append(CueFit(phase, d, tau, reached, bd, br, completed))
+        fits.append(CueFit(phase, t_cue, d, tau, reached, bd, br, completed))
     return fits
 
 
 # Where each cue puts the posture on each axis (x, y); the session asks for neutral once the last
 # lean is over (its settle step), until driving.
-_CUE_TARGET = {"neutral": (0, 0), "forward": (0, 1), "back": (0, -1), "left": (-1, 0), "right": (1, 0)}
+_CUE_TARGET = {
+    "neutral": (0, 0),
+    "settle": (0, 0),
+    "forward": (0, 1),
+    "back": (0, -1),
+    "left": (-1, 0),
+    "right": (1, 0),
+}
 _SETTLED_AFTER_TAU = 3.0  # a movement on an axis is over (95 %) three time constants after its onset
+STRICT_NEUTRAL = True
+"""The neutral reference of an axis: only the stretches at neutral on both axes (False: also the
+leans along the other axis, the reference before the lateral crosstalk was found; tests compare)."""
 
 
-def _neutral_reference(data: SessionData, fits: list[CueFit], axis: int) -> float | None:
-    """The neutral posture on ``axis``: the mean CoG over every stretch of the calibration in which
-    the cue holds that axis at neutral (the neutral phase but its first 0.5 s, the leans along the
-    other axis, the settling after the last lean), each from where a movement on this axis has
-    ended (the cue's dead time plus three time constants of the lean it leaves).
+def _neutral_stretches(data: SessionData, fits: list[CueFit], axis: int) -> list[np.ndarray]:
+    """The CoG on ``axis`` over every stretch of the calibration in which the cue holds the
+    posture at neutral: each neutral phase (the first but its first 0.5 s), the settling after the
+    last lean, each from where the movement out of the lean before has ended (the lean's dead time
+    plus three of its time constants); one array per stretch.
 
-    The range of motion is the position reached minus this. The postural sway is slow (a time
-    constant of 1.5-2 s), so a reference from the neutral phase alone (3.5 s, held once and
-    seconds before some of the leans) carries about the sway's RMS, which comes out in opposite
-    directions in the two leans of an axis; over three to four times as much data, some of it
-    between the leans, it carries less (docs/assessment.md)."""
-    by_phase = {cf.phase: cf for cf in fits}
+    Only stretches at neutral on both axes: the mattress is not separable, a full lean along one
+    axis moves the measured centre along the other too (by 1-4 mm for a lateral lean on the
+    simulated seat), which biased the forward range low and the backward one high while the leans
+    along the other axis counted as neutral on this one."""
+    by_cue = {cf.t_cue: cf for cf in fits}
     stretches: list[np.ndarray] = []
-    prev = None
-    cues = [(t, p, d) for t, p, d in data.phases if p in _CUE_TARGET]
-    drive = data.phase_span("drive")
-    for i, (t_cue, phase, dur) in enumerate(cues):
-        t_next = cues[i + 1][0] if i + 1 < len(cues) else (drive[0] if drive else data.end())
+    prev: tuple[float, str] | None = None
+    for i, (t_cue, phase, dur) in enumerate(data.phases):
+        if phase not in _CUE_TARGET:
+            continue
+        t_next = data.phases[i + 1][0] if i + 1 < len(data.phases) else data.end()
         t_end = min(t_next, t_cue + dur) if math.isfinite(dur) else t_next
+        target = _CUE_TARGET[phase]
+
+        def settled(t0: float, lean: tuple[float, str] | None, t_stop: float) -> float:
+            """When the movement out of ``lean`` (toward neutral from ``t0``) is over."""
+            if lean is None or not _off_neutral(_CUE_TARGET[lean[1]], axis):
+                return t0
+            return t0 + _return_time(data, lean, by_cue.get(lean[0]), t0, t_stop)
+
         windows = []
-        if _CUE_TARGET[phase][axis] == 0:
-            if phase == "neutral":
-                start = t_cue + 0.5
-            elif prev is not None and _CUE_TARGET[prev][axis] != 0:  # leaving a lean on this axis
-                left = by_phase.get(prev)
-                here = by_phase.get(phase)
-                dead = here.d_s if here is not None else (left.d_s if left is not None else 0.3)
-                start = t_cue + dead + _SETTLED_AFTER_TAU * (left.tau_s if left is not None else 0.5)
-            else:
-                start = t_cue
+        if not _off_neutral(target, axis):
+            start = t_cue + 0.5 if prev is None else settled(t_cue, prev, t_end)
             windows.append((start, t_end))
-        if phase == "right" and t_end < t_next and _CUE_TARGET["right"][axis] == 0:
-            windows.append((t_end, t_next))  # the settling after the last lean: back to neutral
-        for a, b in windows:
-            S = data.seated(a, b)
+        elif t_end < t_next:  # a gap after a lean (the timed script's settling): back to neutral
+            windows.append((settled(t_end, (t_cue, phase), t_next), t_next))
+        for w0, w1 in windows:
+            S = data.seated(w0, w1)
             if len(S) >= 10:
                 stretches.append(S[:, 1 + axis])
-        prev = phase
-    return float(np.mean(np.concatenate(stretches))) if stretches else None
+        prev = (t_cue, phase)
+    return stretches
+
+
+def _return_time(data: SessionData, lean: tuple[float, str], fit: CueFit | None, t0: float, t_stop: float) -> float:
+    """How long after ``t0`` (the cue back to neutral) the movement out of ``lean`` is over: its
+    dead time plus three time constants, fitted on the return itself along the lean's axis (a
+    return can be slower than the lean: toward a hemiparetic side), else the lean's own fit."""
+    fallback = (fit.d_s if fit is not None else 0.3) + _SETTLED_AFTER_TAU * (fit.tau_s if fit is not None else 0.5)
+    axis, sign = CUE_AXIS[lean[1]]
+    S = data.seated(t0 - 0.3, t_stop)
+    if len(S) < 20:
+        return fallback
+    d, tau, _c, a = _step_fit(S[:, 0] - t0, S[:, 1 + axis], _D_GRID, _TAU_GRID)
+    if not (sign * a < 0 and math.isfinite(d) and math.isfinite(tau)):
+        return fallback  # no movement back toward neutral seen
+    return d + _SETTLED_AFTER_TAU * tau
+
+
+def _off_neutral(target: tuple[int, int], axis: int) -> bool:
+    """Whether a cue's target is away from neutral, for the reference on ``axis``."""
+    return target != (0, 0) if STRICT_NEUTRAL else target[axis] != 0
 
 
 # -- sway, steering consistency -----------------------------------------------------------------------
@@ -377,6 +410,57 @@ def _steering_consistency(data: SessionData, rng: np.random.Generator) -> Estima
     return Estimate(val, _ci(np.asarray(boot)), "1")
 
 
+# -- range of motion --------------------------------------------------------------------------------
+def _ranges(
+    data: SessionData, fits: list[CueFit], neutral: np.ndarray | None, sway: Estimate, rng: np.random.Generator
+) -> dict[str, Estimate]:
+    """The range of motion in each direction: the mean over the lean's holds of the position
+    reached, minus the neutral posture (the mean over the neutral stretches, ``_neutral_stretches``).
+
+    CI: each hold's residual bootstrap (averaged over the holds), plus what a residual bootstrap
+    cannot see, the slow postural sway: every hold and every neutral stretch is one moment of it,
+    offset by about its RMS. The holds' offset is taken as the larger of the measured sway and the
+    spread between the holds of a lean (pooled over the directions held more than once), over
+    sqrt(holds); the neutral reference's as the measured sway over sqrt(neutral stretches)."""
+    out: dict[str, Estimate] = {}
+    keys = {"forward": "rom_forward_m", "back": "rom_back_m", "left": "rom_left_m", "right": "rom_right_m"}
+    if neutral is None:
+        return {k: _missing(k, "no cued lean") for k in keys.values()}
+    sway_sd = float(sway.value) if sway.value is not None else 0.0
+    holds = {p: [cf for cf in fits if cf.phase == p] for p in keys}
+    ss, df = 0.0, 0
+    for hs in holds.values():
+        if len(hs) >= 2:
+            r = np.array([cf.reached for cf in hs])
+            ss += float(np.sum((r - r.mean()) ** 2))
+            df += len(hs) - 1
+    hold_sd = max(sway_sd, math.sqrt(ss / df) if df else 0.0)
+    refs: list[tuple[float, int]] = []
+    for ax in (0, 1):
+        st = _neutral_stretches(data, fits, ax)
+        refs.append((float(np.mean(np.concatenate(st))), len(st)) if st else (float(neutral[ax]), 1))
+    for phase, key in keys.items():
+        hs = holds[phase]
+        if not hs:
+            out[key] = _missing(key, "no cued lean")
+            continue
+        axis, sign = CUE_AXIS[phase]
+        ref, n_ref = refs[axis]
+        reached = float(np.mean([cf.reached for cf in hs]))
+        n = min(len(cf.boot_reached) for cf in hs)
+        boot_reached = np.mean([cf.boot_reached[:n] for cf in hs], axis=0)
+        sd = math.sqrt(hold_sd**2 / len(hs) + sway_sd**2 / n_ref)
+        boot = sign * (boot_reached - ref) + rng.normal(0.0, sd, n)
+        still = [cf for cf in hs if not cf.completed]
+        note = (
+            f"still moving at the end of {len(still)} of {len(hs)} hold(s): the position reached, not the asymptote"
+            if still
+            else ""
+        )
+        out[key] = Estimate(sign * (reached - ref), _ci(boot), "m", note)
+    return out
+
+
 # -- all of it ----------------------------------------------------------------------------------------
 def assess(data: SessionData, settle_fraction: float = 0.45, seed: int = 0) -> dict[str, Estimate]:
     """Every estimate of one session (keys: ``ESTIMATE_KEYS`` + ``EXTRA_KEYS``)."""
@@ -391,30 +475,8 @@ def assess(data: SessionData, settle_fraction: float = 0.45, seed: int = 0) -> d
         S = data.seated(sp[0] + 0.5, sp[1])
         if len(S) >= 20:
             neutral = np.mean(S[:, 1:3], axis=0)
-    fits = _fit_cues(data, neutral if neutral is not None else np.zeros(2), rng) if neutral is not None else []
-    by_phase = {cf.phase: cf for cf in fits}
-    # Both the neutral posture and the position reached are single moments of a slow sway: each
-    # carries an offset of about the sway's RMS, which a residual bootstrap cannot see. The CI adds
-    # two independent such offsets (parametric part of the bootstrap).
-    sway_sd = float(sway.value) if sway.value is not None else 0.0
-    refs = [0.0, 0.0]
-    if neutral is not None:
-        refs = [r if (r := _neutral_reference(data, fits, ax)) is not None else float(neutral[ax]) for ax in (0, 1)]
-    for phase, key in (
-        ("forward", "rom_forward_m"),
-        ("back", "rom_back_m"),
-        ("left", "rom_left_m"),
-        ("right", "rom_right_m"),
-    ):
-        cf = by_phase.get(phase)
-        if cf is None or neutral is None:
-            est[key] = _missing(key, "no cued lean")
-            continue
-        axis, sign = CUE_AXIS[phase]
-        ref = refs[axis]
-        boot = sign * (cf.boot_reached - ref) + rng.normal(0.0, math.sqrt(2.0) * sway_sd, len(cf.boot_reached))
-        note = "" if cf.completed else "still moving at the end of the lean: the position reached, not the asymptote"
-        est[key] = Estimate(sign * (cf.reached - ref), _ci(boot), "m", note)
+    fits = _fit_cues(data, rng) if neutral is not None else []
+    est.update(_ranges(data, fits, neutral, sway, rng))
     if fits:
         d = np.array([cf.d_s for cf in fits])
         B = np.stack([cf.boot_d for cf in fits])  # (cues, boot)

@@ -52,6 +52,7 @@ GOALS = {
     "reaction_time_s": ("rel", 0.25),
 }
 ROM_KEYS = ("rom_forward_m", "rom_back_m", "rom_left_m", "rom_right_m")
+ROM_PHASES = ("forward", "back", "left", "right")
 
 
 def profiles() -> list[Path]:
@@ -116,7 +117,10 @@ def run_one(profile_path: str, seed: int, duration_s: float) -> dict[str, Any]:
     )
     prm = sess.patient.params
     prof = load_profile(str(profile_path))
-    cal_t = cfg.session.calib_empty_s + cfg.session.calib_neutral_s + 2 * cfg.session.calib_lean_s
+    from pacavatar.nodes.assembly import CalibrationScript
+
+    leans = [st.t_s for st in CalibrationScript.for_session(cfg.session).steps if st.phase in ROM_PHASES]
+    cal_t = float(np.mean(leans))  # the middle of the leans (the fixed profiles have no fatigue)
     fwd, back, left, right = sess.patient._rom(cal_t)  # noqa: SLF001 (the truth)
     truth: dict[str, Any] = {
         "tremor_hz": prm.tremor_freq_hz if prm.tremor_amp_m > 0 else None,
@@ -271,7 +275,7 @@ has the code, `src/pacavatar/record/tremor.py` the tremor test (the session repo
 | key | unit | estimator | 95 % CI |
 |---|---|---|---|
 | `reaction_time_s` | s | from the calibration the session already runs (no extra step, no change to its script): the display cues each lean (forward, back, left, right); per cue the CoG along the cued axis is fitted by least squares with a dead time `d` then a first-order approach, `c + A (1 - exp(-(t - t_cue - d)/tau))`. The reaction time is the mean `d` over the cues (cue to movement onset) | moving-block bootstrap of each fit's residuals, resampled over the cues |
-| `rom_forward_m`, `rom_back_m`, `rom_left_m`, `rom_right_m` | m | the same fits: the position reached (`c + A`) minus the neutral posture on that axis: the mean CoG over every stretch of the calibration the cues hold the axis at neutral (the neutral phase but its first 0.5 s, the leans along the other axis, the settling after the last lean), each from the end of a movement on the axis (dead time + 3 time constants) | the residual bootstrap, plus two sway offsets |
+| `rom_forward_m`, `rom_back_m`, `rom_left_m`, `rom_right_m` | m | the same fits (each lean is held twice, `session.calib_lean_holds`): the mean over a lean's holds of the position reached (`c + A`) minus the neutral posture on that axis: the mean CoG over every stretch of the calibration the cues hold the posture at neutral on both axes (the two neutral phases but the first 0.5 s, the settling after the last lean), each from the end of the movement back to neutral (its dead time + 3 time constants, fitted on the return itself) | the residual bootstrap averaged over the holds, plus the sway: the larger of the measured sway and the spread between a lean's holds over √holds, and the measured sway over √(neutral stretches) |
 | `tremor_hz`, `tremor_amplitude_m` (and per axis `tremor_amplitude_x_m`, `tremor_amplitude_y_m`) | Hz, m | averaged Hann periodograms (2.56 s windows, linear detrend) per axis over the neutral phase and the driving — the voluntary-movement spectrum. Frequency: the excess-power centroid within ±0.6 Hz of the peak; amplitude: `sqrt(2 · excess power within ±1 Hz)` per axis (the peak amplitude of the equivalent sinusoid), combined as `sqrt(ax² + ay²)` | bootstrap over the windows |
 | `sway_rms_m` | m | per-axis RMS of the CoG about its mean over the neutral phase (all but its first 0.5 s), low-passed at 2 Hz so a tremor is not counted as sway | moving-block bootstrap |
 | `steering_consistency` | 1 | a growing neural gas (the action GNG of the cognitive platform, 20 units) learns the first half of the driving leans `(nx, ny)`; consistency is `1 − RMS quantisation error / RMS spread` of the second half: 1 when the later leans are the repertoire learnt earlier, 0 when no better than their mean | bootstrap over 1 s blocks |
@@ -299,19 +303,24 @@ median; against a fitted background it is ×1-2 and not called a tremor.
 DOC_TAIL = """
 ## What limits each estimate
 
-* **Range of motion: the postural sway.** Each full lean is held once (2.5 s). A sway of RMS σ
-  with a time constant of 1.5-2 s, longer than the plateau, displaces the position reached by
-  about 0.9 σ: 3.5 mm for the 4 mm sway of the pathological profiles, 10 % of a 3.5 cm range (with
-  no sway the estimates match the instrument truth to within 1 %). The misses came in pairs of
-  opposite sign along one axis (left low and right high, or forward and back): the neutral
-  reference, measured once in the 3.5 s neutral phase, carried its own sway offset into both. The
-  reference is now the mean over every stretch that holds the axis at neutral (8-10 s, some of it
-  between the leans): over 24 calibrations (6 profiles × seeds 0-3) the RMS error of the ranges of
-  motion fell from 6.2 % to 5.2 % and the misses of the 10 % goal from 12 to 10 of 96 (seeds 0-1,
-  the table's sessions: 7 to 4 of 48). The 95 % CI includes this
-  term (from the measured sway), so a miss shows as a wide interval rather than a confident wrong
-  number. Holding each lean twice would divide it by √2; that is a change to the calibration
-  script, which another part of the project owns.
+* **Range of motion: the postural sway.** A hold of a lean (2.5 s) is one moment of a sway
+  with a time constant of 1.5-2 s, longer than the plateau: it displaces the position reached by
+  about 0.8 σ, 3.2 mm for the 4 mm sway of the pathological profiles, 10 % of a 3 cm range. The
+  calibration now holds each lean twice, in two rounds with the neutral posture held again
+  between them (30 s instead of 16 s), and the estimate averages the holds. Measured on unseen
+  seeds (10-15, every profile, the calibration alone: 144 ranges per variant): one hold, RMS
+  error 7.0 % and 16 ranges off by more than 10 %; two holds 6.1 % and 11; two holds with the
+  second neutral hold 5.2 % and 7. The 95 % CI covers the truth in 94-97 % of them. The misses
+  left are the hemiparetic weak side (a 3 cm range, reached slowly, with 4 mm of sway).
+* **Range of motion: the crosstalk (the -2.7 % forward bias).** The mattress is not separable:
+  a full lateral lean moves the measured centre forward by 1-4 mm on the simulated seat (the
+  seat's pressure runs past the grid's side edge). The neutral reference counted the lateral
+  leans as neutral on y, so forward came out low and back high by about 1 %; it now uses only
+  the stretches at neutral on both axes. A return to neutral can be slower than the lean (the
+  hemiparetic side): the reference waits for the return's own fitted end (the left range of the
+  hemiparesis profile was +6 % without sway before). What is left with the sway and tremor off:
+  forward -0.8 %, back +0.7 % on average (the exponential approach fitted to the mattress's
+  compressed forward response).
 * **Range of motion: the mattress.** Near the grid's front edge the measured centre of gravity is
   compressed (the pressure of the thighs runs past the last row of sensors): the instrument truth
   column is what this mattress can report; a clinic comparing with a goniometer should calibrate

@@ -77,7 +77,12 @@ POSTURES = (Phase.NEUTRAL, *Phase.LEANS)
 
 class CalibrationScript:
     """The paper's session script (section IV): empty mattress, neutral posture, leaning as far as
-    comfortable forward, back, left and right, a second of settling, then driving.
+    comfortable forward, back, left and right, a second of settling, then driving. Each lean is
+    held ``session.calib_lean_holds`` times (default 2), in rounds of the four leans, each round
+    after the first starting with the neutral posture again: one hold of a posture is a single
+    moment of the operator's slow postural sway, and the range of motion the clinic estimates
+    (``clinic/assessment.py``) averages the holds. The operator's own calibration
+    (``CalibrationRecorder``) takes each posture's samples from all its holds.
 
     ``due(now_s)`` hands out the steps whose time has come, each once. Two kinds:
 
@@ -151,9 +156,13 @@ class CalibrationScript:
             t += sc.calib_empty_s
         steps.append(ScriptStep(t, Phase.NEUTRAL, neutral_s))
         t += neutral_s
-        for phase in Phase.LEANS:
-            steps.append(ScriptStep(t, phase, lean_s))
-            t += lean_s
+        for k in range(sc.calib_lean_holds):  # each lean held calib_lean_holds times, in rounds
+            if k > 0:  # sit relaxed again between the rounds: the neutral posture, held twice too
+                steps.append(ScriptStep(t, Phase.NEUTRAL, neutral_s))
+                t += neutral_s
+            for phase in Phase.LEANS:
+                steps.append(ScriptStep(t, phase, lean_s))
+                t += lean_s
         steps.append(ScriptStep(t, Phase.SETTLE, SETTLE_S))
         t += SETTLE_S
         end = sc.duration_s if end_s is None else end_s
