@@ -45,19 +45,20 @@ def held_posture(phase: str, t: float) -> CenterOfGravity:
 
 
 def test_the_timed_script_is_the_papers_and_may_skip_the_empty_phase() -> None:
+    # the paper's script, each posture held once
     once = CalibrationScript.for_session(SessionConfig(duration_s=60.0, calib_lean_holds=1))
     assert [(st.t_s, st.phase) for st in once.steps] == [
         (0.0, "empty"), (1.0, "neutral"), (5.0, "forward"), (7.5, "back"), (10.0, "left"), (12.5, "right"),
         (15.0, "settle"), (16.0, "drive"),
-    ]  # fmt: skip  (the paper's script, each posture held once)
-    sc = SessionConfig(duration_s=60.0)
+    ]  # fmt: skip
+    sc = SessionConfig(duration_s=60.0)  # the default: each lean held twice, neutral again between the rounds
     s = CalibrationScript.for_session(sc)
     assert not s.adaptive
     assert [(st.t_s, st.phase) for st in s.steps] == [
         (0.0, "empty"), (1.0, "neutral"), (5.0, "forward"), (7.5, "back"), (10.0, "left"), (12.5, "right"),
         (15.0, "neutral"), (19.0, "forward"), (21.5, "back"), (24.0, "left"), (26.5, "right"),
         (29.0, "settle"), (30.0, "drive"),
-    ]  # fmt: skip  (each lean held twice by default, neutral again between the rounds)
+    ]  # fmt: skip
     assert s.steps[-1].duration_s == 30.0 and s.calibration_s == sc.calibration_s == 30.0
     skip = CalibrationScript.for_session(sc, t0_s=3.0, skip_empty=True)
     assert [st.phase for st in skip.steps][:2] == ["neutral", "forward"] and skip.steps[0].t_s == 3.0

@@ -308,10 +308,14 @@ DOC_TAIL = """
   about 0.8 σ, 3.2 mm for the 4 mm sway of the pathological profiles, 10 % of a 3 cm range. The
   calibration now holds each lean twice, in two rounds with the neutral posture held again
   between them (30 s instead of 16 s), and the estimate averages the holds. Measured on unseen
-  seeds (10-15, every profile, the calibration alone: 144 ranges per variant): one hold, RMS
-  error 7.0 % and 16 ranges off by more than 10 %; two holds 6.1 % and 11; two holds with the
-  second neutral hold 5.2 % and 7. The 95 % CI covers the truth in 94-97 % of them. The misses
-  left are the hemiparetic weak side (a 3 cm range, reached slowly, with 4 mm of sway).
+  seeds (10-15, every profile, the calibration alone, 144 ranges per variant): one hold, RMS
+  error 7.0 % and 16 ranges off by more than 10 %; two holds 5.9 % and 10; two holds with the
+  second neutral hold 4.9 % and 5 (the script now). The 95 % CI covers the truth in 94-97 % of
+  them. The misses left are mostly the hemiparetic weak side (a 3 cm range, reached slowly, with
+  4 mm of sway: RMS 8 %); a third round would cut them further at 14 s more. Counting the
+  leans along the other axis as neutral (the reference before, biased by the crosstalk below)
+  gives a slightly smaller RMS on these seeds (4.5 %, 3 misses): more neutral data outweighs
+  a bias of about 1 % here, but the bias grows with the crosstalk of a real seat and mattress.
 * **Range of motion: the crosstalk (the -2.7 % forward bias).** The mattress is not separable:
   a full lateral lean moves the measured centre forward by 1-4 mm on the simulated seat (the
   seat's pressure runs past the grid's side edge). The neutral reference counted the lateral
