@@ -38,7 +38,9 @@ def test_demo_bad_scenario_and_profile_files(tmp_path, capsys):
 
 def test_demo_writes_recording_and_report(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["demo", "--duration", "20", "--seed", "2", "--out", str(out), "--no-progress"])
+    short = tmp_path / "short.toml"  # the one-round calibration (16 s), then 4 s of driving
+    short.write_text("[session]\ncalib_lean_holds = 1\n")
+    rc = main(["demo", "--duration", "20", "--seed", "2", "--out", str(out), "--no-progress", "--config", str(short)])
     assert rc == 0
     text = capsys.readouterr().out
     assert str(out / "session.mcap") in text and str(out / "report.html") in text

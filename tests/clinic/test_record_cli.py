@@ -139,7 +139,20 @@ def test_phase_cues_of_a_live_recording_count_once_and_an_open_phase_has_no_dura
 def test_operator_records_its_session_for_the_patient(tmp_path, capsys):
     u = f"sqlite:///{tmp_path / 'c.db'}"
     rec = tmp_path / "op.mcap"
-    args = ["operator", "--duration", "18", "--http", "", "--no-cognition", "--record", str(rec)]
+    short = tmp_path / "short.toml"  # each lean held once: the adaptive calibration ends well within 18 s
+    short.write_text("[operator.session]\ncalib_lean_holds = 1\n")
+    args = [
+        "operator",
+        "--duration",
+        "18",
+        "--http",
+        "",
+        "--no-cognition",
+        "--record",
+        str(rec),
+        "--config",
+        str(short),
+    ]
     assert cli.main([*args, "--patient", "op1", "--db", u]) == 0, capsys.readouterr().err
     assert "patient:   op1, session 1" in capsys.readouterr().out
     eng = db.open_db(u)

@@ -42,7 +42,11 @@ def test_a_recorded_session_exports_and_reads_back(tmp_path):
     from pacavatar.record.reader import read_messages
 
     mcap = tmp_path / "s.mcap"
-    cfg = SystemConfig(session=SessionConfig(duration_s=22, seed=1, devices="sim", run_cognition=False, gaze="none"))
+    cfg = SystemConfig(
+        session=SessionConfig(
+            calib_lean_holds=1, duration_s=22, seed=1, devices="sim", run_cognition=False, gaze="none"
+        )
+    )
     Session(cfg, mcap_path=mcap).run()
     out = tmp_path / "bag"
     counts = ros2.export_ros2(mcap, out)

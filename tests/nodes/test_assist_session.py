@@ -28,6 +28,7 @@ def run(level: str, mcap: Path | None = None):
     cfg = SystemConfig(
         session=SessionConfig(
             duration_s=36.0,
+            calib_lean_holds=1,  # the one-round calibration (16 s): 20 s of driving
             devices="sim",
             scenario=SCENARIO,
             run_slam=False,

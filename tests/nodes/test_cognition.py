@@ -18,7 +18,9 @@ from pacavatar.record.report import _cognition_rows
 def two_sessions():
     """Two 40-s sessions of one operator; the second starts from the first one's platform."""
     cfg = SystemConfig(
-        session=SessionConfig(duration_s=40.0, seed=3, profile="essential_tremor", devices="sim", record_camera=False)
+        session=SessionConfig(
+            calib_lean_holds=1, duration_s=40.0, seed=3, profile="essential_tremor", devices="sim", record_camera=False
+        )
     )
     first = Session(cfg).run()
     node = CognitionNode(cfg.cognition, seed=3, platform=first.cognition.platform)

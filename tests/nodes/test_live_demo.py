@@ -16,6 +16,7 @@ def test_live_demo_runs_both_programs_and_merges_their_recordings(tmp_path: Path
     # a short timed calibration (the live operator is adaptive by default: phases end on a steady hold)
     cfg.write_text(
         '[operator.session]\ncalib_script = "timed"\ncalib_empty_s = 0.5\ncalib_neutral_s = 1.5\ncalib_lean_s = 1.0\n'
+        "calib_lean_holds = 1\n"
     )
     out = tmp_path / "run"
     res = run_live_demo(out, duration_s=11.0, extra_operator=("--config", str(cfg)), extra_robot=("--lidar", "none"))

@@ -161,7 +161,9 @@ def test_live_operator_with_a_model_relocalises_the_robot_and_its_cognition_hear
     saved = true_map(SystemConfig())
     save_model(d, OperatorModel(slam_map=saved, sessions=1))
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\n")
+    cfg.write_text(
+        "[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\ncalib_lean_holds = 1\n"
+    )
     out = tmp_path / "run"
     res = run_live_demo(
         out,

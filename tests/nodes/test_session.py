@@ -46,7 +46,8 @@ def run(tmp_path, name, **kw):
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("short")
-    return run(tmp, "a", duration_s=24.0, seed=5)
+    # the default calibration (each lean held twice: 30 s), then 8 s of driving
+    return run(tmp, "a", duration_s=38.0, seed=5)
 
 
 def test_recording_holds_every_stream_and_reads_back(short_run):
@@ -72,20 +73,20 @@ def test_recording_holds_every_stream_and_reads_back(short_run):
     assert len(scan.ranges_m) >= 360 and np.isfinite(scan.ranges_m).mean() > 0.8
     assert got[keys.MAT_PRESSURE][0].counts.shape == (16,)
     assert got[keys.CAMERA_IMAGE][0].jpeg[:2] == b"\xff\xd8"
-    assert len(got[keys.MAT_PRESSURE]) == pytest.approx(24.0 * 100, abs=5)
+    assert len(got[keys.MAT_PRESSURE]) == pytest.approx(38.0 * 100, abs=5)
     cfg = read_config(path)
     assert cfg["session"]["seed"] == 5
 
 
 def test_same_seed_same_recording(tmp_path, short_run):
     _, path_a = short_run
-    _, path_b = run(tmp_path, "b", duration_s=24.0, seed=5)
+    _, path_b = run(tmp_path, "b", duration_s=38.0, seed=5)
     assert digest(path_a) == digest(path_b)
 
 
 def test_other_seed_other_recording(tmp_path, short_run):
     _, path_a = short_run
-    _, path_c = run(tmp_path, "c", duration_s=24.0, seed=6)
+    _, path_c = run(tmp_path, "c", duration_s=38.0, seed=6)
     da, dc = digest(path_a), digest(path_c)
     assert da[keys.mcap_topic(keys.MAT_PRESSURE)] != dc[keys.mcap_topic(keys.MAT_PRESSURE)]
 
@@ -123,7 +124,9 @@ def test_tremor_shows_in_the_session_cog_spectrum(tmp_path):
 
 
 def test_robot_stops_by_itself_when_the_operator_goes_quiet(tmp_path):
-    cfg = SystemConfig(session=SessionConfig(duration_s=23.0, seed=1, devices="sim", run_cognition=False))
+    cfg = SystemConfig(
+        session=SessionConfig(calib_lean_holds=1, duration_s=23.0, seed=1, devices="sim", run_cognition=False)
+    )
     s = Session(cfg)
     real_tick = s.operator.tick_control
     quiet_from = 20.0
@@ -144,7 +147,7 @@ def test_robot_stops_by_itself_when_the_operator_goes_quiet(tmp_path):
 
 
 def test_session_survives_corrupted_device_streams_and_counts_drops():
-    cfg = SystemConfig(session=SessionConfig(duration_s=26.0, seed=2, run_cognition=False))
+    cfg = SystemConfig(session=SessionConfig(calib_lean_holds=1, duration_s=26.0, seed=2, run_cognition=False))
     s = Session(cfg)
     rng = np.random.default_rng(0)
 

@@ -16,14 +16,18 @@ from pacavatar.msgs import EventKind, PerceptualGraph
 from pacavatar.nodes.session import Session
 from pacavatar.record.reader import read_messages
 
-DRIVE_T0 = 16.0  # the default calibration: 1 + 4 + 4 x 2.5 + 1 s
+DRIVE_T0 = 16.0  # the one-round calibration (calib_lean_holds=1): 1 + 4 + 4 x 2.5 + 1 s
 TARGET_UV = (0.6, 0.35)  # a spot on the floor about 0.6 m ahead, a little right
 
 
 def run_script(script: list[tuple[float, str]], duration_s: float, mcap: Path | None = None):
     """A session with a pace hook that, at the given times, tells the patient to sit still
     (``still``) or to drive by leaning again (``lean``), or sets the target (``target``)."""
-    cfg = SystemConfig(session=SessionConfig(duration_s=duration_s, devices="sim", gaze="none", record_camera=False))
+    cfg = SystemConfig(
+        session=SessionConfig(
+            calib_lean_holds=1, duration_s=duration_s, devices="sim", gaze="none", record_camera=False
+        )
+    )
     s = Session(cfg, mcap_path=mcap)
     log: dict[str, list] = {"target_poses": []}
     todo = list(script)
@@ -101,7 +105,9 @@ def test_watch_queues_the_pages_mode_and_target_to_the_session_thread() -> None:
     from pacavatar.nodes.watch import PacedSession, WatchConfig
     from pacavatar.ui.hub import DisplayHub
 
-    cfg = SystemConfig(session=SessionConfig(duration_s=2.0, devices="sim", run_slam=False, run_cognition=False))
+    cfg = SystemConfig(
+        session=SessionConfig(calib_lean_holds=1, duration_s=2.0, devices="sim", run_slam=False, run_cognition=False)
+    )
     session = Session(cfg)
     hub = DisplayHub()
     p = PacedSession(session, hub, WatchConfig(speed=100.0))
@@ -131,7 +137,9 @@ def test_the_robot_goes_round_a_box_over_the_perceptual_gng() -> None:
     touching the box."""
     target = np.array([2.5, 2.0])  # world; the box spans x 1.85..2.15, y 1.35..1.65; the start (1.0, 1.5, 0)
     cfg = SystemConfig(
-        session=SessionConfig(duration_s=40.0, devices="sim", gaze="none", scenario=BOX_COURSE, record_camera=False)
+        session=SessionConfig(
+            calib_lean_holds=1, duration_s=40.0, devices="sim", gaze="none", scenario=BOX_COURSE, record_camera=False
+        )
     )
     s = Session(cfg)
     seen: list = []
@@ -247,7 +255,9 @@ def test_watch_a_target_on_the_page_while_the_simulated_person_leans() -> None:
     from pacavatar.nodes.watch import PacedSession, WatchConfig
     from pacavatar.ui.hub import DisplayHub
 
-    cfg = SystemConfig(session=SessionConfig(duration_s=36.0, devices="sim", gaze="none", record_camera=False))
+    cfg = SystemConfig(
+        session=SessionConfig(calib_lean_holds=1, duration_s=36.0, devices="sim", gaze="none", record_camera=False)
+    )
     session = Session(cfg)
     hub = DisplayHub()
     p = PacedSession(session, hub, WatchConfig(speed=100.0), wall=lambda: 0.0, wait=lambda dt: False)
