@@ -185,3 +185,44 @@ def test_the_adaptive_script_calibrates_the_simulated_patient_in_a_session_as_th
     for name in ("range_forward_m", "range_back_m", "range_left_m", "range_right_m"):
         assert getattr(a, name) == pytest.approx(getattr(t, name), rel=0.25), name
     assert abs(a.neutral_x_m - t.neutral_x_m) < 0.01 and abs(a.neutral_y_m - t.neutral_y_m) < 0.01
+
+
+def test_the_adaptive_script_holds_each_posture_a_second_time_with_its_own_progress() -> None:
+    """The second round: neutral again, then each lean again, each ended by its own steady hold;
+    the progress bar starts from zero in every hold, "next" ends a second hold as it does a first,
+    and the samples of both holds of a lean calibrate it."""
+    s = CalibrationScript.for_session(ADAPTIVE, end_s=math.inf, steady=SteadyHoldConfig(hold_s=1.0))
+    progress: dict[int, list[float]] = {}
+    began: list[tuple[float, str]] = []
+
+    def on_step(step, t):
+        began.append((t, step.phase))
+
+    phase = None
+    pressed = False
+    for k in range(2001):
+        t = k * 0.01
+        for step in s.due(t):
+            on_step(step, t)
+            phase = step.phase
+        if phase is None:
+            continue
+        s.observe(held_posture(phase, t))
+        p = s.hold_progress()
+        if p is not None:
+            progress.setdefault(len(began), []).append(p)
+        n_forward = sum(1 for _, q in began if q == Phase.FORWARD)
+        if n_forward == 2 and phase == Phase.FORWARD and not pressed and t - began[-1][0] >= 0.5:
+            assert s.request_next(t) is True  # "next" ends the second forward hold early
+            pressed = True
+    phases = [p for _, p in began]
+    assert phases == ["empty", *(["neutral", "forward", "back", "left", "right"] * 2), "settle", "drive"]
+    hows = [h for _, h in s.ended_by]
+    assert hows == ["hold"] * 6 + ["next"] + ["hold"] * 3
+    second_neutral = phases.index("neutral", 2) + 1  # its number in ``began``
+    for i in (3, second_neutral, second_neutral + 2):  # first forward, second neutral, second back
+        ps = progress[i]
+        assert ps[0] < 0.2 and max(ps) == 1.0 and all(0.0 <= v <= 1.0 for v in ps), (i, ps[:3])
+    picked = s.take_picked()
+    forward = [xy for ph, xy in picked if ph == Phase.FORWARD]
+    assert len(forward) == 2 and all(np.allclose(xy.mean(axis=0), LEANS["forward"], atol=0.002) for xy in forward)
