@@ -63,7 +63,7 @@ def test_too_short_a_session_says_so():
 @pytest.mark.parametrize("name", ["healthy_fixed", "essential_tremor_fixed", "slow_reaction_fixed"])
 def test_simulated_patients_with_fixed_parameters(name):
     path = next(p for p in validate.profiles() if p.stem == name)
-    res = validate.run_one(str(path), 0, 45.0)
+    res = validate.run_one(str(path), 0, 60.0)  # 30 s of calibration, 30 s of driving
     rows = validate.check(res)
     failed = [r for r in rows if not r[4]]
     assert not failed, failed
