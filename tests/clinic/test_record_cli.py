@@ -41,7 +41,7 @@ def test_demo_records_the_session_for_the_patient(tmp_path, capsys):
             "--db",
             u,
             "--duration",
-            "28",
+            "42",  # 30 s of calibration (each lean held twice), then 12 s of driving as before
             "--devices",
             "sim",
             "--out",
@@ -54,7 +54,7 @@ def test_demo_records_the_session_for_the_patient(tmp_path, capsys):
     eng = db.open_db(u)
     (r,) = store.patient_sessions(eng, "p9")
     assert r.recording_path == str((out / "session.mcap").resolve()) and r.report_path.endswith("report.html")
-    assert r.source == "demo" and r.duration_s == 28 and r.settings["session"]["devices"] == "sim"
+    assert r.source == "demo" and r.duration_s == 42 and r.settings["session"]["devices"] == "sim"
     assert r.calibration["range_forward_m"] > 0 and "rms_m" in r.metrics
     assert r.estimates["rom_forward_m"]["value"] > 0 and r.estimates["reaction_time_s"]["unit"] == "s"
     assert r.estimates["tremor_hz"]["value"] is None  # healthy
@@ -103,7 +103,8 @@ def test_watch_records_the_session(tmp_path, capsys):
 
 def _sim_config(tmp_path):
     p = tmp_path / "sim.toml"
-    p.write_text('[session]\ndevices = "sim"\nrun_cognition = false\n')
+    # one round of leans (16 s): the short sessions below still drive
+    p.write_text('[session]\ndevices = "sim"\nrun_cognition = false\ncalib_lean_holds = 1\n')
     return p
 
 
