@@ -260,6 +260,7 @@ def run_chain(chain: Chain) -> list[dict[str, Any]]:
                 profile=chain.profile,
                 devices="sim",
                 scenario=chain.scenario,
+                calib_lean_holds=1,  # the paper's single round of leans (16 s): the experiment compares driving
             )
             cfg = SystemConfig(session=sc, sensitivity=SensitivityConfig(**sensitivity_kwargs(chain.mode, cutoff)))
             sens = SensitivityControl(cfg.sensitivity)

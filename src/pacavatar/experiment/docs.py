@@ -10,7 +10,6 @@ import os
 from pathlib import Path
 from typing import Any
 
-from pacavatar.config import SessionConfig
 from pacavatar.experiment.chain import MODES
 from pacavatar.experiment.summary import ablation_table, compare, goal_verdicts, group, prediction_table
 
@@ -196,8 +195,7 @@ def experiment_md(rows: list[dict[str, Any]], meta: dict[str, Any], summary_text
         "",
         f"Each simulated person (a profile drawn with a seed: {', '.join(meta['profiles'])};",
         f"seeds 0..{a['seeds'] - 1})",
-        f"drives the {course} in {a['sessions']} consecutive session(s) of {a['duration']:g} s "
-        f"({SessionConfig().calibration_s:g} s of calibration,",
+        f"drives the {course} in {a['sessions']} consecutive session(s) of {a['duration']:g} s (16 s of calibration,",
         f"then driving), in each mode.{abl_text}{budget}",
         "",
         "| mode | what drives the robot |",
