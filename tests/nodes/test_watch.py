@@ -103,7 +103,7 @@ def test_a_slow_simulation_does_not_sprint_to_catch_up():
 
 
 def test_arm_and_stop_from_the_page_reach_the_robot_on_the_session_thread():
-    cfg = light(9.0, calib_neutral_s=1.0, calib_lean_s=1.0)  # the script arms when driving starts (7 s)
+    cfg = light(9.0, calib_neutral_s=1.0, calib_lean_s=1.0, calib_lean_holds=1)  # arms when driving starts (7 s)
     p, session, hub, wall = paced(cfg, 1.0)
     events: list[Event] = []
     session.bus.subscribe(keys.EVENTS, lambda _t, ev: events.append(ev))
@@ -224,7 +224,7 @@ def test_a_port_in_use_is_one_clear_error(capsys):
 
 
 def test_next_clutch_mode_and_waypoint_from_the_display_reach_the_session_thread():
-    cfg = light(12.0, calib_neutral_s=2.0, calib_lean_s=1.5)
+    cfg = light(12.0, calib_neutral_s=2.0, calib_lean_s=1.5, calib_lean_holds=1)
     p, session, hub, wall = paced(cfg, 1.0, gaze="mouse")
     assert p.hub.config.gaze_operates is True  # the pointer is the gaze: it dwells on the targets
     events: list[Event] = []
@@ -262,7 +262,7 @@ def test_next_clutch_mode_and_waypoint_from_the_display_reach_the_session_thread
 def test_an_adaptive_calibration_shows_the_steady_hold_on_the_progress_bar():
     """The adaptive script ends a phase on a steady hold, not on a timer: the display's bar is
     the hold's progress (``CalibrationScript.hold_progress``), which reaches full as phases end."""
-    cfg = light(12.0, calib_script="adaptive")
+    cfg = light(12.0, calib_script="adaptive", calib_lean_holds=1)
     p, session, hub, wall = paced(cfg, 1.0)
     seen: list[tuple[str, float | None, float | None]] = []
 
