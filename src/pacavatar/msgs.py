@@ -546,6 +546,10 @@ class LeanPrediction:
       reaction time ``reaction_s`` (extrapolated along its current speed and turn rate).
     * ``target_*``: the same at that distance along the arc toward the operator's attentional
       point (the last gaze fixation projected onto the floor); confidence 0 with no fixation.
+    * ``prior_ahead_*``, ``prior_target_*``: the association alone (no activity term) at those two
+      places, read from the model as the session *started* (what earlier sessions learnt; the
+      live association forgets a place within about a second of driving over it): confidence 0
+      in a first session.
     """
 
     nx: float
@@ -558,6 +562,12 @@ class LeanPrediction:
     target_ny: float = 0.0
     target_confidence: float = 0.0
     reaction_s: float = 0.0
+    prior_ahead_nx: float = 0.0
+    prior_ahead_ny: float = 0.0
+    prior_ahead_confidence: float = 0.0
+    prior_target_nx: float = 0.0
+    prior_target_ny: float = 0.0
+    prior_target_confidence: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

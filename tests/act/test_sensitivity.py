@@ -201,3 +201,52 @@ def test_a_lean_change_toward_the_habit_of_the_place_opens_the_filter_under_trem
     away = settle_time(-0.15, habit)
     assert toward < 0.5 * plain
     assert away > 1.5 * toward  # away from the habit the gate does not open the filter
+
+
+def test_a_model_from_earlier_sessions_feeds_its_turn_ahead_forward() -> None:
+    """(b) with a prior (the model as the session started): the turn lean earlier sessions made at
+    the place ahead is added to the turn axis, in proportion to its confidence, the forward lean
+    is the operator's; off without the switch; the attentional point's place replaces the place
+    ahead with gaze attention."""
+    prior = dict(prior_ahead_nx=-0.2, prior_ahead_ny=0.5, prior_ahead_confidence=0.8)
+    pred = LeanPrediction(0.0, 0.4, 0.9, **prior)
+    w = SensitivityConfig().prior_feedforward * 0.8 * math.exp(-(0.2**2 + 0.1**2) / (2 * 0.25**2))
+    on = SensitivityControl(SensitivityConfig(mode="on"))
+    off = SensitivityControl(SensitivityConfig(mode="on", anticipation=False))
+    for t in T[:200]:
+        a = on.step(float(t), 0.0, 0.4, pred)
+        b = off.step(float(t), 0.0, 0.4, pred)
+    assert (b.nx, b.ny) == pytest.approx((0.0, 0.4), abs=1e-6)
+    assert a.nx == pytest.approx(-0.2 * w, abs=0.01)
+    assert a.ny == pytest.approx(0.4, abs=1e-6)
+    # a first session (no prior): the change ahead - here of the live association, as before
+    first = LeanPrediction(0.0, 0.4, 0.9, ahead_nx=0.0, ahead_ny=0.6, ahead_confidence=0.9)
+    assert _anticipated(SensitivityConfig(mode="on"), 0.4, first) == pytest.approx(0.4 + 0.81 * 0.2, abs=0.01)
+    # gaze: the prior on the way to the attentional point, not straight ahead
+    both = LeanPrediction(0.0, 0.4, 0.9, **prior, target_confidence=0.9,
+                          prior_target_nx=0.2, prior_target_ny=0.4, prior_target_confidence=0.8)  # fmt: skip
+    assert _anticipated_nx(SensitivityConfig(mode="on"), 0.4, both) > 0.05
+    assert _anticipated_nx(SensitivityConfig(mode="on", gaze_attention=False), 0.4, both) < -0.05
+
+
+def _anticipated_nx(cfg: SensitivityConfig, lean_ny: float, pred: LeanPrediction) -> float:
+    s = SensitivityControl(cfg)
+    out = None
+    for t in T[:200]:
+        out = s.step(float(t), 0.0, lean_ny, pred)
+    assert out is not None
+    return out.nx
+
+
+def test_the_prior_never_overrides_a_deliberate_lean_against_it() -> None:
+    # the model says "turn left here" (nx -0.6); the operator turns right deliberately (+0.2):
+    # the turn axis follows the operator (no blend toward the left, never across zero)
+    # (also with the closeness gate wide open, so that only the deliberate-lean rules hold it)
+    pred = LeanPrediction(0.0, 0.3, 0.9, prior_ahead_nx=-0.6, prior_ahead_ny=0.3, prior_ahead_confidence=0.9)
+    for sigma in (0.25, 10.0):
+        s = SensitivityControl(SensitivityConfig(mode="on", anticipation_sigma=sigma, max_anticipation=1.0))
+        outs = [s.step(float(t), 0.2 if t >= 2.0 else -0.6, 0.3, pred).nx for t in T[:250]]
+        after = np.array(outs[105:])
+        assert np.all(after >= 0.0)
+        if sigma == 0.25:  # far from the habit: the operator's lean as it is
+            assert after[-1] == pytest.approx(0.2, abs=0.02)

@@ -12,13 +12,16 @@ tremor filter; three switches add the uses of the platform's place-specific pred
   ``dead_zone_per_rms`` hold an involuntary-looking lean at the habit; both are 0 by default:
   measured, they made the line-tracing worse, because the habit predicts the next second's lean
   less well than the filtered lean itself.)
-* ``anticipation`` (b, shared control): the lean change the association expects between here and
-  the place the robot reaches after the operator's measured response time (``ahead``) is added
-  to the command, weighted by both confidences and by how close the slow lean is to the habit;
+* ``anticipation`` (b, shared control): from the second session on, a fraction of the turn lean
+  earlier sessions made at the place the robot reaches after the operator's measured response
+  time (``prior_ahead``: the model as the session started, ``nodes/cognition.py``) is added to
+  the turn axis (feedforward; the operator keeps full authority over their own lean). In a first
+  session: the lean change the association expects between here and that place (``ahead``) is
+  added to the command, weighted by both confidences and by how close the slow lean is to the habit;
   never against a deliberate lean (an axis whose sustained deviation points the other way gets
   none; no axis is pushed across zero against the lean; bounded by ``max_anticipation``).
 * ``gaze_attention`` (c): with an attentional point, the place ahead is taken on the arc toward
-  it (``target``) instead of straight on.
+  it (``target``, ``prior_target``) instead of straight on.
 
 With all three False, mode ``"on"`` uses no prediction at all (the experiment's ``filter``). The
 gain is 1 unless ``min_gain`` < 1: lowering it would lower the deviation by driving slower.
@@ -90,6 +93,7 @@ class SensitivityConfig:
     anticipation_gain: float = 1.0  # fraction of the anticipated lean change added
     max_anticipation: float = 0.3  # bound of the added lean change (normalised lean units)
     anticipation_sigma: float = 0.25  # how far the slow lean may be from the habit and still get it
+    prior_feedforward: float = 0.7  # (b) fraction of earlier sessions' turn lean ahead added (x its confidence)
     lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
     nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
 
@@ -102,6 +106,8 @@ class SensitivityConfig:
             raise ValueError("lowpass_cutoff_hz and nominal_dt_s must be positive")
         if not 0 < self.min_gain <= 1:
             raise ValueError("min_gain must be in (0, 1]")
+        if not 0.0 <= self.prior_feedforward <= 1.0:
+            raise ValueError("prior_feedforward must be in [0, 1]")
         if self.anticipation_gain < 0 or self.max_anticipation < 0 or self.anticipation_sigma <= 0:
             raise ValueError("anticipation_gain and max_anticipation must be >= 0, anticipation_sigma > 0")
 
@@ -264,26 +270,44 @@ class SensitivityControl:
 
     def _anticipate(self, o0: float, o1: float, y0: float, y1: float, m0: float, m1: float,
                     intent: float, p: LeanPrediction) -> tuple[float, float]:  # fmt: skip
-        """Shared control: add the lean change the association expects within the operator's
-        reaction time, ``ahead - here`` (``target - here`` toward the attentional point with
-        ``gaze_attention``), weighted by both confidences and by how well the slow lean agrees
-        with the habit here; never against a deliberate lean (an axis whose sustained deviation
-        points the other way gets none, and no axis is pushed across zero against the lean)."""
+        """Shared control. With a model from earlier sessions (``prior_*`` confidence > 0): the
+        turn lean earlier sessions made at the place the robot reaches after the operator's
+        response time (``prior_ahead``; ``prior_target`` toward the attentional point with
+        ``gaze_attention``) is added to the turn axis, ``nx + w prior_nx`` with ``w =
+        prior_feedforward c_prior exp(-|y - prior|^2 / (2 anticipation_sigma^2))``; the forward
+        lean (speed) is left to the operator. Without one (a first session):
+        the lean change the live association expects within the response time, ``w (ahead -
+        here)``. Either way never against a deliberate lean: an axis whose sustained deviation
+        points the other way gets none, and no axis is pushed across zero against the lean."""
         c = self.config
-        if c.gaze_attention and p.target_confidence > 0.0:
-            fx, fy, fc = p.target_nx, p.target_ny, p.target_confidence
+        gaze = c.gaze_attention and p.target_confidence > 0.0
+        if gaze and p.prior_target_confidence > 0.0:
+            bx, by, bc = p.prior_target_nx, p.prior_target_ny, p.prior_target_confidence
+        elif p.prior_ahead_confidence > 0.0 and not gaze:
+            bx, by, bc = p.prior_ahead_nx, p.prior_ahead_ny, p.prior_ahead_confidence
         else:
-            fx, fy, fc = p.ahead_nx, p.ahead_ny, p.ahead_confidence
-        if fc <= 0.0 or p.confidence <= 0.0:
-            return o0, o1
-        d2 = (y0 - p.nx) ** 2 + (y1 - p.ny) ** 2
-        w = (
-            c.anticipation_gain
-            * min(1.0, fc)
-            * min(1.0, p.confidence)
-            * math.exp(-d2 / (2.0 * c.anticipation_sigma**2))
-        )
-        d0, d1 = w * (fx - p.nx), w * (fy - p.ny)
+            bc = 0.0
+        if bc > 0.0 and c.prior_feedforward > 0.0:
+            # feedforward of the turn earlier sessions made ahead, on top of the operator's whole
+            # lean (their corrections keep full authority); the forward lean (speed) is theirs alone
+            d2 = (y0 - bx) ** 2 + (y1 - by) ** 2
+            w = c.prior_feedforward * min(1.0, bc) * math.exp(-d2 / (2.0 * c.anticipation_sigma**2))
+            d0, d1 = w * bx, 0.0
+        else:
+            if gaze:
+                fx, fy, fc = p.target_nx, p.target_ny, p.target_confidence
+            else:
+                fx, fy, fc = p.ahead_nx, p.ahead_ny, p.ahead_confidence
+            if fc <= 0.0 or p.confidence <= 0.0:
+                return o0, o1
+            d2 = (y0 - p.nx) ** 2 + (y1 - p.ny) ** 2
+            w = (
+                c.anticipation_gain
+                * min(1.0, fc)
+                * min(1.0, p.confidence)
+                * math.exp(-d2 / (2.0 * c.anticipation_sigma**2))
+            )
+            d0, d1 = w * (fx - p.nx), w * (fy - p.ny)
         n = math.hypot(d0, d1)
         if n > c.max_anticipation:
             d0, d1 = d0 * c.max_anticipation / n, d1 * c.max_anticipation / n

@@ -96,6 +96,8 @@ class CognitionNode:
         self._graph_t = -math.inf
         self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
         self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
+        self._prior: CognitivePlatform | None = None  # the model as this session started (see _prior_at)
+        self._prior_taken = False
 
     graph_period_s = 1.0
     """How often (session clock) the perceptual GNG goes out on ``cognition/graph``."""
@@ -152,6 +154,8 @@ class CognitionNode:
             if self.attention is not None and t_s - self.attention[0] <= self.attention_hold_s
             else None
         )
+        if not self._prior_taken:
+            self._take_prior()
         self.platform.observe_action(cog_nxy)
         state = self.platform.step(t_s, self.place, cog_nxy, attention)
         p = state.prediction
@@ -163,7 +167,9 @@ class CognitionNode:
         a = self._ahead
         if a is not None:
             p = LeanPrediction(p.nx, p.ny, p.confidence, a.ahead_nx, a.ahead_ny, a.ahead_confidence,
-                               a.target_nx, a.target_ny, a.target_confidence, a.reaction_s)  # fmt: skip
+                               a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
+                               a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence,
+                               a.prior_target_nx, a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
             # (the state's fields by position: dataclasses.replace costs more than the platform's step)
             state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
                                    state.active_action, p)  # fmt: skip
@@ -237,7 +243,9 @@ class CognitionNode:
         else:
             ahead = np.array([x + s * math.cos(th), y + s * math.sin(th)])
         a = self.platform.predict(ahead)
-        out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, reaction_s=tau)
+        pa = self._prior_at(ahead)
+        out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, reaction_s=tau, prior_ahead_nx=pa.nx,
+                             prior_ahead_ny=pa.ny, prior_ahead_confidence=pa.confidence)  # fmt: skip
         if attention is not None:
             # pure-pursuit arc toward the attended point, followed for the same path length
             c, sn = math.cos(th), math.sin(th)
@@ -253,8 +261,30 @@ class CognitionNode:
                     lx, ly = s, 0.0
                 tgt = np.array([x + c * lx - sn * ly, y + sn * lx + c * ly])
                 g = self.platform.predict(tgt)
-                out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence, tau)
+                pg = self._prior_at(tgt)
+                out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence, tau,
+                                     pa.nx, pa.ny, pa.confidence, pg.nx, pg.ny, pg.confidence)  # fmt: skip
         return out
+
+    # -- the model as the session started (cogbenefit: the anticipation's feedforward) -------------
+    def _take_prior(self) -> None:
+        """At the first driving step: freeze a copy of the platform if it carries earlier sessions."""
+        self._prior_taken = True
+        pf = self.platform
+        if len(pf.association_samples):
+            meta, arrays = pf.state_dict()
+            arrays = {k: np.array(v, copy=True) for k, v in arrays.items()}
+            self._prior = CognitivePlatform.from_state(meta, arrays, pf.config)
+
+    def _prior_at(self, xy: np.ndarray) -> LeanPrediction:
+        """The association alone at ``xy`` in a frozen copy of the platform as it was loaded: the
+        lean earlier sessions made there. The live association keeps a place's last few spikes
+        (about a second of driving over it), so by the time the robot is there it holds this
+        session's lean; the copy keeps what was learnt before. Nothing (confidence 0) in a first
+        session, i.e. when the platform starts with no (place, lean) samples."""
+        if self._prior is None:
+            return LeanPrediction(0.0, 0.0, 0.0)
+        return self._prior.predict(xy, activity=False)
 
     def prediction_scores(self) -> dict[str, float]:
         """The session's causal, held-out prediction scores (``learn/scoring.py``): keys
