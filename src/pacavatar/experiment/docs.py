@@ -34,10 +34,13 @@ MODE_TEXT = {
     ),
     "no_gate": "`full` without gating intended vs involuntary movement by the prediction (`use_prediction=False`)",
     "no_anticipation": (
-        "`full` without blending the prediction for the place after the reaction time into the command "
-        "(`anticipation=False`)"
+        "`full` without the shared control: no feedforward of the turn earlier sessions made at the place "
+        "reached after the reaction time (`anticipation=False`)"
     ),
-    "no_gaze": "`full` without gaze attention points entering the perceptual population (`gaze_attention=False`)",
+    "no_gaze": (
+        "`full` without gaze attention: the feedforward is read straight ahead, not on the way to the attentional "
+        "point (`gaze_attention=False`)"
+    ),
 }
 
 
