@@ -52,10 +52,14 @@ def test_a_failed_relocalisation_gives_the_cognition_a_fresh_perceptual_gng() ->
     assert n_places > 10 and platform.action.n_nodes > 3 and len(platform.association_samples) > 0
     events: list[Event] = []
     node = CognitionNode(platform=platform, publish=lambda topic, m: events.append(m) if topic == keys.EVENTS else None)
+    node._take_prior()  # anticipation's frozen copy of the loaded model: the same places, in the old frame
+    old_place = platform.perceptual.nodes[0].copy()
+    assert node._prior_at(old_place).confidence > 0
     failed = Event(t_s=3.0, kind=EventKind.SLAM_RELOCALISATION_FAILED, detail="no pose scores 0.55", source="robot")
     node.on_message(keys.EVENTS, failed)
     p = node.platform
     assert p.perceptual.n_nodes == 0 and len(p.association_samples) == 0
+    assert node._prior_at(old_place).confidence == 0.0  # the frozen copy went with them
     assert p.snn.n_neurons == len(ids)  # only the action neurons are left ...
     assert np.array_equal(p.action.nodes, action_nodes)  # ... with the operator's leans
     ids2, w2 = _action_weights(p)
