@@ -51,6 +51,16 @@ def test_demo_writes_recording_and_report(tmp_path, capsys):
     assert not list(out.glob("*.part"))
 
 
+def test_a_demo_that_ends_during_the_calibration_still_reports(tmp_path, capsys):
+    """The default calibration (two rounds, 30 s) outlasts a 6 s demo: no driving, yet a whole report
+    (warnings are errors here: a figure with nothing to plot must say so, not ask for an empty legend)."""
+    out = tmp_path / "run"
+    rc = main(["demo", "--duration", "6", "--devices", "sim", "--out", str(out), "--no-progress"])
+    assert rc == 0, capsys.readouterr().err
+    html = (out / "report.html").read_text()
+    assert "CoG spectrum" in html and "data:image/png;base64," in html
+
+
 def test_profiles_command(capsys):
     assert main(["profiles"]) == 0
     assert "essential_tremor" in capsys.readouterr().out

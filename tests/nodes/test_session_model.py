@@ -49,9 +49,13 @@ def test_demo_with_a_corrupted_model_exits_2_with_one_line_and_writes_nothing(tm
 @pytest.mark.slow
 def test_second_session_starts_from_the_first_ones_model(tmp_path, capsys) -> None:
     d = tmp_path / "healthy-default"
+    short = tmp_path / "short.toml"  # the one-round calibration (16 s), so the 30 s session drives
+    short.write_text("[session]\ncalib_lean_holds = 1\n")
     rc = main(
         [
             "demo",
+            "--config",
+            str(short),
             "--out",
             str(tmp_path / "run1"),
             "--model",
@@ -76,7 +80,7 @@ def test_second_session_starts_from_the_first_ones_model(tmp_path, capsys) -> No
     scenario = tmp_path / "elsewhere.toml"
     default = (Path(pacavatar.world.__file__).parent / "scenarios" / "default.toml").read_text()
     scenario.write_text(default + f"\n[start]\nx_m = {start2[0]}\ny_m = {start2[1]}\ntheta_deg = {start2[2]}\n")
-    cfg = from_dict(SystemConfig, {"session": {"duration_s": 24.0, "devices": "sim", "scenario": str(scenario)}})
+    cfg = from_dict(SystemConfig, {"session": {"duration_s": 24.0, "devices": "sim", "scenario": str(scenario), "calib_lean_holds": 1}})
     s = Session(cfg, model_dir=d)
     # built from the first session's model, not from scratch
     p = s.cognition.platform

@@ -528,14 +528,19 @@ def _cog_figures(result: Any, plt: Any) -> list[tuple[str, str]]:
         axs[1].set_ylabel("y [cm]")
         out.append(("Centre of gravity", _png(fig)))
         fig, ax = plt.subplots(figsize=(9, 3))
+        drawn = 0
         for axis, name in ((0, "x"), (1, "y")):
             f, p = m.cog_spectrum(axis, result.config.session.mat_rate_hz)
             if len(f):
                 ax.semilogy(f, p, lw=0.9, label=name)
+                drawn += 1
         ax.set_xlim(0, 15)
         ax.set_xlabel("frequency [Hz]")
         ax.set_ylabel("PSD [m²/Hz]")
-        ax.legend(fontsize=8)
+        if drawn:
+            ax.legend(fontsize=8)
+        else:  # a session that ended during the calibration has no driving to analyse
+            ax.text(0.5, 0.5, "no driving recorded", transform=ax.transAxes, ha="center", va="center")
         ax.set_title("Spectrum of the centre of gravity while driving")
         out.append(("CoG spectrum", _png(fig)))
     return out
