@@ -80,7 +80,10 @@ def test_second_session_starts_from_the_first_ones_model(tmp_path, capsys) -> No
     scenario = tmp_path / "elsewhere.toml"
     default = (Path(pacavatar.world.__file__).parent / "scenarios" / "default.toml").read_text()
     scenario.write_text(default + f"\n[start]\nx_m = {start2[0]}\ny_m = {start2[1]}\ntheta_deg = {start2[2]}\n")
-    cfg = from_dict(SystemConfig, {"session": {"duration_s": 24.0, "devices": "sim", "scenario": str(scenario), "calib_lean_holds": 1}})
+    cfg = from_dict(
+        SystemConfig,
+        {"session": {"duration_s": 24.0, "devices": "sim", "scenario": str(scenario), "calib_lean_holds": 1}},
+    )
     s = Session(cfg, model_dir=d)
     # built from the first session's model, not from scratch
     p = s.cognition.platform
