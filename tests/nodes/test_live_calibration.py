@@ -78,9 +78,15 @@ def test_headless_operator_prints_and_speaks_each_prompt_and_saves_the_zero(tmp_
         timer.cancel()
     err = p.stderr.read() if p.stderr else ""
     assert rc == 0, err[-2000:]
-    assert lines == [prompt_line(ph) for ph in (*Phase.CALIBRATION, Phase.DRIVE)], lines
-    assert lines[2] == "calibration 3/6: Lean forward as far as is comfortable and hold it"
-    spoken = [PHASE_PROMPTS[ph] for ph in (*Phase.CALIBRATION, Phase.DRIVE)]
+    # the default script holds each posture twice (session.calib_lean_holds = 2): 11 postures, numbered across rounds
+    postures = [*Phase.CALIBRATION, Phase.NEUTRAL, *Phase.LEANS]
+    assert len(postures) == 11
+    assert lines == [prompt_line(ph, step=k + 1, total=11) for k, ph in enumerate(postures)] + [
+        prompt_line(Phase.DRIVE)
+    ], lines
+    assert lines[2] == "calibration 3/11: Lean forward as far as is comfortable and hold it"
+    assert lines[7] == "calibration 8/11: Lean forward as far as is comfortable and hold it"  # the second hold
+    spoken = [PHASE_PROMPTS[ph] for ph in (*postures, Phase.DRIVE)]
     wait_for(lambda: said.exists() and len(said.read_text().splitlines()) >= len(spoken), 10.0, "the spoken prompts")
     assert said.read_text().splitlines() == spoken
     zero = read_mattress_zero(tmp_path / "zero.json")
@@ -88,7 +94,7 @@ def test_headless_operator_prints_and_speaks_each_prompt_and_saves_the_zero(tmp_
     summary = json.loads((tmp_path / "s.json").read_text())
     assert summary["calibrated"] and summary["calibration"]["mattress_zero"] == "measured"
     # the simulated patient holds each posture: no phase waited for its timeout
-    assert [h for _, h in summary["calibration"]["ended_by"]] == ["hold"] * 5
+    assert [h for _, h in summary["calibration"]["ended_by"]] == ["hold"] * 10
 
 
 @pytest.mark.slow  # three short runs of the program, ~10 s
@@ -98,13 +104,13 @@ def test_a_saved_zero_is_reused_and_redo_measures_it_again(tmp_path: Path, capsy
     op, _ = run_for(cfg, 2.5)  # the empty phase (1 s), then it is saved
     first = read_mattress_zero(path)
     assert first.offsets == op.node.cog.mat.offsets and op.side.script.steps[0].phase == Phase.EMPTY
-    assert "calibration 1/6" in capsys.readouterr().out
+    assert "calibration 1/11: Keep the mattress empty" in capsys.readouterr().out
     saved = path.read_bytes()
     op, _ = run_for(cfg, 2.0)  # the second run: no empty phase, the same zero
     assert op.side.script.steps[0].phase == Phase.NEUTRAL and op.node.cog.mat.offsets == first.offsets
     assert path.read_bytes() == saved
     out = capsys.readouterr().out
-    assert "calibration 1/6" not in out and "calibration 2/6" in out
+    assert "mattress empty" not in out and "calibration 1/10: Sit relaxed" in out  # only the postures it asks for
     write_mattress_zero(path, MatCalibration(offsets=(100.0,) * 16))  # another mattress's zero
     op, _ = run_for(replace(cfg, mattress_zero_redo=True), 2.5)
     again = read_mattress_zero(path)
@@ -142,7 +148,7 @@ def test_next_from_the_display_ends_each_phase(tmp_path: Path) -> None:
         http="127.0.0.1:0",
         http_token_file=str(token),
         speech="off",
-        session=replace(QUICK, calib_timeout_s=600.0),
+        session=replace(QUICK, calib_timeout_s=600.0, calib_lean_holds=1),  # one round: five "next"s
         steady=SteadyHoldConfig(hold_s=60.0),  # no hold ends a phase: only "next" does
     )
 

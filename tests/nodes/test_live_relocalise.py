@@ -244,7 +244,9 @@ def test_live_robot_not_localised_gives_the_operators_cognition_a_fresh_perceptu
     d = tmp_path / "model"
     save_model(d, OperatorModel(platform=platform, slam_map=elsewhere, sessions=1))
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\n")
+    cfg.write_text(
+        "[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\ncalib_lean_holds = 1\n"
+    )
     out = tmp_path / "run"
     res = run_live_demo(
         out,

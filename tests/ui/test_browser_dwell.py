@@ -39,7 +39,9 @@ pytestmark = [
 @pytest.fixture
 def watched():
     cfg = SystemConfig(
-        session=SessionConfig(duration_s=90.0, devices="sim", run_slam=False, run_cognition=False, gaze="none")
+        session=SessionConfig(
+            duration_s=90.0, devices="sim", run_slam=False, run_cognition=False, gaze="none", calib_lean_holds=1
+        )
     )
     # half real time: the page, the server and the session share two loaded cores in CI; in session
     # time the pointer then samples at ~100 Hz, and every dwell time is as the patient would have it

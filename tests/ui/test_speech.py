@@ -87,3 +87,19 @@ def test_speech_on_without_espeak_ng_is_bad_input(monkeypatch) -> None:
     with pytest.raises(ConfigError, match="operator.speech = 'on'.*espeak-ng is not installed"):
         check_files(OperatorLiveConfig(http="", speech="on"))
     check_files(OperatorLiveConfig(http="", speech="auto"))  # auto: silent where it is absent
+
+
+def test_the_prompts_number_the_postures_across_the_rounds() -> None:
+    """Two holds of each lean (``session.calib_lean_holds = 2``): the second round goes on counting,
+    and a repeated phase keeps its number."""
+    out = io.StringIO()
+    pr = Prompter(out, NullSpeaker(), total=11)
+    for phase in (*Phase.CALIBRATION, Phase.NEUTRAL, Phase.FORWARD, Phase.FORWARD, *Phase.LEANS[1:], Phase.DRIVE):
+        pr.phase(phase)
+    lines = out.getvalue().splitlines()
+    assert lines[2] == "calibration 3/11: Lean forward as far as is comfortable and hold it"
+    assert lines[6] == "calibration 7/11: Sit relaxed in your usual position and keep still"
+    assert lines[7] == "calibration 8/11: Lean forward as far as is comfortable and hold it"
+    assert lines[8] == "calibration 8/11: again: Lean forward as far as is comfortable and hold it"
+    assert lines[11] == "calibration 11/11: Lean to your right as far as is comfortable and hold it"
+    assert lines[12] == PHASE_PROMPTS[Phase.DRIVE]

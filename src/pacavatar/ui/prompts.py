@@ -27,30 +27,41 @@ PHASE_PROMPTS: dict[str, str] = {
 """One sentence per phase: what the operator does now."""
 
 
-def prompt_line(phase: str, again: bool = False) -> str:
+def prompt_line(phase: str, again: bool = False, step: int | None = None, total: int | None = None) -> str:
     """The terminal's line for ``phase``: ``calibration 3/6: Lean forward ...``. ``again``: the
-    phase is repeated (it saw too little of the posture)."""
+    phase is repeated (it saw too little of the posture). ``step``/``total``: where the phase is in
+    a script that holds postures more than once (``session.calib_lean_holds``: ``7/11``); by default
+    its place in one round of ``Phase.CALIBRATION``."""
     text = PHASE_PROMPTS.get(phase, phase)
     if phase in Phase.CALIBRATION:
-        step = Phase.CALIBRATION.index(phase) + 1
-        return f"calibration {step}/{len(Phase.CALIBRATION)}: {'again: ' if again else ''}{text}"
+        n = Phase.CALIBRATION.index(phase) + 1 if step is None else step
+        of = len(Phase.CALIBRATION) if total is None else total
+        return f"calibration {n}/{of}: {'again: ' if again else ''}{text}"
     return text
 
 
 class Prompter:
     """Say each phase's instruction: a line on ``out`` (None: not printed) and aloud."""
 
-    def __init__(self, out: TextIO | None = None, speaker: Speaker | None = None) -> None:
+    def __init__(self, out: TextIO | None = None, speaker: Speaker | None = None, total: int | None = None) -> None:
+        """``total``: how many posture phases the script has (counted across its rounds, so the second
+        hold of a lean reads ``8/11``, not ``3/6`` again); None numbers each phase within one round."""
         self.out = out
         self.speaker: Speaker = speaker if speaker is not None else NullSpeaker()
+        self.total = total
         self._last: str | None = None
+        self._step = 0
 
     def phase(self, phase: str) -> str | None:
         """The phase ``phase`` has begun: prompt for it; returns the printed line (None for a
         phase without an instruction, such as the settling)."""
         if phase not in PHASE_PROMPTS:
             return None
-        line = prompt_line(phase, again=phase == self._last)
+        again = phase == self._last
+        if phase in Phase.CALIBRATION and not again:
+            self._step += 1
+        counted = self.total is not None and phase in Phase.CALIBRATION
+        line = prompt_line(phase, again, self._step if counted else None, self.total)
         self._last = phase
         if self.out is not None:
             self.out.write(line + "\n")

@@ -749,6 +749,8 @@ class OperatorRunner:
                 self.side.script = CalibrationScript.for_session(
                     c.session, t0_s=t0, end_s=math.inf, skip_empty=self.mattress_zero is not None, steady=c.steady
                 )
+            # the prompts number the postures across the script's rounds ("8/11" for a second hold)
+            self.prompter.total = sum(st.phase in Phase.CALIBRATION for st in self.side.script.steps) or None
             end = t0 + c.duration_s if c.duration_s > 0 else math.inf
             control_period = 1.0 / c.session.control_rate_hz
             next_control = next_ping = next_status = t0
