@@ -8,7 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from pacavatar.bus import keys
+from pacavatar.bus.local import LocalBus
 from pacavatar.config import SessionConfig, SystemConfig
+from pacavatar.msgs import CenterOfGravity, Event, Phase
 from pacavatar.nodes.cognition import CognitionNode
 from pacavatar.nodes.session import Session
 from pacavatar.record.report import _cognition_rows
@@ -65,3 +68,51 @@ def test_response_time_and_attention_come_from_the_session(two_sessions) -> None
     rows = dict(_cognition_rows(first))
     assert "action neurons while driving" in rows and "lean prediction RMSE (1-s mean lean ahead)" in rows
     assert "% active per step" in rows["perceptual neurons while driving"]
+
+
+class _CountingNode(CognitionNode):
+    """Counts the centres of gravity the bus hands it."""
+
+    def __init__(self) -> None:
+        super().__init__(seed=0)
+        self.cogs = 0
+
+    def on_message(self, topic: str, msg: object) -> None:
+        self.cogs += topic == keys.OPERATOR_COG
+        super().on_message(topic, msg)
+
+
+def test_the_centre_of_gravity_reaches_the_node_only_while_calibrating() -> None:
+    """``gate_cog``: the 100 Hz operator/cog is delivered from a calibration phase to drive and
+    again from a later calibration phase, and the response time is the one of an ungated node."""
+    bus, gated, ungated = LocalBus(), _CountingNode(), _CountingNode()
+    for node in (gated, ungated):
+        for topic in node.topics:
+            bus.subscribe(topic, node.on_message)
+    gated.gate_cog(bus)
+
+    def phase(t: float, name: str) -> None:
+        bus.publish(keys.EVENTS, Event(t_s=t, kind="operator.phase", detail=name, data={"duration_s": 3.0}))
+
+    def cogs(t0: float, t1: float, y_m: float) -> None:
+        for t in np.arange(t0, t1, 0.01):
+            bus.publish(keys.OPERATOR_COG, CenterOfGravity(t_s=float(t), x_m=0.0, y_m=y_m, total_load=1.0))
+
+    cogs(0.0, 1.0, 0.0)  # before any instruction: nobody listens
+    assert gated.cogs == 0
+    phase(1.0, Phase.NEUTRAL)
+    cogs(1.0, 2.0, 0.0)
+    phase(2.0, Phase.FORWARD)
+    cogs(2.0, 2.3, 0.0)
+    cogs(2.3, 5.0, 0.05)  # the lean reached 0.3 s after the instruction
+    phase(5.0, Phase.DRIVE)
+    n_calibration = gated.cogs
+    assert n_calibration == 400
+    cogs(5.0, 7.0, 0.02)
+    assert gated.cogs == n_calibration and ungated.cogs == 100 + n_calibration + 200
+    phase(7.0, Phase.NEUTRAL)  # a new calibration
+    cogs(7.0, 7.5, 0.0)
+    assert gated.cogs == n_calibration + 50
+    assert 0.2 < gated.reaction.reaction_s < 0.5
+    assert gated.reaction.reaction_s == ungated.reaction.reaction_s
+    assert gated.reaction.responses_s == ungated.reaction.responses_s

@@ -29,6 +29,13 @@ class LocalBus:
     def subscribe(self, topic: str, handler: Handler) -> None:
         self._subs[topic].append(handler)
 
+    def unsubscribe(self, topic: str, handler: Handler) -> None:
+        """Stop delivering ``topic`` to ``handler`` (one subscription of it, if any; equal bound
+        methods are the same handler)."""
+        subs = self._subs.get(topic)
+        if subs is not None and handler in subs:
+            subs.remove(handler)
+
     def subscribe_all(self, handler: Handler) -> None:
         self._all.append(handler)
 

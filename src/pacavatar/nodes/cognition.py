@@ -97,6 +97,7 @@ class CognitionNode:
         self._graph_t = -math.inf
         self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
         self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
+        self._cog_bus: Any = None  # the bus that delivers operator/cog only while calibrating (gate_cog)
         self.new_frames = 0  # how often the places were dropped for a new map frame (new_map_frame)
         self._prior: CognitivePlatform | None = None  # the model as this session started (see _prior_at)
         self._prior_taken = False
@@ -112,6 +113,16 @@ class CognitionNode:
         other one's 50 Hz poses, which it would only drop), gaze, the centre of gravity, events."""
         place = (keys.SLAM_MAP, keys.SLAM_POSE) if self.map_source == "slam" else (keys.WORLD_POSE,)
         return (*place, keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
+
+    def gate_cog(self, bus: Any) -> None:
+        """Have ``bus`` (already delivering ``topics`` to :meth:`on_message`) deliver the 100 Hz
+        ``operator/cog`` only while an instruction other than drive shows: it is used for the
+        calibration's response time alone (``on_message`` drops it otherwise, so what a session
+        produces is the same). The node unsubscribes at drive and subscribes again at a new
+        calibration phase; ``bus`` needs ``subscribe`` and ``unsubscribe`` (``LocalBus``)."""
+        self._cog_bus = bus
+        if not self._calibrating:
+            bus.unsubscribe(keys.OPERATOR_COG, self.on_message)
 
     # -- bus inputs -------------------------------------------------------------------------------
     def _pose(self, msg: Pose2D) -> None:
@@ -129,7 +140,11 @@ class CognitionNode:
             return
         if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == "operator.phase":
             self.reaction.phase(msg.t_s, msg.detail, float(msg.data.get("duration_s", math.inf)))
-            self._calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
+            calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
+            if calibrating != self._calibrating and self._cog_bus is not None:
+                sub = self._cog_bus.subscribe if calibrating else self._cog_bus.unsubscribe
+                sub(keys.OPERATOR_COG, self.on_message)
+            self._calibrating = calibrating
             return
         if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == EventKind.SLAM_RELOCALISATION_FAILED:
             self.new_map_frame(msg.t_s, msg.detail)
