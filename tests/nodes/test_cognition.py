@@ -14,6 +14,8 @@ from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.msgs import CenterOfGravity, Event, Phase
 from pacavatar.nodes.cognition import CognitionNode
 from pacavatar.nodes.session import Session
+from pacavatar.perceive.freespace import free_space
+from pacavatar.perceive.slam.grid import OccupancyGrid
 from pacavatar.record.report import _cognition_rows
 
 
@@ -116,3 +118,23 @@ def test_the_centre_of_gravity_reaches_the_node_only_while_calibrating() -> None
     assert 0.2 < gated.reaction.reaction_s < 0.5
     assert gated.reaction.reaction_s == ungated.reaction.reaction_s
     assert gated.reaction.responses_s == ungated.reaction.responses_s
+
+
+def test_a_map_equal_to_the_last_one_reuses_its_free_space() -> None:
+    """The free-space mask is computed again only for a grid that differs from the last one (data,
+    resolution or origin), and is always the mask of the grid at hand."""
+    node = CognitionNode(seed=0)
+    d = np.full((30, 30), -1, dtype=np.int8)
+    d[5:25, 5:25] = 0
+    a = OccupancyGrid(d.copy(), 0.05, (0.0, 0.0))
+    first = node._free_mask(a)
+    assert node._free_mask(OccupancyGrid(d.copy(), 0.05, (0.0, 0.0))) is first
+    d[10:12, 10:12] = 100  # an obstacle seen
+    for g in (
+        OccupancyGrid(d, 0.05, (0.0, 0.0)),
+        OccupancyGrid(a.data, 0.05, (0.1, 0.0)),
+        OccupancyGrid(a.data, 0.04, (0.1, 0.0)),
+    ):
+        m = node._free_mask(g)
+        assert m is not first and np.array_equal(m, free_space(g))
+    assert not np.array_equal(node._free_mask(OccupancyGrid(d, 0.05, (0.0, 0.0))), first)

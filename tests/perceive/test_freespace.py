@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pacavatar.perceive.freespace import FreeSpaceConfig, free_space, sample_free
+from pacavatar.perceive.freespace import FreeSpaceConfig, clearance_map, free_space, sample_free
 from pacavatar.perceive.slam.grid import OccupancyGrid
 
 
@@ -67,3 +67,23 @@ def test_sample_free_raises_without_free_cells() -> None:
     g = OccupancyGrid(np.full((10, 10), -1, dtype=np.int8), 0.05, (0.0, 0.0))
     with pytest.raises(ValueError):
         sample_free(g, 3, np.random.default_rng(0))
+
+
+def test_clearance_of_the_free_cells_box_is_the_whole_grids() -> None:
+    """The distance transform runs on the free cells' bounding box only: the same distances as a
+    transform of the whole padded grid, for free areas anywhere (corners, edges, none, several)."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(4)
+    cfg = FreeSpaceConfig()
+    values = np.array([0, 10, 50, 100, -1], dtype=np.int8)
+    for _ in range(200):
+        h, w = (int(v) for v in rng.integers(1, 40, 2))
+        d = np.full((h, w), -1, dtype=np.int8)
+        y0, x0 = int(rng.integers(0, h)), int(rng.integers(0, w))
+        y1, x1 = int(rng.integers(y0, h + 1)), int(rng.integers(x0, w + 1))
+        d[y0:y1, x0:x1] = rng.choice(values, size=(y1 - y0, x1 - x0), p=[0.6, 0.1, 0.1, 0.1, 0.1])
+        grid = OccupancyGrid(d, 0.05, (0.0, 0.0))
+        free = (d >= 0) & (d <= cfg.free_max_percent)
+        whole = ndimage.distance_transform_edt(np.pad(free, 1, constant_values=False))[1:-1, 1:-1]
+        assert np.array_equal(clearance_map(grid, cfg), np.where(free, (whole - 0.5) * 0.05, 0.0))

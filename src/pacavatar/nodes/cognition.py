@@ -93,6 +93,7 @@ class CognitionNode:
         self._world_fed = 0.0
         self._last_map: SlamMap | None = None
         self._fs = FreeSpaceConfig()
+        self._mask_of: tuple[np.ndarray, float, Any, np.ndarray] | None = None  # grid data, res, origin -> mask
         # the perceptual GNG on the bus for the display and the waypoint planner (mapnav)
         self._graph_t = -math.inf
         self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
@@ -151,7 +152,7 @@ class CognitionNode:
             return
         if topic == keys.SLAM_MAP and isinstance(msg, SlamMap) and self.map_source == "slam":
             self._last_map = msg
-            mask = free_space(msg.grid, self._fs)
+            mask = self._free_mask(msg.grid)
             if mask.any():
                 self.platform.observe_free_space(sample_free(msg.grid, self.samples_per_map, self.rng, mask=mask))
         elif topic == keys.SLAM_POSE and isinstance(msg, Pose2D) and self.map_source == "slam":
@@ -163,6 +164,14 @@ class CognitionNode:
             if msg.t_s - self._world_fed >= 2.0:
                 self._world_fed = msg.t_s
                 self.platform.observe_free_space(self.world.free_points(self.samples_per_map, self.rng))
+
+    def _free_mask(self, grid: Any) -> np.ndarray:
+        """``free_space`` of the grid, the last mask again for a grid equal to the last one (about a
+        third of SLAM's maps in a default session: the robot stands while the operator calibrates)."""
+        m = self._mask_of
+        if m is None or m[1] != grid.resolution_m or m[2] != grid.origin_xy or not np.array_equal(m[0], grid.data):
+            m = self._mask_of = (grid.data.copy(), grid.resolution_m, grid.origin_xy, free_space(grid, self._fs))
+        return m[3]
 
     def new_map_frame(self, t_s: float, why: str) -> int:
         """The robot was not localised in the saved map (``slam.relocalisation_failed``): its SLAM

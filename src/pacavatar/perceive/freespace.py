@@ -61,9 +61,15 @@ def clearance_map(grid: OccupancyGrid, config: FreeSpaceConfig | None = None, fi
         k = 2 * int(fill_holes_cells) + 1
         closed = ndimage.binary_closing(free, structure=np.ones((k, k), dtype=bool), border_value=0)
         free = free | (closed & (d < 65))
-    # (2) pad by one non-free cell so the grid border counts as unknown.
-    padded = np.pad(free, 1, constant_values=False)
-    dist_cells = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
+    # (2) pad by one non-free cell so the grid border counts as unknown. Only the free cells' bounding
+    # box is transformed: a non-free cell beyond the pad ring around it is never the nearest (the ring
+    # cell nearest to it along the way is as near), so the distances are those of the whole grid.
+    dist_cells = np.zeros(free.shape)
+    rows, cols = np.flatnonzero(free.any(axis=1)), np.flatnonzero(free.any(axis=0))
+    if rows.size:
+        box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        padded = np.pad(free[box], 1, constant_values=False)
+        dist_cells[box] = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
     # distance_transform_edt measures to the nearest non-free cell *centre*; the obstacle's
     # edge is half a cell closer.
     dist_m: np.ndarray = np.where(free, (dist_cells - 0.5) * grid.resolution_m, 0.0)
