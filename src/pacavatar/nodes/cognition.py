@@ -93,10 +93,12 @@ class CognitionNode:
         self._world_fed = 0.0
         self._last_map: SlamMap | None = None
         self._fs = FreeSpaceConfig()
+        self._mask_of: tuple[np.ndarray, float, Any, np.ndarray] | None = None  # grid data, res, origin -> mask
         # the perceptual GNG on the bus for the display and the waypoint planner (mapnav)
         self._graph_t = -math.inf
         self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
         self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
+        self._cog_bus: Any = None  # the bus that delivers operator/cog only while calibrating (gate_cog)
         self.new_frames = 0  # how often the places were dropped for a new map frame (new_map_frame)
         self._prior: CognitivePlatform | None = None  # the model as this session started (see _prior_at)
         self._prior_taken = False
@@ -112,6 +114,16 @@ class CognitionNode:
         other one's 50 Hz poses, which it would only drop), gaze, the centre of gravity, events."""
         place = (keys.SLAM_MAP, keys.SLAM_POSE) if self.map_source == "slam" else (keys.WORLD_POSE,)
         return (*place, keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
+
+    def gate_cog(self, bus: Any) -> None:
+        """Have ``bus`` (already delivering ``topics`` to :meth:`on_message`) deliver the 100 Hz
+        ``operator/cog`` only while an instruction other than drive shows: it is used for the
+        calibration's response time alone (``on_message`` drops it otherwise, so what a session
+        produces is the same). The node unsubscribes at drive and subscribes again at a new
+        calibration phase; ``bus`` needs ``subscribe`` and ``unsubscribe`` (``LocalBus``)."""
+        self._cog_bus = bus
+        if not self._calibrating:
+            bus.unsubscribe(keys.OPERATOR_COG, self.on_message)
 
     # -- bus inputs -------------------------------------------------------------------------------
     def _pose(self, msg: Pose2D) -> None:
@@ -129,14 +141,18 @@ class CognitionNode:
             return
         if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == "operator.phase":
             self.reaction.phase(msg.t_s, msg.detail, float(msg.data.get("duration_s", math.inf)))
-            self._calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
+            calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
+            if calibrating != self._calibrating and self._cog_bus is not None:
+                sub = self._cog_bus.subscribe if calibrating else self._cog_bus.unsubscribe
+                sub(keys.OPERATOR_COG, self.on_message)
+            self._calibrating = calibrating
             return
         if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == EventKind.SLAM_RELOCALISATION_FAILED:
             self.new_map_frame(msg.t_s, msg.detail)
             return
         if topic == keys.SLAM_MAP and isinstance(msg, SlamMap) and self.map_source == "slam":
             self._last_map = msg
-            mask = free_space(msg.grid, self._fs)
+            mask = self._free_mask(msg.grid)
             if mask.any():
                 self.platform.observe_free_space(sample_free(msg.grid, self.samples_per_map, self.rng, mask=mask))
         elif topic == keys.SLAM_POSE and isinstance(msg, Pose2D) and self.map_source == "slam":
@@ -148,6 +164,14 @@ class CognitionNode:
             if msg.t_s - self._world_fed >= 2.0:
                 self._world_fed = msg.t_s
                 self.platform.observe_free_space(self.world.free_points(self.samples_per_map, self.rng))
+
+    def _free_mask(self, grid: Any) -> np.ndarray:
+        """``free_space`` of the grid, the last mask again for a grid equal to the last one (about a
+        third of SLAM's maps in a default session: the robot stands while the operator calibrates)."""
+        m = self._mask_of
+        if m is None or m[1] != grid.resolution_m or m[2] != grid.origin_xy or not np.array_equal(m[0], grid.data):
+            m = self._mask_of = (grid.data.copy(), grid.resolution_m, grid.origin_xy, free_space(grid, self._fs))
+        return m[3]
 
     def new_map_frame(self, t_s: float, why: str) -> int:
         """The robot was not localised in the saved map (``slam.relocalisation_failed``): its SLAM
