@@ -36,7 +36,7 @@ def _bad(msg: str) -> int:
 
 
 def _demo_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 180)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 200)")
     p.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (default 0)")
     p.add_argument(
         "--profile", default=None, metavar="NAME", help="patient profile name or TOML file (default healthy)"

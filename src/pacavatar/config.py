@@ -46,7 +46,7 @@ MAX_SEED = 2**63 - 1  # seeds are written into config.toml, whose integers are 6
 
 @dataclass(frozen=True, slots=True)
 class SessionConfig:
-    duration_s: float = 180.0
+    duration_s: float = 200.0  # the two-round calibration (30 s), then a whole lap of the default course (~150 s)
     seed: int = 0
     # which session of the same person this is; 0 = the first. The seed draws who the person is
     # (parameters, mattress); session k > 0 draws new noise of the moment (world/seeds.py)

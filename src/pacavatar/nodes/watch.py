@@ -324,7 +324,7 @@ def _parser() -> argparse.ArgumentParser:
         "--profile", default=None, metavar="NAME", help="patient profile name or TOML file (default healthy)"
     )
     p.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (default 0)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 180)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 200)")
     p.add_argument(
         "--host",
         default=d.host,
