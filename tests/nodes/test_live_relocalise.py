@@ -25,6 +25,10 @@ from pacavatar.nodes.session import Session
 from pacavatar.perceive.slam.mapfile import SavedMap
 from pacavatar.perceive.slam.relocalise import GlobalLocaliser, RelocaliseConfig
 
+SHORT_CALIBRATION = (  # the live operator's calibration in one short round (~10 s), so an 18 s run drives
+    "[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\ncalib_lean_holds = 1\n"
+)
+
 
 def true_map(cfg: SystemConfig) -> SavedMap:
     """The simulated room's true map as a saved SLAM map in the world frame: walls seen (log-odds
@@ -161,9 +165,7 @@ def test_live_operator_with_a_model_relocalises_the_robot_and_its_cognition_hear
     saved = true_map(SystemConfig())
     save_model(d, OperatorModel(slam_map=saved, sessions=1))
     cfg = tmp_path / "short.toml"
-    cfg.write_text(
-        "[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\ncalib_lean_holds = 1\n"
-    )
+    cfg.write_text(SHORT_CALIBRATION)
     out = tmp_path / "run"
     res = run_live_demo(
         out,
@@ -244,9 +246,7 @@ def test_live_robot_not_localised_gives_the_operators_cognition_a_fresh_perceptu
     d = tmp_path / "model"
     save_model(d, OperatorModel(platform=platform, slam_map=elsewhere, sessions=1))
     cfg = tmp_path / "short.toml"
-    cfg.write_text(
-        "[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\ncalib_lean_holds = 1\n"
-    )
+    cfg.write_text(SHORT_CALIBRATION)
     out = tmp_path / "run"
     res = run_live_demo(
         out,
