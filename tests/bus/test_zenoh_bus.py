@@ -122,3 +122,15 @@ def test_a_raising_handler_is_counted_and_others_go_on(pair) -> None:
     a.subscribe(keys.EVENTS, inbox)
     assert _publish_until(b, keys.EVENTS, msgs.Event(t_s=0.0, kind="x"), inbox)
     assert a.handler_errors >= 1
+
+
+def test_remote_only_keeps_a_sessions_own_publications_out(pair) -> None:
+    a, b, _ = pair
+    own, everything = Inbox(), Inbox()
+    a.subscribe(keys.EVENTS, own, remote_only=True)
+    a.subscribe(keys.EVENTS, everything)
+    ev = msgs.Event(t_s=1.0, kind=msgs.EventKind.LINK_ROBOT_ALIVE, source="a")
+    assert _publish_until(a, keys.EVENTS, ev, everything)  # a session hears itself by default ...
+    time.sleep(0.1)
+    assert own.items == []  # ... but not where it asked for remote publications only
+    assert _publish_until(b, keys.EVENTS, ev, own)  # which still come

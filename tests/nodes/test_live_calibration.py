@@ -260,6 +260,8 @@ def test_each_gaze_source_reaches_the_bus(kind: str, monkeypatch) -> None:
     assert len(gaze) >= 20 and all(isinstance(g, GazeSample) for g in gaze)
     events = [m.kind for topic, m in seen if topic == keys.EVENTS]
     assert "gaze.connected" in events and "gaze.connect_failed" not in events
+    said = [(m.kind, m.source, m.detail, m.t_s) for topic, m in seen if topic == keys.EVENTS]
+    assert len(set(said)) == len(said)  # each recorded once, as published, not again as the bus echoes it
     valid = [g for g in gaze if g.valid]
     if expect is not None:
         assert all(math.isclose(g.x, expect[0]) and math.isclose(g.y, expect[1]) for g in valid)

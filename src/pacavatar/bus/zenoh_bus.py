@@ -221,10 +221,18 @@ class ZenohBus:
         self.published += 1
 
     # -- subscribe ------------------------------------------------------------------------------
-    def subscribe(self, topic: str, handler: Handler) -> None:
-        """``handler(topic, msg)`` for every decodable message on ``topic`` (on a Zenoh thread)."""
+    def subscribe(self, topic: str, handler: Handler, remote_only: bool = False) -> None:
+        """``handler(topic, msg)`` for every decodable message on ``topic`` (on a Zenoh thread).
+
+        A Zenoh session hears its own publications too; ``remote_only`` keeps those out (a program
+        that both publishes and listens on a topic, e.g. ``events``, already has its own)."""
+        import zenoh
+
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._subscribers.append(
-            self.session.declare_subscriber(self.key(topic), lambda s: self._deliver(topic, s, handler))
+            self.session.declare_subscriber(
+                self.key(topic), lambda s: self._deliver(topic, s, handler), allowed_origin=origin
+            )
         )
 
     def subscribe_all(self, handler: Handler) -> None:

@@ -733,8 +733,8 @@ class OperatorRunner:
             robot_map = (keys.SLAM_MAP, keys.SLAM_POSE) if c.model_dir else ()  # for the model (RobotMap)
             for topic in dict.fromkeys(
                 (*handlers, keys.EVENTS, keys.BASE_STATE, keys.BASE_CMD_SENT, keys.LIDAR_SCAN, *robot_map)
-            ):
-                self.bus.subscribe(topic, self.inbox.put)
+            ):  # (its own events it records as it publishes them: the robot's only, from the bus)
+                self.bus.subscribe(topic, self.inbox.put, remote_only=topic == keys.EVENTS)
             if c.display or c.http:
                 self._start_server(c.display or c.http)
             self.recorder = make_recorder(c.record_path, c)  # last: a failed start records nothing
