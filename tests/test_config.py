@@ -47,3 +47,17 @@ def test_malformed_toml(tmp_path):
 def test_repeat_is_the_session_of_the_same_person_and_defaults_to_the_first():
     assert SystemConfig().session.repeat == 0
     assert from_dict(SystemConfig, {"session": {"repeat": 2}}).session.repeat == 2
+
+
+@pytest.mark.parametrize("content, says", [(b"a = [", "not valid TOML"), (b"\xff\xfe\x00", "not a text (TOML) file")])
+def test_a_bad_config_file_is_one_line_naming_it_for_both_programs(tmp_path, content, says) -> None:
+    from pacavatar.nodes.live_config import OperatorLiveConfig, load_live_config
+
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(content)
+    for load in (lambda: load_config(bad), lambda: load_live_config(OperatorLiveConfig, bad, {}, "operator")):
+        with pytest.raises(ConfigError) as err:
+            load()
+        assert str(err.value).startswith(f"{bad}: {says}") and "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match="cannot read config"):
+        load_live_config(OperatorLiveConfig, tmp_path / "missing.toml", {}, "operator")

@@ -171,19 +171,25 @@ def to_toml(obj: Any) -> str:
     return "\n".join(lines)
 
 
+def read_toml_file(path: str | Path) -> dict[str, Any]:
+    """A config file's TOML document; ``ConfigError`` in one line for a file that cannot be read,
+    is not text or is not TOML."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text (TOML) file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+
+
 def load_config(path: str | Path | None = None, overrides: dict | None = None) -> SystemConfig:
     """``SystemConfig`` from an optional TOML file, then ``overrides`` (nested dict) on top."""
     data: dict = {}
     if path is not None:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ConfigError(f"{p}: cannot read config ({exc.strerror or exc})") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"{p}: not a text (TOML) file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+        data = read_toml_file(path)
     if overrides:
         for sect, vals in overrides.items():
             if not isinstance(data.setdefault(sect, {}), dict):

@@ -38,7 +38,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,7 +48,15 @@ from pacavatar.act.drive import DriveConfig
 from pacavatar.act.safety import SafetyConfig
 from pacavatar.act.sensitivity import SensitivityConfig
 from pacavatar.bus.zenoh_bus import ZenohBusConfig
-from pacavatar.config import ConfigError, SessionConfig, SystemConfig, check_output_dir, check_output_path, from_dict
+from pacavatar.config import (
+    ConfigError,
+    SessionConfig,
+    SystemConfig,
+    check_output_dir,
+    check_output_path,
+    from_dict,
+    read_toml_file,
+)
 from pacavatar.learn.platform import CognitionConfig
 from pacavatar.perceive.line import LineDetectorConfig
 from pacavatar.perceive.slam.slam import SlamConfig
@@ -501,14 +508,7 @@ def load_live_config(cls: type, path: str | Path | None, overrides: dict[str, An
     data: dict[str, Any] = {}
     if path:
         p = Path(path)
-        try:
-            doc = tomllib.loads(p.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ConfigError(f"{p}: cannot read config ({exc.strerror or exc})") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"{p}: not a text (TOML) file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+        doc = read_toml_file(p)
         for name in (section, "link"):
             if not isinstance(doc.get(name, {}), dict):
                 raise ConfigError(f"{p}: [{name}] must be a table")
