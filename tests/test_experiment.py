@@ -4,11 +4,14 @@ input."""
 
 import csv
 import io
+import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from pathlib import Path
@@ -18,7 +21,7 @@ import pytest
 
 from pacavatar.act.sensitivity import equivalent_lowpass_cutoff_hz
 from pacavatar.experiment import COLUMNS, MODES, TIMING_COLUMNS, Chain, main, run_chain
-from pacavatar.experiment.backends import ChainFailure, ProcessBackend, run_chains
+from pacavatar.experiment.backends import ChainFailure, ProcessBackend, RayBackend, run_chains
 from pacavatar.experiment.chain import ExperimentError, sensitivity_kwargs, steering_throughput
 from pacavatar.experiment.cli import Plan, read_results, write_results
 from pacavatar.experiment.docs import BEGIN, END, write_docs
@@ -508,6 +511,134 @@ def test_ctrl_c_in_the_scheduler_cancels_what_is_pending():
     assert backend.cancelled
 
 
+def test_the_chains_time_runs_from_the_first_submit_to_the_last_chain_resolved():
+    def fn(chain):
+        time.sleep(0.2)
+        return [{"seed": chain.seed}]
+
+    timing = {}
+    t0 = time.monotonic()
+    run_chains(_SyncBackend(), fn, [Chain("p", s, "off", 1, 10.0) for s in range(2)], timing=timing)
+    t1 = time.monotonic()
+    # the sync backend runs each chain at submit: the second chain's 0.2 s is between the two marks
+    assert t0 <= timing["first_submit"] < timing["last_resolved"] <= t1
+    assert timing["last_resolved"] - timing["first_submit"] >= 0.2
+
+
+def _kernels_loaded(_chain: object = None) -> tuple[bool, bool]:
+    """(every kernel of jit_kernels.json was in the cache, every one has a loaded signature), in
+    a forked worker of a started process backend, with nothing of a session run."""
+    from pacavatar import jit
+
+    entries = jit.load_kernel_list()
+    disps = [d for d in (jit._dispatcher(e) for e in entries) if d is not None]
+    return bool(entries) and not jit.cold_kernels(entries), bool(disps) and all(d.signatures for d in disps)
+
+
+def test_the_process_backend_starts_its_workers_with_the_kernels_loaded():
+    code = (
+        "from pacavatar.experiment.backends import ProcessBackend\n"
+        "import test_experiment as t\n"
+        "import json\n"
+        "b = ProcessBackend(1); b.start(); print(json.dumps(b.submit(t._kernels_loaded, None).result())); b.close()"
+    )
+    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + str(Path(__file__).parent)}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    all_cached, loaded = json.loads(p.stdout.strip().splitlines()[-1])
+    # with a warm cache the worker holds every kernel before its first session; with a cold one the
+    # parent compiles nothing (the session's own parallel warm-up does)
+    assert loaded == all_cached
+
+
+@pytest.mark.slow
+def test_ray_warms_one_worker_per_cpu_reuses_them_and_retries_then_reports_a_failed_task(tmp_path, capsys):
+    flag = str(tmp_path / "crashed")
+
+    def fn(chain):  # a nested function: Ray ships it by value
+        if chain.seed == 0 and not os.path.exists(flag):
+            open(flag, "w").close()
+            os._exit(3)  # the worker dies in the middle of its first attempt
+        if chain.seed == 1:
+            raise ValueError("always broken\nsecond line")
+        return [{"seed": chain.seed, "pid": os.getpid()}]
+
+    backend = RayBackend(2)
+    backend.start()
+    warm = set(backend.warm_pids)
+    assert len(warm) == 2 and backend.workers == 2  # one warmed worker per CPU
+    chains = [Chain("p", s, "off", 1, 1.0) for s in (2, 3, 0, 1)]
+    results, failures = run_chains(backend, fn, chains, max_in_flight=backend.workers, poll_s=0.1)
+    assert sorted(c.seed for c in results) == [0, 2, 3]
+    # the first two chains ran on the warmed workers (Ray kept them for the job's later tasks)
+    assert {results[c][0]["pid"] for c in chains[:2]} <= warm
+    assert failures == [ChainFailure(chains[3], 2, "ValueError: always broken")]
+    err = capsys.readouterr().err
+    # one retry each for the chain whose worker died and the broken one, then the broken one is reported
+    assert err.count("retrying") == 2 and "p seed 0 off failed" in err and "p seed 1 off failed (ValueError" in err
+    assert not backend.ray.is_initialized()  # the local Ray stopped with the run
+
+
+@pytest.mark.slow
+def test_ray_address_joins_a_running_cluster_and_leaves_it_running():
+    root = tempfile.mkdtemp(prefix="ray-", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    head = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import logging, sys, ray\n"
+            f"ray.init(num_cpus=1, include_dashboard=False, _temp_dir={root!r},"
+            " logging_level=logging.WARNING)\n"
+            "print(ray.get_runtime_context().gcs_address, flush=True)\n"
+            "sys.stdin.read()\n"
+            "ray.shutdown()\n",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": SRC},
+    )
+    try:
+        address = head.stdout.readline().strip()
+        assert ":" in address, "the head did not start"
+        backend = RayBackend(2, address=address)
+        assert backend.workers == 1  # the cluster's CPUs, not --jobs
+        assert backend._temp_dir == ""  # joined: no private Ray root of our own
+        backend.start()
+        results, failures = run_chains(backend, lambda c: [{"seed": c.seed}], [Chain("p", 0, "off", 1, 1.0)])
+        assert failures == [] and [c.seed for c in results] == [0]
+        assert head.poll() is None  # we left the cluster; it still runs
+        import ray
+
+        ray.init(address=address, logging_level=40)  # and takes another driver
+        assert ray.cluster_resources().get("CPU") == 1
+        ray.shutdown()
+    finally:
+        head.stdin.close()
+        try:
+            head.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            head.kill()
+        head.stdout.close()
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_a_ray_address_nobody_listens_on_is_one_line_and_exit_2_at_once(tmp_path, capsys):
+    import socket
+
+    with socket.socket() as s:  # a loopback port with nobody behind it
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "exp"
+    t0 = time.monotonic()
+    args = ["--backend", "ray", "--ray-address", f"127.0.0.1:{port}", "--seeds", "1", "--out", str(out)]
+    assert main([*args, "--profiles", "healthy", "--no-progress"]) == 2
+    assert time.monotonic() - t0 < 30  # not Ray's minutes of retries
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"cannot start or reach Ray at 127.0.0.1:{port}: nothing answers" in err
+    assert not out.exists()
+
+
 # -- end to end ---------------------------------------------------------------------------------
 def _csv_without_timing(path: Path) -> str:
     with open(path, newline="") as f:
@@ -587,11 +718,10 @@ def test_ray_gives_the_same_results_as_processes_apart_from_timing(tmp_path):
         "20",
         "--jobs",
         "2",
-        "--no-progress",
     ]
-    assert main([*common, "--backend", "process", "--out", str(tmp_path / "p")]) == 0
+    assert main([*common, "--no-progress", "--backend", "process", "--out", str(tmp_path / "p")]) == 0
     env = {**os.environ, "PYTHONPATH": SRC}
-    p = subprocess.run(
+    p = subprocess.run(  # with the progress bar (on stderr)
         [sys.executable, "-m", "pacavatar.experiment", *common, "--backend", "ray", "--out", str(tmp_path / "r")],
         capture_output=True,
         text=True,
@@ -599,6 +729,10 @@ def test_ray_gives_the_same_results_as_processes_apart_from_timing(tmp_path):
         timeout=600,
     )
     assert p.returncode == 0, p.stderr[-2000:]
+    assert "experiment (ray)" in p.stderr and "4/4" in p.stderr  # the bar counted every session
+    for d in ("p", "r"):  # the start-up and the chains' time are apart, both inside the whole run
+        m = json.loads((tmp_path / d / "run.json").read_text())
+        assert m["startup_s"] > 0 and m["chains_s"] > 0 and m["startup_s"] + m["chains_s"] <= m["wall_s"]
     a, b = _csv_without_timing(tmp_path / "p" / "results.csv"), _csv_without_timing(tmp_path / "r" / "results.csv")
     assert len(a.splitlines()) == 4 and a == b  # full and lowpass, sessions 1 and 2
     # and the timing columns are there and do differ (they are measured, not copied)

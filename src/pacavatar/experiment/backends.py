@@ -1,21 +1,32 @@
 """Where the experiment's chains run: worker processes on this machine, or Ray tasks.
 
-Both backends have the same four operations (``submit``, ``wait``, ``result``, ``cancel``), and
-``run_chains`` drives either: it submits the chains, collects their rows as they finish, retries a
+Both backends have the same operations (``start``, ``submit``, ``wait``, ``result``, ``cancel``,
+``close``), and ``run_chains`` drives either: it submits the chains, collects their rows as they finish, retries a
 failed chain once (a fresh start of the whole chain: its sessions depend on each other through the
 model), reports a chain that fails twice instead of dropping it, lets the plan add chains that
 depend on finished ones (the equal-lag low-pass needs ``full``'s lag), and on Ctrl-C cancels what is
 queued and stops what is running before it re-raises.
+
+``start`` readies the workers before the first chain, the same way on both backends: each worker
+holds the session code and the numba kernels (``preload``) before it runs a chain. The process
+backend preloads in the parent and forks its workers from it; a Ray worker is a fresh interpreter,
+so ``RayBackend.start`` runs one warm-up task per CPU that preloads in its worker (Ray keeps a job's
+workers for its later tasks). So the time from the first chain submitted to the last one back is the
+part that scales with workers on either backend, and the start-up is measured apart (``run.json``'s
+``startup_s`` and ``chains_s``).
 
 Ray is optional (``pip install 'pacavatar[ray]'``): it is imported only by ``RayBackend``.
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 import multiprocessing
+import os
 import shutil
 import signal
+import socket
 import sys
 import tempfile
 import time
@@ -27,7 +38,7 @@ from typing import Any
 
 from pacavatar.experiment.chain import Chain, ExperimentError
 
-__all__ = ["ChainFailure", "ProcessBackend", "RayBackend", "make_backend", "one_line", "run_chains"]
+__all__ = ["ChainFailure", "ProcessBackend", "RayBackend", "make_backend", "one_line", "preload", "run_chains"]
 
 log = logging.getLogger(__name__)
 ChainFn = Callable[[Chain], list[dict[str, Any]]]
@@ -50,6 +61,44 @@ def one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
+# what a session imports (run_chain imports them lazily)
+_SESSION_MODULES = (
+    "pacavatar.experiment.chain",
+    "pacavatar.nodes.session",
+    "pacavatar.nodes.cognition",
+    "pacavatar.perceive.slam.slam",
+    "pacavatar.devices.gaze.sim",
+    "pacavatar.nodes.model_store",
+    "sklearn.neighbors",
+)
+
+
+def preload() -> None:
+    """Import what a session uses and, when every kernel of ``jit_kernels.json`` is in numba's
+    cache, load them (about 1.9 s and 0.45 s of CPU here; a first session pays the second as
+    ~0.85 s when it calls them). With a cold cache nothing is compiled here: the session's own
+    parallel warm-up (``pacavatar.jit``) compiles what it needs."""
+    for name in _SESSION_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            continue  # not in this build: the worker imports it (or fails) itself
+    from pacavatar import jit
+
+    entries = jit.load_kernel_list()
+    if entries and not jit.cold_kernels(entries):
+        jit.compile_kernels(entries, skip_cached=False)  # all cached: this loads them
+
+
+def _warm_worker() -> int:
+    preload()
+    return os.getpid()
+
+
+def _nothing() -> int:
+    return os.getpid()
+
+
 def _ignore_sigint() -> None:
     # Ctrl-C reaches the whole process group; the parent decides and stops the workers itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -69,6 +118,16 @@ class ProcessBackend:
             ctx = multiprocessing.get_context("fork") if sys.platform.startswith("linux") else None
             self._pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_ignore_sigint)
         return self._pool
+
+    def start(self) -> None:
+        """Preload here, then fork the workers (they share what the parent imported and loaded)."""
+        try:
+            preload()
+            pool = self._ensure()
+            cf.wait([pool.submit(_nothing) for _ in range(self.workers)])
+        except BaseException:
+            self.cancel([])
+            raise
 
     def submit(self, fn: ChainFn, chain: Chain) -> cf.Future:
         return self._ensure().submit(fn, chain)
@@ -104,6 +163,21 @@ class ProcessBackend:
             self._pool = None
 
 
+def _unreachable(address: str, timeout_s: float = 5.0) -> str:
+    """Why nothing answers at a ``HOST:PORT`` or ``ray://HOST:PORT`` address ("" if a TCP
+    connection opens, or the address is not of that form, such as ``auto``): Ray itself retries an
+    address nobody listens on for minutes before it gives up."""
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return ""
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return ""
+    except OSError as exc:
+        return f"nothing answers at {hostport} ({exc.strerror or type(exc).__name__})"
+
+
 class RayBackend:
     """Each chain is a Ray task (one CPU). With no address a local Ray with ``workers`` CPUs
     starts and stops with the run; with an address the run joins that cluster and leaves it."""
@@ -119,6 +193,8 @@ class RayBackend:
         self._started = False
         self._temp_dir = ""
         self._remote: dict[Any, Any] = {}
+        if address and not ray.is_initialized() and (why := _unreachable(address)):
+            raise ExperimentError(f"cannot start or reach Ray at {address}: {why}")
         if not ray.is_initialized():
             kw: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
             try:
@@ -140,7 +216,22 @@ class RayBackend:
                     f"cannot start or reach Ray{f' at {address}' if address else ''}: {one_line(exc)}"
                 ) from exc
             self._started = True
-        self.workers = int(ray.cluster_resources().get("CPU", workers))
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", workers)))
+        self.warm_pids: list[int] = []
+
+    def start(self) -> None:
+        """One warm-up task per CPU, all at once, so that each lands on its own worker and
+        preloads there; returns when all are done. A worker that cannot import the project
+        (a cluster node without it) fails here, before any chain, with one line."""
+        warm = self.ray.remote(num_cpus=1, max_retries=0)(_warm_worker)
+        try:
+            self.warm_pids = list(self.ray.get([warm.remote() for _ in range(self.workers)]))
+        except KeyboardInterrupt:
+            self.close()
+            raise
+        except Exception as exc:  # a worker's error of any kind (Ray wraps it): say it once, stop Ray
+            self.close()
+            raise ExperimentError(f"the Ray workers cannot load the project: {one_line(exc)}") from exc
 
     def submit(self, fn: ChainFn, chain: Chain) -> Any:
         remote = self._remote.get(fn)
@@ -193,6 +284,7 @@ def run_chains(
     poll_s: float = 0.5,
     max_in_flight: int | None = None,
     deadline: float | None = None,
+    timing: dict[str, float] | None = None,
 ) -> tuple[dict[Chain, list[dict[str, Any]]], list[ChainFailure]]:
     """Run every chain (and those ``follow_up`` releases when a chain is resolved) to success or
     to ``1 + retries`` failed attempts. Returns the rows of each chain that succeeded and the
@@ -200,7 +292,10 @@ def run_chains(
 
     At most ``max_in_flight`` chains are submitted at a time (default: all), in the order given;
     retries and released chains go to the front. After ``deadline`` (``time.monotonic()``) no chain
-    is started: the running ones finish, the others are reported as not run."""
+    is started: the running ones finish, the others are reported as not run.
+
+    ``timing`` (if given) gets ``first_submit`` and ``last_resolved`` (``time.monotonic()``): the
+    chains' part of the run, without the backend's start-up and shut-down."""
     results: dict[Chain, list[dict[str, Any]]] = {}
     failures: list[ChainFailure] = []
     pending: dict[Any, tuple[Chain, int]] = {}
@@ -213,11 +308,15 @@ def run_chains(
                 queue.clear()
             while queue and (limit is None or len(pending) < limit):
                 c, a = queue.popleft()
+                if timing is not None:
+                    timing.setdefault("first_submit", time.monotonic())
                 pending[backend.submit(fn, c)] = (c, a)
             if not pending:
                 continue
             for h in backend.wait(list(pending), poll_s):
                 chain, attempt = pending.pop(h)
+                if timing is not None:
+                    timing["last_resolved"] = time.monotonic()
                 try:
                     rows = backend.result(h)
                 except Exception as exc:  # noqa: BLE001 - a chain's failure of any kind is retried, then reported

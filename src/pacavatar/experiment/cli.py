@@ -7,7 +7,6 @@ import csv
 import datetime as _dt
 import functools
 import hashlib
-import importlib
 import io
 import json
 import math
@@ -301,23 +300,6 @@ def _sort(rows: list[dict[str, Any]], profiles: list[str]) -> list[dict[str, Any
     )
 
 
-def _preload() -> None:
-    """Import what a session uses before the pool forks, so every worker runs the code as it was
-    when the run started (and does not import it again)."""
-    for name in (
-        "pacavatar.nodes.session",
-        "pacavatar.nodes.cognition",
-        "pacavatar.perceive.slam.slam",
-        "pacavatar.devices.gaze.sim",
-        "pacavatar.nodes.model_store",
-        "sklearn.neighbors",
-    ):
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            continue  # not in this build: the worker imports it (or fails) itself
-
-
 def _finite_mean(v: list[float]) -> float:
     a = np.asarray(v, dtype=float)
     a = a[np.isfinite(a)]
@@ -470,9 +452,10 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
         profiles, modes = _validate(args)
         if hook is not None and (err := hook.check(args)) is not None:
             raise ExperimentError(err)
-        if args.backend == "process":
-            _preload()
+        t_start = time.monotonic()
         backend = make_backend(args.backend, args.jobs, args.ray_address)
+        backend.start()  # the workers import the session code and load the kernels before the first chain
+        startup_s = time.monotonic() - t_start
     except ExperimentError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
@@ -502,6 +485,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
 
     started = _dt.datetime.now(_dt.UTC)
     deadline = None if args.time_budget is None else time.monotonic() + 60.0 * args.time_budget
+    timing: dict[str, float] = {}
     try:
         results, failures = run_chains(
             backend,
@@ -512,6 +496,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
             on_success=done,
             max_in_flight=backend.workers,
             deadline=deadline,
+            timing=timing,
         )
     finally:
         bar.close()
@@ -522,7 +507,9 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
         "dirty": version["dirty"],
         "diff_sha256": version.get("diff_sha256", ""),
         "started_utc": started.isoformat(timespec="seconds"),
-        "wall_s": (_dt.datetime.now(_dt.UTC) - started).total_seconds(),
+        "wall_s": time.monotonic() - t_start,  # the whole run: start-up, chains, shut-down
+        "startup_s": startup_s,  # the backend and its workers ready (Ray started, each worker preloaded)
+        "chains_s": timing.get("last_resolved", 0.0) - timing.get("first_submit", 0.0),  # first chain in, last out
         "profiles": profiles,
         "modes": modes,
         "args": {
