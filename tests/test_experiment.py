@@ -623,6 +623,29 @@ def test_ray_address_joins_a_running_cluster_and_leaves_it_running():
         shutil.rmtree(root, ignore_errors=True)
 
 
+def test_a_ray_worker_that_cannot_load_the_project_stops_the_run_before_any_chain_with_one_line():
+    class TaskError(Exception):  # what ray.get raises for a task's exception (its first line is the cause)
+        pass
+
+    class FakeRay:
+        shut = False
+
+        def remote(self, **kw):
+            return lambda fn: SimpleNamespace(remote=lambda: fn.__name__)
+
+        def get(self, refs):
+            raise TaskError("ModuleNotFoundError: No module named 'pacavatar'\n  traceback ...")
+
+        def shutdown(self):
+            self.shut = True
+
+    backend = RayBackend.__new__(RayBackend)  # a started backend on a cluster whose workers lack the project
+    backend.ray, backend.workers, backend._started, backend._temp_dir = FakeRay(), 3, True, ""
+    with pytest.raises(ExperimentError, match="^the Ray workers cannot load the project: TaskError: ModuleNotFound"):
+        backend.start()
+    assert backend.ray.shut and not backend._started  # we left the cluster
+
+
 def test_a_ray_address_nobody_listens_on_is_one_line_and_exit_2_at_once(tmp_path, capsys):
     import socket
 

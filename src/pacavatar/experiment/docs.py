@@ -165,13 +165,20 @@ back. The same arguments give the same `results.csv` on both backends, byte for 
 `cpu_s` (`tests/test_experiment.py`). A failed chain is retried once from its first session; if it fails again it
 is listed in `summary.md` and on stderr, its rows are missing, and the exit code is 1. Ctrl-C cancels the queued
 chains, stops the running ones, writes nothing and exits 130.
+Before the first chain every worker is made ready, the same way on both backends: it imports the session code
+and loads the numba kernels from their cache (the process backend does it once in the parent and forks its
+workers from it; Ray runs one warm-up task per CPU, and the workers that ran them then take the chains).
+`run.json` keeps that start-up (`startup_s`) apart from the chains' time, first chain submitted to last one back
+(`chains_s`: the part that scales with workers, `bench/bench_experiment.py`), and the whole run (`wall_s`).
 
 **On an existing Ray cluster.** Install the same commit of the project on every node, into the Python the
 cluster runs (`pip install '.[ray]'`; the numba kernels compile once per node on first use, about a minute),
 start the cluster as usual (`ray start --head` on one machine, `ray start --address HEAD:6379` on the others),
 and run the experiment on any node with `--ray-address auto`, or from outside the cluster with
 `--ray-address ray://HEAD:10001` (the head's Ray Client port). `--jobs` then has no effect: the cluster's CPUs
-decide how many chains run at once. The results are written on the machine that ran the command."""
+decide how many chains run at once. The results are written on the machine that ran the command. A cluster
+whose workers cannot import the project stops the run before any chain, with one line; an address where nothing
+answers gives one line and exit code 2 within seconds."""
 
 
 def experiment_md(rows: list[dict[str, Any]], meta: dict[str, Any], summary_text: str) -> str:
