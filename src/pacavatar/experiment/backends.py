@@ -1,11 +1,11 @@
 """Where the experiment's chains run: worker processes on this machine, or Ray tasks.
 
 Both backends have the same operations (``start``, ``submit``, ``wait``, ``result``, ``cancel``,
-``close``), and ``run_chains`` drives either: it submits the chains, collects their rows as they finish, retries a
-failed chain once (a fresh start of the whole chain: its sessions depend on each other through the
-model), reports a chain that fails twice instead of dropping it, lets the plan add chains that
-depend on finished ones (the equal-lag low-pass needs ``full``'s lag), and on Ctrl-C cancels what is
-queued and stops what is running before it re-raises.
+``close``), and ``run_chains`` drives either: it submits the chains, collects their rows as they
+finish, retries a failed chain once (a fresh start of the whole chain: its sessions depend on each
+other through the model), reports a chain that fails twice instead of dropping it, lets the plan
+add chains that depend on finished ones (the equal-lag low-pass needs ``full``'s lag), and on Ctrl-C
+cancels what is queued and stops what is running before it re-raises.
 
 ``start`` readies the workers before the first chain, the same way on both backends: each worker
 holds the session code and the numba kernels (``preload``) before it runs a chain. The process
