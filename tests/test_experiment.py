@@ -535,6 +535,7 @@ def _kernels_loaded(_chain: object = None) -> tuple[bool, bool]:
     return bool(entries) and not jit.cold_kernels(entries), bool(disps) and all(d.signatures for d in disps)
 
 
+@pytest.mark.slow  # a fresh interpreter imports and loads everything: ~3 s CPU
 def test_the_process_backend_starts_its_workers_with_the_kernels_loaded():
     code = (
         "from pacavatar.experiment.backends import ProcessBackend\n"
