@@ -202,9 +202,16 @@ class RayBackend:
                     ray.init(address=address, **kw)
                 else:
                     # a private root for this run's Ray: another local Ray on the machine (a second run,
-                    # another user) neither gets joined nor shares our session files
+                    # another user) neither gets joined nor shares our session files; its processes
+                    # reach each other on the loopback address, not on the machine's network address
                     self._temp_dir = tempfile.mkdtemp(prefix="ray-", dir="/tmp")
-                    ray.init(num_cpus=max(1, int(workers)), include_dashboard=False, _temp_dir=self._temp_dir, **kw)
+                    ray.init(
+                        num_cpus=max(1, int(workers)),
+                        include_dashboard=False,
+                        _temp_dir=self._temp_dir,
+                        _node_ip_address="127.0.0.1",
+                        **kw,
+                    )
             except KeyboardInterrupt:
                 self._started = True  # Ctrl-C while Ray was starting: stop what had started
                 self.close()
