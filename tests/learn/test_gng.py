@@ -336,3 +336,19 @@ def test_a_full_event_buffer_never_processes_a_sample_twice(per_sample: bool) ->
     x = rng.random(2)
     gng.partial_fit(x if per_sample else x[None, :])
     assert gng.n_samples_seen == seen + 1
+
+
+def test_edges_are_found_again_after_learning_and_handed_out_as_copies() -> None:
+    """``edges`` is cached between learning steps: the same pairs as found from the edge ages, new
+    ones after more samples, and a caller's changes to the array it got do not reach the next."""
+    rng = np.random.default_rng(3)
+    gng = GrowingNeuralGas(GNGConfig(max_nodes=30, lambda_steps=20), seed=0)
+    for _ in range(5):
+        gng.partial_fit(rng.uniform(0, 1, size=(150, 2)))
+        e = gng.edges
+        live = np.flatnonzero(gng._views()[7] >= 0)
+        sub = gng._views()[4][np.ix_(live, live)]
+        i, j = np.nonzero(np.triu(sub >= 0, k=1))
+        assert np.array_equal(e, np.stack([i, j], axis=1))
+        e[:] = -1
+        assert np.array_equal(gng.edges, np.stack([i, j], axis=1))

@@ -343,3 +343,27 @@ def test_inherit_synapses_takes_the_mean_both_ways() -> None:
     np.testing.assert_allclose(got[2, 3], (W[2, 0] + W[2, 1]) / 2)
     assert got[3, 3] == 0.0 and got[3, 0] == got[0, 3] == got[3, 1] == 0.0
     np.testing.assert_allclose(got[:3, :3], W[:3, :3])
+
+
+def test_the_raster_keeps_the_last_spikes_in_order_across_the_ring() -> None:
+    """The spike raster is a ring of arrays: the snapshot lists the ``raster_capacity`` most recent
+    (time, neuron) spikes oldest first, as a deque of the step's spikes would hold them."""
+    from collections import deque
+
+    cog = CognitivePlatform(CognitionConfig(raster_capacity=37), seed=0)
+    rng = np.random.default_rng(1)
+    kept: deque[tuple[float, int]] = deque(maxlen=37)
+    for k in range(400):
+        t = k * 0.02
+        place = _loop_place(t)
+        if k % 5 == 0:
+            cog.observe_free_space(rng.uniform([0, 0], [6, 4], size=(20, 2)))
+        lean = _habit(place) + rng.normal(0, 0.03, 2)
+        cog.observe_action(lean)
+        state = cog.step(t, place, lean)
+        kept.extend((t, int(i)) for i in state.neuron_ids[state.spikes])
+        if k in (3, 150, 399):
+            snap = cog.snapshot()
+            assert snap["raster_t_s"].tolist() == [a for a, _ in kept]
+            assert snap["raster_neuron_id"].tolist() == [b for _, b in kept]
+    assert cog._raster_n > 3 * 37  # (the ring went round several times)

@@ -12,6 +12,7 @@ from pacavatar.bus import keys
 from pacavatar.bus.local import LocalBus
 from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.msgs import CenterOfGravity, Event, Phase
+from pacavatar.nodes.assembly import CogGate
 from pacavatar.nodes.cognition import CognitionNode
 from pacavatar.nodes.session import Session
 from pacavatar.perceive.freespace import free_space
@@ -85,13 +86,14 @@ class _CountingNode(CognitionNode):
 
 
 def test_the_centre_of_gravity_reaches_the_node_only_while_calibrating() -> None:
-    """``gate_cog``: the 100 Hz operator/cog is delivered from a calibration phase to drive and
-    again from a later calibration phase, and the response time is the one of an ungated node."""
+    """``CogGate`` (the assembly's input of the cognition, both schedulers): the 100 Hz operator/cog
+    is delivered from a calibration phase to drive and again from a later calibration phase, and
+    the response time is the one of an ungated node."""
     bus, gated, ungated = LocalBus(), _CountingNode(), _CountingNode()
-    for node in (gated, ungated):
-        for topic in node.topics:
-            bus.subscribe(topic, node.on_message)
-    gated.gate_cog(bus)
+    gate = CogGate(gated.on_message)
+    for topic in gated.topics:
+        bus.subscribe(topic, gate)
+        bus.subscribe(topic, ungated.on_message)
 
     def phase(t: float, name: str) -> None:
         bus.publish(keys.EVENTS, Event(t_s=t, kind="operator.phase", detail=name, data={"duration_s": 3.0}))
@@ -112,6 +114,7 @@ def test_the_centre_of_gravity_reaches_the_node_only_while_calibrating() -> None
     assert n_calibration == 400
     cogs(5.0, 7.0, 0.02)
     assert gated.cogs == n_calibration and ungated.cogs == 100 + n_calibration + 200
+    assert (gate.passed, gate.held) == (n_calibration, 300)
     phase(7.0, Phase.NEUTRAL)  # a new calibration
     cogs(7.0, 7.5, 0.0)
     assert gated.cogs == n_calibration + 50

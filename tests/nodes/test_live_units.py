@@ -197,6 +197,45 @@ def test_operator_program_runs_the_cognitive_platform_on_the_robots_slam_topics(
     assert dict(off.side.inputs()).get(keys.SLAM_MAP) == off.node.on_message  # the waypoint mode's map only
 
 
+def test_operator_program_hands_the_cognition_the_centre_of_gravity_only_while_calibrating() -> None:
+    """The operator program's own messages reach its cognition thread through the assembly's
+    CogGate, as on the lockstep session's bus: operator/cog from a calibration phase up to drive,
+    not the 100 Hz samples while driving (which the node would drop); everything else as it comes."""
+    from pacavatar.msgs import CenterOfGravity, Event, Phase
+
+    op = OperatorRunner(OperatorLiveConfig(http=""))
+    op.build()
+    op.bus.publish = lambda topic, msg: None  # type: ignore[method-assign]
+    cog = op.side.cognition
+    heard: list[str] = []
+    inner = cog.node.on_message
+
+    def counting(topic: str, msg: object) -> None:
+        heard.append(topic)
+        inner(topic, msg)
+
+    cog.node.on_message = counting  # the worker thread calls the node's on_message
+    try:
+
+        def phase(t: float, name: str) -> None:
+            op._publish(keys.EVENTS, Event(t_s=t, kind="operator.phase", detail=name, data={"duration_s": 2.0}))
+
+        def cogs(t0: float, n: int) -> None:
+            for i in range(n):
+                op._publish(keys.OPERATOR_COG, CenterOfGravity(t_s=t0 + 0.01 * i, x_m=0.0, y_m=0.0, total_load=1.0))
+
+        cogs(0.0, 10)  # before any instruction
+        phase(1.0, Phase.NEUTRAL)
+        cogs(1.0, 30)
+        phase(2.0, Phase.DRIVE)
+        cogs(2.0, 50)
+        assert cog.flush()
+        assert heard.count(keys.OPERATOR_COG) == 30 and heard.count(keys.EVENTS) == 2
+        assert cog.node._calibrating is False
+    finally:
+        cog.close()
+
+
 def test_operator_model_folder_goes_into_the_cognition_node_and_is_saved_back(tmp_path: Path, capsys) -> None:
     """``pacavatar operator --model DIR``: the cognition node is built on the saved platform, the
     calibration comes from the model with --model-calibration, and the model is saved on top."""

@@ -151,6 +151,7 @@ class GrowingNeuralGas:
         self._I: np.ndarray | None = None
         self._pending: list[tuple[str, int]] = []
         self._fast_dim = -1  # input dimension once the two initial units exist
+        self._edges_of: tuple[tuple[int, int, int], np.ndarray] | None = None  # (_edge_key, edges)
 
     # --- construction --------------------------------------------------------------------
     def _allocate(self, d: int) -> None:
@@ -330,16 +331,28 @@ class GrowingNeuralGas:
         ids = self._views()[7]
         return np.asarray(ids[self._live_slots()].copy())
 
+    def _edge_key(self) -> tuple[int, int, int]:
+        """What changes whenever the edges can: edges and units change only within a learning step
+        (counted), a unit is placed only with a new id, and a removal lowers the live count."""
+        I = self._I
+        assert I is not None
+        return int(I[_k.I_STEP]), int(I[_k.I_NEXT_ID]), int(I[_k.I_N_ALIVE])
+
     @property
     def edges(self) -> np.ndarray:
-        """Edges as pairs of row indices into ``nodes``, (m, 2) int64, each pair once (i < j)."""
+        """Edges as pairs of row indices into ``nodes``, (m, 2) int64, each pair once (i < j)
+        (a copy; the pairs are found again only after the network learnt: the display's graph
+        and the SNN's inheritance read them several times between two batches)."""
         if self._I is None:
             return np.zeros((0, 2), dtype=np.int64)
-        live = self._live_slots()
-        age = self._views()[4]
-        sub = age[np.ix_(live, live)]
-        i, j = np.nonzero(np.triu(sub >= 0, k=1))
-        return np.asarray(np.stack([i, j], axis=1).astype(np.int64))
+        key = self._edge_key()
+        if self._edges_of is None or self._edges_of[0] != key:
+            live = self._live_slots()
+            age = self._views()[4]
+            sub = age[np.ix_(live, live)]
+            i, j = np.nonzero(np.triu(sub >= 0, k=1))
+            self._edges_of = (key, np.stack([i, j], axis=1).astype(np.int64))
+        return self._edges_of[1].copy()
 
     @property
     def edge_ages(self) -> np.ndarray:

@@ -44,7 +44,6 @@ place- and lean-coded neurons fire, and ``activity()`` measures it (``docs/cogni
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -454,7 +453,10 @@ class CognitivePlatform:
         )
         self._act = _Population(GrowingNeuralGas(c.action_gng, seed=int(seeds[1].generate_state(1)[0])), ACTION)
         self.snn = SpikeResponseNetwork(c.snn, hebbian=c.hebbian)
-        self._raster: deque[tuple[float, int]] = deque(maxlen=c.raster_capacity)
+        # the most recent spikes (time, neuron id) in a ring of arrays: no Python objects per spike
+        self._raster_t = np.zeros(c.raster_capacity)
+        self._raster_id = np.zeros(c.raster_capacity, dtype=np.int64)
+        self._raster_n = 0  # spikes written so far (the ring's next slot is this modulo its size)
         self._n_steps = 0
         self._groups = np.zeros(0, dtype=np.int32)
         self._activity = np.zeros(7)  # see _count
@@ -573,7 +575,7 @@ class CognitivePlatform:
         prediction = self._lean_prediction(out)
         ids = snn.ids
         if out[6]:
-            self._raster.extend(zip(itertools.repeat(t_s), ids[spikes].tolist()))
+            self._raster_add(t_s, ids[spikes])
         self._n_steps += 1
         kp = c.place_k
         return CognitionState(
@@ -583,6 +585,34 @@ class CognitivePlatform:
             active_perceptual=perc.node_ids[rows[:n_p]],
             active_action=act.node_ids[rows[kp : kp + n_a]],
             prediction=prediction,
+        )
+
+    def _raster_add(self, t_s: float, neuron_ids: np.ndarray) -> None:
+        cap = self._raster_t.shape[0]
+        k = neuron_ids.shape[0]
+        if cap == 0 or k == 0:
+            return
+        if k > cap:  # more spikes than the ring holds: the last ones
+            self._raster_n += k - cap
+            neuron_ids, k = neuron_ids[k - cap :], cap
+        i = self._raster_n % cap
+        first = min(k, cap - i)
+        self._raster_t[i : i + first] = t_s
+        self._raster_id[i : i + first] = neuron_ids[:first]
+        if k > first:
+            self._raster_t[: k - first] = t_s
+            self._raster_id[: k - first] = neuron_ids[first:]
+        self._raster_n += k
+
+    def _raster(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept spikes' times and neuron ids, oldest first (copies)."""
+        cap = self._raster_t.shape[0]
+        if self._raster_n <= cap:
+            return self._raster_t[: self._raster_n].copy(), self._raster_id[: self._raster_n].copy()
+        i = self._raster_n % cap
+        return (
+            np.concatenate([self._raster_t[i:], self._raster_t[:i]]),
+            np.concatenate([self._raster_id[i:], self._raster_id[:i]]),
         )
 
     def _align_trace(self, t_s: float, ids_changed: bool) -> None:
@@ -730,7 +760,7 @@ class CognitivePlatform:
         ``raster_t_s``/``raster_neuron_id`` list the most recent spikes.
         """
         perc, act = self._perc, self._act
-        raster = np.array(self._raster, dtype=np.float64).reshape(-1, 2)
+        raster_t, raster_id = self._raster()
         return {
             "perceptual_nodes": perc.gng.nodes if perc.gng.n_nodes else np.zeros((0, 2)),
             "perceptual_edges": perc.gng.edges,
@@ -743,8 +773,8 @@ class CognitivePlatform:
             "neuron_ids": self.snn.ids,
             "neuron_groups": self.snn.groups,
             "weights": self.snn.weights,
-            "raster_t_s": raster[:, 0].copy(),
-            "raster_neuron_id": raster[:, 1].astype(np.int64),
+            "raster_t_s": raster_t,
+            "raster_neuron_id": raster_id,
         }
 
     # --- state as plain data (the model folder, nodes/model_store.py) ---------------------

@@ -39,6 +39,7 @@ from pacavatar.perceive.steady import LEAN_DIRECTIONS, SteadyHold, SteadyHoldCon
 
 __all__ = [
     "CalibrationScript",
+    "CogGate",
     "MIN_PHASE_SAMPLES",
     "OperatorSide",
     "PersonAtDisplay",
@@ -425,6 +426,36 @@ def _both(first: Handler, second: Handler) -> Handler:
     return handler
 
 
+class CogGate:
+    """The cognition's bus input, with the 100 Hz ``operator/cog`` let through only while an
+    instruction other than drive shows (from an ``operator.phase`` event of another phase to the
+    next drive phase): the cognition uses the centre of gravity for the calibration's response
+    time alone (``learn/reaction.py``; ``CognitionNode.on_message`` drops it otherwise, so what it
+    learns is the same). Every other topic goes through as it comes. Both schedulers deliver
+    through it: the lockstep session's bus and the live operator's own messages (which would
+    otherwise queue ~100 samples a second to the cognition thread, to be dropped there)."""
+
+    __slots__ = ("_to", "calibrating", "passed", "held")
+
+    def __init__(self, handler: Handler) -> None:
+        self._to = handler
+        self.calibrating = False  # no instruction yet: nobody listens to the centre of gravity
+        self.passed = 0  # centres of gravity delivered
+        self.held = 0  # and not (while driving)
+
+    def __call__(self, topic: str, msg: Any) -> None:
+        if topic == keys.OPERATOR_COG:
+            if self.calibrating:
+                self.passed += 1
+                self._to(topic, msg)
+            else:
+                self.held += 1
+            return
+        if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == "operator.phase":
+            self.calibrating = msg.detail != Phase.DRIVE
+        self._to(topic, msg)
+
+
 @dataclass
 class OperatorSide:
     node: OperatorNode
@@ -434,6 +465,14 @@ class OperatorSide:
     person: PersonAtDisplay | None = None
     cognition: Any = None  # the CognitionNode, or None
 
+    def __post_init__(self) -> None:
+        # what the cognition hears from the bus, through the gate of operator/cog (CogGate), or None
+        self.cognition_input: CogGate | None = (
+            CogGate(self.cognition.on_message)
+            if self.cognition is not None and hasattr(self.cognition, "on_message")
+            else None
+        )
+
     def inputs(self) -> list[tuple[str, Handler]]:
         """What this side takes from the bus."""
         out: list[tuple[str, Handler]] = [
@@ -442,9 +481,9 @@ class OperatorSide:
         ]
         if self.person is not None:
             out.append((keys.CAMERA_IMAGE, self.person.on_message))
-        if self.cognition is not None and hasattr(self.cognition, "on_message"):
+        if self.cognition_input is not None:
             topics = getattr(self.cognition, "topics", (keys.SLAM_MAP, keys.SLAM_POSE, keys.WORLD_POSE))
-            out += [(t, self.cognition.on_message) for t in topics]
+            out += [(t, self.cognition_input) for t in topics]
         return self._waypoint_inputs(out)
 
     def _waypoint_inputs(self, out: list[tuple[str, Handler]]) -> list[tuple[str, Handler]]:

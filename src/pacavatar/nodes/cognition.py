@@ -98,7 +98,6 @@ class CognitionNode:
         self._graph_t = -math.inf
         self._recent_attention: deque[np.ndarray] = deque(maxlen=self.graph_attention_points)
         self._calibrating = False  # an instruction other than drive is showing (operator.phase events)
-        self._cog_bus: Any = None  # the bus that delivers operator/cog only while calibrating (gate_cog)
         self.new_frames = 0  # how often the places were dropped for a new map frame (new_map_frame)
         self._prior: CognitivePlatform | None = None  # the model as this session started (see _prior_at)
         self._prior_taken = False
@@ -115,16 +114,6 @@ class CognitionNode:
         place = (keys.SLAM_MAP, keys.SLAM_POSE) if self.map_source == "slam" else (keys.WORLD_POSE,)
         return (*place, keys.OPERATOR_GAZE, keys.OPERATOR_COG, keys.EVENTS)
 
-    def gate_cog(self, bus: Any) -> None:
-        """Have ``bus`` (already delivering ``topics`` to :meth:`on_message`) deliver the 100 Hz
-        ``operator/cog`` only while an instruction other than drive shows: it is used for the
-        calibration's response time alone (``on_message`` drops it otherwise, so what a session
-        produces is the same). The node unsubscribes at drive and subscribes again at a new
-        calibration phase; ``bus`` needs ``subscribe`` and ``unsubscribe`` (``LocalBus``)."""
-        self._cog_bus = bus
-        if not self._calibrating:
-            bus.unsubscribe(keys.OPERATOR_COG, self.on_message)
-
     # -- bus inputs -------------------------------------------------------------------------------
     def _pose(self, msg: Pose2D) -> None:
         self.place = np.array([msg.x_m, msg.y_m])
@@ -135,17 +124,14 @@ class CognitionNode:
             self._gaze_buf.append(msg)
             return
         if topic == keys.OPERATOR_COG:
-            # the response time is measured in the calibration only: none of the 100 Hz calls while driving
+            # the response time is measured in the calibration only (nodes/assembly.py CogGate holds the
+            # 100 Hz samples back while driving)
             if self._calibrating and isinstance(msg, CenterOfGravity) and msg.valid:
                 self.reaction.cog(msg.t_s, msg.x_m, msg.y_m)
             return
         if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == "operator.phase":
             self.reaction.phase(msg.t_s, msg.detail, float(msg.data.get("duration_s", math.inf)))
-            calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
-            if calibrating != self._calibrating and self._cog_bus is not None:
-                sub = self._cog_bus.subscribe if calibrating else self._cog_bus.unsubscribe
-                sub(keys.OPERATOR_COG, self.on_message)
-            self._calibrating = calibrating
+            self._calibrating = msg.detail != Phase.DRIVE  # when ReactionTimeEstimator.cog listens
             return
         if topic == keys.EVENTS and isinstance(msg, Event) and msg.kind == EventKind.SLAM_RELOCALISATION_FAILED:
             self.new_map_frame(msg.t_s, msg.detail)
@@ -245,9 +231,12 @@ class CognitionNode:
             return  # the filter runs on batches of about 0.5 s
         fixations = self._ivt.push(self._gaze_buf)
         self._gaze_buf = []
+        if not fixations:
+            return
+        poses = np.array(self._poses)  # (n, 4) t, x, y, theta
         for f in fixations:
             tm = 0.5 * (f.start_s + f.end_s)
-            pose = min(self._poses, key=lambda q: abs(q[0] - tm))  # the robot when it was seen
+            pose = tuple(poses[int(np.argmin(np.abs(poses[:, 0] - tm)))].tolist())  # the robot when it was seen
             xy = fixation_to_map(f.x, f.y, self.camera, pose[1:])
             if xy is not None:
                 self.attention = (f.end_s, xy)

@@ -158,8 +158,6 @@ class Session:
         self.bus.subscribe_all(self.metrics.on_message)
         for topic, handler in self.robot_side.inputs() + self.operator_side.inputs():
             self.bus.subscribe(topic, handler)
-        if hasattr(self.operator_side.cognition, "gate_cog"):  # operator/cog to it only while calibrating
-            self.operator_side.cognition.gate_cog(self.bus)
         if self.model is not None:  # the model into the parts (the cognition node was built on its platform)
             apply_operator_model(self.model, self.model_dir, pub, robot=self.robot, operator_side=self.operator_side)
 

@@ -116,11 +116,11 @@ def angle_between_deg(
 
 def _as_arrays(samples: Sequence[GazeSample]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     n = len(samples)
-    t = np.fromiter((s.t_s for s in samples), dtype=np.float64, count=n)
-    x = np.fromiter((s.x for s in samples), dtype=np.float64, count=n)
-    y = np.fromiter((s.y for s in samples), dtype=np.float64, count=n)
-    valid = np.fromiter((s.valid for s in samples), dtype=bool, count=n)
-    return t, x, y, valid
+    if n == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
+    # one pass over the samples (not one per field): columns of a (4, n) float64 array
+    a = np.array([(s.t_s, s.x, s.y, s.valid) for s in samples], dtype=np.float64).T.copy()
+    return a[0], a[1], a[2], a[3] != 0.0
 
 
 def _gap_fill(

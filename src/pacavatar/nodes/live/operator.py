@@ -324,8 +324,8 @@ class OperatorRunner:
             if self.model.slam_map is not None:  # the robot relocalises in it (nodes/live/relocalise.py)
                 limit = self.bus.config.payload_limit(keys.SLAM_PRIOR)
                 self.prior = PriorSender(self.model.slam_map, limit, claim=self.claim.claim)  # lease-gated
-        if cognition is not None:
-            self._own_cognition = cognition.on_message
+        if cognition is not None:  # (operator/cog only while calibrating: the assembly's CogGate)
+            self._own_cognition = self.side.cognition_input
         self.keeper = DeviceKeeper(  # (the eye tracker too: a gaze device never connected reads nothing)
             {"mat": self.node.mat, "belt": self.node.belt, "gaze": self.gaze},
             self._publish,
