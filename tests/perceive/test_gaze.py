@@ -286,3 +286,18 @@ def test_moving_median_matches_numpy_nanmedian(values, window):
         else:
             ref = np.nanmedian(v[max(0, i - h) : i + h + 1])
             assert got[i] == pytest.approx(ref, abs=1e-12)
+
+
+def test_the_median_of_three_is_the_sorted_windows_median() -> None:
+    """The default 3-sample noise filter (closed form) gives exactly the sorted-window median,
+    with invalid neighbours, ties and runs of gaps."""
+    from pacavatar.perceive.gaze import _median_of_three, _window_median
+
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        n = int(rng.integers(1, 30))
+        v = rng.normal(size=n)
+        v[rng.random(n) < rng.random()] = np.nan
+        if rng.random() < 0.3:
+            v = np.round(v, 1)
+        assert np.array_equal(_median_of_three(v), _window_median(v, 3), equal_nan=True)

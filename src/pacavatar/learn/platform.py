@@ -534,8 +534,9 @@ class CognitivePlatform:
         c = self.config
         snn = self.snn
         # 1. the GNGs learn from what was observed (in batches)
-        fed_p = self._perc.feed(False, c.batch_size)
-        fed_a = self._act.feed(False, c.batch_size)
+        bs = c.batch_size  # (a batch is due at one step in batch_size: the call only then)
+        fed_p = self._perc.n_buffered >= bs and self._perc.feed(False, bs)
+        fed_a = self._act.n_buffered >= bs and self._act.feed(False, bs)
         # 2. one SNN neuron per GNG node (nodes come and go only while a GNG learns: after a feed)
         first = self._n_steps == 0  # (and whatever a loaded or new platform has pending)
         changed = (fed_p or first) and self._perc.sync(snn)
@@ -578,14 +579,9 @@ class CognitivePlatform:
             self._raster_add(t_s, ids[spikes])
         self._n_steps += 1
         kp = c.place_k
-        return CognitionState(
-            t_s=t_s,
-            neuron_ids=ids,
-            spikes=spikes,
-            active_perceptual=perc.node_ids[rows[:n_p]],
-            active_action=act.node_ids[rows[kp : kp + n_a]],
-            prediction=prediction,
-        )
+        # (t_s, neuron_ids, spikes, active_perceptual, active_action, prediction) by position: 50 Hz
+        return CognitionState(t_s, ids, spikes, perc.node_ids[rows[:n_p]], act.node_ids[rows[kp : kp + n_a]],
+                              prediction)  # fmt: skip
 
     def _raster_add(self, t_s: float, neuron_ids: np.ndarray) -> None:
         cap = self._raster_t.shape[0]

@@ -149,6 +149,13 @@ def _moving_median(v: np.ndarray, window: int) -> np.ndarray:
     is); invalid samples stay invalid."""
     if window == 1 or len(v) == 0:
         return v.copy()
+    if window == 3:
+        return _median_of_three(v)
+    return _window_median(v, window)
+
+
+def _window_median(v: np.ndarray, window: int) -> np.ndarray:
+    """``_moving_median`` of any odd window, by sorting each window."""
     h = window // 2
     padded = np.concatenate([np.full(h, np.nan), v, np.full(h, np.nan)])
     windows = np.lib.stride_tricks.sliding_window_view(padded, window)
@@ -159,6 +166,20 @@ def _moving_median(v: np.ndarray, window: int) -> np.ndarray:
         k = np.isfinite(srt).sum(axis=1)  # valid samples per window, at least the centre one
         rows = np.arange(len(srt))
         out[ok] = 0.5 * (srt[rows, (k - 1) // 2] + srt[rows, k // 2])  # median of the valid ones
+    return out
+
+
+def _median_of_three(v: np.ndarray) -> np.ndarray:
+    """``_moving_median`` for the default window of 3, without sorting windows: the median of three
+    valid samples, the mean of two, the centre alone; the same values (0.5 (s + s) is s exactly)."""
+    nan = np.array([np.nan])
+    prev = np.concatenate([nan, v[:-1]])
+    nxt = np.concatenate([v[1:], nan])
+    fp, fn = np.isfinite(prev), np.isfinite(nxt)
+    med = np.maximum(np.minimum(prev, v), np.minimum(np.maximum(prev, v), nxt))
+    two = 0.5 * (v + np.where(fp, prev, nxt))
+    out = np.where(fp & fn, med, np.where(fp | fn, two, v))
+    out[~np.isfinite(v)] = np.nan
     return out
 
 
