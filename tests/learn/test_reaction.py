@@ -45,3 +45,14 @@ def test_no_lean_phase_no_estimate() -> None:
         est.cog(k * 0.01, 0.0, 0.0)
     est.phase(2.0, "drive", 10.0)
     assert math.isnan(est.reaction_s)
+
+
+def test_samples_a_later_phase_cannot_use_are_dropped_with_the_same_responses() -> None:
+    """At each instruction the centres of gravity older than ``base_s`` before it go (no later
+    phase looks further back): the responses are those of an estimator that keeps everything."""
+    kept, every = ReactionTimeEstimator(), ReactionTimeEstimator()
+    every._trim = lambda t_min: None  # type: ignore[method-assign]
+    for est in (kept, every):
+        _calibrate(est, 0.3, 0.3, tremor_m=0.01)
+    assert kept.responses_s == every.responses_s and len(kept.responses_s) == 4
+    assert len(kept._t) < 0.2 * len(every._t)

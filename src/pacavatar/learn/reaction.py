@@ -61,6 +61,10 @@ class ReactionTimeEstimator:
         if name not in LEAN_PHASES and not any(p[1] in LEAN_PHASES for p in self._phases[:-1]):
             # before the first lean phase only the last base_s matter
             self._trim(t_s - 2 * self.config.base_s)
+        elif self._t and self._t[-1] <= t_s:
+            # a later phase looks back base_s before its start at most: older samples are done with
+            # (not when the clock went back past them)
+            self._trim(t_s - self.config.base_s)
 
     def cog(self, t_s: float, x_m: float, y_m: float) -> None:
         if not self._phases or self._phases[-1][1] == "drive":
