@@ -422,8 +422,12 @@ class _Population:
             if src:
                 snn.inherit_synapses(self.neuron_of[node_id], src)
 
-    def refresh(self, snn: SpikeResponseNetwork) -> None:
+    def refresh(self, snn: SpikeResponseNetwork, nodes_only: bool = False) -> None:
+        """Follow the GNG's reference vectors and, unless ``nodes_only`` (no unit and no neuron
+        came or went since the last refresh), which neuron each node row is."""
         self.nodes = self.gng.nodes if self.gng.n_nodes else np.zeros((0, 2))
+        if nodes_only:
+            return
         self.node_ids = self.gng.node_ids
         ids = snn.ids
         neuron_ids = np.array([self.neuron_of[int(i)] for i in self.node_ids], dtype=np.int64)
@@ -542,9 +546,9 @@ class CognitivePlatform:
         changed = (fed_p or first) and self._perc.sync(snn)
         changed = ((fed_a or first) and self._act.sync(snn)) or changed
         if fed_p or changed:
-            self._perc.refresh(snn)
+            self._perc.refresh(snn, nodes_only=not changed)  # (a batch that moved units only)
         if fed_a or changed:
-            self._act.refresh(snn)
+            self._act.refresh(snn, nodes_only=not changed)
         if changed or self._groups.size != snn.n_neurons:
             self._groups = snn.groups
         # 3.-5. in one kernel call (``_cycle``): the external input h_ext of eq. (15) from the
