@@ -44,7 +44,6 @@ place- and lean-coded neurons fire, and ``activity()`` measures it (``docs/cogni
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -423,8 +422,12 @@ class _Population:
             if src:
                 snn.inherit_synapses(self.neuron_of[node_id], src)
 
-    def refresh(self, snn: SpikeResponseNetwork) -> None:
+    def refresh(self, snn: SpikeResponseNetwork, nodes_only: bool = False) -> None:
+        """Follow the GNG's reference vectors and, unless ``nodes_only`` (no unit and no neuron
+        came or went since the last refresh), which neuron each node row is."""
         self.nodes = self.gng.nodes if self.gng.n_nodes else np.zeros((0, 2))
+        if nodes_only:
+            return
         self.node_ids = self.gng.node_ids
         ids = snn.ids
         neuron_ids = np.array([self.neuron_of[int(i)] for i in self.node_ids], dtype=np.int64)
@@ -454,7 +457,10 @@ class CognitivePlatform:
         )
         self._act = _Population(GrowingNeuralGas(c.action_gng, seed=int(seeds[1].generate_state(1)[0])), ACTION)
         self.snn = SpikeResponseNetwork(c.snn, hebbian=c.hebbian)
-        self._raster: deque[tuple[float, int]] = deque(maxlen=c.raster_capacity)
+        # the most recent spikes (time, neuron id) in a ring of arrays: no Python objects per spike
+        self._raster_t = np.zeros(c.raster_capacity)
+        self._raster_id = np.zeros(c.raster_capacity, dtype=np.int64)
+        self._raster_n = 0  # spikes written so far (the ring's next slot is this modulo its size)
         self._n_steps = 0
         self._groups = np.zeros(0, dtype=np.int32)
         self._activity = np.zeros(7)  # see _count
@@ -532,16 +538,17 @@ class CognitivePlatform:
         c = self.config
         snn = self.snn
         # 1. the GNGs learn from what was observed (in batches)
-        fed_p = self._perc.feed(False, c.batch_size)
-        fed_a = self._act.feed(False, c.batch_size)
+        bs = c.batch_size  # (a batch is due at one step in batch_size: the call only then)
+        fed_p = self._perc.n_buffered >= bs and self._perc.feed(False, bs)
+        fed_a = self._act.n_buffered >= bs and self._act.feed(False, bs)
         # 2. one SNN neuron per GNG node (nodes come and go only while a GNG learns: after a feed)
         first = self._n_steps == 0  # (and whatever a loaded or new platform has pending)
         changed = (fed_p or first) and self._perc.sync(snn)
         changed = ((fed_a or first) and self._act.sync(snn)) or changed
         if fed_p or changed:
-            self._perc.refresh(snn)
+            self._perc.refresh(snn, nodes_only=not changed)  # (a batch that moved units only)
         if fed_a or changed:
-            self._act.refresh(snn)
+            self._act.refresh(snn, nodes_only=not changed)
         if changed or self._groups.size != snn.n_neurons:
             self._groups = snn.groups
         # 3.-5. in one kernel call (``_cycle``): the external input h_ext of eq. (15) from the
@@ -573,16 +580,39 @@ class CognitivePlatform:
         prediction = self._lean_prediction(out)
         ids = snn.ids
         if out[6]:
-            self._raster.extend(zip(itertools.repeat(t_s), ids[spikes].tolist()))
+            self._raster_add(t_s, ids[spikes])
         self._n_steps += 1
         kp = c.place_k
-        return CognitionState(
-            t_s=t_s,
-            neuron_ids=ids,
-            spikes=spikes,
-            active_perceptual=perc.node_ids[rows[:n_p]],
-            active_action=act.node_ids[rows[kp : kp + n_a]],
-            prediction=prediction,
+        # (t_s, neuron_ids, spikes, active_perceptual, active_action, prediction) by position: 50 Hz
+        return CognitionState(t_s, ids, spikes, perc.node_ids[rows[:n_p]], act.node_ids[rows[kp : kp + n_a]],
+                              prediction)  # fmt: skip
+
+    def _raster_add(self, t_s: float, neuron_ids: np.ndarray) -> None:
+        cap = self._raster_t.shape[0]
+        k = neuron_ids.shape[0]
+        if cap == 0 or k == 0:
+            return
+        if k > cap:  # more spikes than the ring holds: the last ones
+            self._raster_n += k - cap
+            neuron_ids, k = neuron_ids[k - cap :], cap
+        i = self._raster_n % cap
+        first = min(k, cap - i)
+        self._raster_t[i : i + first] = t_s
+        self._raster_id[i : i + first] = neuron_ids[:first]
+        if k > first:
+            self._raster_t[: k - first] = t_s
+            self._raster_id[: k - first] = neuron_ids[first:]
+        self._raster_n += k
+
+    def _raster(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept spikes' times and neuron ids, oldest first (copies)."""
+        cap = self._raster_t.shape[0]
+        if self._raster_n <= cap:
+            return self._raster_t[: self._raster_n].copy(), self._raster_id[: self._raster_n].copy()
+        i = self._raster_n % cap
+        return (
+            np.concatenate([self._raster_t[i:], self._raster_t[:i]]),
+            np.concatenate([self._raster_id[i:], self._raster_id[:i]]),
         )
 
     def _align_trace(self, t_s: float, ids_changed: bool) -> None:
@@ -730,7 +760,7 @@ class CognitivePlatform:
         ``raster_t_s``/``raster_neuron_id`` list the most recent spikes.
         """
         perc, act = self._perc, self._act
-        raster = np.array(self._raster, dtype=np.float64).reshape(-1, 2)
+        raster_t, raster_id = self._raster()
         return {
             "perceptual_nodes": perc.gng.nodes if perc.gng.n_nodes else np.zeros((0, 2)),
             "perceptual_edges": perc.gng.edges,
@@ -743,8 +773,8 @@ class CognitivePlatform:
             "neuron_ids": self.snn.ids,
             "neuron_groups": self.snn.groups,
             "weights": self.snn.weights,
-            "raster_t_s": raster[:, 0].copy(),
-            "raster_neuron_id": raster[:, 1].astype(np.int64),
+            "raster_t_s": raster_t,
+            "raster_neuron_id": raster_id,
         }
 
     # --- state as plain data (the model folder, nodes/model_store.py) ---------------------
