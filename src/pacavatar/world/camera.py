@@ -31,6 +31,10 @@ gives for the pixel centre, so ``ground_to_pixel`` tells where anything on the f
 from __future__ import annotations
 
 import math
+import os
+import queue
+import threading
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -51,6 +55,7 @@ lookup: any point of the cell is then within this + 0.7 cm (half a fine cell's d
 pixel is tinted only within half the tape width (2.5 cm) + half its footprint (<= 1.5 cm at the
 top of the image) of the centre."""
 TEXTURE_CODES = {"plain": 0, "boards": 1, "tiles": 2}
+RENDER_SPLIT = 0.5  # the fraction of the rows (from the top) the calling thread renders
 
 
 @njit(cache=True, fastmath=True)
@@ -98,9 +103,27 @@ def _row_tone(gx, gy, x, y, c, s, texture, tone_tab, wx_out, wy_out, tone_out):
         tone_out[i] = _floor_tone(wx, wy, texture, tone_tab)
 
 
-@njit(cache=True, fastmath=True, nogil=True)  # nogil: the live robot renders on a thread of its own
+@njit(cache=True, fastmath=True, nogil=True)
+def _ray_table(x, y, th, cam_fwd_m, table_az, segments, circles, d_tab, hit_tab, cos_tab):
+    """Step 2: the first wall along each table azimuth from the camera's floor position."""
+    ox = x + cam_fwd_m * math.cos(th)
+    oy = y + cam_fwd_m * math.sin(th)
+    K = table_az.shape[0]
+    ang = np.empty(K)
+    for k in range(K):
+        ang[k] = th + table_az[k]
+    cast_rays(ox, oy, ang, segments, circles, 50.0, d_tab, hit_tab, cos_tab)
+
+
+@njit(cache=True, fastmath=True, nogil=True)  # nogil: the rows render on two threads (and the live robot's own)
 def _render(
     out,
+    buf,
+    j0,
+    j1,
+    d_tab,
+    hit_tab,
+    cos_tab,
     x,
     y,
     th,
@@ -136,21 +159,9 @@ def _render(
     noise_sigma,
     noise_seed,
 ):
-    H = out.shape[0]
     W = out.shape[1]
     c = math.cos(th)
     s = math.sin(th)
-    ox = x + cam_fwd_m * c
-    oy = y + cam_fwd_m * s
-    # 2. one ray per table azimuth
-    K = table_az.shape[0]
-    ang = np.empty(K)
-    for k in range(K):
-        ang[k] = th + table_az[k]
-    d_tab = np.empty(K)
-    hit_tab = np.empty(K, dtype=np.int64)
-    cos_tab = np.empty(K)
-    cast_rays(ox, oy, ang, segments, circles, 50.0, d_tab, hit_tab, cos_tab)
     fny = field.shape[0]
     fnx = field.shape[1]
     cny = coarse.shape[0]
@@ -158,7 +169,6 @@ def _render(
     f_inv = 1.0 / f_res
     c_inv = 1.0 / c_res
     n_spots = spots.shape[0]
-    buf = np.empty((H, W, 3), dtype=np.float32)
     # the constants in locals: the stores into buf would otherwise make every one a reload per pixel
     fl_r = floor_rgb[0]
     fl_g = floor_rgb[1]
@@ -172,7 +182,7 @@ def _render(
     wx_row = np.empty(W)
     wy_row = np.empty(W)
     tone_row = np.empty(W)
-    for j in range(H):
+    for j in range(j0, j1):
         _row_tone(gx[j], gy[j], x, y, c, s, texture, tone_tab, wx_row, wy_row, tone_row)
         for i in range(W):
             k = az_idx[j, i]
@@ -243,19 +253,23 @@ def _render(
             buf[j, i, 0] = r * gn
             buf[j, i, 1] = g * gn
             buf[j, i, 2] = b * gn
-    _finish(buf.reshape(-1), out.reshape(-1), np.float32(noise_sigma), np.uint64(noise_seed & 0xFFFFFFFF))
+    a = j0 * W * 3
+    b = j1 * W * 3
+    _finish(
+        buf.reshape(-1)[a:b], out.reshape(-1)[a:b], j0 * W, np.float32(noise_sigma), np.uint64(noise_seed & 0xFFFFFFFF)
+    )
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def _finish(buf, out, sigma, seed):
-    """Sensor noise (a counter-based uint32 hash of the pixel index: sum of two 16-bit uniforms),
-    clamp and round to uint8 - a branch-free loop the compiler can vectorise."""
+def _finish(buf, out, p0, sigma, seed):
+    """Sensor noise (a counter-based uint32 hash of the pixel index, from ``p0``: sum of two 16-bit
+    uniforms), clamp and round to uint8 - a branch-free loop the compiler can vectorise."""
     n = buf.shape[0] // 3
     k = np.float32(2.449489742783178 / 65536.0) * sigma
     m32 = np.uint64(0xFFFFFFFF)
     for p in range(n):
         # (numba widens integer arithmetic to 64 bits: keep the hash to 32 bits explicitly)
-        h = (np.uint64(p) * np.uint64(2654435761) + seed) & m32
+        h = (np.uint64(p0 + p) * np.uint64(2654435761) + seed) & m32
         h ^= h >> np.uint64(16)
         h = (h * np.uint64(0x85EBCA6B)) & m32
         h ^= h >> np.uint64(13)
@@ -333,27 +347,38 @@ class CameraRenderer:
         sp = scenario.spot_array
         self._cliff_spots = np.ascontiguousarray(sp[sp[:, 3] == 0.0]) if len(sp) else sp
         self._max_floor_m = float(np.max(np.where(ground, self._hdist, 0.0))) + 0.05
+        # the floor rows cost more than the wall rows: the helper thread's share starts lower down
+        self._split_row = int(round(H * RENDER_SPLIT))
 
     def render(self, x_m: float, y_m: float, theta_rad: float, rng: np.random.Generator | None = None) -> np.ndarray:
         """The frame seen from robot pose ``(x_m, y_m, theta_rad)``; ``rng`` seeds the sensor
-        noise (``None``: no noise)."""
+        noise (``None``: no noise). On a machine with a second core the lower rows render on a
+        helper thread meanwhile (the kernel releases the GIL; every pixel is independent of the
+        others, so the frame is the same bytes either way)."""
         m = self.model
-        out = np.empty((m.height_px, m.width_px, 3), dtype=np.uint8)
+        H = m.height_px
+        out = np.empty((H, m.width_px, 3), dtype=np.uint8)
         sigma = self._noise_sigma if rng is not None else 0.0
         seed = int(rng.integers(1, 2**62)) if rng is not None else 1
         sc = self.scenario
+        x, y, th = float(x_m), float(y_m), float(theta_rad)
         # only the cliff spots the camera can see (within its farthest floor point) are drawn
         spots = self._cliff_spots
         if len(spots):
-            cx = x_m + m.forward_offset_m * math.cos(theta_rad)
-            cy = y_m + m.forward_offset_m * math.sin(theta_rad)
+            cx = x + m.forward_offset_m * math.cos(th)
+            cy = y + m.forward_offset_m * math.sin(th)
             d = np.hypot(spots[:, 0] - cx, spots[:, 1] - cy) - spots[:, 2]
             spots = spots[d < self._max_floor_m]
-        _render(
-            out,
-            float(x_m),
-            float(y_m),
-            float(theta_rad),
+        n_az = self._table_az.shape[0]
+        d_tab, hit_tab, cos_tab = np.empty(n_az), np.empty(n_az, dtype=np.int64), np.empty(n_az)
+        _ray_table(x, y, th, m.forward_offset_m, self._table_az, sc.segments, sc.circles, d_tab, hit_tab, cos_tab)
+        args = (
+            d_tab,
+            hit_tab,
+            cos_tab,
+            x,
+            y,
+            th,
             m.forward_offset_m,
             m.height_m,
             self._gx,
@@ -386,4 +411,60 @@ class CameraRenderer:
             sigma,
             seed,
         )
+        buf = np.empty((H, m.width_px, 3), dtype=np.float32)  # the rows before noise and rounding
+        helper = _helper()
+        if helper is None or not helper.lock.acquire(blocking=False):  # one core, or in use by another render
+            _render(out, buf, 0, H, *args)
+            return out
+        try:
+            split = self._split_row
+            helper.start(_render, (out, buf, split, H, *args))
+            try:
+                _render(out, buf, 0, split, *args)
+            finally:
+                helper.wait()
+        finally:
+            helper.lock.release()
         return out
+
+
+class _RowHelper:
+    """A daemon thread that runs one kernel call at a time for the renderers (daemon: a process
+    may still fork, as the report's figure worker does, and never waits for it at exit)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()  # held by the render using the helper
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._done: queue.SimpleQueue = queue.SimpleQueue()
+        threading.Thread(target=self._run, name="camera-rows", daemon=True).start()
+
+    def _run(self) -> None:
+        while True:
+            fn, args = self._jobs.get()
+            try:
+                fn(*args)
+                self._done.put(None)
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller
+                self._done.put(exc)
+
+    def start(self, fn: Any, args: tuple) -> None:
+        self._jobs.put((fn, args))
+
+    def wait(self) -> None:
+        exc = self._done.get()
+        if exc is not None:
+            raise exc
+
+
+_HELPER: _RowHelper | None = None
+_HELPER_PID = -1
+
+
+def _helper() -> _RowHelper | None:
+    """The process's row helper (None on a single core)."""
+    global _HELPER, _HELPER_PID
+    if os.getpid() != _HELPER_PID:  # (a forked child has no threads of its parent)
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        _HELPER = _RowHelper() if cores > 1 else None
+        _HELPER_PID = os.getpid()
+    return _HELPER

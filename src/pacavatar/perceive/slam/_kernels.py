@@ -243,6 +243,39 @@ def _gn_cost(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, w_lin, w_ang):
 
 
 @numba.njit(cache=True)
+def _solve3(A, b):
+    """``A x = b`` for a 3 x 3 ``A`` by Gaussian elimination with partial pivoting (what LAPACK's
+    ``dgesv`` does; ``np.linalg.solve`` inside a kernel costs ~6 s of compilation for this size)."""
+    a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
+    a10, a11, a12 = A[1, 0], A[1, 1], A[1, 2]
+    a20, a21, a22 = A[2, 0], A[2, 1], A[2, 2]
+    b0, b1, b2 = b[0], b[1], b[2]
+    # pivot of column 0
+    if abs(a10) > abs(a00) and abs(a10) >= abs(a20):
+        a00, a01, a02, b0, a10, a11, a12, b1 = a10, a11, a12, b1, a00, a01, a02, b0
+    elif abs(a20) > abs(a00):
+        a00, a01, a02, b0, a20, a21, a22, b2 = a20, a21, a22, b2, a00, a01, a02, b0
+    m1 = a10 / a00
+    m2 = a20 / a00
+    a11 -= m1 * a01
+    a12 -= m1 * a02
+    b1 -= m1 * b0
+    a21 -= m2 * a01
+    a22 -= m2 * a02
+    b2 -= m2 * b0
+    # pivot of column 1
+    if abs(a21) > abs(a11):
+        a11, a12, b1, a21, a22, b2 = a21, a22, b2, a11, a12, b1
+    m = a21 / a11
+    a22 -= m * a12
+    b2 -= m * b1
+    x2 = b2 / a22
+    x1 = (b1 - a12 * x2) / a11
+    x0 = (b0 - a01 * x1 - a02 * x2) / a00
+    return x0, x1, x2
+
+
+@numba.njit(cache=True)
 def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, w_lin, w_ang):
     """Gauss-Newton refinement of a pose on the bilinearly interpolated probability grid.
 
@@ -258,6 +291,7 @@ def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, 
     H = np.zeros((3, 3))
     A = np.zeros((3, 3))
     g = np.zeros(3)
+    step = np.zeros(3)
     lam = 1e-3
     cost = _gn_cost(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, w_lin, w_ang)
     for _ in range(iters):
@@ -302,10 +336,13 @@ def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, 
                 for j in range(3):
                     A[i, j] = H[i, j]
                 A[i, i] = H[i, i] * (1.0 + lam) + 1e-12
-            step = np.linalg.solve(A, g)
-            nx = x_c + step[0]
-            ny = y_c + step[1]
-            nt = theta + step[2]
+            s0, s1, s2 = _solve3(A, g)
+            step[0] = s0
+            step[1] = s1
+            step[2] = s2
+            nx = x_c + s0
+            ny = y_c + s1
+            nt = theta + s2
             new_cost = _gn_cost(prob, pts, nx, ny, nt, tx_c, ty_c, t_theta, w_lin, w_ang)
             if new_cost < cost:
                 x_c = nx
@@ -334,7 +371,9 @@ def max_pool_levels(prob_u8, n_levels):
     whose lower-left cell is ``(ix, iy)``; cells past the edge count as 0."""
     h, w = prob_u8.shape
     out = np.zeros((n_levels, h, w), dtype=np.uint8)
-    out[0] = prob_u8
+    for iy in range(h):  # (a loop, not ``out[0] = prob_u8``: numba's slice assignment costs seconds to compile)
+        for ix in range(w):
+            out[0, iy, ix] = prob_u8[iy, ix]
     for L in range(1, n_levels):
         half = 1 << (L - 1)
         prev = out[L - 1]
