@@ -26,10 +26,12 @@ __all__ = ["SimCamera", "SimCameraConfig"]
 class SimCameraConfig:
     rate_hz: float = 15.0
     jpeg_quality: int = 80  # 1..100
-    # chroma subsampling: "444" keeps full colour for the red-line detector, which decodes the
-    # JPEG; "420" (what webcams send) encodes 1.7x faster and 30 % smaller (bench_camera_jpeg.py)
-    jpeg_subsampling: str = "444"
-    include_rgb: bool = False  # also hand out the raw image (for in-process perception)
+    # chroma subsampling: "420" is what webcams send (encodes 1.7x faster and 30 % smaller than
+    # "444", bench_camera_jpeg.py); in-process perception reads the raw image (``include_rgb``)
+    jpeg_subsampling: str = "420"
+    # also hand out the raw image, so in-process perception (the simulated person at the display)
+    # needs no decoding; the wire codec sends only the JPEG (bus/codec.py)
+    include_rgb: bool = True
 
 
 class SimCamera(Camera):
