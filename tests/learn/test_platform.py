@@ -223,17 +223,20 @@ def test_a_saturating_association_is_refused() -> None:
 
 
 def test_prediction_is_read_before_the_lean_is_learned() -> None:
-    """Held out: the prediction a step returns does not contain that step's lean."""
-    cog = CognitivePlatform(CognitionConfig(), seed=4)
-    cog.observe_free_space(np.random.default_rng(4).uniform([0, 0], [2, 2], size=(2000, 2)))
-    cog.flush()
-    here = np.array([1.0, 1.0])
-    for k in range(600):
-        cog.observe_action(np.array([0.0, 0.8]))
-        cog.step(k * 0.02, here, np.array([0.0, 0.8]))
-    before = cog.predict(here)
-    s = cog.step(12.0, here, np.array([-0.9, 0.0]))
-    assert s.prediction == before
+    """Held out: the prediction a step returns does not contain that step's lean (standing, so the
+    standing code's read-out is in it too: two platforms fed alike up to a last, different lean)."""
+    preds = []
+    for last in (np.array([-0.9, 0.0]), np.array([0.9, 0.5])):
+        cog = CognitivePlatform(CognitionConfig(), seed=4)
+        cog.observe_free_space(np.random.default_rng(4).uniform([0, 0], [2, 2], size=(2000, 2)))
+        cog.flush()
+        here = np.array([1.0, 1.0])
+        for k in range(600):
+            cog.observe_action(np.array([0.0, 0.8]))
+            cog.step(k * 0.02, here, np.array([0.0, 0.8]))
+        assert cog._stance  # the robot stood: the standing memory is read
+        preds.append(cog.step(12.0, here, last).prediction)
+    assert preds[0] == preds[1] and preds[0].confidence > 0
 
 
 def test_attention_primes_perceptual_neurons_below_threshold(trained: CognitivePlatform) -> None:
@@ -254,11 +257,13 @@ def test_association_samples_survive_the_state(trained: CognitivePlatform) -> No
     assert list(back.association_samples)[-1] == (1.0, 2.0, 0.1, 0.5)
 
 
-def _habit_place(seed: int, lean: np.ndarray, steps: int = 600) -> tuple[CognitivePlatform, np.ndarray]:
+def _habit_place(
+    seed: int, lean: np.ndarray, steps: int = 600, config: CognitionConfig | None = None
+) -> tuple[CognitivePlatform, np.ndarray]:
     """A platform whose action GNG knows the leans of [-1, 1]^2 and whose place (1, 1) has been
-    associated with ``lean`` for ``steps`` steps."""
+    associated with ``lean`` for ``steps`` steps (the robot standing there)."""
     rng = np.random.default_rng(seed)
-    cog = CognitivePlatform(CognitionConfig(), seed=seed)
+    cog = CognitivePlatform(config or CognitionConfig(), seed=seed)
     cog.observe_free_space(rng.uniform([0, 0], [2, 2], size=(2000, 2)))
     cog.observe_action(rng.uniform(-1, 1, size=(3000, 2)))
     cog.flush()
@@ -274,7 +279,7 @@ def test_the_readout_adds_what_the_operator_is_doing_to_the_habit_of_the_place()
     after the operator changes their lean at a known place the prediction moves toward the new
     lean at once (the association alone still gives the habit), and a gap forgets the activity."""
     habit, now = np.array([0.0, 0.8]), np.array([-0.6, 0.2])
-    cog, here = _habit_place(5, habit)
+    cog, here = _habit_place(5, habit, config=CognitionConfig(stance_speed_mps=0.0))  # (no standing code)
     t = 600 * 0.02
     for k in range(10):  # 0.2 s of the new lean: the association has barely learned it
         cog.observe_action(now)

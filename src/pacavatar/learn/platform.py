@@ -104,6 +104,12 @@ class CognitionConfig:
     activity_weight: float = 1.0  # weight of the action population's recent activity in the readout (0: place only)
     activity_tau_s: float = 0.2  # averaging time of that activity (the action neurons' PSP traces)
     activity_gap_s: float = 1.0  # a longer gap between steps forgets the activity
+    # the standing code (``docs/cognition.md``, "Prediction at a standing start"): a robot that has
+    # moved less than stance_speed_mps * stance_window_s over the last stance_window_s stands
+    stance_speed_mps: float = 0.02  # a fifth of the slowest cruise measured (0.07-0.14 m/s)
+    stance_window_s: float = 0.5  # the time over which standing is judged
+    stance_horizon_s: float = 1.0  # a standing moment learns the mean lean of the next stance_horizon_s
+    stance_memory: float = 100.0  # place activation a standing entry averages over (2 s of standing steps)
     raster_capacity: int = 50_000  # most recent spikes kept for snapshot()
 
     def __post_init__(self) -> None:
@@ -113,6 +119,10 @@ class CognitionConfig:
             raise ValueError("place_sigma_m, lean_sigma and mass_half must be positive")
         if self.activity_weight < 0 or self.activity_tau_s <= 0 or self.activity_gap_s <= 0:
             raise ValueError("activity_weight must be >= 0, activity_tau_s and activity_gap_s positive")
+        if min(self.stance_window_s, self.stance_horizon_s) <= 0 or self.stance_speed_mps < 0 or self.stance_memory < 1:
+            raise ValueError(
+                "stance_window_s, stance_horizon_s must be positive, stance_speed_mps >= 0, stance_memory >= 1"
+            )
         drive = (1.0 - self.snn.gamma) * self.snn.q  # constant input that holds h at q
         loop = self.hebbian.w_max * max(self.place_k, self.lean_k)
         if not 0.0 < self.recall_margin <= 1.0 or loop >= self.recall_margin * drive:
@@ -474,6 +484,14 @@ class CognitivePlatform:
         self._cyc_act = np.zeros(2 * c.place_k + c.lean_k)
         self._cyc_out = np.zeros(7)
         self._cyc_h = np.zeros(0)
+        # the standing code: recent places (t, x, y), the standing entries per perceptual node id
+        # [n, lean before (x, y), lean to come (x, y), their covariance (x, y), the lean's variance
+        # (x, y)] and the standing moments waiting for their horizon (see _stance_*)
+        self._stance_places: deque[tuple[float, float, float]] = deque()
+        self._stance: dict[int, list[float]] = {}
+        self._stance_pending: deque[tuple[Any, ...]] = deque()
+        self._stance_sum = [0.0, 0.0, 0]  # the leans since the oldest pending moment (running sums)
+        self._stance_lean: tuple[float, float, float] | None = None  # (t, nx, ny) of the last lean
         self.association_samples: deque[tuple[float, float, float, float]] = deque(maxlen=20_000)
         """(x_m, y_m, nx, ny) samples of place and lean (every 0.1 s while driving), for the k-NN
         peer the prediction is scored against (``learn/scoring.py``); kept with the model."""
@@ -564,13 +582,23 @@ class CognitivePlatform:
         cp[_C_Z_RATE] = self._trace_rate(t_s)
         out, rows = self._cyc_out, self._cyc_rows
         perc, act = self._perc, self._act
+        standing = robot and self._standing(t_s, x[0], x[1])
         h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()
         _cycle(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, x, cp, h, psp, ref, fired, S, W,
                groups, plastic, params, self._z, self._cyc_h, spikes, rows, self._cyc_act, out,
                self._activity)  # fmt: skip
         self._z_t = t_s
         n_p, n_a = int(out[4]), int(out[5])
+        if standing and self._stance and n_p:
+            self._stance_read(out, perc.node_ids[rows[:n_p]], self._cyc_act[:n_p], self._last_lean(t_s))
         prediction = self._lean_prediction(out)
+        if lean:
+            if standing or self._stance_pending:
+                self._stance_learn(
+                    t_s, x[2], x[3], perc.node_ids[rows[:n_p]] if standing else None, self._cyc_act[:n_p]
+                )
+            else:
+                self._stance_lean = (t_s, x[2], x[3])
         ids = snn.ids
         if out[6]:
             self._raster.extend(zip(itertools.repeat(t_s), ids[spikes].tolist()))
@@ -584,6 +612,108 @@ class CognitivePlatform:
             active_action=act.node_ids[rows[kp : kp + n_a]],
             prediction=prediction,
         )
+
+    # --- the standing code (docs/cognition.md, "Prediction at a standing start") -------------
+    # A place neuron's association holds the lean of its last few spikes, i.e. the lean made while
+    # the robot *passed* it; at the start of a session the robot stands there while the operator
+    # ramps up from rest, and what they do then is not what they did when the robot left. So a
+    # place has a second memory, written only while the robot stands on it: for each standing
+    # moment, the mean lean of the following ``stance_horizon_s`` (learnt once that time has passed:
+    # causal) against the lean the operator held just before the moment, per perceptual node, as
+    # running means with the place activation as weight (a regression of the lean to come on the
+    # lean now, per axis). While the robot stands, the read-out blends it in.
+    def _standing(self, t_s: float, x: float, y: float) -> bool:
+        """Has the robot moved less than ``stance_speed_mps * stance_window_s`` over the last
+        ``stance_window_s``? (Places are kept every 0.1 s; a clock that goes back starts over.)"""
+        c = self.config
+        q = self._stance_places
+        if q and (t_s < q[-1][0] or t_s - q[-1][0] > c.activity_gap_s):
+            q.clear()
+        if not q or t_s - q[-1][0] >= 0.1:
+            q.append((t_s, x, y))
+        while t_s - q[0][0] > c.stance_window_s:
+            q.popleft()
+        t0, x0, y0 = q[0]
+        return (x - x0) ** 2 + (y - y0) ** 2 < (c.stance_speed_mps * c.stance_window_s) ** 2
+
+    def _last_lean(self, t_s: float) -> tuple[float, float] | None:
+        """The lean of the previous step (None after a gap: a new session has none yet)."""
+        ll = self._stance_lean
+        if ll is None or not 0.0 <= t_s - ll[0] <= self.config.activity_gap_s:
+            return None
+        return ll[1], ll[2]
+
+    def _stance_read(
+        self, out: np.ndarray, node_ids: np.ndarray, a: np.ndarray, lean0: tuple[float, float] | None
+    ) -> None:
+        """Standing: blend into ``out`` (mass, nx, ny, spread^2) the standing memory's lean to come,
+        given the lean before this step, in proportion ``g = n / (n + 1)`` to how much standing
+        the place has seen (``n``: place activation, one standing step ~ 1)."""
+        wn = px = py = asum = 0.0
+        s2 = self.config.lean_sigma**2  # leans closer than the lean code's width are not told apart
+        for node_id, ai in zip(node_ids.tolist(), a.tolist()):
+            asum += ai
+            e = self._stance.get(node_id)
+            if e is None:
+                continue
+            n, lx, ly, tx, ty, cx, cy, vx, vy = e
+            if lean0 is not None:
+                tx += cx / (vx + s2) * (lean0[0] - lx)
+                ty += cy / (vy + s2) * (lean0[1] - ly)
+            wn += ai * n
+            px += ai * n * tx
+            py += ai * n * ty
+        if wn <= 0.0 or asum <= 0.0:
+            return
+        n = wn / asum
+        g = n / (n + 1.0)
+        if out[0] <= 0.0:  # no association here: the standing memory alone, with its weight as mass
+            out[0] = g * self.config.hebbian.w_max * self.config.mass_half
+            out[1], out[2], out[3] = px / wn, py / wn, 0.0
+            return
+        out[1] = (1.0 - g) * out[1] + g * px / wn
+        out[2] = (1.0 - g) * out[2] + g * py / wn
+
+    def _stance_learn(self, t_s: float, lx: float, ly: float, node_ids: np.ndarray | None, a: np.ndarray) -> None:
+        """Fold this step's lean into the pending standing moments' sums, write the moments whose
+        horizon has passed into the standing memory, and (standing: ``node_ids``) add this moment
+        with the lean before it."""
+        c = self.config
+        pend, acc = self._stance_pending, self._stance_sum
+        lean0 = self._last_lean(t_s)
+        self._stance_lean = (t_s, lx, ly)
+        if pend and (t_s < pend[-1][0] or t_s - pend[-1][0] > c.activity_gap_s + c.stance_horizon_s):
+            pend.clear()  # a new session: the old moments' horizons are gone
+        if not pend:
+            acc[0] = acc[1] = 0.0
+            acc[2] = 0
+        acc[0] += lx
+        acc[1] += ly
+        acc[2] += 1
+        while pend and t_s >= pend[0][0] + c.stance_horizon_s:
+            t0, ids, act, l0x, l0y, sx0, sy0, n0 = pend.popleft()
+            k = acc[2] - n0
+            if k <= 0:
+                continue
+            tx, ty = (acc[0] - sx0) / k, (acc[1] - sy0) / k  # the mean lean of (t0, t0 + horizon]
+            for node_id, ai in zip(ids.tolist(), act.tolist()):
+                e = self._stance.get(node_id)
+                if e is None:
+                    e = self._stance[node_id] = [0.0, l0x, l0y, tx, ty, 0.0, 0.0, 0.0, 0.0]
+                e[0] = min(e[0] + ai, c.stance_memory)
+                r = ai / e[0]
+                # weighted running means and (co)variances per axis (West 1979)
+                dlx, dly, dtx, dty = l0x - e[1], l0y - e[2], tx - e[3], ty - e[4]
+                e[1] += r * dlx
+                e[2] += r * dly
+                e[3] += r * dtx
+                e[4] += r * dty
+                e[5] = (1.0 - r) * (e[5] + r * dlx * dtx)
+                e[6] = (1.0 - r) * (e[6] + r * dly * dty)
+                e[7] = (1.0 - r) * (e[7] + r * dlx * dlx)
+                e[8] = (1.0 - r) * (e[8] + r * dly * dly)
+        if node_ids is not None and node_ids.size and lean0 is not None:
+            pend.append((t_s, node_ids.copy(), a.copy(), lean0[0], lean0[1], acc[0], acc[1], acc[2]))
 
     def _align_trace(self, t_s: float, ids_changed: bool) -> None:
         """Forget the activity trace after a gap (or a clock that went back: a new session), and
@@ -719,6 +849,8 @@ class CognitivePlatform:
         self._groups = self.snn.groups
         self._align_trace(self._z_t if self._z_t is not None else 0.0, ids_changed=True)
         self.association_samples.clear()  # (in place: the scorer holds this deque)
+        self._stance.clear()
+        self._stance_pending.clear()
         return dropped
 
     # --- report --------------------------------------------------------------------------
@@ -768,6 +900,9 @@ class CognitivePlatform:
         arrays["readout.z"] = self._z.copy()
         arrays["readout.z_ids"] = self._z_ids.copy()
         meta["readout_t_s"] = self._z_t
+        live = {int(i) for i in self._perc.gng.node_ids}
+        stance = [[k, *v] for k, v in sorted(self._stance.items()) if k in live]
+        arrays["readout.stance"] = np.array(stance, dtype=np.float64).reshape(-1, 10)
         s_meta, s_arrays = self.snn.state_dict()
         meta["snn"] = s_meta
         arrays.update({f"snn.{k}": v for k, v in s_arrays.items()})
@@ -793,6 +928,9 @@ class CognitivePlatform:
             cog._z_t = None if t is None else float(t)
             if cog._z.shape != cog._z_ids.shape:
                 raise ValueError("readout trace and its neuron ids do not match")
+        if "readout.stance" in arrays:  # folders saved before the standing code have none
+            st = np.asarray(arrays["readout.stance"], dtype=np.float64).reshape(-1, 10)
+            cog._stance = {int(r[0]): [float(v) for v in r[1:]] for r in st}
         for name, pop in (("perceptual", cog._perc), ("action", cog._act)):
             g_arrays = {k: arrays[f"{name}.{k}"] for k in ("F", "G", "I") if f"{name}.{k}" in arrays}
             pop.gng = GrowingNeuralGas.from_state(meta[name], g_arrays)
