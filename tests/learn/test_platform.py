@@ -348,3 +348,63 @@ def test_inherit_synapses_takes_the_mean_both_ways() -> None:
     np.testing.assert_allclose(got[2, 3], (W[2, 0] + W[2, 1]) / 2)
     assert got[3, 3] == 0.0 and got[3, 0] == got[0, 3] == got[3, 1] == 0.0
     np.testing.assert_allclose(got[:3, :3], W[:3, :3])
+
+
+def _start_sessions(config: CognitionConfig, sessions: int) -> tuple[CognitivePlatform, list[float]]:
+    """``sessions`` sessions on one course: the robot stands at the start (0.5, 1) for 1 s while the
+    operator ramps up from rest (0 -> 0.8 forward over 0.8 s), then drives along y = 1 at 0.1 m/s
+    leaning 0.8 forward. Returns the platform and, for the last session, the first scoring instant's
+    errors (the 1-s mean lean ahead as the target): [platform, constant (the first lean)]."""
+    rng = np.random.default_rng(11)
+    cog = CognitivePlatform(config, seed=11)
+    cog.observe_free_space(rng.uniform([0, 0], [4, 2], size=(3000, 2)))
+    cog.observe_action(rng.uniform(-1, 1, size=(3000, 2)))
+    cog.flush()
+    errs: list[float] = []
+    for s in range(sessions):
+        leans, preds = [], []
+        for k in range(600):  # 12 s
+            t = 16.0 + 0.02 * k  # every session's clock starts again: a gap
+            ramp = min(1.0, 0.02 * k / 0.8)
+            lean = np.array([0.0, 0.8 * ramp]) + rng.normal(0, 0.01, 2)
+            x = 0.5 if 0.02 * k < 1.0 else 0.5 + 0.1 * (0.02 * k - 1.0)
+            cog.observe_action(lean)
+            st = cog.step(t, np.array([x, 1.0]), lean)
+            leans.append(lean)
+            preds.append((st.prediction.nx, st.prediction.ny))
+        if s == sessions - 1:  # the first instant is the second step (the constant needs a lean)
+            target = np.mean(leans[2:52], axis=0)
+            errs = [float(np.hypot(*(np.array(preds[1]) - target))), float(np.hypot(*(leans[0] - target)))]
+    return cog, errs
+
+
+def test_a_returning_model_at_a_standing_start_predicts_no_worse_than_the_constant() -> None:
+    """The start of a session: the robot stands while the operator ramps up from rest. The passing
+    association there holds the departure lean (0.8); the standing code learnt in the earlier
+    sessions what the operator does in the second after a standing moment at this place, so the
+    returning model predicts the ramp's mean at least as well as the constant (the lean so far),
+    and far better than the association without it."""
+    _, with_code = _start_sessions(CognitionConfig(), 3)
+    _, without = _start_sessions(CognitionConfig(stance_speed_mps=0.0), 3)
+    assert with_code[0] <= with_code[1], with_code
+    assert with_code[0] < 0.5 * without[0], (with_code, without)
+
+
+def test_the_standing_code_is_place_specific() -> None:
+    """Standing far (> 3 place widths) from where the robot stood before reads the association
+    alone; the standing memory survives the model folder's state."""
+    cog, _ = _start_sessions(CognitionConfig(), 2)
+    assert len(cog._stance) == 1
+    off, _ = _start_sessions(CognitionConfig(stance_speed_mps=0.0), 2)
+    far = np.array([3.0, 1.0])  # on the course, 2.5 m from the start
+    a = cog.step(40.0, far, np.array([0.0, 0.8])).prediction
+    b = off.step(40.0, far, np.array([0.0, 0.8])).prediction
+    assert (a.nx, a.ny) == (b.nx, b.ny)
+    meta, arrays = cog.state_dict()
+    back = CognitivePlatform.from_state(meta, arrays, cog.config)
+    assert back._stance == cog._stance
+    start = np.array([0.5, 1.0])
+    assert (
+        cog.step(60.0, start, np.array([0.0, 0.0])).prediction
+        == back.step(60.0, start, np.array([0.0, 0.0])).prediction
+    )

@@ -484,11 +484,11 @@ class CognitivePlatform:
         self._cyc_act = np.zeros(2 * c.place_k + c.lean_k)
         self._cyc_out = np.zeros(7)
         self._cyc_h = np.zeros(0)
-        # the standing code: recent places (t, x, y), the standing entries per perceptual node id
-        # [n, lean before (x, y), lean to come (x, y), their covariance (x, y), the lean's variance
-        # (x, y)] and the standing moments waiting for their horizon (see _stance_*)
+        # the standing code: recent places (t, x, y), the standing entries [x, y, n, lean before
+        # (x, y), lean to come (x, y), their covariance (x, y), the lean's variance (x, y)] and the
+        # standing moments waiting for their horizon (see _stance_*)
         self._stance_places: deque[tuple[float, float, float]] = deque()
-        self._stance: dict[int, list[float]] = {}
+        self._stance: list[list[float]] = []
         self._stance_pending: deque[tuple[Any, ...]] = deque()
         self._stance_sum = [0.0, 0.0, 0]  # the leans since the oldest pending moment (running sums)
         self._stance_lean: tuple[float, float, float] | None = None  # (t, nx, ny) of the last lean
@@ -589,14 +589,12 @@ class CognitivePlatform:
                self._activity)  # fmt: skip
         self._z_t = t_s
         n_p, n_a = int(out[4]), int(out[5])
-        if standing and self._stance and n_p:
-            self._stance_read(out, perc.node_ids[rows[:n_p]], self._cyc_act[:n_p], self._last_lean(t_s))
+        if standing and self._stance:
+            self._stance_read(out, x[0:2], self._last_lean(t_s))
         prediction = self._lean_prediction(out)
         if lean:
             if standing or self._stance_pending:
-                self._stance_learn(
-                    t_s, x[2], x[3], perc.node_ids[rows[:n_p]] if standing else None, self._cyc_act[:n_p]
-                )
+                self._stance_learn(t_s, x[2], x[3], x[0:2] if standing else None)
             else:
                 self._stance_lean = (t_s, x[2], x[3])
         ids = snn.ids
@@ -643,41 +641,39 @@ class CognitivePlatform:
             return None
         return ll[1], ll[2]
 
-    def _stance_read(
-        self, out: np.ndarray, node_ids: np.ndarray, a: np.ndarray, lean0: tuple[float, float] | None
-    ) -> None:
-        """Standing: blend into ``out`` (mass, nx, ny, spread^2) the standing memory's lean to come,
-        given the lean before this step, in proportion ``g = n / (n + 1)`` to how much standing
-        the place has seen (``n``: place activation, one standing step ~ 1)."""
-        wn = px = py = asum = 0.0
-        s2 = self.config.lean_sigma**2  # leans closer than the lean code's width are not told apart
-        for node_id, ai in zip(node_ids.tolist(), a.tolist()):
-            asum += ai
-            e = self._stance.get(node_id)
-            if e is None:
+    def _stance_read(self, out: np.ndarray, xy: np.ndarray, lean0: tuple[float, float] | None) -> None:
+        """Standing at ``xy``: blend into ``out`` (mass, nx, ny, spread^2) the standing memory's lean
+        to come, given the lean before this step, in proportion ``g = n / (n + 1)`` to how much
+        standing was seen here (``n``: standing moments weighted by the place code)."""
+        c = self.config
+        s2 = c.lean_sigma**2  # leans closer than the lean code's width are not told apart
+        wn = px = py = 0.0
+        for e in self._stance:
+            d2 = (e[0] - xy[0]) ** 2 + (e[1] - xy[1]) ** 2
+            ai = math.exp(-d2 / (2.0 * c.place_sigma_m**2))
+            if ai < 1e-3:
                 continue
-            n, lx, ly, tx, ty, cx, cy, vx, vy = e
+            n, lx, ly, tx, ty, cx, cy, vx, vy = e[2:]
             if lean0 is not None:
                 tx += cx / (vx + s2) * (lean0[0] - lx)
                 ty += cy / (vy + s2) * (lean0[1] - ly)
             wn += ai * n
             px += ai * n * tx
             py += ai * n * ty
-        if wn <= 0.0 or asum <= 0.0:
+        if wn <= 0.0:
             return
-        n = wn / asum
-        g = n / (n + 1.0)
+        g = wn / (wn + 1.0)
         if out[0] <= 0.0:  # no association here: the standing memory alone, with its weight as mass
-            out[0] = g * self.config.hebbian.w_max * self.config.mass_half
+            out[0] = g * c.hebbian.w_max * c.mass_half
             out[1], out[2], out[3] = px / wn, py / wn, 0.0
             return
         out[1] = (1.0 - g) * out[1] + g * px / wn
         out[2] = (1.0 - g) * out[2] + g * py / wn
 
-    def _stance_learn(self, t_s: float, lx: float, ly: float, node_ids: np.ndarray | None, a: np.ndarray) -> None:
+    def _stance_learn(self, t_s: float, lx: float, ly: float, xy: np.ndarray | None) -> None:
         """Fold this step's lean into the pending standing moments' sums, write the moments whose
-        horizon has passed into the standing memory, and (standing: ``node_ids``) add this moment
-        with the lean before it."""
+        horizon has passed into the standing memory, and (standing at ``xy``) add this moment with
+        the lean before it."""
         c = self.config
         pend, acc = self._stance_pending, self._stance_sum
         lean0 = self._last_lean(t_s)
@@ -691,29 +687,38 @@ class CognitivePlatform:
         acc[1] += ly
         acc[2] += 1
         while pend and t_s >= pend[0][0] + c.stance_horizon_s:
-            t0, ids, act, l0x, l0y, sx0, sy0, n0 = pend.popleft()
+            t0, px, py, l0x, l0y, sx0, sy0, n0 = pend.popleft()
             k = acc[2] - n0
-            if k <= 0:
-                continue
-            tx, ty = (acc[0] - sx0) / k, (acc[1] - sy0) / k  # the mean lean of (t0, t0 + horizon]
-            for node_id, ai in zip(ids.tolist(), act.tolist()):
-                e = self._stance.get(node_id)
-                if e is None:
-                    e = self._stance[node_id] = [0.0, l0x, l0y, tx, ty, 0.0, 0.0, 0.0, 0.0]
-                e[0] = min(e[0] + ai, c.stance_memory)
-                r = ai / e[0]
-                # weighted running means and (co)variances per axis (West 1979)
-                dlx, dly, dtx, dty = l0x - e[1], l0y - e[2], tx - e[3], ty - e[4]
-                e[1] += r * dlx
-                e[2] += r * dly
-                e[3] += r * dtx
-                e[4] += r * dty
-                e[5] = (1.0 - r) * (e[5] + r * dlx * dtx)
-                e[6] = (1.0 - r) * (e[6] + r * dly * dty)
-                e[7] = (1.0 - r) * (e[7] + r * dlx * dlx)
-                e[8] = (1.0 - r) * (e[8] + r * dly * dly)
-        if node_ids is not None and node_ids.size and lean0 is not None:
-            pend.append((t_s, node_ids.copy(), a.copy(), lean0[0], lean0[1], acc[0], acc[1], acc[2]))
+            if k > 0:  # the mean lean of (t0, t0 + horizon]
+                self._stance_fold(px, py, l0x, l0y, (acc[0] - sx0) / k, (acc[1] - sy0) / k)
+        if xy is not None and lean0 is not None:
+            pend.append((t_s, float(xy[0]), float(xy[1]), lean0[0], lean0[1], acc[0], acc[1], acc[2]))
+
+    def _stance_fold(self, px: float, py: float, l0x: float, l0y: float, tx: float, ty: float) -> None:
+        """One standing moment at (px, py) into the standing memory: the entry within ``place_sigma_m``
+        (the place code's width) nearest it, or a new entry there; running means and (co)variances
+        per axis of the lean before and the lean to come, weighted 1 per moment up to
+        ``stance_memory`` (then the older moments fade)."""
+        c = self.config
+        best, e = c.place_sigma_m**2, None
+        for f in self._stance:
+            d2 = (f[0] - px) ** 2 + (f[1] - py) ** 2
+            if d2 < best:
+                best, e = d2, f
+        if e is None:
+            e = [px, py, 0.0, l0x, l0y, tx, ty, 0.0, 0.0, 0.0, 0.0]
+            self._stance.append(e)
+        e[2] = min(e[2] + 1.0, c.stance_memory)
+        r = 1.0 / e[2]
+        dlx, dly, dtx, dty = l0x - e[3], l0y - e[4], tx - e[5], ty - e[6]  # (West 1979's weighted update)
+        e[3] += r * dlx
+        e[4] += r * dly
+        e[5] += r * dtx
+        e[6] += r * dty
+        e[7] = (1.0 - r) * (e[7] + r * dlx * dtx)
+        e[8] = (1.0 - r) * (e[8] + r * dly * dty)
+        e[9] = (1.0 - r) * (e[9] + r * dlx * dlx)
+        e[10] = (1.0 - r) * (e[10] + r * dly * dly)
 
     def _align_trace(self, t_s: float, ids_changed: bool) -> None:
         """Forget the activity trace after a gap (or a clock that went back: a new session), and
@@ -900,9 +905,7 @@ class CognitivePlatform:
         arrays["readout.z"] = self._z.copy()
         arrays["readout.z_ids"] = self._z_ids.copy()
         meta["readout_t_s"] = self._z_t
-        live = {int(i) for i in self._perc.gng.node_ids}
-        stance = [[k, *v] for k, v in sorted(self._stance.items()) if k in live]
-        arrays["readout.stance"] = np.array(stance, dtype=np.float64).reshape(-1, 10)
+        arrays["readout.stance"] = np.array(self._stance, dtype=np.float64).reshape(-1, 11)
         s_meta, s_arrays = self.snn.state_dict()
         meta["snn"] = s_meta
         arrays.update({f"snn.{k}": v for k, v in s_arrays.items()})
@@ -929,8 +932,8 @@ class CognitivePlatform:
             if cog._z.shape != cog._z_ids.shape:
                 raise ValueError("readout trace and its neuron ids do not match")
         if "readout.stance" in arrays:  # folders saved before the standing code have none
-            st = np.asarray(arrays["readout.stance"], dtype=np.float64).reshape(-1, 10)
-            cog._stance = {int(r[0]): [float(v) for v in r[1:]] for r in st}
+            st = np.asarray(arrays["readout.stance"], dtype=np.float64).reshape(-1, 11)
+            cog._stance = [[float(v) for v in r] for r in st]
         for name, pop in (("perceptual", cog._perc), ("action", cog._act)):
             g_arrays = {k: arrays[f"{name}.{k}"] for k in ("F", "G", "I") if f"{name}.{k}" in arrays}
             pop.gng = GrowingNeuralGas.from_state(meta[name], g_arrays)
