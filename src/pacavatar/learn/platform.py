@@ -629,7 +629,7 @@ class CognitivePlatform:
             q.clear()
         if not q or t_s - q[-1][0] >= 0.1:
             q.append((t_s, x, y))
-        while t_s - q[0][0] > c.stance_window_s:
+        while len(q) > 1 and t_s - q[0][0] > c.stance_window_s:
             q.popleft()
         t0, x0, y0 = q[0]
         return (x - x0) ** 2 + (y - y0) ** 2 < (c.stance_speed_mps * c.stance_window_s) ** 2

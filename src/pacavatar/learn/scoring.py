@@ -23,6 +23,11 @@ place (the turn into a curve, the slowing) and spans the horizon over which the 
 (the operator's reaction time, 0.2-0.7 s, plus their posture lag). The scores are the RMS of the
 2-D error ``|prediction - target|`` over the scored instants, so none of the three has seen any
 lean it is scored on.
+
+An instant needs one lean of this session (the constant's) and ``knn_k`` samples in the store, so
+a returning session (whose store holds the loaded model's samples) is first scored at its second
+control step: the robot standing at the start, the constant the operator's first lean, k-NN the
+earlier sessions' samples there (``docs/cognition.md``, "Prediction at a standing start").
 """
 
 from __future__ import annotations
