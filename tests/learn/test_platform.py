@@ -223,17 +223,20 @@ def test_a_saturating_association_is_refused() -> None:
 
 
 def test_prediction_is_read_before_the_lean_is_learned() -> None:
-    """Held out: the prediction a step returns does not contain that step's lean."""
-    cog = CognitivePlatform(CognitionConfig(), seed=4)
-    cog.observe_free_space(np.random.default_rng(4).uniform([0, 0], [2, 2], size=(2000, 2)))
-    cog.flush()
-    here = np.array([1.0, 1.0])
-    for k in range(600):
-        cog.observe_action(np.array([0.0, 0.8]))
-        cog.step(k * 0.02, here, np.array([0.0, 0.8]))
-    before = cog.predict(here)
-    s = cog.step(12.0, here, np.array([-0.9, 0.0]))
-    assert s.prediction == before
+    """Held out: the prediction a step returns does not contain that step's lean (standing, so the
+    standing code's read-out is in it too: two platforms fed alike up to a last, different lean)."""
+    preds = []
+    for last in (np.array([-0.9, 0.0]), np.array([0.9, 0.5])):
+        cog = CognitivePlatform(CognitionConfig(), seed=4)
+        cog.observe_free_space(np.random.default_rng(4).uniform([0, 0], [2, 2], size=(2000, 2)))
+        cog.flush()
+        here = np.array([1.0, 1.0])
+        for k in range(600):
+            cog.observe_action(np.array([0.0, 0.8]))
+            cog.step(k * 0.02, here, np.array([0.0, 0.8]))
+        assert cog._stance  # the robot stood: the standing memory is read
+        preds.append(cog.step(12.0, here, last).prediction)
+    assert preds[0] == preds[1] and preds[0].confidence > 0
 
 
 def test_attention_primes_perceptual_neurons_below_threshold(trained: CognitivePlatform) -> None:
@@ -254,11 +257,13 @@ def test_association_samples_survive_the_state(trained: CognitivePlatform) -> No
     assert list(back.association_samples)[-1] == (1.0, 2.0, 0.1, 0.5)
 
 
-def _habit_place(seed: int, lean: np.ndarray, steps: int = 600) -> tuple[CognitivePlatform, np.ndarray]:
+def _habit_place(
+    seed: int, lean: np.ndarray, steps: int = 600, config: CognitionConfig | None = None
+) -> tuple[CognitivePlatform, np.ndarray]:
     """A platform whose action GNG knows the leans of [-1, 1]^2 and whose place (1, 1) has been
-    associated with ``lean`` for ``steps`` steps."""
+    associated with ``lean`` for ``steps`` steps (the robot standing there)."""
     rng = np.random.default_rng(seed)
-    cog = CognitivePlatform(CognitionConfig(), seed=seed)
+    cog = CognitivePlatform(config or CognitionConfig(), seed=seed)
     cog.observe_free_space(rng.uniform([0, 0], [2, 2], size=(2000, 2)))
     cog.observe_action(rng.uniform(-1, 1, size=(3000, 2)))
     cog.flush()
@@ -274,7 +279,7 @@ def test_the_readout_adds_what_the_operator_is_doing_to_the_habit_of_the_place()
     after the operator changes their lean at a known place the prediction moves toward the new
     lean at once (the association alone still gives the habit), and a gap forgets the activity."""
     habit, now = np.array([0.0, 0.8]), np.array([-0.6, 0.2])
-    cog, here = _habit_place(5, habit)
+    cog, here = _habit_place(5, habit, config=CognitionConfig(stance_speed_mps=0.0))  # (no standing code)
     t = 600 * 0.02
     for k in range(10):  # 0.2 s of the new lean: the association has barely learned it
         cog.observe_action(now)
@@ -367,3 +372,63 @@ def test_the_raster_keeps_the_last_spikes_in_order_across_the_ring() -> None:
             assert snap["raster_t_s"].tolist() == [a for a, _ in kept]
             assert snap["raster_neuron_id"].tolist() == [b for _, b in kept]
     assert cog._raster_n > 3 * 37  # (the ring went round several times)
+
+
+def _start_sessions(config: CognitionConfig, sessions: int) -> tuple[CognitivePlatform, list[float]]:
+    """``sessions`` sessions on one course: the robot stands at the start (0.5, 1) for 1 s while the
+    operator ramps up from rest (0 -> 0.8 forward over 0.8 s), then drives along y = 1 at 0.1 m/s
+    leaning 0.8 forward. Returns the platform and, for the last session, the first scoring instant's
+    errors (the 1-s mean lean ahead as the target): [platform, constant (the first lean)]."""
+    rng = np.random.default_rng(11)
+    cog = CognitivePlatform(config, seed=11)
+    cog.observe_free_space(rng.uniform([0, 0], [4, 2], size=(3000, 2)))
+    cog.observe_action(rng.uniform(-1, 1, size=(3000, 2)))
+    cog.flush()
+    errs: list[float] = []
+    for s in range(sessions):
+        leans, preds = [], []
+        for k in range(600):  # 12 s
+            t = 16.0 + 0.02 * k  # every session's clock starts again: a gap
+            ramp = min(1.0, 0.02 * k / 0.8)
+            lean = np.array([0.0, 0.8 * ramp]) + rng.normal(0, 0.01, 2)
+            x = 0.5 if 0.02 * k < 1.0 else 0.5 + 0.1 * (0.02 * k - 1.0)
+            cog.observe_action(lean)
+            st = cog.step(t, np.array([x, 1.0]), lean)
+            leans.append(lean)
+            preds.append((st.prediction.nx, st.prediction.ny))
+        if s == sessions - 1:  # the first instant is the second step (the constant needs a lean)
+            target = np.mean(leans[2:52], axis=0)
+            errs = [float(np.hypot(*(np.array(preds[1]) - target))), float(np.hypot(*(leans[0] - target)))]
+    return cog, errs
+
+
+def test_a_returning_model_at_a_standing_start_predicts_no_worse_than_the_constant() -> None:
+    """The start of a session: the robot stands while the operator ramps up from rest. The passing
+    association there holds the departure lean (0.8); the standing code learnt in the earlier
+    sessions what the operator does in the second after a standing moment at this place, so the
+    returning model predicts the ramp's mean at least as well as the constant (the lean so far),
+    and far better than the association without it."""
+    _, with_code = _start_sessions(CognitionConfig(), 3)
+    _, without = _start_sessions(CognitionConfig(stance_speed_mps=0.0), 3)
+    assert with_code[0] <= with_code[1], with_code
+    assert with_code[0] < 0.5 * without[0], (with_code, without)
+
+
+def test_the_standing_code_is_place_specific() -> None:
+    """Standing far (> 3 place widths) from where the robot stood before reads the association
+    alone; the standing memory survives the model folder's state."""
+    cog, _ = _start_sessions(CognitionConfig(), 2)
+    assert len(cog._stance) == 1
+    off, _ = _start_sessions(CognitionConfig(stance_speed_mps=0.0), 2)
+    far = np.array([3.0, 1.0])  # on the course, 2.5 m from the start
+    a = cog.step(40.0, far, np.array([0.0, 0.8])).prediction
+    b = off.step(40.0, far, np.array([0.0, 0.8])).prediction
+    assert (a.nx, a.ny) == (b.nx, b.ny)
+    meta, arrays = cog.state_dict()
+    back = CognitivePlatform.from_state(meta, arrays, cog.config)
+    assert back._stance == cog._stance
+    start = np.array([0.5, 1.0])
+    assert (
+        cog.step(60.0, start, np.array([0.0, 0.0])).prediction
+        == back.step(60.0, start, np.array([0.0, 0.0])).prediction
+    )
