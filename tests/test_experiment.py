@@ -74,6 +74,7 @@ def test_each_mode_is_the_sensitivity_config_of_interface_2():
         (["--seeds", "2", "--ablation-seeds", "3"], "--ablation-seeds"),
         (["--time-budget", "0"], "--time-budget"),
         (["--session-noise", "fresh"], "--session-noise"),
+        (["--first-seed", "-1"], "--first-seed"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2_and_writes_nothing(tmp_path, capsys, args, word):
@@ -158,6 +159,17 @@ def test_ablations_can_run_on_fewer_seeds_and_come_after_what_the_goals_need():
     assert order[6] == ("full", "a", 1) and len(order) == 3 * 3 * 2 + 2 * 2
     assert order[-4:] == [("no_gate", "a", 0), ("no_gaze", "a", 0), ("no_gate", "b", 0), ("no_gaze", "b", 0)]
     assert plan.total_sessions == len(order) * 2
+
+
+def test_first_seed_shifts_every_chain_and_the_ablations_take_the_first_of_those_seeds():
+    plan = Plan(["a"], 2, ["full", "no_gate", "lowpass"], 1, 30.0, ablation_seeds=1, first_seed=5)
+    assert [(c.mode, c.seed) for c in plan.initial()] == [("full", 5), ("full", 6), ("no_gate", 5)]
+    rows = {5: [{"added_lag_ms": 100.0}], 6: [{"added_lag_ms": 100.0}]}
+    more = []
+    for c in plan.initial()[:2]:
+        plan.on_success(c, rows[c.seed])
+        more += plan.follow_up(c)[0]
+    assert [(c.mode, c.seed) for c in more] == [("lowpass", 5), ("lowpass", 6)]
 
 
 def test_without_any_finished_full_chain_the_lowpass_chains_are_reported_not_dropped():

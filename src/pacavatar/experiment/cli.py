@@ -52,6 +52,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--seeds", type=int, default=5, help="seeds per profile (default 5): seeds 0..N-1")
     ap.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        metavar="K",
+        help="run seeds K..K+N-1 instead of 0..N-1 (develop on other seeds than the reported ones)",
+    )
+    ap.add_argument(
         "--sessions",
         type=int,
         default=1,
@@ -106,7 +113,7 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="run no_gate, no_anticipation and no_gaze on seeds 0..N-1 only (default: every seed)",
+        help="run no_gate, no_anticipation and no_gaze on the first N seeds only (default: every seed)",
     )
     ap.add_argument(
         "--time-budget",
@@ -148,8 +155,10 @@ class Plan:
         ablation_seeds: int | None = None,
         on_result: Callable[[Any], object] | None = None,
         session_noise: str = "new",
+        first_seed: int = 0,
     ) -> None:
         self.session_noise = session_noise
+        self.first_seed = first_seed  # the chains run seeds first_seed .. first_seed + seeds - 1
         self.on_result = on_result  # called with each finished session, in its worker (the clinic's --patient)
         self.profiles, self.seeds, self.modes, self.sessions = profiles, seeds, modes, sessions
         self.duration_s, self.scenario, self.model_root = duration_s, scenario, model_root
@@ -174,6 +183,9 @@ class Plan:
     def seeds_of(self, mode: str) -> int:
         return self.ablation_seeds if mode in ABLATIONS else self.seeds
 
+    def seed_list(self, mode: str = "full") -> range:
+        return range(self.first_seed, self.first_seed + self.seeds_of(mode))
+
     def initial(self) -> list[Chain]:
         """In order of need: the modes the goals compare (full first), seed by seed, so that a time
         budget leaves whole seeds rather than whole modes; then the ablations, seed by seed. The
@@ -186,10 +198,10 @@ class Plan:
         for group in (core, ablations):
             chains += [
                 self.chain(p, s, m)
-                for s in range(self.seeds)
+                for s in self.seed_list()
                 for p in self.profiles
                 for m in group
-                if s < self.seeds_of(m)
+                if s in self.seed_list(m)
             ]
         return chains
 
@@ -211,13 +223,13 @@ class Plan:
         cutoffs = self.lowpass_cutoffs(p)
         if cutoffs is None:
             why = "not run: no full chain of this profile finished, so there is no lag to match"
-            return [], [ChainFailure(self.chain(p, s, "lowpass"), 0, why) for s in range(self.seeds)]
-        return [self.chain(p, s, "lowpass", cutoffs) for s in range(self.seeds)], []
+            return [], [ChainFailure(self.chain(p, s, "lowpass"), 0, why) for s in self.seed_list()]
+        return [self.chain(p, s, "lowpass", cutoffs) for s in self.seed_list()], []
 
     def lowpass_cutoffs(self, profile: str) -> tuple[float, ...] | None:
         from pacavatar.act.sensitivity import equivalent_lowpass_cutoff_hz
 
-        runs = [self._full_rows[(profile, s)] for s in range(self.seeds) if (profile, s) in self._full_rows]
+        runs = [self._full_rows[(profile, s)] for s in self.seed_list() if (profile, s) in self._full_rows]
         if not runs:
             return None
         lags = [float(np.mean([rows[k]["added_lag_ms"] for rows in runs])) / 1000.0 for k in range(self.sessions)]
@@ -362,13 +374,15 @@ def _plots(rows: list[dict[str, Any]], profiles: list[str]) -> str:
 
 def _head(meta: dict[str, Any]) -> str:
     a = meta["args"]
+    k = int(a.get("first_seed", 0))
     return (
-        f"{len(meta['profiles'])} profiles x {a['seeds']} seeds x {a['sessions']} sessions x {len(meta['modes'])} "
+        f"{len(meta['profiles'])} profiles x {a['seeds']} seeds ({k}..{k + a['seeds'] - 1}) x {a['sessions']} sessions"
+        f" x {len(meta['modes'])} "
         "modes "
         f"({', '.join(meta['modes'])}), {a['duration']:g} s sessions, session noise {a.get('session_noise', 'same')}, "
         f"backend {a['backend']}, commit "
         f"{meta['commit'][:10]}"
-        + (f"; ablations on seeds 0..{a['ablation_seeds'] - 1}" if a.get("ablation_seeds") else "")
+        + (f"; ablations on seeds {k}..{k + a['ablation_seeds'] - 1}" if a.get("ablation_seeds") else "")
         + "\n\n"
     )
 
@@ -381,6 +395,10 @@ def _validate(args: argparse.Namespace) -> tuple[list[str], list[str]]:
         raise ExperimentError(f"--sessions must be >= 1, got {args.sessions}")
     if args.seeds < 1:
         raise ExperimentError(f"--seeds must be >= 1, got {args.seeds}")
+    from pacavatar.config import MAX_SEED
+
+    if not 0 <= args.first_seed <= MAX_SEED - args.seeds + 1:
+        raise ExperimentError(f"--first-seed must be in 0..{MAX_SEED - args.seeds + 1}, got {args.first_seed}")
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise ExperimentError(f"--duration must be > 0, got {args.duration}")
     if args.jobs < 1:
@@ -489,6 +507,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
         args.ablation_seeds,
         on_result,
         args.session_noise,
+        args.first_seed,
     )
     progress["total"] = plan.total_sessions
     from tqdm import tqdm
@@ -538,6 +557,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
                 "ablation_seeds",
                 "time_budget",
                 "session_noise",
+                "first_seed",
             )
         },
         "workers": backend.workers,

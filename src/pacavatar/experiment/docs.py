@@ -150,6 +150,7 @@ _RUNNING = """\
 pacavatar experiment --profiles healthy,essential_tremor --seeds 5 --sessions 3 --duration 120 --jobs 2
 pacavatar experiment --modes off,filter,full --sessions 2 ...        # a subset of the modes (lowpass needs full)
 pacavatar experiment --ablation-seeds 2 ...                          # no_gate/no_anticipation/no_gaze on 2 seeds
+pacavatar experiment --seeds 5 --first-seed 5 ...                    # seeds 5..9 (develop off the reported 0..4)
 pacavatar experiment --time-budget 30 ...                            # start no chain after 30 min; say what did not run
 pacavatar experiment --backend ray ...                               # a local Ray with --jobs CPUs, started and stopped
 pacavatar experiment --backend ray --ray-address auto ...            # the Ray cluster this machine belongs to
@@ -179,8 +180,9 @@ def experiment_md(rows: list[dict[str, Any]], meta: dict[str, Any], summary_text
     modes = meta["modes"]
     course = f"course `{a['scenario']}`" if a["scenario"] else "packaged course"
     abl = a.get("ablation_seeds")
+    k = int(a.get("first_seed", 0))
     abl_text = (
-        f" The ablations (`no_gate`, `no_anticipation`, `no_gaze`) ran on seeds 0..{abl - 1} only." if abl else ""
+        f" The ablations (`no_gate`, `no_anticipation`, `no_gaze`) ran on seeds {k}..{k + abl - 1} only." if abl else ""
     )
     budget = f" The run had a time budget of {a['time_budget']:g} min." if a.get("time_budget") else ""
     lines = [
@@ -197,7 +199,7 @@ def experiment_md(rows: list[dict[str, Any]], meta: dict[str, Any], summary_text
         "## What is compared",
         "",
         f"Each simulated person (a profile drawn with a seed: {', '.join(meta['profiles'])};",
-        f"seeds 0..{a['seeds'] - 1})",
+        f"seeds {k}..{k + a['seeds'] - 1})",
         f"drives the {course} in {a['sessions']} consecutive session(s) of {a['duration']:g} s (16 s of calibration,",
         f"then driving), in each mode.{abl_text}{budget}",
         "",
