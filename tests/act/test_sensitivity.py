@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pacavatar.act.sensitivity import (
+    PriorSkill,
     SensitivityConfig,
     SensitivityControl,
     equivalent_lowpass_cutoff_hz,
@@ -250,3 +251,54 @@ def test_the_prior_never_overrides_a_deliberate_lean_against_it() -> None:
         assert np.all(after >= 0.0)
         if sigma == 0.25:  # far from the habit: the operator's lean as it is
             assert after[-1] == pytest.approx(0.2, abs=0.02)
+
+
+def test_prior_skill_scores_each_prediction_when_it_is_due() -> None:
+    sk = PriorSkill()
+    assert math.isnan(sk.gain) and sk.reliability == 1.0  # nothing scored yet: the feedforward as it was
+    sk.observe(0.0, 0.0)
+    sk.predict(1.0, 0.5)  # due at 1 s
+    sk.observe(0.5, 0.2)  # not due yet: only joins the mean (0.1)
+    assert sk.n_scored == 0
+    sk.observe(1.0, 0.4)  # due: the operator leans 0.4 where 0.5 was predicted
+    assert sk.n_scored == 1
+    assert sk.gain == pytest.approx(0.4 / 0.5) and sk.reliability == pytest.approx(0.8)
+    assert sk.skill == pytest.approx(1.0 - 0.1**2 / 0.3**2)  # against the mean so far (0.1)
+    sk.predict(2.0, -0.5)
+    sk.predict(2.0, -0.5)
+    sk.observe(2.0, 0.4)  # predictions of the wrong sign outweigh the right one
+    assert sk.gain < 0.0 and sk.reliability == 0.0
+
+
+def _turns_with_prior(cfg: SensitivityConfig, sign: float, tau: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """The operator's turn lean follows curves (0.3 sin, 0.1 Hz); the prior predicts, for each moment,
+    ``sign`` x the lean at that moment + tau (1: a good prior, -1: a wrong one). Returns the lean and the output."""
+    lean = 0.3 * np.sin(2 * np.pi * 0.1 * T)
+    ahead = sign * 0.3 * np.sin(2 * np.pi * 0.1 * (T + tau))
+    s = SensitivityControl(cfg)
+    out = []
+    for t, x, a in zip(T, lean, ahead):
+        p = LeanPrediction(float(x), 0.3, 0.9, reaction_s=tau, prior_ahead_nx=float(a), prior_ahead_ny=0.3,
+                           prior_ahead_confidence=0.9)  # fmt: skip
+        out.append(s.step(float(t), float(x), 0.3, p).nx)
+    return lean, np.array(out)
+
+
+def test_the_feedforward_fades_where_the_prior_predicts_this_session_badly_and_stays_where_it_predicts_well() -> None:
+    """(b) with ``prior_skill``: a prior that predicts the operator's turn lean after the response
+    time keeps its feedforward; one that predicts the opposite is faded out after a few seconds
+    (without the skill it keeps pushing the wrong way)."""
+    cfg = SensitivityConfig(mode="on", use_prediction=False, gaze_attention=False, anticipation_sigma=10.0)
+    late = T >= 10.0
+    lean, plain = _turns_with_prior(SensitivityConfig(**{**cfg.__dict__, "anticipation": False}), 1.0)
+    _, good = _turns_with_prior(cfg, 1.0)
+    ff_good = good - plain
+    _, bad = _turns_with_prior(cfg, -1.0)
+    ff_bad = bad - plain
+    _, bad_unscaled = _turns_with_prior(SensitivityConfig(**{**cfg.__dict__, "prior_skill": False}), -1.0)
+    # the good prior: a feedforward of about prior_feedforward x confidence x the lean ahead, same sign as the turn
+    assert np.mean(np.abs(ff_good[late])) > 0.1
+    assert np.corrcoef(ff_good[late], lean[late])[0, 1] > 0.8
+    # the wrong prior: faded to nothing, where without the skill it keeps a large feedforward
+    assert np.max(np.abs(ff_bad[late])) < 0.02
+    assert np.mean(np.abs((bad_unscaled - plain)[late])) > 0.05

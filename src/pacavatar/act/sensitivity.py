@@ -52,12 +52,14 @@ lag equals the "on" mode's average added lag (``SensitivityControl.mean_added_la
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
 from pacavatar.msgs import LeanPrediction
 
 __all__ = [
+    "PriorSkill",
     "SensitivityConfig",
     "SensitivityControl",
     "SensitivityOutput",
@@ -94,6 +96,7 @@ class SensitivityConfig:
     max_anticipation: float = 0.3  # bound of the added lean change (normalised lean units)
     anticipation_sigma: float = 0.25  # how far the slow lean may be from the habit and still get it
     prior_feedforward: float = 0.7  # (b) fraction of earlier sessions' turn lean ahead added (x its confidence)
+    prior_skill: bool = True  # (b) scale that feedforward by the prior's skill measured in this session (PriorSkill)
     lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
     nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
 
@@ -150,6 +153,74 @@ def equivalent_lowpass_cutoff_hz(mean_added_lag_s: float, dt_s: float = 0.02) ->
     return -math.log(1.0 - a) / (2.0 * math.pi * dt_s)
 
 
+class PriorSkill:
+    """How much of what the model from earlier sessions predicts comes true in this session,
+    measured online and held out: the feedforward's reliability (``SensitivityConfig.prior_skill``).
+
+    Each time the feedforward reads the earlier sessions' turn lean ``p`` for the place the robot
+    reaches after the operator's response time (``predict(due_s, p)``), the prediction waits until
+    ``due_s``; then (``observe``) it is paired with the turn lean ``y`` the operator makes at that
+    moment (their own, before any feedforward). ``gain = sum(p y) / sum(p^2)`` is the least-squares
+    factor of the prior for those leans, against the predictor the feedforward replaces, zero (no
+    feedforward): 1 when the operator then leans as predicted, 0 when their leans are unrelated to
+    it, negative when they lean against it. ``reliability`` is the gain clipped to [0, 1], 1 before
+    anything was scored. Held out: the prior is frozen when the session starts and each prediction
+    is made before the lean it is scored against.
+
+    ``skill = 1 - SSE_prior / SSE_constant`` (against the session's mean turn lean so far, as
+    ``learn/scoring.py``'s constant) is kept for the record; it does not scale the feedforward.
+    Measured on recorded sessions (``docs/cognition.md``), it was about 0 or negative also where the
+    feedforward helps: the prior is a habit smoothed over the place fields, the operator's turn lean
+    comes in bursts out of the dead zone, so the prior's squared error is large even when it points
+    the right way at the right places; the gain asks only how much of it the operator then confirms."""
+
+    def __init__(self, max_pending: int = 4096) -> None:
+        self._pending: deque[tuple[float, float]] = deque(maxlen=max_pending)  # (due t_s, predicted nx)
+        self.sum_py = 0.0
+        self.sum_pp = 0.0
+        self.sse_prior = 0.0
+        self.sse_constant = 0.0
+        self.n_scored = 0
+        self._mean = 0.0
+        self._n_seen = 0
+
+    def predict(self, due_s: float, nx: float) -> None:
+        """The prior's turn lean for the moment ``due_s`` (when the robot reaches the place ahead)."""
+        self._pending.append((due_s, nx))
+
+    def observe(self, t_s: float, nx: float) -> None:
+        """The operator's turn lean at ``t_s``: scores the predictions due by then, then joins the mean."""
+        q = self._pending
+        while q and q[0][0] <= t_s:
+            _, p = q.popleft()
+            self.sum_py += p * nx
+            self.sum_pp += p * p
+            if self._n_seen:
+                self.sse_prior += (nx - p) ** 2
+                self.sse_constant += (nx - self._mean) ** 2
+            self.n_scored += 1
+        self._n_seen += 1
+        self._mean += (nx - self._mean) / self._n_seen
+
+    @property
+    def gain(self) -> float:
+        """``sum(p y) / sum(p^2)`` over the scored predictions (NaN before any nonzero one)."""
+        return self.sum_py / self.sum_pp if self.sum_pp > 0.0 else math.nan
+
+    @property
+    def skill(self) -> float:
+        """``1 - SSE_prior / SSE_constant`` over the scored predictions (NaN before any)."""
+        if self.sse_constant <= 0.0:
+            return math.nan
+        return 1.0 - self.sse_prior / self.sse_constant
+
+    @property
+    def reliability(self) -> float:
+        """The gain clipped to [0, 1]; 1 while nothing has been scored."""
+        g = self.gain
+        return 1.0 if math.isnan(g) else min(1.0, max(0.0, g))
+
+
 class SensitivityControl:
     """Conditions the operator's lean before equation (1); ``step`` at the control rate."""
 
@@ -170,6 +241,7 @@ class SensitivityControl:
         self._p_hf = 0.0  # LP(|hp|^2)
         self._lag_sum_s = 0.0
         self._n = 0
+        self.prior_skill = PriorSkill()  # the feedforward's reliability in this session (anticipation)
 
     @property
     def mean_added_lag_s(self) -> float:
@@ -264,12 +336,12 @@ class SensitivityControl:
             shrink = max(0.0, n - dead_zone) / n if n > 0.0 else 0.0
             o0, o1 = px + shrink * v0, py + shrink * v1
         if c.anticipation and prediction is not None:
-            o0, o1 = self._anticipate(o0, o1, y0, y1, m0, m1, intent, prediction)
+            o0, o1 = self._anticipate(o0, o1, y0, y1, m0, m1, intent, prediction, nx)
         gain = 1.0 - (1.0 - c.min_gain) * conf * involuntary
         return SensitivityOutput(o0, o1, gain, dead_zone, 1.0 - a)
 
     def _anticipate(self, o0: float, o1: float, y0: float, y1: float, m0: float, m1: float,
-                    intent: float, p: LeanPrediction) -> tuple[float, float]:  # fmt: skip
+                    intent: float, p: LeanPrediction, nx: float) -> tuple[float, float]:  # fmt: skip
         """Shared control. With a model from earlier sessions (``prior_*`` confidence > 0): the
         turn lean earlier sessions made at the place the robot reaches after the operator's
         response time (``prior_ahead``; ``prior_target`` toward the attentional point with
@@ -280,6 +352,9 @@ class SensitivityControl:
         here)``. Either way never against a deliberate lean: an axis whose sustained deviation
         points the other way gets none, and no axis is pushed across zero against the lean."""
         c = self.config
+        t = self._t_prev if self._t_prev is not None else 0.0
+        if c.prior_skill:
+            self.prior_skill.observe(t, nx)  # the operator's own turn lean, before any feedforward
         gaze = c.gaze_attention and p.target_confidence > 0.0
         if gaze and p.prior_target_confidence > 0.0:
             bx, by, bc = p.prior_target_nx, p.prior_target_ny, p.prior_target_confidence
@@ -292,6 +367,11 @@ class SensitivityControl:
             # lean (their corrections keep full authority); the forward lean (speed) is theirs alone
             d2 = (y0 - bx) ** 2 + (y1 - by) ** 2
             w = c.prior_feedforward * min(1.0, bc) * math.exp(-d2 / (2.0 * c.anticipation_sigma**2))
+            if c.prior_skill:
+                # scored when the robot is there (after the response time), against the lean made then
+                if math.isfinite(p.reaction_s) and p.reaction_s > 0.0:
+                    self.prior_skill.predict(t + p.reaction_s, bx)
+                w *= self.prior_skill.reliability
             d0, d1 = w * bx, 0.0
         else:
             if gaze:
