@@ -288,7 +288,9 @@ def test_the_feedforward_fades_where_the_prior_predicts_this_session_badly_and_s
     """(b) with ``prior_skill``: a prior that predicts the operator's turn lean after the response
     time keeps its feedforward; one that predicts the opposite is faded out after a few seconds
     (without the skill it keeps pushing the wrong way)."""
-    cfg = SensitivityConfig(mode="on", use_prediction=False, gaze_attention=False, anticipation_sigma=10.0)
+    cfg = SensitivityConfig(
+        mode="on", use_prediction=False, gaze_attention=False, anticipation_sigma=10.0, prior_skill=True
+    )
     late = T >= 10.0
     lean, plain = _turns_with_prior(SensitivityConfig(**{**cfg.__dict__, "anticipation": False}), 1.0)
     _, good = _turns_with_prior(cfg, 1.0)

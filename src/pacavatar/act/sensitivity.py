@@ -96,7 +96,7 @@ class SensitivityConfig:
     max_anticipation: float = 0.3  # bound of the added lean change (normalised lean units)
     anticipation_sigma: float = 0.25  # how far the slow lean may be from the habit and still get it
     prior_feedforward: float = 0.7  # (b) fraction of earlier sessions' turn lean ahead added (x its confidence)
-    prior_skill: bool = True  # (b) scale that feedforward by the prior's skill measured in this session (PriorSkill)
+    prior_skill: bool = False  # (b) scale that feedforward by the prior's gain measured in this session (PriorSkill)
     lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
     nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
 
@@ -155,7 +155,8 @@ def equivalent_lowpass_cutoff_hz(mean_added_lag_s: float, dt_s: float = 0.02) ->
 
 class PriorSkill:
     """How much of what the model from earlier sessions predicts comes true in this session,
-    measured online and held out: the feedforward's reliability (``SensitivityConfig.prior_skill``).
+    measured online and held out: the feedforward's reliability (``SensitivityConfig.prior_skill``,
+    off by default: measured on seeds 5-9 it did not lower the deviation, ``docs/cognition.md``).
 
     Each time the feedforward reads the earlier sessions' turn lean ``p`` for the place the robot
     reaches after the operator's response time (``predict(due_s, p)``), the prediction waits until
