@@ -89,3 +89,29 @@ def synthetic_session(
 @pytest.fixture
 def make_session():
     return synthetic_session
+
+
+# -- a throwaway PostgreSQL server (tests/_postgres.py), once per test session ----------------------
+@pytest.fixture(scope="session")
+def postgres():
+    """The server, or a skip naming what is missing; in CI (``CI`` or ``PACAVATAR_REQUIRE_POSTGRES``)
+    a failure instead, so the PostgreSQL tests can never quietly stop running there."""
+    import _postgres
+
+    reason = _postgres.unavailable()
+    if reason is not None:
+        if _postgres.required():
+            pytest.fail(f"PostgreSQL is required here (CI): {reason}")
+        pytest.skip(reason)
+    with _postgres.PostgresServer() as server:
+        yield server
+
+
+@pytest.fixture
+def pg_url(postgres, request):
+    """A new empty database on the session's server (one per test: nothing leaks between tests)."""
+    import re
+    import secrets
+
+    name = re.sub(r"[^a-z0-9_]", "_", request.node.name.lower())[:40] + "_" + secrets.token_hex(3)
+    return postgres.create_database(name)

@@ -139,6 +139,26 @@ def test_two_processes_record_at_once(tmp_path):
     eng.dispose()
 
 
+def test_a_patient_added_meanwhile_by_another_program(tmp_path, monkeypatch):
+    """Two sessions of a new patient recording at once: the other program inserts the patient
+    between this one's look-up and its insert; ``exist_ok`` then means "there already", not a
+    failed recording (on PostgreSQL the insert raises the unique-key violation)."""
+    eng = db.open_db(url(tmp_path))
+    store.add_patient(eng, "p1")
+    real = db.session
+
+    def blind(engine):  # a look-up that ran just before the other program's insert
+        s = real(engine)
+        s.get = lambda *a, **k: None
+        return s
+
+    monkeypatch.setattr(db, "session", blind)
+    assert store.add_patient(eng, "p1", exist_ok=True) is False
+    with pytest.raises(store.PatientError, match="exists already"):
+        store.add_patient(eng, "p1")
+    eng.dispose()
+
+
 def _fake_estimates(i):
     return {
         k: {"value": 0.05 + 0.001 * i, "ci95": [0.04 + 0.001 * i, 0.06 + 0.001 * i], "unit": "m"} for k in ESTIMATE_KEYS

@@ -80,7 +80,7 @@ def record_result(
         source=source,
         started_at=db.utcnow() - dt.timedelta(seconds=wall),  # the session started when it began running
     )
-    return f"patient:   {patient_id}, session {sid} in {db_url or db.default_url()}"
+    return f"patient:   {patient_id}, session {sid} in {db.shown_url(db_url)}"
 
 
 def _fmt(e: dict[str, Any]) -> str:

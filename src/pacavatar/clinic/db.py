@@ -10,7 +10,9 @@ that is not a database, is damaged, or holds tables that are not this schema rai
 SQLite is put in WAL mode (once the file is known to be ours) and every connection has a busy
 timeout, so two sessions recording at once (two processes) both get their rows in: writers wait
 for each other instead of failing. Two first runs migrating the same new file take turns on an
-exclusive lock of ``DB.lock`` beside it.
+exclusive lock of ``DB.lock`` beside it; on PostgreSQL they take turns on an advisory lock
+(``upgrade``). Both backends are tested for real (``tests/clinic/test_postgres.py`` starts a
+throwaway PostgreSQL server).
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ __all__ = [
     "UtcDateTime",
     "default_url",
     "open_db",
+    "shown_url",
 ]
 
 HEAD = "0002"
@@ -141,6 +144,16 @@ def default_url() -> str:
     return f"sqlite:///{Path(base) / 'pacavatar' / 'clinic.db'}"
 
 
+def shown_url(url: str | None) -> str:
+    """The database URL as it may be printed or logged: its password hidden
+    (``postgresql+psycopg://clinic:***@host/db``); the default URL when None."""
+    url = url or default_url()
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except ArgumentError:
+        return url
+
+
 def _sqlite_file(url: str) -> Path | None:
     u = make_url(url)
     if u.get_backend_name() != "sqlite" or not u.database or u.database == ":memory:":
@@ -173,13 +186,17 @@ def _engine(url: str) -> Engine:
         u = make_url(url)
     except ArgumentError:
         raise DbError(f"--db {url!r}: not a database URL (e.g. sqlite:///clinic.db)") from None
+    shown = shown_url(url)
     kw: dict[str, Any] = {}
     if u.get_backend_name() == "sqlite":
         kw["connect_args"] = {"timeout": BUSY_TIMEOUT_MS / 1000.0}
     try:
         eng = create_engine(u, **kw)
-    except (NoSuchModuleError, ImportError, ArgumentError) as exc:
-        raise DbError(f"--db {url!r}: cannot open ({exc})") from None
+    except ImportError as exc:  # the backend's driver: psycopg for postgresql+psycopg://
+        hint = " (pip install 'pacavatar[postgres]')" if u.get_backend_name() == "postgresql" else ""
+        raise DbError(f"--db {shown!r}: cannot open ({exc}){hint}") from None
+    except (NoSuchModuleError, ArgumentError) as exc:
+        raise DbError(f"--db {shown!r}: cannot open ({exc})") from None
     if u.get_backend_name() == "sqlite":
 
         @event.listens_for(eng, "connect")
@@ -201,11 +218,21 @@ def _alembic_config(conn: Any) -> Any:
     return cfg
 
 
+PG_MIGRATION_LOCK = 0x70616361  # "paca": the advisory lock key of a PostgreSQL database's migrations
+
+
 def upgrade(engine: Engine, revision: str = "head") -> None:
-    """Apply the shipped migrations up to ``revision`` (in one transaction)."""
+    """Apply the shipped migrations up to ``revision`` (in one transaction).
+
+    On PostgreSQL the transaction first takes an advisory lock, held until it commits: two
+    programs migrating a new database at once would otherwise both create the tables, and the
+    second would fail on the first's (``duplicate key ... pg_type_typname_nsp_index``). The one
+    that waited then reads the version the other committed and has nothing left to do."""
     from alembic import command
 
     with engine.begin() as conn:
+        if conn.dialect.name == "postgresql":
+            conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": PG_MIGRATION_LOCK})
         command.upgrade(_alembic_config(conn), revision)
 
 
@@ -213,7 +240,7 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
 def _migration_lock(path: Path | None) -> Iterator[None]:
     """One migrating process at a time on an SQLite file (its DDL commits statement by statement,
     so two first runs would trip over each other's tables): an exclusive lock on ``DB.lock``.
-    A server database migrates in one transaction and needs none."""
+    A server database migrates in one transaction, under an advisory lock on PostgreSQL (``upgrade``)."""
     if path is None:
         yield
         return
@@ -252,6 +279,7 @@ def _verify(engine: Engine) -> None:
 def open_db(url: str | None = None, *, create: bool = True) -> Engine:
     """An engine on a checked database at the newest schema (migrated if older)."""
     url = url or default_url()
+    shown = shown_url(url)
     path = _sqlite_file(url)
     if path is not None:
         _check_sqlite_file(path)
@@ -269,10 +297,11 @@ def open_db(url: str | None = None, *, create: bool = True) -> Engine:
         rev, tables = _current_revision(engine)
         if rev is None and tables - {"alembic_version"}:
             raise DbError(
-                f"{url}: holds tables ({', '.join(sorted(tables)[:5])}) but no pacavatar schema version; left untouched"
+                f"{shown}: holds tables ({', '.join(sorted(tables)[:5])}) but no pacavatar schema version; "
+                "left untouched"
             )
         if rev is not None and rev not in _known_revisions():
-            raise DbError(f"{url}: schema version {rev} is not one this program knows (written by a newer version?)")
+            raise DbError(f"{shown}: schema version {rev} is not one this program knows (written by a newer version?)")
         if rev == HEAD:
             _verify(engine)
         # Only now, the database being ours (or new), is anything written: WAL (persistent in the
@@ -288,7 +317,7 @@ def open_db(url: str | None = None, *, create: bool = True) -> Engine:
     except (OperationalError, DatabaseError) as exc:
         engine.dispose()
         msg = str(exc.orig) if getattr(exc, "orig", None) is not None else str(exc)
-        raise DbError(f"{url}: cannot use the database ({msg.splitlines()[0]}; left untouched)") from None
+        raise DbError(f"{shown}: cannot use the database ({msg.splitlines()[0]}; left untouched)") from None
     except DbError:
         engine.dispose()
         raise

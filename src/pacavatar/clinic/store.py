@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 
 from pacavatar.clinic import db
 from pacavatar.clinic.assessment import (
@@ -58,12 +59,19 @@ def check_patient_id(pid: str) -> str:
 def add_patient(engine: Any, pid: str, name: str = "", notes: str = "", exist_ok: bool = False) -> bool:
     """Add a patient; False when it was there already (and ``exist_ok``)."""
     check_patient_id(pid)
-    with db.session(engine) as s, s.begin():
-        if s.get(db.Patient, pid) is not None:
-            if exist_ok:
-                return False
-            raise PatientError(f"patient {pid!r} exists already")
-        s.add(db.Patient(id=pid, name=name, notes=notes, created_at=db.utcnow()))
+    try:
+        with db.session(engine) as s, s.begin():
+            if s.get(db.Patient, pid) is not None:
+                if exist_ok:
+                    return False
+                raise PatientError(f"patient {pid!r} exists already")
+            s.add(db.Patient(id=pid, name=name, notes=notes, created_at=db.utcnow()))
+    except IntegrityError:
+        # Another program added the same patient between the look-up and the insert (two sessions
+        # of a new patient recording at once, on a server database).
+        if exist_ok:
+            return False
+        raise PatientError(f"patient {pid!r} exists already") from None
     return True
 
 

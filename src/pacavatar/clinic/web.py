@@ -310,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pacavatar: error: cannot listen on {args.host}:{args.port} ({exc.strerror or exc})", file=sys.stderr)
         return 2
     guard.bind(args.host, server.port)
-    print(f"clinic: {server.url} (database {args.db or db.default_url()}); Ctrl-C stops", flush=True)
+    print(f"clinic: {server.url} (database {db.shown_url(args.db)}); Ctrl-C stops", flush=True)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
