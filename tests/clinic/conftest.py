@@ -51,7 +51,7 @@ def synthetic_session(
     }
     cmd = np.zeros((len(ts), 2))
     for t0, p, _dur in phases[1:-1]:
-        m = ts >= t0 + (reaction_s if p != "neutral" else 0.0)
+        m = ts >= t0 + reaction_s  # every cue, neutral too, is acted on after the reaction time
         cmd[m] = target[p]
     settle = phases[-2][0] + phases[-2][2] + reaction_s
     cmd[ts >= settle] = 0.0

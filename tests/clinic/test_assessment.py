@@ -132,3 +132,17 @@ def test_two_holds_of_each_lean_halve_the_sways_share_and_the_ci_covers_the_trut
     rms2, rms1 = np.sqrt(np.mean(np.square(two))), np.sqrt(np.mean(np.square(one)))
     assert rms2 < 0.85 * rms1, (rms2, rms1)
     assert np.mean(covered) >= 0.85, np.mean(covered)
+
+
+def test_a_slow_lean_is_fitted_until_the_operator_reacts_to_the_next_cue(make_session, monkeypatch):
+    """A slow side (time constant 0.75 s, reaction 0.36 s) is still approaching its lean when the
+    2.5-s phase ends (2.9 time constants in): the operator keeps leaning until they react to the
+    next cue, and the fit window runs that far, so the approach is seen to its end. Cut at the
+    phase's end, the fit read the position there, about 5 % short of the lean."""
+    rom = (0.06, 0.045, 0.03, 0.06)
+    data = make_session(seed=5, drive_s=5.0, rom=rom, holds=2, reaction_s=0.36, tau_s=0.75, sway_m=0.0003)
+    err = _rom_errors(assessment.assess(data), rom)
+    assert np.abs(err).max() < 0.02, err
+    monkeypatch.setattr(assessment, "REACTION_MARGIN_S", 99.0)  # no window past the phase's end
+    old = _rom_errors(assessment.assess(data), rom)
+    assert old.mean() < -0.03, old

@@ -11,9 +11,11 @@ Estimators (``docs/assessment.md`` has the definitions and the validation):
   already runs (no extra step): for each cue (forward, back, left, right, back to neutral) the CoG
   along the cued axis is fitted by a dead time then a first-order approach,
   ``x(t) = c`` before ``t_cue + d``, ``c + A (1 - exp(-(t - t_cue - d) / tau))`` after
-  (least squares; ``c`` and ``A`` linear, ``d`` and ``tau`` on a grid). ``d`` is the reaction
+  (least squares; ``c`` and ``A`` linear, ``d`` and ``tau`` on a grid), from the cue until the
+  operator reacts to what is asked next (the lean is held until then: the next movement's fitted
+  dead time after the phase's end, less 50 ms). ``d`` is the reaction
   time (cue to movement onset), ``c + A`` the position reached (or, when the approach is not over
-  three time constants before the phase ends, the fit at the phase's end); the range of motion in a direction
+  three time constants before the window ends, the fit at its end); the range of motion in a direction
   is the reached position minus the neutral posture (the mean CoG of the neutral phase). CIs:
   a moving-block bootstrap of each fit's residuals (and, for the reaction time, over the cues);
   for the range, plus the sway's offset of both positions (parametric, from the measured sway).
@@ -246,17 +248,51 @@ many time constants after the onset); otherwise extrapolating it would guess, so
 where the fit is at the phase's end (what was reached), flagged."""
 
 
+REACTION_MARGIN_S = 0.05
+"""How much before the fitted onset of the next movement a lean's fit window stops (the onset is
+fitted to 1 ms, but the 100 Hz samples and the sway blur it by a few tens of ms)."""
+
+
+def _held_after_cue(data: SessionData) -> dict[float, float]:
+    """For each cued lean (keyed by its cue time): how long after the lean's phase ends the
+    posture still heads for the lean. The operator keeps the lean until they react to what is
+    asked next (the next cue, or neutral when the last lean's phase is over and the script settles),
+    its dead time later: fitted on the next movement along the lean's axis, less a margin. A slow
+    side needs that data: its approach is still going on when the phase ends."""
+    out: dict[float, float] = {}
+    for i, (t_cue, phase, dur) in enumerate(data.phases[:-1]):
+        if phase not in CUE_AXIS:
+            continue
+        t_next, _nxt, ndur = data.phases[i + 1]
+        t_end = min(t_next, t_cue + dur) if math.isfinite(dur) else t_next
+        if t_end < t_next:  # the settling after the last lean: neutral is asked at the phase's end
+            t_stop = t_next
+        else:
+            t_stop = t_next + (ndur if math.isfinite(ndur) else 3.0)
+            if i + 2 < len(data.phases):
+                t_stop = min(t_stop, data.phases[i + 2][0])
+        S = data.seated(t_end - 0.3, t_stop)
+        if len(S) < 20:
+            continue
+        d = _step_fit(S[:, 0] - t_end, S[:, 1 + CUE_AXIS[phase][0]], _D_GRID, _TAU_GRID)[0]
+        if math.isfinite(d):
+            out[t_cue] = max(0.0, d - REACTION_MARGIN_S)
+    return out
+
+
 def _fit_cues(data: SessionData, rng: np.random.Generator) -> list[CueFit]:
     fits: list[CueFit] = []
     block = max(3, int(0.3 * data.mat_rate_hz))
+    held = _held_after_cue(data)
     for i, (t_cue, phase, dur) in enumerate(data.phases):
         if phase not in CUE_AXIS:
             continue
         axis = CUE_AXIS[phase][0]
-        # The phase ends at its duration (the session asks for neutral right after the last lean).
+        # The phase ends at its duration (the session asks for neutral right after the last lean),
+        # but the lean is held until the operator reacts to the next cue.
         t_next = data.phases[i + 1][0] if i + 1 < len(data.phases) else math.inf
         t_end = min(t_next, t_cue + dur) if math.isfinite(dur) else t_next
-        S = data.seated(t_cue - 0.3, t_end)
+        S = data.seated(t_cue - 0.3, t_end + held.get(t_cue, 0.0))
         if len(S) < 20:
             continue
         t = S[:, 0] - t_cue

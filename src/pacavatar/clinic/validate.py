@@ -275,7 +275,7 @@ has the code, `src/pacavatar/record/tremor.py` the tremor test (the session repo
 | key | unit | estimator | 95 % CI |
 |---|---|---|---|
 | `reaction_time_s` | s | from the calibration the session already runs (no extra step, no change to its script): the display cues each lean (forward, back, left, right); per cue the CoG along the cued axis is fitted by least squares with a dead time `d` then a first-order approach, `c + A (1 - exp(-(t - t_cue - d)/tau))`. The reaction time is the mean `d` over the cues (cue to movement onset) | moving-block bootstrap of each fit's residuals, resampled over the cues |
-| `rom_forward_m`, `rom_back_m`, `rom_left_m`, `rom_right_m` | m | the same fits (each lean is held twice, `session.calib_lean_holds`): the mean over a lean's holds of the position reached (`c + A`) minus the neutral posture on that axis: the mean CoG over every stretch of the calibration the cues hold the posture at neutral on both axes (the two neutral phases but the first 0.5 s, the settling after the last lean), each from the end of the movement back to neutral (its dead time + 3 time constants, fitted on the return itself) | the residual bootstrap averaged over the holds, plus the sway: the larger of the measured sway and the spread between a lean's holds over √holds, and the measured sway over √(neutral stretches) |
+| `rom_forward_m`, `rom_back_m`, `rom_left_m`, `rom_right_m` | m | the same fits (each lean is held twice, `session.calib_lean_holds`), each over its phase and on until the operator reacts to what is asked next (the lean is held until then: the next movement's fitted dead time, less 50 ms), so a slow side's approach is seen to its end: the mean over a lean's holds of the position reached (`c + A`) minus the neutral posture on that axis: the mean CoG over every stretch of the calibration the cues hold the posture at neutral on both axes (the two neutral phases but the first 0.5 s, the settling after the last lean), each from the end of the movement back to neutral (its dead time + 3 time constants, fitted on the return itself) | the residual bootstrap averaged over the holds, plus the sway: the larger of the measured sway and the spread between a lean's holds over √holds, and the measured sway over √(neutral stretches) |
 | `tremor_hz`, `tremor_amplitude_m` (and per axis `tremor_amplitude_x_m`, `tremor_amplitude_y_m`) | Hz, m | averaged Hann periodograms (2.56 s windows, linear detrend) per axis over the neutral phase and the driving — the voluntary-movement spectrum. Frequency: the excess-power centroid within ±0.6 Hz of the peak; amplitude: `sqrt(2 · excess power within ±1 Hz)` per axis (the peak amplitude of the equivalent sinusoid), combined as `sqrt(ax² + ay²)` | bootstrap over the windows |
 | `sway_rms_m` | m | per-axis RMS of the CoG about its mean over the neutral phase (all but its first 0.5 s), low-passed at 2 Hz so a tremor is not counted as sway | moving-block bootstrap |
 | `steering_consistency` | 1 | a growing neural gas (the action GNG of the cognitive platform, 20 units) learns the first half of the driving leans `(nx, ny)`; consistency is `1 − RMS quantisation error / RMS spread` of the second half: 1 when the later leans are the repertoire learnt earlier, 0 when no better than their mean | bootstrap over 1 s blocks |
@@ -316,6 +316,21 @@ DOC_TAIL = """
   leans along the other axis as neutral (the reference before, biased by the crosstalk below)
   gives a slightly smaller RMS on these seeds (4.5 %, 3 misses): more neutral data outweighs
   a bias of about 1 % here, but the bias grows with the crosstalk of a real seat and mattress.
+* **Range of motion: the slow side.** Toward a hemiparetic side the posture moves with a time
+  constant of 0.7 s (0.33 s / 0.45), so 0.36 s of reaction and three time constants (2.6 s) do not
+  fit in a 2.5-s hold; the simulated person's other leans slow down too while the posture still
+  settles toward that side. Such a hold was cut at the phase's end and read where the approach was
+  then, about 5 % of the movement short (a lean starting from the opposite lean moves 13 cm: 8 mm
+  short of a 5.7 cm back range). But the operator keeps the lean until they react to the next cue:
+  the fit now runs until the next movement's fitted onset (less 50 ms), which completes most slow
+  approaches. Measured on unseen seeds (hemiparesis 10-17 and every profile 10-13, the calibration
+  alone, 128 ranges): RMS error 4.85 → 4.69 %, mean −0.87 → −0.34 %, ranges off by more than 10 %
+  9 → 7; without sway (the hemiparesis profile with `sway_rms_m = 0`, seeds 0-1) RMS 2.35 → 1.28 %,
+  mean −1.66 → +0.33 %. Tried and dropped: one time constant shared by a lean's holds (the holds
+  differ: 0.30 and 0.71 s for the same back lean), a lower completion threshold (extrapolating
+  from two time constants: RMS 6.2 → 7.6 % on the hemiparesis seeds), and adding back the fitted
+  tail of a slow return to the neutral stretch after it (it removes a +1.5 % bias without sway but
+  adds as much noise with it). What is left is the sway: 4 mm on a 3 cm weak-side range.
 * **Range of motion: the crosstalk (the -2.7 % forward bias).** The mattress is not separable:
   a full lateral lean moves the measured centre forward by 1-4 mm on the simulated seat (the
   seat's pressure runs past the grid's side edge). The neutral reference counted the lateral
