@@ -216,6 +216,9 @@ def test_patients_command(tmp_path, capsys):
     eng.dispose()
     assert patients_main(["list", "--db", u]) == 0
     assert "Ana" in capsys.readouterr().out
+    assert patients_main(["show", "p1", "--db", u]) == 0
+    show = capsys.readouterr().out.splitlines()
+    assert show[0] == "patient p1 (Ana)" and len(show) == 2 + 3 and all("3.0" in line for line in show[2:])
     assert patients_main(["assess", "p1", "--json", "--db", u]) == 0
     js = json.loads(capsys.readouterr().out)
     for k in ESTIMATE_KEYS:
