@@ -158,10 +158,8 @@ def main(argv: list[str] | None = None) -> int:
                 _fill(pg, n, estimates)
                 w, c = _time_assessment(pg, n, args.repeat)
             ok &= w <= GOAL_S
-            rows.append(
-                (f"assessment(), PostgreSQL {re.findall(r'[0-9.]+', server.version)[0]}", f"{w * 1000:.1f}", f"{c * 1000:.1f}",
-                 "yes" if w <= GOAL_S else "NO")
-            )  # fmt: skip
+            name = f"assessment(), PostgreSQL {re.findall(r'[0-9.]+', server.version)[0]}"
+            rows.append((name, f"{w * 1000:.1f}", f"{c * 1000:.1f}", "yes" if w <= GOAL_S else "NO"))
         else:
             rows.append(("assessment(), PostgreSQL", "—", "—", f"not run: {why}"))
         w, c = _time_command(sq, n, args.repeat)
@@ -170,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
         met = "yes (cpu)" if c <= GOAL_S else "NO"
         rows.append(("patients assess --json (command), SQLite", f"{w * 1000:.0f}", f"{c * 1000:.0f}", met))
     rows.append(("peer: the estimates recomputed, per session x n", "—", f"{recompute_cpu * 1000:.0f}", "—"))
-    print(f"\nassess over {n} sessions of one patient (the fastest of {args.repeat}; goal <= {GOAL_S:g} s: wall, the command's CPU)\n")
+    print(f"\nassess over {n} sessions of one patient (the fastest of {args.repeat})")
+    print(f"goal <= {GOAL_S:g} s: wall in-process, CPU for the command\n")
     hdr = f"{'':52s} {'wall ms':>9s} {'cpu ms':>9s}  goal met"
     print(hdr)
     print("-" * len(hdr))
