@@ -150,7 +150,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if getattr(args, "patient", None):  # issue 12: the session into the clinic database
         from pacavatar.clinic.cli import record_result
 
-        print(record_result(args.db, args.patient, result, report, source="demo"))
+        print(record_result(args.db, args.patient, result, report, source="demo", model_dir=args.model))
     if args.model:
         print(f"model:     {args.model}")
     if sc is not None:

@@ -200,3 +200,21 @@ def test_experiment_records_every_session_one_patient_per_profile(tmp_path, caps
     assert all(r.profile == "healthy" and r.duration_s == 20 for r in rows)
     assert all(r.estimates["rom_forward_m"]["value"] > 0 for r in rows)
     eng.dispose()
+
+
+def test_the_model_folder_is_recorded_with_the_session(tmp_path):
+    """The issue's "the paths of its recording, report and model folder": the hook stores the
+    program's --model folder (the operator's dest is model_dir), resolved."""
+    import argparse
+    import types
+
+    from pacavatar.clinic.hooks import PatientRecording
+
+    u = f"sqlite:///{tmp_path / 'c.db'}"
+    args = argparse.Namespace(patient="m1", db=u, model_dir=str(tmp_path / "models" / "m1"))
+    result = types.SimpleNamespace(metrics=None, mcap_path=None, config={"session": {"seed": 3}}, wall_s=1.0)
+    assert "patient:   m1, session 1" in PatientRecording("watch").finished(args, result)
+    eng = db.open_db(u)
+    (r,) = store.patient_sessions(eng, "m1")
+    assert r.model_dir == str((tmp_path / "models" / "m1").resolve()) and r.source == "watch" and r.seed == 3
+    eng.dispose()

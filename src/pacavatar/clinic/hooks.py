@@ -58,7 +58,8 @@ class PatientRecording:
             settings = to_dict(result.config)
             settings["session"] = {**settings.get("session", {}), "duration_s": round(result.wall_s, 3)}
             result = dataclasses.replace(result, config=settings)
-        return record_result(args.db, args.patient, result, source=self.source)
+        model_dir = getattr(args, "model_dir", None) or getattr(args, "model", None)  # operator --model DIR
+        return record_result(args.db, args.patient, result, source=self.source, model_dir=model_dir)
 
 
 def experiment_patient(patient: str, profile: str) -> str:
