@@ -60,7 +60,9 @@ def test_too_short_a_session_says_so():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["healthy_fixed", "essential_tremor_fixed", "slow_reaction_fixed"])
+@pytest.mark.parametrize(
+    "name", ["healthy_fixed", "essential_tremor_fixed", "slow_reaction_fixed", "hemiparesis_fixed", "reduced_rom_fixed"]
+)
 def test_simulated_patients_with_fixed_parameters(name):
     path = next(p for p in validate.profiles() if p.stem == name)
     res = validate.run_one(str(path), 0, 60.0)  # 30 s of calibration, 30 s of driving
