@@ -26,7 +26,7 @@ from pacavatar.nodes.watch import PacedSession, WatchConfig, make_hub
 from pacavatar.ui.server import ServerThread, create_app
 
 VIEW = {"width": 1600, "height": 900}
-SPEED = 0.5
+SPEED = 1.0
 T = 20.0  # seconds for a dwell to happen: on a loaded machine a stalled session loses the gaze and the dwell restarts
 
 pytestmark = [
@@ -43,8 +43,9 @@ def watched():
             duration_s=90.0, devices="sim", run_slam=False, run_cognition=False, gaze="none", calib_lean_holds=1
         )
     )
-    # half real time: the page, the server and the session share two loaded cores in CI; in session
-    # time the pointer then samples at ~100 Hz, and every dwell time is as the patient would have it
+    # real time: the test is ``realtime`` and runs alone (conftest.py), so the page, the server and the
+    # session have the two cores to themselves (it passed with a third process spinning on one core);
+    # the pointer samples at ~50 Hz of session time, and every dwell time is as the patient would have it
     watch = WatchConfig(gaze="mouse", port=0, speed=SPEED)
     hub = make_hub(cfg, watch)
     paced = PacedSession(Session(cfg), hub, watch)
