@@ -11,9 +11,7 @@ runs alone: no other test runs beside it on another worker. Every test of a ``te
 ``test_guardian*.py``, ``test_check_*.py`` or ``test_*_check.py`` file is ``realtime`` unmarked. The workers
 share a readers-writer lock (two ``flock`` files in the run's temporary folder): an ordinary test
 holds it shared, a realtime one exclusively, and a waiting realtime test holds the turnstile so
-that no new ordinary test starts before it. The realtime tests are scheduled last, in one block, so
-that the run drains the other worker once, not before each of them. In one process (no ``-n``)
-nothing changes.
+that no new ordinary test starts before it. In one process (no ``-n``) nothing changes.
 """
 
 from __future__ import annotations
@@ -44,11 +42,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if _realtime_file(item.path.name):
             item.add_marker(pytest.mark.realtime)
-    if "PYTEST_XDIST_WORKER" in os.environ:
-        # the realtime tests last, in their order: each one interleaved among ordinary tests made the
-        # other worker drain and idle first; in one block the run drains once (every worker collects
-        # the same order, as xdist requires)
-        items.sort(key=lambda item: item.get_closest_marker("realtime") is not None)
 
 
 @contextlib.contextmanager
