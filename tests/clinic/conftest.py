@@ -115,3 +115,12 @@ def pg_url(postgres, request):
 
     name = re.sub(r"[^a-z0-9_]", "_", request.node.name.lower())[:40] + "_" + secrets.token_hex(3)
     return postgres.create_database(name)
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def any_db_url(request, tmp_path):
+    """A new empty database, on SQLite and on the throwaway PostgreSQL server: a test of what both
+    must do alike is written once."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'c.db'}"
+    return request.getfixturevalue("pg_url")

@@ -40,8 +40,8 @@ def test_default_url_is_under_the_data_folder(monkeypatch, tmp_path, capsys):
     assert str(tmp_path / "xdg" / "pacavatar" / "clinic.db") in capsys.readouterr().out.replace("\n", "")
 
 
-def test_a_database_at_migration_1_with_data_is_migrated(tmp_path):
-    u = url(tmp_path)
+def test_a_database_at_migration_1_with_data_is_migrated(any_db_url):
+    u = any_db_url
     eng = db._engine(u)
     db.upgrade(eng, "0001")
     now = dt.datetime(2026, 1, 5, 10, 0, tzinfo=dt.UTC)
@@ -60,10 +60,11 @@ def test_a_database_at_migration_1_with_data_is_migrated(tmp_path):
     cols = {c["name"] for c in __import__("sqlalchemy").inspect(eng).get_columns("sessions")}
     assert "estimates" not in cols
     eng.dispose()
-    eng = db.open_db(u)  # migrates
+    eng = db.open_db(u)  # migrates 0001 -> head
     assert db._current_revision(eng)[0] == db.HEAD
     rows = store.patient_sessions(eng, "p7")
     assert len(rows) == 1 and rows[0].metrics == {"rms_m": 0.04} and rows[0].recording_path == "/r/s.mcap"
+    assert rows[0].started_at == now
     assert rows[0].estimates is None and rows[0].model_dir == ""
     a = store.assessment(eng, "p7")
     assert a["latest"]["estimates"]["rom_forward_m"]["value"] is None

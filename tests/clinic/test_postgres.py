@@ -1,7 +1,8 @@
 """The clinic database on a real PostgreSQL server (issue 12: "a clinic can point ``--db`` at
-PostgreSQL"): the migrations from empty and from an older revision, a database that is not ours
-left untouched, recording sessions with their estimates, two processes recording at once (both
-migrating a new database), ``patients assess --json``, ``export --csv`` and the web view's pages.
+PostgreSQL"): the migrations from empty (from an older revision: test_db.py, on both databases),
+a database that is not ours left untouched, recording sessions with their estimates, two processes
+recording at once (both migrating a new database), ``patients assess --json``, ``export --csv``
+and the web view's pages.
 
 The server is a throwaway one (``tests/_postgres.py``), started once per test session on
 127.0.0.1; each test gets a new empty database on it. Where no PostgreSQL server binaries are
@@ -37,35 +38,6 @@ def test_a_new_database_is_migrated_from_empty_to_the_newest_schema(pg_url):
     eng.dispose()
     eng = db.open_db(pg_url)  # a second opening changes nothing
     assert db._current_revision(eng)[0] == db.HEAD
-    eng.dispose()
-
-
-def test_a_database_at_migration_1_with_data_is_migrated(pg_url):
-    eng = db._engine(pg_url)
-    db.upgrade(eng, "0001")
-    now = dt.datetime(2026, 1, 5, 10, 0, tzinfo=dt.UTC)
-    with eng.begin() as c:
-        c.execute(text("INSERT INTO patients (id, name, notes, created_at) VALUES ('p7', 'Ana', '', :t)"), {"t": now})
-        c.execute(
-            text(
-                "INSERT INTO sessions (patient_id, started_at, source, scenario, profile, seed, duration_s, settings,"
-                " calibration, metrics, recording_path, report_path)"
-                " VALUES ('p7', :t, 'demo', 'default course', 'healthy', 3, 60, '{}', '{}', :m,"
-                " '/r/s.mcap', '/r/report.html')"
-            ),
-            {"t": now, "m": json.dumps({"rms_m": 0.04})},
-        )
-    assert "estimates" not in {c["name"] for c in inspect(eng).get_columns("sessions")}
-    eng.dispose()
-    eng = db.open_db(pg_url)  # migrates 0001 -> head
-    assert db._current_revision(eng)[0] == db.HEAD
-    (r,) = store.patient_sessions(eng, "p7")
-    assert r.metrics == {"rms_m": 0.04} and r.recording_path == "/r/s.mcap" and r.started_at == now
-    assert r.estimates is None and r.model_dir == ""
-    note = store.assessment(eng, "p7")["latest"]["estimates"]["rom_forward_m"]["note"]
-    assert "not estimated" in note
-    store.record_session(pg_url, "p7", config={"session": {"seed": 1}}, source="test")
-    assert len(store.patient_sessions(eng, "p7")) == 2
     eng.dispose()
 
 
