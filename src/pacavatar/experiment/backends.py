@@ -69,7 +69,6 @@ _SESSION_MODULES = (
     "pacavatar.perceive.slam.slam",
     "pacavatar.devices.gaze.sim",
     "pacavatar.nodes.model_store",
-    "sklearn.neighbors",
 )
 
 
@@ -79,10 +78,7 @@ def preload() -> None:
     ~0.85 s when it calls them). With a cold cache nothing is compiled here: the session's own
     parallel warm-up (``pacavatar.jit``) compiles what it needs."""
     for name in _SESSION_MODULES:
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            continue  # not in this build: the worker imports it (or fails) itself
+        importlib.import_module(name)  # a worker without the project fails here (RayBackend.start says so)
     from pacavatar import jit
 
     entries = jit.load_kernel_list()
