@@ -59,6 +59,9 @@ class SessionConfig:
     pose_rate_hz: float = 50.0
     devices: str = "emulated"  # "emulated": real drivers over byte-exact emulators; "sim": direct
     record_camera: bool = True
+    # the lockstep session makes each camera frame on a worker thread (the second core) and hands it
+    # out one frame period after its capture time (devices/camera/pipelined.py); False: inline, no latency
+    camera_pipeline: bool = True
     gaze: str = "sim"  # the eye tracker watching the display: "sim" (the simulated patient) or "none"
     run_slam: bool = True  # SLAM on the lidar stream, on the robot side
     run_cognition: bool = True  # the cognitive platform on the operator side

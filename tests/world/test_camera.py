@@ -163,3 +163,19 @@ def test_save_a_frame_to_look_at(tmp_path: Path):
     path = tmp_path / "camera.png"
     plt.imsave(path, np.concatenate(frames, axis=1))
     assert path.stat().st_size > 10_000
+
+
+def test_a_prepared_frame_is_the_frame_of_its_moment():
+    """``prepare_camera`` takes the pose and the noise now; made later (after the robot moved, on
+    another thread's schedule), it is the same bytes ``render_camera`` gave at that moment."""
+    sc = load_scenario(None)
+    a, b = World(sc, seed=3), World(sc, seed=3)
+    now = a.render_camera()
+    later = b.prepare_camera()
+    b.body.drive_pwm(200, 150)
+    b.step(0.5)
+    np.testing.assert_array_equal(later(), now)
+    # the noise seed was drawn at prepare time: the next frames agree as well
+    a.body.drive_pwm(200, 150)
+    a.step(0.5)
+    np.testing.assert_array_equal(a.render_camera(), b.render_camera())

@@ -184,10 +184,12 @@ def _camera_sim(ctx: DeviceContext, arg: str) -> Camera:
     from pacavatar.devices.camera.sim import SimCamera, SimCameraConfig
 
     s = ctx.config.session
+    world = ctx.need("world")
     return SimCamera(
-        ctx.need("world").render_camera,
+        world.render_camera,
         ctx.clock,
         SimCameraConfig(rate_hz=s.camera_rate_hz, jpeg_quality=s.jpeg_quality),
+        prepare=world.prepare_camera,
     )
 
 

@@ -31,6 +31,8 @@ from pacavatar.bus import keys
 from pacavatar.bus.local import LocalBus
 from pacavatar.clock import SimClock
 from pacavatar.config import SystemConfig, to_dict, to_toml
+from pacavatar.devices.camera.pipelined import PipelinedCamera
+from pacavatar.devices.camera.sim import SimCamera
 from pacavatar.jit import warm_in_background
 from pacavatar.msgs import ControlRequest, Event, EventKind, Phase
 from pacavatar.nodes.assembly import (
@@ -143,6 +145,8 @@ class Session:
             model=self.model,
         )
         self.robot = self.robot_side.node
+        if sc.camera_pipeline and isinstance(self.robot.camera, SimCamera) and self.robot.camera.prepares:
+            self.robot.camera = PipelinedCamera(self.robot.camera)  # frames made on the second core
         self.operator = self.operator_side.node
         self.patient = self.operator_side.patient
         self.cognition = self.operator_side.cognition

@@ -34,6 +34,7 @@ import math
 import os
 import queue
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -355,13 +356,26 @@ class CameraRenderer:
         noise (``None``: no noise). On a machine with a second core the lower rows render on a
         helper thread meanwhile (the kernel releases the GIL; every pixel is independent of the
         others, so the frame is the same bytes either way)."""
+        return self.prepare(x_m, y_m, theta_rad, rng)()
+
+    def prepare(
+        self, x_m: float, y_m: float, theta_rad: float, rng: np.random.Generator | None = None, rows_helper: bool = True
+    ) -> Callable[[], np.ndarray]:
+        """What ``render`` does, in two steps: the pose and the noise seed (the one draw from
+        ``rng``) are taken now, the frame is made when the returned function is called, on any
+        thread, at any later time, the same bytes as ``render`` gives now. ``rows_helper``
+        False: all rows on the calling thread (a caller already off the main thread)."""
+        noise = rng is not None
+        seed = int(rng.integers(1, 2**62)) if rng is not None else 1
+        x, y, th = float(x_m), float(y_m), float(theta_rad)
+        return lambda: self._make(x, y, th, noise, seed, rows_helper)
+
+    def _make(self, x: float, y: float, th: float, noise: bool, seed: int, rows_helper: bool) -> np.ndarray:
         m = self.model
         H = m.height_px
         out = np.empty((H, m.width_px, 3), dtype=np.uint8)
-        sigma = self._noise_sigma if rng is not None else 0.0
-        seed = int(rng.integers(1, 2**62)) if rng is not None else 1
+        sigma = self._noise_sigma if noise else 0.0
         sc = self.scenario
-        x, y, th = float(x_m), float(y_m), float(theta_rad)
         # only the cliff spots the camera can see (within its farthest floor point) are drawn
         spots = self._cliff_spots
         if len(spots):
@@ -412,7 +426,7 @@ class CameraRenderer:
             seed,
         )
         buf = np.empty((H, m.width_px, 3), dtype=np.float32)  # the rows before noise and rounding
-        helper = _helper()
+        helper = _helper() if rows_helper else None
         if helper is None or not helper.lock.acquire(blocking=False):  # one core, or in use by another render
             _render(out, buf, 0, H, *args)
             return out

@@ -19,6 +19,7 @@ alone, stays the same; ``repeat = 0`` is what the seed always gave.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -239,6 +240,13 @@ class World:
         x, y, th = self.body.pose
         rng = self._rngs[2] if self.config.camera_noise else None
         return self._renderer.render(x, y, th, rng)
+
+    def prepare_camera(self) -> Callable[[], np.ndarray]:
+        """``render_camera`` in two steps (``CameraRenderer.prepare``): the pose and the noise are
+        taken now; the returned function makes that frame later, on another thread (all its rows)."""
+        x, y, th = self.body.pose
+        rng = self._rngs[2] if self.config.camera_noise else None
+        return self._renderer.prepare(x, y, th, rng, rows_helper=False)
 
     # --- maps for the cognitive platform ---------------------------------------------------
 

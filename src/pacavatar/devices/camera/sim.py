@@ -19,7 +19,7 @@ from pacavatar.devices.camera.base import Camera
 from pacavatar.devices.camera.jpeg import check_jpeg_settings, encode_rgb_jpeg
 from pacavatar.msgs import CameraFrame
 
-__all__ = ["SimCamera", "SimCameraConfig"]
+__all__ = ["PendingFrame", "SimCamera", "SimCameraConfig"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +34,15 @@ class SimCameraConfig:
     include_rgb: bool = True
 
 
+@dataclass(frozen=True, slots=True)
+class PendingFrame:
+    """A frame that is due (``SimCamera.take``): its time and number, and ``make()`` -> the RGB image."""
+
+    t_s: float
+    seq: int
+    make: Callable[[], np.ndarray]
+
+
 class SimCamera(Camera):
     name = "camera.sim"
 
@@ -42,6 +51,7 @@ class SimCamera(Camera):
         render: Callable[[], np.ndarray],
         clock: Clock,
         config: SimCameraConfig | None = None,
+        prepare: Callable[[], Callable[[], np.ndarray]] | None = None,
     ) -> None:
         super().__init__()
         self.config = config or SimCameraConfig()
@@ -49,6 +59,7 @@ class SimCamera(Camera):
         if self.config.rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
         self._render = render
+        self._prepare = prepare  # render in two steps (World.prepare_camera): see take()
         self._clock = clock
         self._connected = False
         self._seq = 0
@@ -67,7 +78,20 @@ class SimCamera(Camera):
     def stats(self) -> dict[str, float]:
         return dict(self._stats)
 
+    @property
+    def prepares(self) -> bool:
+        """Whether ``take()`` fixes what the frame shows (built with ``prepare``), so ``finish`` may
+        make it later on another thread (``pipelined.py``)."""
+        return self._prepare is not None
+
     def read(self) -> CameraFrame | None:
+        pending = self.take()
+        return None if pending is None else self.finish(pending)
+
+    def take(self) -> PendingFrame | None:
+        """``read()``'s first half, on the caller's thread: None when no frame is due, else the
+        frame due now, its time, number and what it shows taken now (the pose and noise, with
+        ``prepare``), made by ``finish``."""
         if not self._connected:
             return None
         now = self._clock.now()
@@ -79,20 +103,26 @@ class SimCamera(Camera):
             return None
         self._stats["skipped"] += slot - self._next_slot
         self._next_slot = slot + 1
-        rgb = self._render()
+        self._seq += 1
+        self._stats["frames"] += 1
+        make = self._prepare() if self._prepare is not None else self._render
+        return PendingFrame(t_s=now, seq=self._seq, make=make)
+
+    def finish(self, pending: PendingFrame) -> CameraFrame:
+        """``read()``'s second half: render and encode the frame ``take()`` returned (thread-safe:
+        it touches nothing of the camera's but its settings)."""
+        rgb = pending.make()
         if not (isinstance(rgb, np.ndarray) and rgb.ndim == 3 and rgb.shape[2] == 3 and rgb.dtype == np.uint8):
             raise ValueError(
                 f"render() must return an (h, w, 3) uint8 RGB image, got "
                 f"{getattr(rgb, 'shape', None)} {getattr(rgb, 'dtype', type(rgb).__name__)}"
             )
         h, w = rgb.shape[:2]
-        self._seq += 1
-        self._stats["frames"] += 1
         return CameraFrame(
-            t_s=now,
+            t_s=pending.t_s,
             width=w,
             height=h,
             jpeg=encode_rgb_jpeg(rgb, self.config.jpeg_quality, self.config.jpeg_subsampling),
             rgb=rgb.copy() if self.config.include_rgb else None,
-            seq=self._seq,
+            seq=pending.seq,
         )

@@ -10,8 +10,8 @@ the frame is made on the other core while the loop runs. A frame nobody read bef
 is counted in ``stats()["overwritten"]``; a ``read()`` of the inner camera that raises is counted
 (``read_errors``), reported once as a ``camera.error`` event per run of failures, and retried.
 
-The lockstep session keeps the camera inline: there the frame must reach the patient at its own
-simulated instant, and the next task needs it.
+The lockstep session has its own version on the simulated clock (``pipelined.py``: each frame
+made on a worker while the session steps on, handed out one frame period after it was taken).
 """
 
 from __future__ import annotations
