@@ -42,15 +42,40 @@ class LineScore:
         return dict(self.__dict__)
 
 
+def detrend_linear(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """``x`` minus its least-squares straight line along ``axis`` (what ``scipy.signal.detrend``
+    with ``type="linear"`` gives, to rounding; numpy only: importing scipy.signal costs the report
+    a quarter of its time)."""
+    xm = np.moveaxis(np.asarray(x, dtype=float), axis, -1)
+    n = xm.shape[-1]
+    out = xm - xm.mean(axis=-1, keepdims=True)
+    if n > 1:
+        t = np.arange(n, dtype=float) - 0.5 * (n - 1)  # centred: the slope fit is independent of the mean
+        out = out - (out @ t)[..., None] / float(t @ t) * t
+    return np.moveaxis(out, -1, axis)
+
+
+def welch_psd(x: np.ndarray, fs_hz: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """Welch's one-sided power spectral density (``scipy.signal.welch`` with its defaults and
+    ``detrend="linear"``: periodic Hann window, half-overlapping segments, each detrended, density
+    scaling, the mean over segments), in numpy. ``nperseg <= len(x)``."""
+    x = np.asarray(x, dtype=float)
+    step = nperseg - nperseg // 2
+    n_seg = (len(x) - nperseg) // step + 1
+    seg = x[np.arange(nperseg)[None, :] + step * np.arange(n_seg)[:, None]]
+    win = 0.5 - 0.5 * np.cos(2.0 * math.pi * np.arange(nperseg) / nperseg)
+    X = np.fft.rfft(detrend_linear(seg) * win, axis=-1)
+    P = (X.real**2 + X.imag**2) / (fs_hz * float(win @ win))
+    P[:, 1 : None if nperseg % 2 else -1] *= 2.0  # the one-sided spectrum (the Nyquist bin once)
+    return np.fft.rfftfreq(nperseg, 1.0 / fs_hz), P.mean(axis=0)
+
+
 def cog_spectrum(t: np.ndarray, x: np.ndarray, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Welch power spectral density of a centre-of-gravity trace (detrended), (f, psd)."""
-    from scipy.signal import welch
-
     if len(x) < 64:
         return np.zeros(0), np.zeros(0)
     nper = int(min(len(x), max(256, 2 ** int(math.log2(fs_hz * 8)))))
-    f, p = welch(x - np.mean(x), fs=fs_hz, nperseg=nper, detrend="linear")
-    return f, p
+    return welch_psd(np.asarray(x, dtype=float) - np.mean(x), fs_hz, nper)
 
 
 class SessionMetrics:

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from pacavatar.record.metrics import detrend_linear
+
 __all__ = [
     "ALPHA",
     "BAND_HZ",
@@ -100,8 +102,6 @@ class TremorResult:
 
 def tremor_windows(cog: np.ndarray, phases: Sequence[Phase], mat_rate_hz: float, end_s: float) -> np.ndarray:
     """(K, 2, WIN) linearly detrended CoG windows (x, y) from the neutral phase and the driving."""
-    from scipy.signal import detrend
-
     spans = []
     for name in ("neutral", "drive"):
         sp = phase_span(phases, name, end_s)
@@ -118,7 +118,7 @@ def tremor_windows(cog: np.ndarray, phases: Sequence[Phase], mat_rate_hz: float,
         for run in np.split(S, gaps + 1):
             for k in range(len(run) // WIN):
                 w = run[k * WIN : (k + 1) * WIN, 1:3].T
-                out.append(detrend(w, axis=1, type="linear"))
+                out.append(detrend_linear(w, axis=1))
     return np.asarray(out, dtype=float).reshape(-1, 2, WIN)
 
 
@@ -184,7 +184,7 @@ def tremor_test(
 ) -> TremorResult | None:
     """The test on a (n, 6) CoG array and the phase cues; None when there are fewer than two windows.
     ``end_s`` (NaN: the last CoG sample) closes a last phase without a duration."""
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # chi2.ppf(1 - a, k) = chdtri(k, a), without importing scipy.stats
 
     rng = rng if rng is not None else np.random.default_rng(0)
     if not math.isfinite(end_s):
@@ -202,7 +202,7 @@ def tremor_test(
         ratio = psd / bg
     i = _peak_in(f, ratio)
     nbins = int(np.sum((f >= BAND_HZ[0]) & (f <= BAND_HZ[1])))
-    thr = max(MIN_RATIO, float(chi2.ppf(1.0 - ALPHA / max(1, nbins), 2 * K) / (2 * K)))
+    thr = max(MIN_RATIO, float(chdtri(2 * K, ALPHA / max(1, nbins)) / (2 * K)))
     if i is None:
         return None
     local_max = ratio[i] >= ratio[max(0, i - 1)] and ratio[i] >= ratio[min(len(f) - 1, i + 1)]
