@@ -19,6 +19,7 @@ right), the robot is armed, and the operator drives the avatar along the red lin
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -53,6 +54,8 @@ from pacavatar.record.report import GazeAnalysis
 __all__ = ["Pace", "Session", "SessionResult"]
 
 log = logging.getLogger(__name__)
+
+PIPELINE_SWITCH_INTERVAL_S = 0.0005  # sys.setswitchinterval while a pipelined camera runs (see run())
 
 Pace = Callable[[float, float], None]
 """``pace(now_s, next_s)``: called before the world is stepped from ``now_s`` to ``next_s``."""
@@ -205,6 +208,12 @@ class Session:
         self.robot.connect()
         self.operator.connect()
         shown = 0
+        # the camera's worker (devices/camera/pipelined.py) takes the GIL back after each of its kernels;
+        # at the default 5 ms switch interval it waits that long each time behind this loop (a frame then
+        # took 15 ms instead of 6, median, measured): a tenth of it while the session runs
+        switch_s = sys.getswitchinterval()
+        if isinstance(self.robot.camera, PipelinedCamera):
+            sys.setswitchinterval(min(switch_s, PIPELINE_SWITCH_INTERVAL_S))
         try:
             while True:
                 t_us = min(t.next_us for t in tasks)
@@ -224,6 +233,7 @@ class Session:
                     bar.update(t_us // 1_000_000 - shown)
                     shown = t_us // 1_000_000
         finally:
+            sys.setswitchinterval(switch_s)
             self.operator.disconnect()
             self.robot.disconnect()
             end = Event(t_s=self.clock.now(), kind=EventKind.SESSION_END, detail="", source="session")

@@ -66,3 +66,13 @@ def test_a_failed_frame_raises_from_the_next_read():
 def test_needs_a_camera_that_takes_its_frames():
     with pytest.raises(ValueError, match="prepare"):
         PipelinedCamera(SimCamera(lambda: np.zeros((4, 4, 3), np.uint8), SimClock()))
+
+
+def test_frames_the_worker_never_started_are_made_by_read(monkeypatch):
+    monkeypatch.setattr(PipelinedCamera, "_run", lambda self: None)  # a worker that never gets the CPU
+    c1, c2 = SimClock(), SimClock()
+    inline = [f for _, f in frames(SimCamera(lambda: None, c1, prepare=scene(c1)), c1) if f is not None]
+    cam = PipelinedCamera(SimCamera(lambda: None, c2, prepare=scene(c2)))
+    piped = [f for _, f in frames(cam, c2) if f is not None]
+    assert [(f.t_s, f.jpeg) for f in piped] == [(f.t_s, f.jpeg) for f in inline[:-1]]
+    assert cam.stats()["made_inline"] == len(piped) == 17

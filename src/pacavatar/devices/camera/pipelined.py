@@ -10,8 +10,9 @@ previous slot's, finished meanwhile (it waits for it if need be). So every frame
 readers one frame period (67 ms at 15 Hz) after its capture time ``t_s``, which it keeps, as a
 webcam's frame reaches the display after it was exposed; what a frame shows and when it is handed
 out depend only on the simulated clock, never on the threads' speed, so a seed gives the same
-session. The frame still in the worker at ``disconnect()`` is never handed out
-(``stats()["dropped_at_disconnect"]``).
+session. A frame the worker has not started on by the time it is due is made by ``read()`` itself
+(``stats()["made_inline"]``: a busy machine; the same bytes either way). The frame still in the
+pipeline at ``disconnect()`` is never handed out (``stats()["dropped_at_disconnect"]``).
 
 The live robot has its own wall-clock version (``threaded.py``, the newest frame, no waiting).
 """
@@ -29,6 +30,19 @@ from pacavatar.msgs import CameraFrame, Event
 __all__ = ["PipelinedCamera"]
 
 
+class _Job:
+    """One frame in the pipeline: made by whoever claims it first (the worker, or ``read()`` when
+    the worker has not started on it by the time it is due)."""
+
+    __slots__ = ("pending", "claimed", "result", "done")
+
+    def __init__(self, pending: PendingFrame) -> None:
+        self.pending = pending
+        self.claimed = False
+        self.result: CameraFrame | BaseException | None = None
+        self.done = threading.Event()
+
+
 class PipelinedCamera(Camera):
     """``PipelinedCamera(inner)``: ``inner``'s frames (a ``SimCamera`` built with ``prepare``),
     made on a worker thread and handed out at the next frame slot."""
@@ -39,11 +53,11 @@ class PipelinedCamera(Camera):
             raise ValueError("PipelinedCamera needs a SimCamera built with prepare= (the frame taken at its slot)")
         self.inner = inner
         self.name = inner.name
-        self._jobs: queue.SimpleQueue[PendingFrame | None] = queue.SimpleQueue()
-        self._done: queue.SimpleQueue[CameraFrame | BaseException] = queue.SimpleQueue()
-        self._in_flight = 0
+        self._jobs: queue.SimpleQueue[_Job | None] = queue.SimpleQueue()
+        self._claim = threading.Lock()
+        self._in_flight: _Job | None = None
         self._thread: threading.Thread | None = None
-        self._stats = {"dropped_at_disconnect": 0}
+        self._stats = {"made_inline": 0, "dropped_at_disconnect": 0}
 
     def connect(self) -> None:
         self.inner.connect()
@@ -53,9 +67,11 @@ class PipelinedCamera(Camera):
             self._thread.start()
 
     def disconnect(self) -> None:
-        while self._in_flight:  # the worker finishes what it holds, which is then dropped
-            self._done.get()
-            self._in_flight -= 1
+        if self._in_flight is not None:  # never handed out
+            if self._take_over(self._in_flight):
+                self._in_flight.done.set()
+            self._in_flight.done.wait()
+            self._in_flight = None
             self._stats["dropped_at_disconnect"] += 1
         if self._thread is not None:
             self._jobs.put(None)
@@ -63,29 +79,44 @@ class PipelinedCamera(Camera):
             self._thread = None
         self.inner.disconnect()
 
+    def _take_over(self, job: _Job) -> bool:
+        with self._claim:
+            if job.claimed:
+                return False
+            job.claimed = True
+            return True
+
+    def _make(self, job: _Job) -> None:
+        try:
+            job.result = self.inner.finish(job.pending)
+        except BaseException as exc:  # noqa: BLE001 - raised by read(), as the inline camera would
+            job.result = exc
+        job.done.set()
+
     def _run(self) -> None:
         while True:
-            pending = self._jobs.get()
-            if pending is None:
+            job = self._jobs.get()
+            if job is None:
                 return
-            try:
-                self._done.put(self.inner.finish(pending))
-            except BaseException as exc:  # noqa: BLE001 - raised by read(), as the inline camera would
-                self._done.put(exc)
+            if self._take_over(job):
+                self._make(job)
 
     def read(self) -> CameraFrame | None:
         pending = self.inner.take()
         if pending is None:
             return None
-        previous = self._in_flight > 0
-        self._jobs.put(pending)  # queued first: the worker starts on it while the previous one is collected
-        self._in_flight += 1
-        if not previous:
+        previous, self._in_flight = self._in_flight, _Job(pending)
+        self._jobs.put(self._in_flight)  # queued first: the worker may start on it at once
+        if previous is None:
             return None
-        got = self._done.get()
-        self._in_flight -= 1
+        if self._take_over(previous):  # the worker never got to it (a busy machine): made here, the same bytes
+            self._stats["made_inline"] += 1
+            self._make(previous)
+        previous.done.wait()
+        got = previous.result
         if isinstance(got, BaseException):
             raise got
+        assert got is not None
         return got
 
     def events(self) -> list[Event]:
