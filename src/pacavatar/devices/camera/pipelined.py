@@ -1,0 +1,126 @@
+"""A simulated camera whose frames are made on a thread of their own, one frame period late.
+
+In the lockstep session (``nodes/session.py``) the camera was the largest item of the loop: each
+frame rendered and JPEG-encoded inside ``read()`` while everything else waited. ``PipelinedCamera``
+splits ``SimCamera.read()`` in two: at each frame slot it takes the frame that is due (its time,
+number, the robot's pose and the noise seed: ``SimCamera.take``) and hands it to its worker thread,
+which renders and encodes it (``SimCamera.finish``: the renderer's kernels and simplejpeg release
+the GIL, so this runs on the other core while the session steps on); the frame it returns is the
+previous slot's, finished meanwhile (it waits for it if need be). So every frame reaches its
+readers one frame period (67 ms at 15 Hz) after its capture time ``t_s``, which it keeps, as a
+webcam's frame reaches the display after it was exposed; what a frame shows and when it is handed
+out depend only on the simulated clock, never on the threads' speed, so a seed gives the same
+session. A frame the worker has not started on by the time it is due is made by ``read()`` itself
+(``stats()["made_inline"]``: a busy machine; the same bytes either way). The frame still in the
+pipeline at ``disconnect()`` is never handed out (``stats()["dropped_at_disconnect"]``).
+
+The live robot has its own wall-clock version (``threaded.py``, the newest frame, no waiting).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Mapping
+
+from pacavatar.devices.camera.base import Camera
+from pacavatar.devices.camera.sim import PendingFrame, SimCamera
+from pacavatar.msgs import CameraFrame, Event
+
+__all__ = ["PipelinedCamera"]
+
+
+class _Job:
+    """One frame in the pipeline: made by whoever claims it first (the worker, or ``read()`` when
+    the worker has not started on it by the time it is due)."""
+
+    __slots__ = ("pending", "claimed", "result", "done")
+
+    def __init__(self, pending: PendingFrame) -> None:
+        self.pending = pending
+        self.claimed = False
+        self.result: CameraFrame | BaseException | None = None
+        self.done = threading.Event()
+
+
+class PipelinedCamera(Camera):
+    """``PipelinedCamera(inner)``: ``inner``'s frames (a ``SimCamera`` built with ``prepare``),
+    made on a worker thread and handed out at the next frame slot."""
+
+    def __init__(self, inner: SimCamera) -> None:
+        super().__init__()
+        if not inner.prepares:
+            raise ValueError("PipelinedCamera needs a SimCamera built with prepare= (the frame taken at its slot)")
+        self.inner = inner
+        self.name = inner.name
+        self._jobs: queue.SimpleQueue[_Job | None] = queue.SimpleQueue()
+        self._claim = threading.Lock()
+        self._in_flight: _Job | None = None
+        self._thread: threading.Thread | None = None
+        self._stats = {"made_inline": 0, "dropped_at_disconnect": 0}
+
+    def connect(self) -> None:
+        self.inner.connect()
+        if self._thread is None:
+            # a daemon thread: the report's figure worker forks only when every other thread is one
+            self._thread = threading.Thread(target=self._run, name=f"{self.name}-pipeline", daemon=True)
+            self._thread.start()
+
+    def disconnect(self) -> None:
+        if self._in_flight is not None:  # never handed out
+            if self._take_over(self._in_flight):
+                self._in_flight.done.set()
+            self._in_flight.done.wait()
+            self._in_flight = None
+            self._stats["dropped_at_disconnect"] += 1
+        if self._thread is not None:
+            self._jobs.put(None)
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.inner.disconnect()
+
+    def _take_over(self, job: _Job) -> bool:
+        with self._claim:
+            if job.claimed:
+                return False
+            job.claimed = True
+            return True
+
+    def _make(self, job: _Job) -> None:
+        try:
+            job.result = self.inner.finish(job.pending)
+        except BaseException as exc:  # noqa: BLE001 - raised by read(), as the inline camera would
+            job.result = exc
+        job.done.set()
+
+    def _run(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            if self._take_over(job):
+                self._make(job)
+
+    def read(self) -> CameraFrame | None:
+        pending = self.inner.take()
+        if pending is None:
+            return None
+        previous, self._in_flight = self._in_flight, _Job(pending)
+        self._jobs.put(self._in_flight)  # queued first: the worker may start on it at once
+        if previous is None:
+            return None
+        if self._take_over(previous):  # the worker never got to it (a busy machine): made here, the same bytes
+            self._stats["made_inline"] += 1
+            self._make(previous)
+        previous.done.wait()
+        got = previous.result
+        if isinstance(got, BaseException):
+            raise got
+        assert got is not None
+        return got
+
+    def events(self) -> list[Event]:
+        return self.inner.events() + super().events()
+
+    def stats(self) -> Mapping[str, float]:
+        return {**self.inner.stats(), **self._stats}
