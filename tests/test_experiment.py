@@ -537,6 +537,48 @@ def test_the_chains_time_runs_from_the_first_submit_to_the_last_chain_resolved()
     assert timing["last_resolved"] - timing["first_submit"] >= 0.2
 
 
+def _bench():
+    import importlib.util
+
+    path = Path(SRC).parent / "bench" / "bench_experiment.py"
+    spec = importlib.util.spec_from_file_location("bench_experiment", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_bench_counts_each_process_over_the_chains_only():
+    bench = _bench()
+    name, ppid, cpu, wait = bench._proc(os.getpid())
+    assert ppid == os.getppid() and cpu > 0 and wait >= 0
+    s = bench._Sampler(os.getpid())
+    # a worker and Ray's raylet sampled before, inside and after the chains (t 10..20); a second worker
+    # appears inside them, and the raylet is gone before the end
+    s.samples = [
+        (9.0, {1: ("worker", 5.0, 1.0), 2: ("raylet", 1.0, 0.0)}),
+        (9.9, {1: ("worker", 6.0, 1.5), 2: ("raylet", 1.5, 0.0)}),
+        (15.0, {1: ("worker", 9.0, 2.0), 2: ("raylet", 1.7, 0.0), 3: ("worker", 2.0, 0.5)}),
+        (20.05, {1: ("worker", 12.0, 2.5), 3: ("worker", 6.0, 1.0)}),
+        (25.0, {1: ("worker", 20.0, 9.0), 3: ("worker", 9.0, 2.0)}),
+    ]
+    got = s.over(10.0, 20.0)
+    assert got["worker"] == pytest.approx([6.0 + 6.0, 1.0 + 1.0, 2])
+    assert got["raylet"] == pytest.approx([0.2, 0.0, 1])
+    assert bench._role(os.getpid(), "python", os.getpid()) == "driver"
+    assert bench._role(-1, "raylet", os.getpid()) == "raylet" and bench._role(-1, "ray::IDLE", 0) == "worker"
+    # a Ray worker seen before it took a task has Python's name and Ray's worker script
+    script = "ray/_private/workers/default_worker.py"
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", script])
+    try:
+        deadline = time.monotonic() + 10
+        while b"default_worker" not in Path(f"/proc/{worker.pid}/cmdline").read_bytes() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert bench._role(worker.pid, "python3", os.getpid()) == "worker"
+    finally:
+        worker.kill()
+        worker.wait()
+
+
 def _kernels_loaded(_chain: object = None) -> tuple[bool, bool]:
     """(every kernel of jit_kernels.json was in the cache, every one has a loaded signature), in
     a forked worker of a started process backend, with nothing of a session run."""
@@ -580,6 +622,8 @@ def test_ray_warms_one_worker_per_cpu_reuses_them_and_retries_then_reports_a_fai
     backend.start()
     warm = set(backend.warm_pids)
     assert len(warm) == 2 and backend.workers == 2  # one warmed worker per CPU
+    # the workers run at this process's niceness, as the process backend's do (Ray's default adds 15)
+    assert backend.worker_niceness == [os.nice(0)]
     chains = [Chain("p", s, "off", 1, 1.0) for s in (2, 3, 0, 1)]
     results, failures = run_chains(backend, fn, chains, max_in_flight=backend.workers, poll_s=0.1)
     assert sorted(c.seed for c in results) == [0, 2, 3]
@@ -769,6 +813,9 @@ def test_ray_gives_the_same_results_as_processes_apart_from_timing(tmp_path):
     for d in ("p", "r"):  # the start-up and the chains' time are apart, both inside the whole run
         m = json.loads((tmp_path / d / "run.json").read_text())
         assert m["startup_s"] > 0 and m["chains_s"] > 0 and m["startup_s"] + m["chains_s"] <= m["wall_s"]
+        t0, t1 = m["chains_monotonic_s"]  # the same span on the machine's monotonic clock (the bench's window)
+        assert t1 - t0 == pytest.approx(m["chains_s"]) and 0 < t0 < time.monotonic()
+        assert m["worker_niceness"] == [os.nice(0)]  # both backends' workers at the same priority
     a, b = _csv_without_timing(tmp_path / "p" / "results.csv"), _csv_without_timing(tmp_path / "r" / "results.csv")
     assert len(a.splitlines()) == 4 and a == b  # full and lowpass, sessions 1 and 2
     # and the timing columns are there and do differ (they are measured, not copied)

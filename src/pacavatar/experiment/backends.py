@@ -15,6 +15,14 @@ workers for its later tasks). So the time from the first chain submitted to the 
 part that scales with workers on either backend, and the start-up is measured apart (``run.json``'s
 ``startup_s`` and ``chains_s``).
 
+The workers also run at the same priority on both backends. Ray raises its workers' niceness by 15
+over its own daemons' (its ``worker_niceness``, so that the daemons are never starved on a busy
+node), while a process-backend worker keeps the command's niceness. With the workers taking every
+core, any other process that wants a core (Ray's daemons, the driver, a benchmark's sampler) would
+take it from a Ray worker first, and never from a process-backend one; a local Ray is therefore
+started with ``worker_niceness = 0``. A cluster that the run joins keeps its own setting. ``start``
+reads the niceness the workers ran their warm-up at (``worker_niceness``; ``run.json`` keeps it).
+
 Ray is optional (``pip install 'pacavatar[ray]'``): it is imported only by ``RayBackend``.
 """
 
@@ -86,13 +94,18 @@ def preload() -> None:
         jit.compile_kernels(entries, skip_cached=False)  # all cached: this loads them
 
 
-def _warm_worker() -> int:
+# Ray's configuration of a local Ray started by the run (``ray.init(_system_config=...)``): its
+# workers at the niceness of the process backend's (module docstring)
+LOCAL_RAY_SYSTEM_CONFIG: dict[str, Any] = {"worker_niceness": 0}
+
+
+def _warm_worker() -> tuple[int, int]:
     preload()
-    return os.getpid()
+    return os.getpid(), os.nice(0)
 
 
-def _nothing() -> int:
-    return os.getpid()
+def _nothing() -> tuple[int, int]:
+    return os.getpid(), os.nice(0)
 
 
 def _ignore_sigint() -> None:
@@ -108,6 +121,7 @@ class ProcessBackend:
     def __init__(self, workers: int) -> None:
         self.workers = max(1, int(workers))
         self._pool: cf.ProcessPoolExecutor | None = None
+        self.worker_niceness: list[int] = []  # the distinct niceness values of the workers, read by ``start``
 
     def _ensure(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
@@ -120,7 +134,8 @@ class ProcessBackend:
         try:
             preload()
             pool = self._ensure()
-            cf.wait([pool.submit(_nothing) for _ in range(self.workers)])
+            started = [pool.submit(_nothing) for _ in range(self.workers)]
+            self.worker_niceness = sorted({f.result()[1] for f in started})
         except BaseException:
             self.cancel([])
             raise
@@ -206,6 +221,7 @@ class RayBackend:
                         include_dashboard=False,
                         _temp_dir=self._temp_dir,
                         _node_ip_address="127.0.0.1",
+                        _system_config=LOCAL_RAY_SYSTEM_CONFIG,
                         **kw,
                     )
             except KeyboardInterrupt:
@@ -221,6 +237,7 @@ class RayBackend:
             self._started = True
         self.workers = max(1, int(ray.cluster_resources().get("CPU", workers)))
         self.warm_pids: list[int] = []
+        self.worker_niceness: list[int] = []  # the distinct niceness values the warm-up tasks ran at
 
     def start(self) -> None:
         """One warm-up task per CPU, all at once, so that each lands on its own worker and
@@ -228,7 +245,9 @@ class RayBackend:
         (a cluster node without it) fails here, before any chain, with one line."""
         warm = self.ray.remote(num_cpus=1, max_retries=0)(_warm_worker)
         try:
-            self.warm_pids = list(self.ray.get([warm.remote() for _ in range(self.workers)]))
+            warmed = self.ray.get([warm.remote() for _ in range(self.workers)])
+            self.warm_pids = [pid for pid, _ in warmed]
+            self.worker_niceness = sorted({nice for _, nice in warmed})
         except KeyboardInterrupt:
             self.close()
             raise

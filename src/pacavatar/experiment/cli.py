@@ -529,6 +529,8 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
         "wall_s": time.monotonic() - t_start,  # the whole run: start-up, chains, shut-down
         "startup_s": startup_s,  # the backend and its workers ready (Ray started, each worker preloaded)
         "chains_s": timing.get("last_resolved", 0.0) - timing.get("first_submit", 0.0),  # first chain in, last out
+        # the same span on this machine's time.monotonic() (the bench's per-process CPU over the chains)
+        "chains_monotonic_s": [timing.get("first_submit", 0.0), timing.get("last_resolved", 0.0)],
         "profiles": profiles,
         "modes": modes,
         "args": {
@@ -548,6 +550,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
             )
         },
         "workers": backend.workers,
+        "worker_niceness": backend.worker_niceness,  # what the workers ran at (Ray's own default is 15)
         "failures": [
             {
                 "profile": f.chain.profile,

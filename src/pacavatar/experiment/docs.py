@@ -171,15 +171,20 @@ and loads the numba kernels from their cache (the process backend does it once i
 workers from it; Ray runs one warm-up task per CPU, and the workers that ran them then take the chains).
 `run.json` keeps that start-up (`startup_s`) apart from the chains' time, first chain submitted to last one back
 (`chains_s`: the part that scales with workers, `bench/bench_experiment.py`), and the whole run (`wall_s`).
+The workers run at the same priority on both backends, the niceness of the command: Ray's own default starts its
+workers at niceness 15, below every other process of the machine (Ray's daemons included, which then take a core
+from a worker whenever they wake), so a local Ray is started with `worker_niceness` 0; `run.json` keeps what the
+workers ran at (`worker_niceness`).
 
 **On an existing Ray cluster.** Install the same commit of the project on every node, into the Python the
 cluster runs (`pip install '.[ray]'`; the numba kernels compile once per node on first use, about a minute),
 start the cluster as usual (`ray start --head` on one machine, `ray start --address HEAD:6379` on the others),
 and run the experiment on any node with `--ray-address auto`, or from outside the cluster with
 `--ray-address ray://HEAD:10001` (the head's Ray Client port). `--jobs` then has no effect: the cluster's CPUs
-decide how many chains run at once. The results are written on the machine that ran the command. A cluster
-whose workers cannot import the project stops the run before any chain, with one line; an address where nothing
-answers gives one line and exit code 2 within seconds."""
+decide how many chains run at once, and the workers keep the cluster's niceness (Ray's 15 unless the nodes were
+started with `RAY_worker_niceness=0 ray start ...`). The results are written on the machine that ran the command.
+A cluster whose workers cannot import the project stops the run before any chain, with one line; an address where
+nothing answers gives one line and exit code 2 within seconds."""
 
 
 def experiment_md(rows: list[dict[str, Any]], meta: dict[str, Any], summary_text: str) -> str:
