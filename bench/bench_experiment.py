@@ -31,7 +31,7 @@ results.csv apart from the timing columns, and "nice" is the workers' niceness (
 ``worker_niceness``: both backends' workers run at the command's).
 
 A second table says where the chains' time went, from each process of the run's tree sampled every
-0.1 s (``/proc``): the CPU seconds of the workers, the driver and each of Ray's daemons between the
+0.2 s (``/proc``): the CPU seconds of the workers, the driver and each of Ray's daemons between the
 first chain submitted and the last one back, and the workers' run-queue wait (runnable, no core
 free): numbers a busy machine changes far less than wall times.
 """
@@ -84,6 +84,15 @@ def _proc(pid: int) -> tuple[str, int, float, float] | None:
         return None
 
 
+def _name_and_parent(pid: int) -> tuple[str, int] | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            st = f.read()
+        return st[st.index("(") + 1 : st.rindex(")")], int(st[st.rindex(")") + 2 :].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _role(pid: int, name: str, root: int) -> str:
     if pid == root:
         return "driver"
@@ -105,9 +114,10 @@ def _role(pid: int, name: str, root: int) -> str:
 
 
 class _Sampler(threading.Thread):
-    """Every 0.1 s, each process of a run's tree: CPU and run-queue wait, so that the bench can say
+    """Every 0.2 s, each process of a run's tree: CPU and run-queue wait, so that the bench can say
     what each role (the driver, the workers, Ray's daemons) took over the chains alone (run.json's
-    ``chains_monotonic_s``). Finds new processes of the tree once a second; reads only those between."""
+    ``chains_monotonic_s``). Finds new processes of the tree every 2 s and reads only those between
+    (about 1 % of a core for a Ray run's dozen processes, less for the process backend's three)."""
 
     def __init__(self, root: int) -> None:
         super().__init__(daemon=True)
@@ -119,8 +129,8 @@ class _Sampler(threading.Thread):
     def _rescan(self) -> None:
         parents: dict[int, tuple[str, int]] = {}
         for d in os.listdir("/proc"):
-            if d.isdigit() and (p := _proc(int(d))) is not None:
-                parents[int(d)] = (p[0], p[1])
+            if d.isdigit() and (p := _name_and_parent(int(d))) is not None:
+                parents[int(d)] = p
         tree, frontier = {self.root}, {self.root}
         while frontier:
             frontier = {pid for pid, (_, pp) in parents.items() if pp in frontier and pid not in tree}
@@ -133,7 +143,7 @@ class _Sampler(threading.Thread):
         last_scan = 0.0
         while not self.stop.is_set():
             now = time.monotonic()
-            if now - last_scan >= 1.0:
+            if now - last_scan >= 2.0:
                 self._rescan()
                 last_scan = now
             snap = {}
@@ -141,7 +151,7 @@ class _Sampler(threading.Thread):
                 if (p := _proc(pid)) is not None:
                     snap[pid] = (role, p[2], p[3])
             self.samples.append((time.monotonic(), snap))
-            self.stop.wait(0.1)
+            self.stop.wait(0.2)
 
     def over(self, t0: float, t1: float) -> dict[str, list[float]]:
         """Per role: [CPU s, run-queue wait s, processes] between the last sample before ``t0`` and
