@@ -171,10 +171,10 @@ and loads the numba kernels from their cache (the process backend does it once i
 workers from it; Ray runs one warm-up task per CPU, and the workers that ran them then take the chains).
 `run.json` keeps that start-up (`startup_s`) apart from the chains' time, first chain submitted to last one back
 (`chains_s`: the part that scales with workers, `bench/bench_experiment.py`), and the whole run (`wall_s`).
-The workers run at the same priority on both backends, the niceness of the command: Ray's own default starts its
-workers at niceness 15, below every other process of the machine (Ray's daemons included, which then take a core
-from a worker whenever they wake), so a local Ray is started with `worker_niceness` 0; `run.json` keeps what the
-workers ran at (`worker_niceness`).
+The workers run at the same priority on both backends, the niceness of the command: Ray's own default adds 15 to
+its workers' niceness, so that any other process of the run or of the same session (Ray's daemons, the driver)
+takes a core from a worker whenever it wakes; a local Ray is therefore started with `worker_niceness` 0, and
+`run.json` keeps what the workers ran at (`worker_niceness`).
 
 **On an existing Ray cluster.** Install the same commit of the project on every node, into the Python the
 cluster runs (`pip install '.[ray]'`; the numba kernels compile once per node on first use, about a minute),
