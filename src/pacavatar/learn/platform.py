@@ -270,7 +270,8 @@ def _count(spikes, groups, place_idx, lean_idx, acc):  # type: ignore[no-untyped
 _C_PLACE_K, _C_LEAN_K, _C_PLACE_SIGMA, _C_LEAN_SIGMA, _C_PLACE_GAIN, _C_LEAN_GAIN, _C_ATT_GAIN = range(7)
 _C_ROBOT, _C_LEAN, _C_ATT, _C_LEARN = range(7, 11)
 _C_Z_WEIGHT, _C_W_MAX, _C_Z_RATE = range(11, 14)  # activity_weight, w_max, this step's trace fold rate
-_C_SIZE = 14
+_C_T = 14  # the step's time (the spike raster's stamp)
+_C_SIZE = 15
 
 
 @njit(cache=True)
@@ -297,13 +298,19 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
     act,
     out,
     acc,
+    ids,
+    raster_t,
+    raster_id,
+    raster_n,
 ):
     """Steps 3-5 of ``CognitivePlatform.step`` (and its activity count) in one call, with the same
     arithmetic in the same order as the separate kernels: the place, lean and attention encodings
     (``_encode``) into ``h_ext``, the read-out before the step (``_readout`` of the weights and the
     activity trace ``z`` as they were before this step; ``out[0] = 0`` when there is none), the SNN
     step with Hebbian learning (``_snn_kernels._dense_step``), ``_count``, and only then the fold
-    of this step's PSP traces into ``z``: ``z += rate (psp - z)``. ``x`` = robot xy, lean xy,
+    of this step's PSP traces into ``z``: ``z += rate (psp - z)``; last, the spikes' neuron ``ids``
+    (ascending) into the raster ring ``raster_t``/``raster_id`` from slot ``raster_n[0] % size``
+    (``raster_n[0]``: spikes written so far). ``x`` = robot xy, lean xy,
     attention xy; ``cp`` the ``_C_*`` scalars; ``rows`` / ``act`` (>= 2 place_k + lean_k) hold the
     place rows, then the lean rows, then the attention rows. ``out[4:7]`` = rows of the place, rows
     of the lean, spikes."""
@@ -347,6 +354,17 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
         rate = cp[_C_Z_RATE]
         for i in range(n):
             z[i] += rate * (psp[i] - z[i])
+        cap = raster_t.shape[0]
+        if cap > 0 and n_sp > 0:
+            t = cp[_C_T]
+            pos = raster_n[0]
+            for i in range(n):
+                if spikes[i]:
+                    s = pos % cap
+                    raster_t[s] = t
+                    raster_id[s] = ids[i]
+                    pos += 1
+            raster_n[0] = pos
     out[4] = n_p
     out[5] = n_a
     out[6] = n_sp
@@ -470,7 +488,7 @@ class CognitivePlatform:
         # the most recent spikes (time, neuron id) in a ring of arrays: no Python objects per spike
         self._raster_t = np.zeros(c.raster_capacity)
         self._raster_id = np.zeros(c.raster_capacity, dtype=np.int64)
-        self._raster_n = 0  # spikes written so far (the ring's next slot is this modulo its size)
+        self._raster_count = np.zeros(1, dtype=np.int64)  # spikes written so far (next slot: this modulo the size)
         self._n_steps = 0
         self._groups = np.zeros(0, dtype=np.int32)
         self._activity = np.zeros(7)  # see _count
@@ -543,6 +561,7 @@ class CognitivePlatform:
         robot_xy_m: np.ndarray | tuple[float, float] | None,
         cog_nxy: np.ndarray | tuple[float, float] | None,
         attention_xy_m: np.ndarray | tuple[float, float] | None = None,
+        carry: LeanPrediction | None = None,
     ) -> CognitionState:
         """One control period: learn, follow the GNGs, predict the lean, drive the SNN.
 
@@ -551,7 +570,10 @@ class CognitivePlatform:
         ``attention_xy_m`` the operator's attentional point on the floor (map frame) or None: it
         primes the perceptual nodes there with a subthreshold input (``attention_gain``).
         Non-finite values count as None. The prediction is read out *before* this step's lean
-        is learned, so it never contains the lean it is compared with.
+        is learned, so it never contains the lean it is compared with. ``carry``: a prediction
+        whose fields after ``confidence`` (ahead, target, reaction time, prior) the returned one
+        takes over, as the cognition node would copy them in (it saves building a second
+        ``LeanPrediction`` and ``CognitionState`` at the control rate).
         """
         c = self.config
         snn = self.snn
@@ -587,55 +609,43 @@ class CognitivePlatform:
             self._cyc_h = np.zeros(n)
         spikes = np.zeros(n, dtype=np.bool_)
         cp[_C_Z_RATE] = self._trace_rate(t_s)
+        cp[_C_T] = t_s
         out, rows = self._cyc_out, self._cyc_rows
         perc, act = self._perc, self._act
         standing = robot and self._standing(t_s, x[0], x[1])
         h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()
+        ids = snn.ids_view
         _cycle(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, x, cp, h, psp, ref, fired, S, W,
                groups, plastic, params, self._z, self._cyc_h, spikes, rows, self._cyc_act, out,
-               self._activity)  # fmt: skip
+               self._activity, ids, self._raster_t, self._raster_id, self._raster_count)  # fmt: skip
         self._z_t = t_s
         n_p, n_a = int(out[4]), int(out[5])
         if standing and self._stance:
             self._stance_read(out, x[0:2], self._last_lean(t_s))
-        prediction = self._lean_prediction(out)
+        prediction = self._lean_prediction(out) if carry is None else self._lean_prediction_with(out, carry)
         if lean:
             if standing or self._stance_pending:
                 self._stance_learn(t_s, x[2], x[3], x[0:2] if standing else None)
             else:
                 self._stance_lean = (t_s, x[2], x[3])
-        ids = snn.ids
-        if out[6]:
-            self._raster_add(t_s, ids[spikes])
         self._n_steps += 1
         kp = c.place_k
         # (t_s, neuron_ids, spikes, active_perceptual, active_action, prediction) by position: 50 Hz
         return CognitionState(t_s, ids, spikes, perc.node_ids[rows[:n_p]], act.node_ids[rows[kp : kp + n_a]],
                               prediction)  # fmt: skip
 
-    def _raster_add(self, t_s: float, neuron_ids: np.ndarray) -> None:
-        cap = self._raster_t.shape[0]
-        k = neuron_ids.shape[0]
-        if cap == 0 or k == 0:
-            return
-        if k > cap:  # more spikes than the ring holds: the last ones
-            self._raster_n += k - cap
-            neuron_ids, k = neuron_ids[k - cap :], cap
-        i = self._raster_n % cap
-        first = min(k, cap - i)
-        self._raster_t[i : i + first] = t_s
-        self._raster_id[i : i + first] = neuron_ids[:first]
-        if k > first:
-            self._raster_t[: k - first] = t_s
-            self._raster_id[: k - first] = neuron_ids[first:]
-        self._raster_n += k
+    @property
+    def _raster_n(self) -> int:
+        """Spikes written into the raster ring so far (``_cycle`` writes them)."""
+        return int(self._raster_count[0])
 
     def _raster(self) -> tuple[np.ndarray, np.ndarray]:
         """The kept spikes' times and neuron ids, oldest first (copies)."""
         cap = self._raster_t.shape[0]
-        if self._raster_n <= cap:
-            return self._raster_t[: self._raster_n].copy(), self._raster_id[: self._raster_n].copy()
-        i = self._raster_n % cap
+        n = self._raster_n
+        if n <= cap:
+            return self._raster_t[:n].copy(), self._raster_id[:n].copy()
+        i = n % cap
         return (
             np.concatenate([self._raster_t[i:], self._raster_t[:i]]),
             np.concatenate([self._raster_id[i:], self._raster_id[:i]]),
@@ -828,6 +838,23 @@ class CognitivePlatform:
         m = mass / c.hebbian.w_max
         confidence = m / (m + c.mass_half) / (1.0 + out[3] / (c.lean_sigma * c.lean_sigma))
         return LeanPrediction(float(out[1]), float(out[2]), float(confidence))
+
+    def _lean_prediction_with(self, out: np.ndarray, carry: LeanPrediction) -> LeanPrediction:
+        """``_lean_prediction(out)`` with the fields after ``confidence`` taken from ``carry``."""
+        mass = float(out[0])
+        a = carry
+        if mass <= 0.0:
+            return LeanPrediction(0.0, 0.0, 0.0, a.ahead_nx, a.ahead_ny, a.ahead_confidence, a.target_nx, a.target_ny,
+                                  a.target_confidence, a.reaction_s, a.prior_ahead_nx, a.prior_ahead_ny,
+                                  a.prior_ahead_confidence, a.prior_target_nx, a.prior_target_ny,
+                                  a.prior_target_confidence)  # fmt: skip
+        c = self.config
+        m = mass / c.hebbian.w_max
+        confidence = m / (m + c.mass_half) / (1.0 + out[3] / (c.lean_sigma * c.lean_sigma))
+        return LeanPrediction(float(out[1]), float(out[2]), float(confidence), a.ahead_nx, a.ahead_ny,
+                              a.ahead_confidence, a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
+                              a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
+                              a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
 
     @staticmethod
     def prediction(state: CognitionState | None) -> LeanPrediction | None:

@@ -101,6 +101,7 @@ class SpikeResponseNetwork:
         self.hebbian = hebbian
         self._p = self.config._params(hebbian)  # noqa: SLF001 - the config's packed kernel parameters are for this class
         self._ids = np.arange(n_neurons, dtype=np.int64)
+        self._ids_ro: np.ndarray | None = None  # (ids_view)
         self._next_id = n_neurons
         self._groups = (
             np.zeros(n_neurons, dtype=np.int32) if groups is None else np.asarray(groups, dtype=np.int32).copy()
@@ -149,6 +150,15 @@ class SpikeResponseNetwork:
     def ids(self) -> np.ndarray:
         """Neuron ids in array order (ascending)."""
         return self._ids.copy()
+
+    @property
+    def ids_view(self) -> np.ndarray:
+        """``ids`` itself, read-only (no copy; a change of structure replaces it, never writes it)."""
+        v = self._ids_ro
+        if v is None or v.base is not self._ids:
+            v = self._ids_ro = self._ids.view()
+            v.flags.writeable = False
+        return v
 
     @property
     def groups(self) -> np.ndarray:

@@ -199,22 +199,24 @@ class CognitionNode:
         if not self._prior_taken:
             self._take_prior()
         self.platform.observe_action(cog_nxy)
-        state = self.platform.step(t_s, self.place, cog_nxy, attention)
+        reread = t_s >= self._next_ahead_t  # the places ahead move slowly: re-read them at 10 Hz
+        # between re-reads the platform builds the prediction with the last ones in (one LeanPrediction
+        # and one CognitionState a step, not two of each); a re-read needs the stepped platform first
+        state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=None if reread else self._ahead)
         p = state.prediction
         lean = np.asarray(cog_nxy, dtype=np.float64)
         self.scorer.record(t_s, self.place, lean, (p.nx, p.ny))
-        if t_s >= self._next_ahead_t:  # the places ahead move slowly: re-read them at 10 Hz
+        if reread:
             self._next_ahead_t = t_s + 0.1
-            self._ahead = self._anticipate(p, self.reaction.reaction_s, attention)
-        a = self._ahead
-        if a is not None:
-            p = LeanPrediction(p.nx, p.ny, p.confidence, a.ahead_nx, a.ahead_ny, a.ahead_confidence,
-                               a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
-                               a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence,
-                               a.prior_target_nx, a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
-            # (the state's fields by position: dataclasses.replace costs more than the platform's step)
-            state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
-                                   state.active_action, p)  # fmt: skip
+            self._ahead = a = self._anticipate(p, self.reaction.reaction_s, attention)
+            if a is not None:
+                p = LeanPrediction(p.nx, p.ny, p.confidence, a.ahead_nx, a.ahead_ny, a.ahead_confidence,
+                                   a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
+                                   a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence,
+                                   a.prior_target_nx, a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
+                # (the state's fields by position: dataclasses.replace costs more than the platform's step)
+                state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
+                                       state.active_action, p)  # fmt: skip
         if not self.trace or t_s - self.trace[-1][0] >= 0.1:
             pf = self.platform
             self.trace.append((t_s, p.nx, p.ny, p.confidence, pf.perceptual.n_nodes, pf.action.n_nodes))
