@@ -301,3 +301,33 @@ def test_the_median_of_three_is_the_sorted_windows_median() -> None:
         if rng.random() < 0.3:
             v = np.round(v, 1)
         assert np.array_equal(_median_of_three(v), _window_median(v, 3), equal_nan=True)
+
+
+@pytest.mark.parametrize("window", [1, 3])
+def test_the_kernel_classifies_as_the_numpy_steps_bit_for_bit(window) -> None:
+    """``classify_samples`` (one numba kernel for median windows of 1 and 3) gives exactly the
+    labels, gap-filled positions and velocities of the numpy steps, on streams with fixations,
+    saccades, invalid and non-finite samples, short and long holes, a repeated stamp and a stream
+    of one sample."""
+    from pacavatar.perceive.gaze import _classify_numpy
+
+    cfg = IVTConfig(noise_window_samples=window)
+    rng = np.random.default_rng(1)
+    seen = np.zeros(3, dtype=int)  # labels met, per SampleClass
+    for trial in range(300):
+        n = int(rng.integers(1, 90))
+        t = np.cumsum(rng.choice([DT, DT, DT, 0.0, 3 * DT, 0.1], size=n))
+        steps = rng.choice([0.0, 0.0, 0.0, 0.05], size=(n, 2)) + rng.normal(scale=2e-4, size=(n, 2))
+        xy = 0.5 + np.cumsum(steps, axis=0)
+        if trial % 3 == 0:
+            xy = np.round(xy, 2)  # ties in the medians
+        valid = rng.random(n) > rng.random() * 0.5
+        xy[rng.random(n) < 0.05] = np.nan
+        if trial % 7 == 0 and n > 2:
+            t[n // 2] = np.nan
+        got = classify_samples(t, xy[:, 0], xy[:, 1], valid, cfg)
+        ref = _classify_numpy(t, xy[:, 0], xy[:, 1], valid, cfg)
+        for a, b in zip(got, ref, strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), trial
+        seen += np.bincount(got[0], minlength=3)
+    assert (seen > 100).all()  # the streams held fixation, saccade and unknown samples

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pacavatar.msgs import DisplayGeometry, Fixation, GazeSample  # messages; re-exported here
+from pacavatar.perceive import _gaze_kernels as _gk
 
 __all__ = [
     "AttentionalPoint",
@@ -217,7 +218,38 @@ def classify_samples(
 
     Returns ``(labels, x_filled, y_filled, velocity_degps)``: ``labels`` holds ``SampleClass``
     values; the gap-filled (not median-filtered) positions are what fixation centroids average.
+    With the median window of 1 or 3 samples (the default) one numba kernel runs the steps
+    (``_gaze_kernels.classify``, the same arithmetic as ``_classify_numpy``).
     """
+    if config.noise_window_samples > 3:
+        return _classify_numpy(t, x, y, valid, config)
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    n = t.shape[0]
+    labels = np.empty(n, dtype=np.int8)
+    xf, yf, vel = np.empty(n), np.empty(n), np.empty(n)
+    g = config.geometry
+    _gk.classify(
+        t,
+        np.ascontiguousarray(x, dtype=np.float64),
+        np.ascontiguousarray(y, dtype=np.float64),
+        np.ascontiguousarray(valid, dtype=np.bool_),
+        config.gap_fill_max_ms * 1e-3,
+        config.noise_window_samples,
+        config.velocity_half_window_samples,
+        np.array([g.width_mm, g.height_mm, g.viewing_distance_mm], dtype=np.float64),
+        float(config.velocity_threshold_degps),
+        labels,
+        xf,
+        yf,
+        vel,
+    )
+    return labels, xf, yf, vel
+
+
+def _classify_numpy(
+    t: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray, config: IVTConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``classify_samples`` in numpy, step by step (any median window; the kernel's reference)."""
     valid = np.asarray(valid, dtype=bool) & np.isfinite(x) & np.isfinite(y) & np.isfinite(t)
     x = np.where(valid, x, np.nan)
     y = np.where(valid, y, np.nan)
