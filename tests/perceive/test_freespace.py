@@ -87,3 +87,22 @@ def test_clearance_of_the_free_cells_box_is_the_whole_grids() -> None:
         free = (d >= 0) & (d <= cfg.free_max_percent)
         whole = ndimage.distance_transform_edt(np.pad(free, 1, constant_values=False))[1:-1, 1:-1]
         assert np.array_equal(clearance_map(grid, cfg), np.where(free, (whole - 0.5) * 0.05, 0.0))
+
+
+def test_free_space_is_the_clearance_map_over_the_clearance_cell_for_cell() -> None:
+    """``free_space`` (a row-wise erosion, no distance transform) marks exactly the cells whose
+    ``clearance_map`` exceeds the clearance, on random grids of free, uncertain, occupied and
+    unknown cells, for footprints from none to several cells and three resolutions."""
+    rng = np.random.default_rng(0)
+    passed = 0
+    for i in range(300):
+        h, w = rng.integers(1, 60, 2)
+        p = rng.dirichlet([6, 1, 1, 1, 1])
+        data = rng.choice([0, 10, 30, 100, -1], size=(h, w), p=p).astype(np.int8)
+        res = float(rng.choice([0.01, 0.05, 0.1]))
+        cfg = FreeSpaceConfig(robot_radius_m=float(rng.uniform(0, 0.4)), safety_margin_m=float(rng.choice([0, 0.05])))
+        grid = OccupancyGrid(data=data, resolution_m=res, origin_xy=(0.0, 0.0))
+        want = clearance_map(grid, cfg) > cfg.clearance_m
+        assert np.array_equal(free_space(grid, cfg), want), i
+        passed += int(want.any())
+    assert passed > 50  # (most grids have traversable cells, so the erosion's edges are checked)
