@@ -352,3 +352,20 @@ def test_edges_are_found_again_after_learning_and_handed_out_as_copies() -> None
         assert np.array_equal(e, np.stack([i, j], axis=1))
         e[:] = -1
         assert np.array_equal(gng.edges, np.stack([i, j], axis=1))
+
+
+def test_neighbour_rows_are_the_units_edges() -> None:
+    """``neighbour_rows(r)`` lists exactly the rows ``edges`` pairs with row ``r``, ascending, through
+    growth, edge expiry and unit removal."""
+    rng = np.random.default_rng(4)
+    gng = GrowingNeuralGas(GNGConfig(max_nodes=40, lambda_steps=15, a_max=10), seed=1)
+    assert gng.neighbour_rows(0).size == 0  # (nothing learnt yet)
+    pairs = 0
+    for k in range(6):
+        gng.partial_fit(rng.uniform(0, 1 + k, size=(200, 2)))
+        e = gng.edges
+        for r in range(gng.n_nodes):
+            ref = np.sort(np.concatenate([e[e[:, 0] == r, 1], e[e[:, 1] == r, 0]]))
+            assert np.array_equal(gng.neighbour_rows(r), ref)
+            pairs += ref.size
+    assert pairs > 100

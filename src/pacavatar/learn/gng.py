@@ -347,12 +347,23 @@ class GrowingNeuralGas:
             return np.zeros((0, 2), dtype=np.int64)
         key = self._edge_key()
         if self._edges_of is None or self._edges_of[0] != key:
-            live = self._live_slots()
-            age = self._views()[4]
-            sub = age[np.ix_(live, live)]
-            i, j = np.nonzero(np.triu(sub >= 0, k=1))
-            self._edges_of = (key, np.stack([i, j], axis=1).astype(np.int64))
+            v = self._views()
+            alive = v[7] >= 0
+            row = np.cumsum(alive) - 1  # a live slot's row in ``nodes`` (rows follow the slots' order)
+            si, sj = np.nonzero(v[4] >= 0)  # every edge twice, in slot order (the rows' order)
+            keep = (si < sj) & alive[si] & alive[sj]
+            self._edges_of = (key, np.stack([row[si[keep]], row[sj[keep]]], axis=1).astype(np.int64))
         return self._edges_of[1].copy()
+
+    def neighbour_rows(self, row: int) -> np.ndarray:
+        """Rows of ``nodes`` joined to row ``row`` by an edge, ascending (``edges`` of one unit,
+        read from its row of the age matrix without finding every pair)."""
+        if self._I is None:
+            return np.zeros(0, dtype=np.int64)
+        live = self._live_slots()
+        joined = self._views()[4][live[row], live] >= 0
+        joined[row] = False
+        return np.flatnonzero(joined)
 
     @property
     def edge_ages(self) -> np.ndarray:

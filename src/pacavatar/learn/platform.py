@@ -47,7 +47,7 @@ import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -134,9 +134,10 @@ class CognitionConfig:
             raise ValueError(f"attention_gain must be in [0, {drive:.3g}) (subthreshold priming)")
 
 
-@dataclass(frozen=True, slots=True)
-class CognitionState:
-    """What one ``CognitivePlatform.step`` produced."""
+class CognitionState(NamedTuple):
+    """What one ``CognitivePlatform.step`` produced (immutable; a named tuple, not a frozen
+    dataclass: built at the control rate, where a frozen dataclass's field-by-field ``__init__``
+    costs several times a tuple's)."""
 
     t_s: float
     neuron_ids: np.ndarray  # (N,) int64, SNN neuron ids in array order
@@ -439,13 +440,14 @@ class _Population:
         (those that were there before this batch)."""
         ids = self.gng.node_ids.tolist()
         row_of = {node_id: r for r, node_id in enumerate(ids)}
-        edges = self.gng.edges
         new = set(inserted)
         for node_id in inserted:
             row = row_of.get(node_id)
             if row is None:
                 continue  # inserted and removed within the same batch
-            nbr = np.concatenate([edges[edges[:, 0] == row, 1], edges[edges[:, 1] == row, 0]]).tolist()
+            nb = self.gng.neighbour_rows(row)
+            # (in the order of ``edges``' pairs, which the mean's sum follows: higher rows, then lower)
+            nbr = np.concatenate([nb[nb > row], nb[nb < row]]).tolist()
             src = [self.neuron_of[ids[r]] for r in nbr if ids[r] not in new]
             if src:
                 snn.inherit_synapses(self.neuron_of[node_id], src)
