@@ -331,31 +331,3 @@ def test_the_kernel_classifies_as_the_numpy_steps_bit_for_bit(window) -> None:
             assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), trial
         seen += np.bincount(got[0], minlength=3)
     assert (seen > 100).all()  # the streams held fixation, saccade and unknown samples
-
-
-def test_the_grouper_by_runs_equals_the_grouper_by_samples() -> None:
-    """``_Grouper.feed`` (a few array operations per run of labels) gives exactly the fixations of
-    ``_feed_samples`` (one sample at a time), for streams cut into chunks anywhere, runs that
-    merge, are discarded or wait across chunks."""
-    from pacavatar.perceive.gaze import _Grouper
-
-    rng = np.random.default_rng(2)
-    total = 0
-    for trial in range(300):
-        n = int(rng.integers(1, 200))
-        t = np.cumsum(rng.choice([DT, DT, 0.05, 0.2], size=n))
-        x = 0.5 + np.cumsum(rng.normal(scale=rng.choice([1e-4, 3e-3]), size=n))
-        y = 0.5 + np.cumsum(rng.normal(scale=1e-4, size=n))
-        labels = np.repeat(rng.choice([0, 1, 1, 2], size=n // 4 + 1), 4)[:n].astype(np.int8)
-        labels[rng.random(n) < 0.05] = SampleClass.SACCADE
-        runs, samples = _Grouper(IVTConfig()), _Grouper(IVTConfig())
-        got, want = [], []
-        cuts = np.sort(rng.integers(0, n + 1, size=int(rng.integers(0, 5))))
-        for a, b in zip([0, *cuts], [*cuts, n], strict=True):
-            got += runs.feed(t[a:b], x[a:b], y[a:b], labels[a:b])
-            want += samples._feed_samples(t[a:b], x[a:b], y[a:b], labels[a:b])
-        got += runs.flush()
-        want += samples.flush()
-        assert got == want, trial
-        total += len(want)
-    assert total > 300

@@ -302,40 +302,6 @@ class _Grouper:
         self._pending: _Run | None = None  # the last closed run, waiting for a merge decision
 
     def feed(self, t: np.ndarray, x: np.ndarray, y: np.ndarray, labels: np.ndarray) -> list[Fixation]:
-        """The samples' runs of fixation / other labels at a time: the state changes only where a
-        run starts, so each run costs a few array operations (``_feed_samples`` is the same per
-        sample: the sums are sequential, ``cumsum``, so the centroids are the same to the bit)."""
-        out: list[Fixation] = []
-        n = len(t)
-        if n == 0:
-            return out
-        fix = labels == SampleClass.FIXATION
-        cuts = (np.flatnonzero(fix[1:] != fix[:-1]) + 1).tolist()
-        gap_s = self.config.merge_max_gap_ms * 1e-3
-        for a, b in zip([0, *cuts], [*cuts, n], strict=True):
-            if fix[a]:
-                run = self._open
-                if run is None:
-                    run = self._open = _Run(float(t[a]), float(t[a]), float(x[a]), float(y[a]), 1)
-                    a += 1
-                    if a == b:
-                        continue
-                run.end_s = float(t[b - 1])
-                run.sum_x = float(np.cumsum(np.concatenate(([run.sum_x], x[a:b])))[-1])
-                run.sum_y = float(np.cumsum(np.concatenate(([run.sum_y], y[a:b])))[-1])
-                run.n += b - a
-                continue
-            if self._open is not None:
-                self._close_open(out)
-            # no fixation can start within the merge gap any more: the pending one is final
-            p = self._pending
-            if p is not None and (t[a:b] - p.end_s > gap_s).any():
-                self._emit(p, out)
-                self._pending = None
-        return out
-
-    def _feed_samples(self, t: np.ndarray, x: np.ndarray, y: np.ndarray, labels: np.ndarray) -> list[Fixation]:
-        """``feed`` one sample at a time (its reference)."""
         out: list[Fixation] = []
         for ti, xi, yi, li in zip(t.tolist(), x.tolist(), y.tolist(), labels.tolist()):
             if li == SampleClass.FIXATION:
