@@ -350,9 +350,15 @@ class GrowingNeuralGas:
             v = self._views()
             alive = v[7] >= 0
             row = np.cumsum(alive) - 1  # a live slot's row in ``nodes`` (rows follow the slots' order)
-            si, sj = np.nonzero(v[4] >= 0)  # every edge twice, in slot order (the rows' order)
+            deg = v[6]
+            k = int(deg.max()) if deg.size else 0
+            listed = np.arange(k) < deg[:, None]  # the adjacency lists' entries (each edge twice)
+            si = np.nonzero(listed)[0]
+            sj = v[5][:, :k][listed].astype(np.int64)
             keep = (si < sj) & alive[si] & alive[sj]
-            self._edges_of = (key, np.stack([row[si[keep]], row[sj[keep]]], axis=1).astype(np.int64))
+            ri, rj = row[si[keep]], row[sj[keep]]
+            order = np.lexsort((rj, ri))  # pairs in row-major order, as the age matrix's nonzero
+            self._edges_of = (key, np.stack([ri[order], rj[order]], axis=1).astype(np.int64))
         return self._edges_of[1].copy()
 
     def neighbour_rows(self, row: int) -> np.ndarray:
