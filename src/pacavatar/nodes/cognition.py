@@ -209,7 +209,11 @@ class CognitionNode:
         if reread:
             self._next_ahead_t = t_s + 0.1
             self._ahead = a = self._anticipate(p, self.reaction.reaction_s, attention)
-            if a is not None:
+            if a is not None and a.nx is p.nx and a.ny is p.ny and a.confidence is p.confidence:
+                p = a  # (the anticipation already holds this step's prediction in front: it is the merge)
+                state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
+                                       state.active_action, p)  # fmt: skip
+            elif a is not None:
                 p = LeanPrediction(p.nx, p.ny, p.confidence, a.ahead_nx, a.ahead_ny, a.ahead_confidence,
                                    a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
                                    a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence,
