@@ -7,8 +7,10 @@ Each row is one whole lockstep session (``Session(cfg).run()``, with its MCAP re
 fresh subprocess with the numba cache warm. Inside it, every call into the cognition node
 (``CognitionNode.step`` and ``CognitionNode.on_message``: the GNGs, the SNN, the Hebbian
 association, the read-outs, the prediction scoring, the map sampling) is timed with the thread's
-CPU clock, and so is the whole ``run()``; ``share`` is their ratio. The session is single-threaded,
-so thread CPU is the session's CPU. ``scoring`` is the part of ``step`` spent in the prediction
+CPU clock (the node runs on the session's thread), and the whole ``run()`` with the process's CPU
+clock: the session's own threads are in it (the camera renders part of each frame's rows on a
+helper thread, ``world/camera.py``), which the session thread's clock alone (``main thread s``)
+leaves out; ``share`` is the node's CPU over the session's. ``scoring`` is the part of ``step`` spent in the prediction
 scorer (``learn/scoring.py``, the k-NN peer), which measures the platform rather than being part of it.
 
 ``--baseline DIR`` runs the same session on the sources of another checkout (``DIR/src``, e.g.
@@ -52,11 +54,12 @@ CHILD = textwrap.dedent(
     dur, seed, devices, mcap = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4] or None
     cfg = SystemConfig(session=SessionConfig(duration_s=dur, seed=seed, devices=devices))
     s = Session(cfg, mcap_path=mcap)
-    t0 = clock()
+    t0, p0 = clock(), time.process_time()
     r = s.run()
-    run_cpu = clock() - t0
+    run_cpu, proc_cpu = clock() - t0, time.process_time() - p0
     summ = s.cognition.summary()
-    print(json.dumps({"run_cpu_s": run_cpu, "cog_cpu_s": acc["step"] + acc["msg"], "step_cpu_s": acc["step"],
+    print(json.dumps({"run_cpu_s": proc_cpu, "thread_cpu_s": run_cpu, "cog_cpu_s": acc["step"] + acc["msg"],
+                      "step_cpu_s": acc["step"],
                       "msg_cpu_s": acc["msg"], "score_cpu_s": acc["score"],
                       "rms_cm": r.metrics.score.rms_m * 100,
                       "perceptual_nodes": summ["perceptual_nodes"], "action_nodes": summ["action_nodes"],
@@ -88,7 +91,7 @@ def main() -> int:
         "one process per row\n"
     )
     print(
-        f"{'tree':10s} {'session cpu s':>13s} {'cognition cpu s':>15s} {'share':>7s} "
+        f"{'tree':10s} {'session cpu s':>13s} {'main thread s':>13s} {'cognition cpu s':>15s} {'share':>7s} "
         f"{'(scoring)':>9s} {'(on_message)':>12s} {'RMS cm':>7s} {'nodes p/a':>9s} {'pred rmse':>9s}"
     )
     for _ in range(max(1, args.repeat)):
@@ -98,12 +101,15 @@ def main() -> int:
                 print(f"{tag:10s} FAILED\n{r}")
                 return 1
             print(
-                f"{tag:10s} {r['run_cpu_s']:13.2f} {r['cog_cpu_s']:15.3f} "
+                f"{tag:10s} {r['run_cpu_s']:13.2f} {r['thread_cpu_s']:13.2f} {r['cog_cpu_s']:15.3f} "
                 f"{100 * r['cog_cpu_s'] / r['run_cpu_s']:6.2f}% "
                 f"{100 * r['score_cpu_s'] / r['run_cpu_s']:8.2f}% {100 * r['msg_cpu_s'] / r['run_cpu_s']:11.2f}% "
                 f"{r['rms_cm']:7.2f} {r['perceptual_nodes']:4.0f}/{r['action_nodes']:<4.0f} {r['prediction_rmse']:9.4f}"
             )
-    print("\nshare = CPU in the cognition node / CPU of the whole session loop (thread CPU, same process).")
+    print(
+        "\nshare = CPU in the cognition node (its thread's clock) / CPU of the whole session loop (the process's"
+        " clock: every thread of the session)."
+    )
     print("Goal: <= 5 %.")
     return 0
 
