@@ -12,6 +12,15 @@ runs alone: no other test runs beside it on another worker. Every test of a ``te
 share a readers-writer lock (two ``flock`` files in the run's temporary folder): an ordinary test
 holds it shared, a realtime one exclusively, and a waiting realtime test holds the turnstile so
 that no new ordinary test starts before it. In one process (no ``-n``) nothing changes.
+
+On a cold numba cache (a fresh clone) each worker would compile the same kernels on first use
+(~35 s of CPU each, and a live test's programs too if they come first, alone). So the controller
+of a parallel run starts two ``python -m pacavatar.jit --helper`` processes sharing one claims
+folder (the session's kernel list, ``pacavatar/jit.py``, as a two-worker queue) before the workers
+exist, and each worker waits for them before its first test: both cores compile each kernel once
+while the workers collect. The helpers only check the cache when it is warm; a kernel they fail to
+compile is skipped, so the test that needs it compiles it and fails as before.
+``PACAVATAR_JIT_WARM=0`` turns this off as it does the session's helper.
 """
 
 from __future__ import annotations
@@ -19,7 +28,11 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import shutil
+import subprocess
+import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -36,6 +49,80 @@ REALTIME_FILES = ("test_live", "test_guardian")  # file-name prefixes whose test
 def _realtime_file(name: str) -> bool:
     # and the devices' conformance checks (test_check_*.py, test_*_check.py): frame rates over ptys
     return name.startswith(REALTIME_FILES) or name.startswith("test_check_") or name.endswith("_check.py")
+
+
+JIT_WARMUP_ENV = "PACAVATAR_TEST_JIT_WARMUP"  # the lock file the warm-up's helpers hold, for the workers
+JIT_WARMUP_WAIT_S = 300.0  # then a worker goes on (its tests compile what they need)
+_warmup: list[subprocess.Popen] = []
+_warmup_folder: list[str] = []
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if "PYTEST_XDIST_WORKER" in os.environ or not getattr(config.option, "numprocesses", None):
+        return  # a worker, or one process: the session's own helper (pacavatar/jit.py) as before
+    if config.option.collectonly or getattr(config.option, "dist", "no") == "no":
+        return
+    if os.environ.get("PACAVATAR_JIT_WARM", "1") == "0" or os.environ.get("NUMBA_DISABLE_JIT", "0") == "1":
+        return
+    folder = tempfile.mkdtemp(prefix="pacavatar-jit-warmup-")
+    (Path(folder) / "claims").mkdir()
+    lock = Path(folder) / "warmup.lock"
+    fd = os.open(lock, os.O_CREAT | os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # held by the helpers (they inherit it) until both have ended
+        env = dict(os.environ, PACAVATAR_JIT_WARM="0", PACAVATAR_JIT_CLAIMS=str(Path(folder) / "claims"))
+        for _ in range(2):
+            _warmup.append(
+                subprocess.Popen(
+                    [sys.executable, "-m", "pacavatar.jit", "--helper"],
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    env=env,
+                    pass_fds=(fd,),
+                )
+            )
+    except OSError:
+        pass  # no warm-up: the workers compile as they go
+    finally:
+        os.close(fd)
+    _warmup_folder.append(folder)
+    if _warmup:
+        os.environ[JIT_WARMUP_ENV] = str(lock)  # the workers, started after this, inherit it
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    for p in _warmup:  # an interrupted run: its helpers do not outlive it
+        if p.poll() is None:
+            p.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(timeout=5)
+    for folder in _warmup_folder:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+_warmup_waited = False
+
+
+def _wait_for_warmup() -> None:
+    """Once per worker: until the controller's compile helpers have ended (their lock is free)."""
+    global _warmup_waited
+    if _warmup_waited:
+        return
+    _warmup_waited = True
+    lock = os.environ.get(JIT_WARMUP_ENV)
+    if not lock:
+        return
+    deadline = time.monotonic() + JIT_WARMUP_WAIT_S
+    with contextlib.suppress(OSError), open(lock) as f:
+        while True:
+            try:
+                fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
+                return
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    return
+                time.sleep(0.05)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -64,6 +151,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if "PYTEST_XDIST_WORKER" not in os.environ:
         yield
         return
+    _wait_for_warmup()  # before the run lock: a realtime test waits with the rest
     # xdist gives each worker <the run's basetemp>/popen-gwN: the parent is the run's, shared
     base = item.config.option.basetemp
     if base:
