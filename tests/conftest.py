@@ -11,7 +11,9 @@ runs alone: no other test runs beside it on another worker. Every test of a ``te
 ``test_guardian*.py``, ``test_check_*.py`` or ``test_*_check.py`` file is ``realtime`` unmarked. The workers
 share a readers-writer lock (two ``flock`` files in the run's temporary folder): an ordinary test
 holds it shared, a realtime one exclusively, and a waiting realtime test holds the turnstile so
-that no new ordinary test starts before it. In one process (no ``-n``) nothing changes.
+that no new ordinary test starts before it; a worker whose next test is realtime too keeps the lock
+(a block of them runs as one, without the other worker's tests each slipping in between and this
+worker idling while they run). In one process (no ``-n``) nothing changes.
 
 On a cold numba cache (a fresh clone) each worker would compile the same kernels on first use
 (~35 s of CPU each, and a live test's programs too if they come first, alone). So the controller
@@ -35,6 +37,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
 import pytest
 from hypothesis import settings
@@ -131,19 +134,46 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.realtime)
 
 
-@contextlib.contextmanager
-def _run_lock(folder: Path, alone: bool) -> Iterator[None]:
-    with open(folder / "pacavatar-turnstile.lock", "a") as turn, open(folder / "pacavatar-run.lock", "a") as run:
+class _RunLock:
+    """This worker's side of the run lock: held shared by an ordinary test, exclusively by a realtime
+    one, and kept from a realtime test to the next when the worker's next test is realtime too, so
+    that a block of them (a live test file) runs as one and no ordinary test of the other worker
+    gets in between, each one leaving this worker waiting for it to end."""
+
+    def __init__(self) -> None:
+        self.files: tuple[IO[str], IO[str]] | None = None  # (turnstile, run) while held
+        self.alone = False
+
+    def acquire(self, folder: Path, alone: bool) -> None:
+        if self.files is not None:
+            if alone and self.alone:
+                return  # kept from the previous test
+            self.release()
+        turn = open(folder / "pacavatar-turnstile.lock", "a")  # noqa: SIM115 - held across tests
+        run = open(folder / "pacavatar-run.lock", "a")  # noqa: SIM115
         fcntl.flock(turn, fcntl.LOCK_EX)  # behind a realtime test that is waiting or running
         fcntl.flock(run, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
         if not alone:
             fcntl.flock(turn, fcntl.LOCK_UN)
-        try:
-            yield
-        finally:
-            fcntl.flock(run, fcntl.LOCK_UN)
-            if alone:
-                fcntl.flock(turn, fcntl.LOCK_UN)
+        self.files, self.alone = (turn, run), alone
+
+    def release(self) -> None:
+        if self.files is None:
+            return
+        turn, run = self.files
+        self.files = None
+        fcntl.flock(run, fcntl.LOCK_UN)
+        if self.alone:
+            fcntl.flock(turn, fcntl.LOCK_UN)
+        run.close()
+        turn.close()
+
+
+_lock = _RunLock()
+
+
+def _is_realtime(item: pytest.Item | None) -> bool:
+    return item is not None and item.get_closest_marker("realtime") is not None
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)  # outermost: waiting for the lock is not the test's timeout
@@ -159,5 +189,8 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     else:  # a run with --basetemp of its own: a folder of this run's id
         folder = Path(tempfile.gettempdir()) / f"pacavatar-pytest-{os.environ.get('PYTEST_XDIST_TESTRUNUID', 'run')}"
         folder.mkdir(exist_ok=True)
-    with _run_lock(folder, alone=item.get_closest_marker("realtime") is not None):
-        yield
+    alone = _is_realtime(item)
+    _lock.acquire(folder, alone)
+    yield
+    if not (alone and _is_realtime(nextitem)):  # xdist's nextitem: this worker's next test
+        _lock.release()
