@@ -24,6 +24,12 @@ adjacency lists (the neighbour loops of steps 5-7 visit ``deg`` entries instead 
 Errors and utilities are stored divided by a global scale factor that carries the decay of
 equation (14): decaying every unit each step is then a single multiplication of the scale
 (exact up to rounding), instead of an O(M) loop per sample.
+
+Compile time (a fresh clone compiles these before its first session learns): numba compiles a
+helper once per distinct argument types, and a unit index read from ``nbr`` (int32), a constant
+(``Literal[int]``) or a ``-1`` start value each gave a helper another specialisation (21
+compilations, 7.7 s of CPU for ``fit_batch``). Indices passed to helpers are therefore int64
+(``np.int64(...)``, same values): 11 compilations, 4.1 s (``python -m pacavatar.jit --verbose``).
 """
 
 # mypy: allow-untyped-defs
@@ -153,7 +159,7 @@ def _remove_edge(age, nbr, deg, a, b):
 @njit(cache=True)
 def _free_slot(I, posT, err, util, ids, events, u):
     """Remove unit ``u`` (which has no edges left) and log the event."""
-    _log_event(I, events, EVENT_REMOVE, ids[u])
+    _log_event(I, events, np.int64(EVENT_REMOVE), ids[u])
     ids[u] = -1
     for k in range(posT.shape[0]):
         posT[k, u] = np.inf
@@ -171,11 +177,11 @@ def _remove_unit(I, posT, err, util, age, nbr, deg, ids, events, u):
     """GNG-U: remove unit ``u`` with its edges, then the units this leaves isolated (step 7)."""
     former = nbr[u, : deg[u]].copy()
     for v in former:
-        _remove_edge(age, nbr, deg, u, v)
+        _remove_edge(age, nbr, deg, u, np.int64(v))
     _free_slot(I, posT, err, util, ids, events, u)
     for v in former:
         if deg[v] == 0 and I[I_N_ALIVE] > 2:
-            _free_slot(I, posT, err, util, ids, events, v)
+            _free_slot(I, posT, err, util, ids, events, np.int64(v))
 
 
 @njit(cache=True)
@@ -185,9 +191,9 @@ def _insert(F, I, posT, err, util, age, nbr, deg, ids, events, l):
     if I[I_N_ALIVE] >= m or deg[l] == 0:
         return
     # 8.i: the neighbour m_ of l with the maximum accumulated error
-    m_ = nbr[l, 0]
+    m_ = np.int64(nbr[l, 0])
     for k in range(1, deg[l]):
-        j = nbr[l, k]
+        j = np.int64(nbr[l, k])
         if err[j] > err[m_]:
             m_ = j
     # 8.ii: a new unit n in the first free slot, r_n = (r_l + r_m) / 2 (eq. 10)
@@ -216,7 +222,7 @@ def _insert(F, I, posT, err, util, age, nbr, deg, ids, events, l):
         err[n] = err[l]
     # GNG-U: the new unit's utility is interpolated like its position
     util[n] = 0.5 * (util[l] + util[m_])
-    _log_event(I, events, EVENT_INSERT, ids[n])
+    _log_event(I, events, np.int64(EVENT_INSERT), ids[n])
 
 
 @njit(cache=True)
@@ -225,15 +231,15 @@ def _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events):
     if I[I_N_ALIVE] <= 2:
         return
     hi = I[I_HI]
-    q = -1
-    u_min = -1
+    q = np.int64(-1)
+    u_min = np.int64(-1)
     for i in range(hi):
         if ids[i] < 0:
             continue
         if q < 0 or err[i] > err[q]:
-            q = i
+            q = np.int64(i)
         if u_min < 0 or util[i] < util[u_min]:
-            u_min = i
+            u_min = np.int64(i)
     e_max = err[q] * F[F_ERR_SCALE]
     u_val = util[u_min] * F[F_UTIL_SCALE]
     if e_max > F[F_UTILITY_K] * u_val:
@@ -251,8 +257,8 @@ def _keep_two_best(di, i, b1, b2, s1, s2):
 
 
 @njit(cache=True)
-def _fit_rows(X, F, G, I):
-    """Steps 1-9 for each row of X in order; returns how many rows were processed.
+def fit_batch(X, F, G, I):
+    """Steps 1-9 for each row of ``X`` (n x d) in order; returns how many rows were processed.
 
     Stops early (``I[I_STOP]`` says why) when the event buffer could overflow on the next
     sample, or at a non-finite sample (which is not processed). Parameters and the decay scale
@@ -320,8 +326,8 @@ def _fit_rows(X, F, G, I):
                 dist[i] += t * t
         # eqs. (2)-(3): winner s1 and second winner s2 (blocks of 8 skipped when none can
         # beat the current second best)
-        s1 = -1
-        s2 = -1
+        s1 = np.int64(-1)
+        s2 = np.int64(-1)
         b1 = np.inf
         b2 = np.inf
         i = 0
@@ -382,11 +388,11 @@ def _fit_rows(X, F, G, I):
             _add_edge(age, nbr, deg, s1, s2)
         # Step 7: remove edges of s1 older than a_max, and the units this leaves isolated
         for kk in range(deg[s1] - 1, -1, -1):
-            j = nbr[s1, kk]
-            if age[s1, j] > a_max:
-                _remove_edge(age, nbr, deg, s1, j)
-                if deg[j] == 0 and I[I_N_ALIVE] > 2:
-                    _free_slot(I, posT, err, util, ids, events, j)
+            old = np.int64(nbr[s1, kk])
+            if age[s1, old] > a_max:
+                _remove_edge(age, nbr, deg, s1, old)
+                if deg[old] == 0 and I[I_N_ALIVE] > 2:
+                    _free_slot(I, posT, err, util, ids, events, old)
         # Step 8: insertion, every lambda samples (at the unit q of largest error, Fritzke) or
         # when the winner's error passes the threshold (at l = s1, the paper's step 8)
         step += 1
@@ -397,10 +403,10 @@ def _fit_rows(X, F, G, I):
             F[F_UTIL_SCALE] = scale
             if utility:
                 _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
-            q = -1
+            q = np.int64(-1)
             for i in range(I[I_HI]):
                 if ids[i] >= 0 and (q < 0 or err[i] > err[q]):
-                    q = i
+                    q = np.int64(i)
             _insert(F, I, posT, err, util, age, nbr, deg, ids, events, q)
         elif ids[s1] >= 0 and err[s1] * scale > threshold:
             F[F_ERR_SCALE] = scale
@@ -425,15 +431,9 @@ def _fit_rows(X, F, G, I):
 
 
 @njit(cache=True)
-def fit_batch(X, F, G, I):
-    """Process the rows of ``X`` (n x d) in order. Returns how many were processed."""
-    return _fit_rows(X, F, G, I)
-
-
-@njit(cache=True)
 def fit_one(x, F, G, I):
     """Process one sample ``x`` (d,). Returns 1 if processed, 0 if not (see ``I[I_STOP]``)."""
-    return _fit_rows(x.reshape((1, x.shape[0])), F, G, I)
+    return fit_batch(x.reshape((1, x.shape[0])), F, G, I)
 
 
 @njit(cache=True)
