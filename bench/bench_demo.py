@@ -115,7 +115,7 @@ def main() -> int:
                 notes.append(
                     f"{name + tag}: the session compiled {j['compiled_here']} of {j['listed']} cold kernels itself "
                     f"({j['compiled_ahead']} ahead while waiting), {j['compile_s']:.1f} s compiling, "
-                    f"{j['waited_s']:.1f} s waiting for the helper"
+                    f"{j['waited_s']:.1f} s waiting for {j.get('helpers', 1)} helper(s)"
                 )
     for line in notes:
         print(line)

@@ -62,7 +62,7 @@ def test_the_helper_starts_once_per_process(monkeypatch):
     monkeypatch.setattr(jit, "cold_kernels", lambda entries=None: [{"module": "m", "qualname": "q"}])
     helper = _FakeHelper()
     monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: calls.append((a, k)) or helper)
-    monkeypatch.setattr(jit, "_helper", None)
+    monkeypatch.setattr(jit, "_helpers", [])
     monkeypatch.setattr(jit, "_queue", None)
     original = dispatcher.Dispatcher.compile
     assert jit.warm_in_background() is helper
@@ -91,8 +91,62 @@ def test_a_kernel_is_taken_by_one_process_only(tmp_path):
     assert gone.take("a.k") and gone.is_done("a.k")
 
 
+def test_two_cores_start_a_spare_helper(monkeypatch):
+    calls = []
+    monkeypatch.setattr(jit, "_started", False)
+    monkeypatch.delenv("PACAVATAR_JIT_WARM", raising=False)
+    two = [{"module": "m", "qualname": "q"}, {"module": "m", "qualname": "r"}]
+    monkeypatch.setattr(jit, "cold_kernels", lambda entries=None: two)
+    monkeypatch.setattr(jit.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: calls.append((a, k)) or _FakeHelper())
+    monkeypatch.setattr(jit, "_helpers", [])
+    monkeypatch.setattr(jit, "_queue", None)
+    assert jit.warm_in_background() is not None
+    assert [c[0][0][4:] for c in calls] == [[], ["--spare"]]
+    assert calls[0][1]["env"]["PACAVATAR_JIT_CLAIMS"] == calls[1][1]["env"]["PACAVATAR_JIT_CLAIMS"]
+    assert jit.queue_stats()["helpers"] == 2
+
+
+def _entries(*names):
+    return [{"module": "m", "qualname": n} for n in names]
+
+
+def test_a_helper_takes_the_kernel_the_session_waits_for_first(tmp_path):
+    claims = jit._Claims(tmp_path)
+    entries = _entries("a", "b", "c")
+    claims.want("m.c")
+    assert claims.wanted() == "m.c"
+    mine: set[str] = set()
+    got = []
+    while (e := jit._next_kernel(entries, claims, False, mine)) is not None:
+        mine.add(jit._key(e))
+        got.append(e["qualname"])
+    assert got == ["c", "a", "b"]
+    claims.want(None)
+    assert claims.wanted() is None
+
+
+def test_a_spare_helper_compiles_only_while_the_session_waits(tmp_path):
+    import threading
+
+    claims = jit._Claims(tmp_path)
+    entries = _entries("a", "b")
+    assert claims.take("m.a")  # the first helper holds a; the session runs (wants nothing)
+    threading.Timer(0.3, claims.want, args=("m.a",)).start()  # then waits for a
+    t0 = time.monotonic()
+    e = jit._next_kernel(entries, claims, True, set())
+    assert e is not None and e["qualname"] == "b"  # the next free one, once the session waits
+    assert time.monotonic() - t0 >= 0.25
+    claims.want(None)
+    assert jit._next_kernel(entries, claims, True, {"m.b"}) is None  # all taken: it ends
+    gone = jit._Claims(tmp_path / "gone")  # the session has ended: the spare ends, the first helper goes on
+    assert jit._next_kernel(entries, gone, True, set()) is None
+    assert jit._next_kernel(entries, gone, False, {"m.a"})["qualname"] == "b"
+    assert jit._next_kernel(entries, gone, False, {"m.a", "m.b"}) is None
+
+
 _QUEUE_PROBE = """
-import json, subprocess, sys, time
+import json, subprocess, sys, time, threading
 from pathlib import Path
 from pacavatar import jit
 entries = jit.load_kernel_list(Path(sys.argv[1]))
@@ -102,29 +156,31 @@ assert claims.take(held)  # the helper holds the first kernel and never finishes
 disp = jit._dispatcher(entries[0])  # imported before the (fake) helper starts: its seconds are all waiting
 helper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(float(__import__('sys').argv[1]))",
                            sys.argv[3]])
-side = jit._SessionSide(entries, claims, helper)
-t0 = time.monotonic()
+side = jit._SessionSide(entries, claims, [helper])
+wanted = []
+threading.Timer(0.5, lambda: wanted.append(claims.wanted())).start()
 disp.compile(jit._signatures(entries[0])[0])
-print(json.dumps({"stolen": side.stolen, "waited_s": side.waited_s,
-                  "second_claimed": (claims.folder / (jit._key(entries[1]) + ".claim")).exists(),
+print(json.dumps({"waited_s": side.waited_s, "wanted": wanted, "compiled_here": side.compiled,
+                  "second_claimed": claims.taken(jit._key(entries[1])), "left_wanted": claims.wanted(),
                   "compiled": len(disp.overloads)}))
 side.uninstall()
 """
 
 
 @pytest.mark.slow
-def test_the_session_compiles_the_next_free_kernel_while_the_helper_holds_one(tmp_path):
-    """The session needs a kernel the helper holds: it compiles the next free one meanwhile (and
-    claims it, so the helper skips it), waits while the helper lives, then has its kernel."""
+def test_the_session_waits_for_the_kernel_a_helper_holds_and_compiles_nothing_else(tmp_path):
+    """The session needs a kernel a helper holds: it names it (``want``), compiles nothing else
+    meanwhile, waits while the helper lives, and compiles the kernel itself once no helper is left."""
     names = ("_hash01", "project_on_closed_polyline")
     entries = [next(e for e in jit.load_kernel_list() if e["qualname"] == n) for n in names]
     (tmp_path / "two.json").write_text(json.dumps({"kernels": entries}))
     (tmp_path / "claims").mkdir()
     out = _run_args(_QUEUE_PROBE, tmp_path / "cache", [str(tmp_path / "two.json"), str(tmp_path / "claims"), "2"])
     r = json.loads(out.strip().splitlines()[-1])
-    assert r["stolen"] == ["pacavatar.world.geometry.project_on_closed_polyline"]
-    assert r["second_claimed"] and r["compiled"] == 1
-    assert r["waited_s"] > 0.5  # it waited for the (fake) helper holding the kernel until that ended
+    assert r["wanted"] == ["pacavatar.world.camera._hash01"] and r["left_wanted"] is None
+    assert not r["second_claimed"]  # nothing compiled ahead in the session's process
+    assert r["compiled_here"] == ["pacavatar.world.camera._hash01"] and r["compiled"] == 1
+    assert r["waited_s"] > 1.0  # it waited for the (fake) helper holding the kernel until that ended
 
 
 def _run(code: str, cache: Path) -> str:

@@ -7,20 +7,21 @@ SLAM's ``gauss_newton_refine`` 5.6 s, the platform's ``_cycle`` 4.3 s, the camer
 2.4 s, the robot's ``advance`` 2.3 s) one after the other as it first needs them (the world and the
 camera at the start, SLAM with the first scan, the cognitive platform when the drive begins).
 
-``warm_in_background()`` (called once per process when a session is built) starts one helper
-process, ``python -m pacavatar.jit --helper``, when some of the kernels a default session uses are
-not in the cache, and the two processes share the list (``jit_kernels.json``, recorded from a
-default demo by ``python -m pacavatar.jit --record``, in order of first use) as a two-worker queue:
-whoever is free takes the next kernel nobody has taken, by creating its claim file in a folder
-both know (``PACAVATAR_JIT_CLAIMS``), and writes its ``.done`` file when the kernel is in the
-cache. The session takes a kernel when it first calls it (a wrapper around numba's
-``Dispatcher.compile``, installed only while a helper runs); when the helper holds the one it
-needs, it compiles the next free kernels of the list meanwhile (which it will need soon) and then
-loads the helper's from the cache (numba reads a kernel's cache index at its first call). So no
-kernel is compiled twice and both cores compile from the start; with one shared order the helper
-runs ahead of the session into the platform's kernels while the session calibrates.
+``warm_in_background()`` (called once per process when a session is built) starts helper
+processes, ``python -m pacavatar.jit --helper``, when some of the kernels a default session uses are
+not in the cache, and they share the list (``jit_kernels.json``, recorded from a default demo by
+``python -m pacavatar.jit --record``, in order of first use) as a queue: a helper takes the next
+kernel nobody has taken by creating its claim file in a folder all know (``PACAVATAR_JIT_CLAIMS``),
+and writes its ``.done`` file when the kernel is in the cache. The session's process compiles none
+of them itself while a helper lives (a wrapper around numba's ``Dispatcher.compile``, installed only
+then): when it first calls a kernel that is not done, it names it in the folder's ``want`` file (the
+next free helper takes that one first), waits, and loads it from the cache (numba reads a kernel's
+cache index at its first call). With two cores a second, spare helper (``--spare``) compiles only
+while the session waits, so both cores compile at the start and the session has a core of its own
+once it runs; the session's process never holds LLVM's memory of a compilation (its peak stays that
+of a warm run) and no kernel is compiled twice.
 
-Nothing depends on the helper: if it dies or is stopped, the session compiles what is left as
+Nothing depends on the helpers: if they die or are stopped, the session compiles what is left as
 before; a stale entry in the list (a kernel renamed or a signature changed) is skipped; results
 are the same bit for bit (the same code is compiled either way). ``PACAVATAR_JIT_WARM=0`` turns
 the helper off.
@@ -60,7 +61,7 @@ _ENV = "PACAVATAR_JIT_WARM"
 _CLAIMS_ENV = "PACAVATAR_JIT_CLAIMS"
 _WAIT_S = 300.0  # the longest the session waits for one kernel the helper holds
 _started = False
-_helper: subprocess.Popen | None = None
+_helpers: list[subprocess.Popen] = []
 _queue: _SessionSide | None = None  # the session's side of the shared queue while a helper runs
 
 
@@ -109,7 +110,8 @@ def _key(entry: dict[str, Any]) -> str:
 
 class _Claims:
     """The shared queue: one folder, ``KEY.claim`` (created exclusively: the taker) and
-    ``KEY.done`` (the kernel is in the cache, or its compilation failed) per kernel."""
+    ``KEY.done`` (the kernel is in the cache, or its compilation failed) per kernel, and ``want``
+    (the kernel the session is waiting for, taken first by the next free helper)."""
 
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
@@ -124,6 +126,9 @@ class _Claims:
             return True
         return True
 
+    def taken(self, key: str) -> bool:
+        return (self.folder / f"{key}.claim").exists()
+
     def finish(self, key: str) -> None:
         try:
             (self.folder / f"{key}.done").touch()
@@ -133,6 +138,24 @@ class _Claims:
     def is_done(self, key: str) -> bool:
         return (self.folder / f"{key}.done").exists() or not self.folder.is_dir()
 
+    def want(self, key: str | None) -> None:
+        """The session waits for ``key`` (``None``: it waits no more)."""
+        try:
+            if key is None:
+                (self.folder / "want").unlink(missing_ok=True)
+            else:
+                tmp = self.folder / f"want.{os.getpid()}"
+                tmp.write_text(key)
+                os.replace(tmp, self.folder / "want")
+        except OSError:
+            pass
+
+    def wanted(self) -> str | None:
+        try:
+            return (self.folder / "want").read_text() or None
+        except OSError:
+            return None
+
 
 def _compile_entry(disp: Any, entry: dict[str, Any], skip_cached: bool, compile_fn: Any = None) -> None:
     for sig in _signatures(entry):
@@ -141,12 +164,35 @@ def _compile_entry(disp: Any, entry: dict[str, Any], skip_cached: bool, compile_
         (compile_fn or disp.compile)(sig)
 
 
-def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool) -> None:
-    """The helper's loop: the list in order of first use, each kernel nobody has taken."""
-    for e in entries:
-        key = _key(e)
-        if not claims.take(key):
+def _next_kernel(entries: list[dict[str, Any]], claims: _Claims, spare: bool, mine: set[str]) -> dict[str, Any] | None:
+    """What a helper compiles next (and now holds; ``mine``: what it already took): the kernel the
+    session waits for if nobody has it, else the first free one of the list; a spare helper takes
+    one only while the session waits. ``None``: the list is all taken, the helper ends."""
+    by_key = {_key(e): e for e in entries if _key(e) not in mine}
+    while True:
+        want = claims.wanted()
+        if want in by_key and claims.take(want):
+            return by_key[want]
+        if not claims.folder.is_dir():
+            if spare:
+                return None  # the session has ended: the first helper compiles the rest of the list
+        elif spare and want is None:
+            if all(claims.taken(k) for k in by_key):
+                return None
+            time.sleep(0.02)  # the session runs: a spare helper leaves it the second core
             continue
+        for k, e in by_key.items():
+            if claims.take(k):
+                return e
+        return None
+
+
+def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, spare: bool = False) -> None:
+    """The helper's loop (``_next_kernel``), until every kernel of the list is taken."""
+    mine: set[str] = set()
+    while (e := _next_kernel(entries, claims, spare, mine)) is not None:
+        key = _key(e)
+        mine.add(key)
         t0 = time.process_time()
         try:
             disp = _dispatcher(e)
@@ -162,20 +208,21 @@ def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool) 
 
 class _SessionSide:
     """The session's side of the queue: wraps ``Dispatcher.compile`` (numba has no hook before a
-    compilation) for the top-level kernels of the list while the helper runs."""
+    compilation) for the top-level kernels of the list while a helper runs. The session compiles
+    none of them itself while one lives: it asks for the one it needs (``_Claims.want``) and waits
+    until it is in the cache, then loads it."""
 
-    def __init__(self, entries: list[dict[str, Any]], claims: _Claims, helper: subprocess.Popen) -> None:
+    def __init__(self, entries: list[dict[str, Any]], claims: _Claims, helpers: list[subprocess.Popen]) -> None:
         from numba.core import dispatcher
 
         self.entries = entries
         self.claims = claims
-        self.helper = helper
+        self.helpers = helpers
         self.index = {_key(e): i for i, e in enumerate(entries)}
         self.lock = threading.RLock()
         self.depth = 0  # > 0 inside a compilation (a callee's: passed through)
-        self.waited_s = 0.0  # wall seconds the session waited for kernels the helper held
-        self.compiled: list[str] = []  # the listed kernels this process compiled, in order
-        self.stolen: list[str] = []  # of which compiled ahead while waiting for the helper
+        self.waited_s = 0.0  # wall seconds the session waited for kernels the helpers compiled
+        self.compiled: list[str] = []  # the listed kernels this process compiled (no helper left)
         self.compile_s = 0.0  # wall seconds this process spent compiling listed kernels
         self._cls = dispatcher.Dispatcher
         self._orig = dispatcher.Dispatcher.compile
@@ -191,32 +238,32 @@ class _SessionSide:
             self._cls.compile = self._orig  # type: ignore[method-assign]
 
     def _helper_alive(self) -> bool:
-        return self.helper.poll() is None
+        return any(h.poll() is None for h in self.helpers)
 
     def compile(self, disp: Any, sig: Any) -> Any:
         key = f"{disp.py_func.__module__}.{disp.py_func.__qualname__}"
-        i = self.index.get(key)
         with self.lock:
-            if i is None or self.depth:  # not a listed kernel, or a callee compiled inside another kernel
+            if key not in self.index or self.depth:  # not a listed kernel, or a callee compiled inside another
                 return self._compile(disp, sig)
-            if self.claims.take(key):
+            if not self.claims.is_done(key):
                 t0 = time.monotonic()
+                self.claims.want(key)
                 try:
-                    return self._compile(disp, sig)
+                    while not self.claims.is_done(key) and self._helper_alive() and time.monotonic() - t0 < _WAIT_S:
+                        time.sleep(0.005)
                 finally:
-                    self.claims.finish(key)
-                    self.compiled.append(key)
-                    self.compile_s += time.monotonic() - t0
-            # the helper holds it: compile the next free kernels meanwhile, then load its from the cache
-            t0 = time.monotonic()
-            nxt = i + 1
-            while not self.claims.is_done(key) and self._helper_alive() and time.monotonic() - t0 < _WAIT_S:
-                nxt = self._steal_from(nxt)
-                if nxt < 0:
-                    time.sleep(0.01)
-                    nxt = len(self.entries)
-            self.waited_s += time.monotonic() - t0
-            return self._compile(disp, sig)
+                    self.claims.want(None)
+                self.waited_s += time.monotonic() - t0
+                if not self.claims.is_done(key):  # no helper left to compile it (or one ended holding it)
+                    self.claims.take(key)
+                    t0 = time.monotonic()
+                    try:
+                        return self._compile(disp, sig)
+                    finally:
+                        self.claims.finish(key)
+                        self.compiled.append(key)
+                        self.compile_s += time.monotonic() - t0
+            return self._compile(disp, sig)  # from the cache the helper wrote
 
     def _compile(self, disp: Any, sig: Any) -> Any:
         self.depth += 1
@@ -224,28 +271,6 @@ class _SessionSide:
             return self._orig(disp, sig)
         finally:
             self.depth -= 1
-
-    def _steal_from(self, start: int) -> int:
-        """Compile the first free kernel from ``start`` on; returns where to go on, -1 if none is."""
-        for j in range(start, len(self.entries)):
-            e = self.entries[j]
-            k = _key(e)
-            if not self.claims.take(k):
-                continue
-            t0 = time.monotonic()
-            try:
-                disp = _dispatcher(e)
-                if disp is not None:
-                    _compile_entry(disp, e, skip_cached=True, compile_fn=lambda s, d=disp: self._compile(d, s))
-                    self.stolen.append(k)
-                    self.compiled.append(k)
-            except Exception as exc:  # noqa: BLE001 - a stale entry: skipped, as the helper does
-                log.debug("jit: %s skipped: %s", k, exc)
-            finally:
-                self.claims.finish(k)
-                self.compile_s += time.monotonic() - t0
-            return j + 1
-        return -1
 
 
 def cold_kernels(entries: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
@@ -283,9 +308,9 @@ def compile_kernels(entries: list[dict[str, Any]], skip_cached: bool = True) -> 
 
 
 def warm_in_background() -> subprocess.Popen | None:
-    """Start the helper process (once per process) if kernels of the list are not cached, and
-    share the list with it (``_SessionSide``)."""
-    global _started, _helper, _queue
+    """Start the helper processes (once per process) if kernels of the list are not cached, and
+    share the list with them (``_SessionSide``); returns the first helper."""
+    global _started, _helpers, _queue
     if _started or os.environ.get(_ENV, "1") == "0" or os.environ.get("NUMBA_DISABLE_JIT", "0") == "1":
         return None
     _started = True
@@ -297,30 +322,36 @@ def warm_in_background() -> subprocess.Popen | None:
         return None
     folder = tempfile.mkdtemp(prefix="pacavatar-jit-")
     env = dict(os.environ, **{_ENV: "0", _CLAIMS_ENV: folder})
-    try:
-        _helper = subprocess.Popen(
-            [sys.executable, "-m", "pacavatar.jit", "--helper"],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            env=env,
-            start_new_session=True,
-        )
-    except OSError as exc:
-        log.debug("jit warm: cannot start the helper: %s", exc)
+    # the first helper works through the list; a spare one (with a second core) only while the session waits
+    roles: list[list[str]] = [[]] + ([["--spare"]] if (os.cpu_count() or 1) >= 2 and len(cold) >= 2 else [])
+    for extra in roles:
+        try:
+            _helpers.append(
+                subprocess.Popen(
+                    [sys.executable, "-m", "pacavatar.jit", "--helper", *extra],
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    env=env,
+                    start_new_session=True,
+                )
+            )
+        except OSError as exc:
+            log.debug("jit warm: cannot start a helper: %s", exc)
+    if not _helpers:
         _remove(folder)
         return None
     try:
-        side = _SessionSide(cold, _Claims(folder), _helper)
-    except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helper still fills the cache
+        side = _SessionSide(cold, _Claims(folder), list(_helpers))
+    except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helpers still fill the cache
         log.debug("jit warm: no shared queue: %s", exc)
-        return _helper
+        return _helpers[0]
     _queue = side
     threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
-    # a session that ends before its helper leaves no claims behind: the helper, finding no folder,
-    # compiles the rest of the list on its own (``_Claims.take``)
+    # a session that ends before its helpers leaves no claims behind: the first helper, finding no
+    # folder, compiles the rest of the list on its own (``_Claims.take``); the spare one ends
     atexit.register(_remove, folder)
-    return _helper
+    return _helpers[0]
 
 
 def queue_stats() -> dict[str, Any] | None:
@@ -332,8 +363,9 @@ def queue_stats() -> dict[str, Any] | None:
     q = _queue
     return {
         "listed": len(q.entries),
+        "helpers": len(q.helpers),
         "compiled_here": len(q.compiled),
-        "compiled_ahead": len(q.stolen),
+        "compiled_ahead": 0,  # (the session no longer compiles ahead while it waits: a spare helper does)
         "compile_s": q.compile_s,
         "waited_s": q.waited_s,
     }
@@ -346,26 +378,29 @@ def _remove(folder: str | Path) -> None:
 
 
 def _unhook_after_helper(side: _SessionSide, folder: str) -> None:
-    """When the helper has ended, the wrapper goes and the claims folder with it."""
-    side.helper.wait()
+    """When the helpers have ended, the wrapper goes and the claims folder with it."""
+    for h in side.helpers:
+        h.wait()
     with side.lock:
         side.uninstall()
     _remove(folder)
 
 
 def stop_helper() -> None:
-    """Stop this process's helper if it still runs (benchmarks; a user's helper may finish)."""
-    if _helper is not None and _helper.poll() is None:
-        _helper.terminate()
-        try:
-            _helper.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            _helper.kill()
+    """Stop this process's helpers that still run (benchmarks; a user's helper may finish)."""
+    for h in _helpers:
+        if h.poll() is None:
+            h.terminate()
+            try:
+                h.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                h.kill()
 
 
-def _record(duration_s: float) -> list[dict[str, Any]]:
-    """Run a default demo (recording and report included) and list the top-level kernels it
-    compiles or loads, in order of first use, with their signatures."""
+def _record(duration_s: float | None) -> list[dict[str, Any]]:
+    """Run a default demo (recording and report included; ``duration_s`` None: the default's) and
+    list the top-level kernels it compiles or loads, in order of first use, with their signatures
+    (the helpers compile in this order: a shorter demo than the default would order them otherwise)."""
     import tempfile
 
     from numba.core import dispatcher
@@ -391,7 +426,8 @@ def _record(duration_s: float) -> list[dict[str, Any]]:
         from pacavatar.record.report import write_report
 
         with tempfile.TemporaryDirectory() as d:
-            r = Session(SystemConfig(session=SessionConfig(duration_s=duration_s)), mcap_path=Path(d) / "s.mcap").run()
+            sc = SessionConfig() if duration_s is None else SessionConfig(duration_s=duration_s)
+            r = Session(SystemConfig(session=sc), mcap_path=Path(d) / "s.mcap").run()
             write_report(Path(d) / "r.html", r)
     finally:
         dispatcher.Dispatcher.compile = orig  # type: ignore[method-assign]
@@ -415,8 +451,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="compile the session's numba kernels into the cache")
     ap.add_argument("--reverse", action="store_true", help="last-used kernels first")
     ap.add_argument("--helper", action="store_true", help=f"share the list through ${_CLAIMS_ENV}")
+    ap.add_argument("--spare", action="store_true", help="with --helper: compile only while the session waits")
     ap.add_argument("--record", action="store_true", help=f"rewrite {KERNELS_FILE.name} from a default demo")
-    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds of the recorded demo")
+    ap.add_argument("--duration", type=float, default=None, help="simulated seconds of the recorded demo (default's)")
     ap.add_argument("--kernels", default=None, metavar="FILE", help=f"not {KERNELS_FILE.name}")
     ap.add_argument("--verbose", action="store_true")
     args = ap.parse_args(argv)
@@ -430,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     entries = cold_kernels(load_kernel_list(Path(args.kernels)) if args.kernels else None)
     claims = os.environ.get(_CLAIMS_ENV)
     if args.helper and claims:
-        _helper_main(entries, _Claims(claims), args.verbose)
+        _helper_main(entries, _Claims(claims), args.verbose, spare=args.spare)
         return 0
     if args.reverse:
         entries = entries[::-1]
