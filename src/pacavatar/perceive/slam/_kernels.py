@@ -557,7 +557,12 @@ def branch_and_bound(levels, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, m
     n = pts.shape[0]
     side = 2 * lin_cells + 1
     cells = discretise_scan(pts, x_c, y_c, theta, ang_step, 2 * n_ang + 1, n_ang, lin_cells)
-    j, bx, by, best = branch_and_bound_search(levels, cells, 0, side, side, min_score_u8 * n, 0, 0, 0, -1, 0)
+    # int64 arguments (not the literals 0 and -1): the search compiles once for this caller and for
+    # relocalise.GlobalLocaliser (which passes Python ints), instead of ~3 s of CPU for each
+    zero = np.int64(0)
+    j, bx, by, best = branch_and_bound_search(
+        levels, cells, zero, side, side, min_score_u8 * n, zero, zero, zero, np.int64(-1), zero
+    )
     if best < 0:
         return 0, 0, 0.0, -1.0
     return bx - lin_cells, by - lin_cells, (j - n_ang) * ang_step, best / (255.0 * n)
