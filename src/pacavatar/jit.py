@@ -169,6 +169,7 @@ def _next_kernel(entries: list[dict[str, Any]], claims: _Claims, spare: bool, mi
     session waits for if nobody has it, else the first free one of the list; a spare helper takes
     one only while the session waits. ``None``: the list is all taken, the helper ends."""
     by_key = {_key(e): e for e in entries if _key(e) not in mine}
+    polls = 0
     while True:
         want = claims.wanted()
         if want in by_key and claims.take(want):
@@ -177,9 +178,10 @@ def _next_kernel(entries: list[dict[str, Any]], claims: _Claims, spare: bool, mi
             if spare:
                 return None  # the session has ended: the first helper compiles the rest of the list
         elif spare and want is None:
-            if all(claims.taken(k) for k in by_key):
+            if polls % 50 == 0 and all(claims.taken(k) for k in by_key):
                 return None
-            time.sleep(0.02)  # the session runs: a spare helper leaves it the second core
+            polls += 1
+            time.sleep(0.01)  # the session runs: a spare helper leaves it the second core
             continue
         for k, e in by_key.items():
             if claims.take(k):
