@@ -1,11 +1,14 @@
 """Numba compilation of a session's kernels, in parallel with the session on a cold cache.
 
 Every kernel is ``@njit(cache=True)``: compiled on first use, then loaded from the cache beside the
-sources (``__pycache__``) by later runs. A fresh clone has no cache, and a session compiles its
-~20 top-level kernels (~32 s of CPU on this machine; the largest: the GNG's ``fit_batch`` 8 s,
-SLAM's ``gauss_newton_refine`` 5.6 s, the platform's ``_cycle`` 4.3 s, the camera's ``_render``
-2.4 s, the robot's ``advance`` 2.3 s) one after the other as it first needs them (the world and the
-camera at the start, SLAM with the first scan, the cognitive platform when the drive begins).
+sources (``__pycache__``) by later runs. A fresh clone has no cache, and a default session uses 28
+top-level kernels (~30 s of CPU on this machine, ``python -m pacavatar.jit --verbose``; the largest:
+the GNG's ``fit_batch`` 4.1 s, SLAM's ``branch_and_bound`` 3.7 s, the platform's ``_cycle`` 3.6 s,
+the camera's ``_render`` 2.2 s, the robot's ``advance`` 2.0 s, ``gauss_newton_refine`` 1.7 s),
+first needed in this order: the world, the devices and SLAM within the first second of session CPU
+(~14 s of compilation), the cognitive platform at ~4.5 s, loop closure at ~15 s, the report's last.
+A helper function compiles once per distinct argument types: pass it int64, not a literal constant,
+a ``-1`` start value or an int32 element, or it compiles again (``learn/_gng_kernels.py``).
 
 ``warm_in_background()`` (called once per process when a session is built) starts helper
 processes, ``python -m pacavatar.jit --helper``, when some of the kernels a default session uses are
