@@ -222,3 +222,31 @@ def test_compiled_kernels_are_found_in_the_cache_by_another_process(tmp_path):
 def test_stale_entries_are_skipped(bad):
     assert jit.cold_kernels([bad]) == []
     assert jit.compile_kernels([bad]) == []
+
+
+def test_a_helper_process_compiles_the_list_into_the_cache_wanted_kernel_first(tmp_path):
+    """``python -m pacavatar.jit --helper`` on a cold cache: the kernel the session waits for
+    first, then the rest of the list; every kernel done and in the cache when it ends."""
+    names = ("_hash01", "project_on_closed_polyline")
+    entries = [next(e for e in jit.load_kernel_list() if e["qualname"] == n) for n in names]
+    (tmp_path / "two.json").write_text(json.dumps({"kernels": entries}))
+    claims = jit._Claims(tmp_path / "claims")
+    claims.folder.mkdir()
+    claims.want(jit._key(entries[1]))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=SRC, PACAVATAR_JIT_WARM="0")
+    env["PACAVATAR_JIT_CLAIMS"] = str(claims.folder)
+    out = subprocess.run(
+        [sys.executable, "-m", "pacavatar.jit", "--helper", "--verbose", "--kernels", str(tmp_path / "two.json")],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    ).stdout
+    assert [line.split()[-1] for line in out.splitlines()] == [jit._key(entries[1]), jit._key(entries[0])]
+    assert all(claims.is_done(jit._key(e)) for e in entries)
+    probe = (
+        "from pathlib import Path; from pacavatar import jit; "
+        f"print(len(jit.cold_kernels(jit.load_kernel_list(Path({str(tmp_path / 'two.json')!r})))))"
+    )
+    assert _run(probe, tmp_path / "cache").split() == ["0"]

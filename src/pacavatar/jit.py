@@ -469,11 +469,14 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"{KERNELS_FILE}: {len(kernels)} kernels")
         return 0
-    entries = cold_kernels(load_kernel_list(Path(args.kernels)) if args.kernels else None)
+    listed = load_kernel_list(Path(args.kernels)) if args.kernels else load_kernel_list()
     claims = os.environ.get(_CLAIMS_ENV)
     if args.helper and claims:
-        _helper_main(entries, _Claims(claims), args.verbose, spare=args.spare)
+        # each kernel's module is imported when its turn comes (a cached one is skipped then), not all
+        # first: the session waits for the first kernel, and all of them take ~0.7 s more to import
+        _helper_main(listed, _Claims(claims), args.verbose, spare=args.spare)
         return 0
+    entries = cold_kernels(listed)
     if args.reverse:
         entries = entries[::-1]
     for name, dt in compile_kernels(entries):
