@@ -4,7 +4,10 @@ follows this session's leans."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 
 from pacavatar.bus import keys
 from pacavatar.learn.platform import CognitionConfig
@@ -42,3 +45,68 @@ def test_prior_is_empty_in_a_first_session_and_frozen_in_the_next() -> None:
     assert prior.nx < -0.2 and prior.confidence > 0.1  # the prior keeps what the first session learnt
     p = second.step(10.1, second.place, np.array([0.4, 0.5])).prediction
     assert p.prior_ahead_confidence > 0.1 and p.prior_ahead_nx < -0.2
+
+
+def _samples(lean_nx: float, x0: float, x1: float, step_m: float = 0.008) -> np.ndarray:
+    """One pass east along y = 1 m from x0 to x1, a (x, y, nx, ny) sample every ``step_m`` (0.1 s at 8 cm/s)."""
+    x = np.arange(x0, x1, step_m)
+    return np.column_stack([x, np.ones_like(x), np.full_like(x, lean_nx), np.full_like(x, 0.5)])
+
+
+def test_the_prior_from_samples_is_the_lean_made_there_with_the_confidence_of_the_passes() -> None:
+    """(b)'s prior with ``prior_from_samples``: the kernel-weighted mean of the leans earlier sessions
+    made near the place (the place code's width), confident n / (n + 1) after n passes over it."""
+    node = CognitionNode(CognitionConfig(), seed=1)
+    sigma = node.platform.config.place_sigma_m
+    # a first session turned left (-0.2) on its first 3 m, right (+0.3) from 3 m on
+    one = np.concatenate([_samples(-0.2, 0.0, 3.0), _samples(0.3, 3.0, 6.0)])
+    node._take_prior_samples(one)
+    assert node._prior_samples is not None
+    _, mass_per_pass, s = node._prior_samples
+    assert s == sigma and mass_per_pass == pytest.approx(math.sqrt(2 * math.pi) * sigma / 0.008, rel=0.01)
+    left = CognitionNode._prior_from_samples(np.array([1.5, 1.0]), *node._prior_samples)
+    assert left.nx == pytest.approx(-0.2, abs=1e-3) and left.ny == pytest.approx(0.5, abs=1e-6)
+    assert left.confidence == pytest.approx(0.5, abs=0.02)  # one pass
+    right = CognitionNode._prior_from_samples(np.array([4.5, 1.0]), *node._prior_samples)
+    assert right.nx == pytest.approx(0.3, abs=1e-3)
+    edge = CognitionNode._prior_from_samples(np.array([3.0, 1.0]), *node._prior_samples)
+    assert edge.nx == pytest.approx(0.05, abs=0.01)  # half of each
+    beside = CognitionNode._prior_from_samples(np.array([1.5, 1.0 + 2 * sigma]), *node._prior_samples)
+    assert beside.confidence < 0.15 and beside.nx == pytest.approx(-0.2, abs=1e-3)  # far from the path: little evidence
+    nowhere = CognitionNode._prior_from_samples(np.array([50.0, 50.0]), *node._prior_samples)
+    assert nowhere.confidence == 0.0
+    # a second session over the first half, leaning -0.4 there: the mean of both, two passes (the jump back to
+    # x = 0 between the sessions is not counted as driving)
+    node._take_prior_samples(np.concatenate([one, _samples(-0.4, 0.0, 3.0)]))
+    both = CognitionNode._prior_from_samples(np.array([1.5, 1.0]), *node._prior_samples)
+    assert both.nx == pytest.approx(-0.3, abs=1e-3)
+    assert both.confidence > left.confidence and both.confidence == pytest.approx(2 / 3, abs=0.03)
+
+
+def test_the_switch_reads_the_prior_from_the_samples_and_the_default_from_the_association() -> None:
+    first = CognitionNode(CognitionConfig(), seed=1)
+    _drive(first, (-0.4, 0.5), 0.0, 10.0)
+    here = np.array([1.1, 1.0])
+    plain = CognitionNode(CognitionConfig(), seed=1, platform=first.platform)
+    plain.step(0.0, here, np.array([0.0, 0.5]))
+    assert plain._prior_samples is None  # the default: the association (as measured in docs/experiment.md)
+    assert plain._prior_at(here) == plain._prior.predict(here, activity=False)
+    node = CognitionNode(CognitionConfig(), seed=1, platform=first.platform)
+    node.prior_from_samples = True
+    node.step(0.0, here, np.array([0.0, 0.5]))
+    p = node._prior_at(here)
+    assert p.nx == pytest.approx(-0.4, abs=0.01) and p.ny == pytest.approx(0.5, abs=0.01)
+    # the first session crept over only 0.2 m of the 0.3 m-wide place field: a part of one pass (n ~ 0.25)
+    assert 0.1 < p.confidence < 0.35
+    node.new_map_frame(1.0, "test")  # the samples' places are in the old frame
+    assert node._prior_at(here).confidence == 0.0
+
+
+def test_the_assembly_passes_the_switch_to_the_cognition_node() -> None:
+    from pacavatar.act.sensitivity import SensitivityConfig
+    from pacavatar.config import SystemConfig
+    from pacavatar.nodes.assembly import make_cognition
+
+    assert make_cognition(SystemConfig()).prior_from_samples is False
+    on = SystemConfig(sensitivity=SensitivityConfig(prior_from_samples=True))
+    assert make_cognition(on).prior_from_samples is True

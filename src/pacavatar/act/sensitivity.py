@@ -20,6 +20,10 @@ tremor filter; three switches add the uses of the platform's place-specific pred
   added to the command, weighted by both confidences and by how close the slow lean is to the habit;
   never against a deliberate lean (an axis whose sustained deviation points the other way gets
   none; no axis is pushed across zero against the lean; bounded by ``max_anticipation``).
+  With ``prior_from_samples`` that prior is not read from the association's weights but from the
+  (place, lean) samples earlier sessions left (their kernel-weighted mean at the place code's width),
+  confident ``n / (n + 1)`` after ``n`` passes over the place (``nodes/cognition.py``
+  ``_prior_from_samples``; the cognition node reads the switch, ``nodes/assembly.py``).
 * ``gaze_attention`` (c): with an attentional point, the place ahead is taken on the arc toward
   it (``target``, ``prior_target``) instead of straight on.
 
@@ -97,6 +101,7 @@ class SensitivityConfig:
     anticipation_sigma: float = 0.25  # how far the slow lean may be from the habit and still get it
     prior_feedforward: float = 0.7  # (b) fraction of earlier sessions' turn lean ahead added (x its confidence)
     prior_skill: bool = False  # (b) scale that feedforward by the prior's gain measured in this session (PriorSkill)
+    prior_from_samples: bool = False  # (b) that prior from earlier sessions' (place, lean) samples (cognition)
     lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
     nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
 

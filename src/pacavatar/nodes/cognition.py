@@ -49,6 +49,8 @@ from pacavatar.perceive.gaze import IVTFilter
 
 __all__ = ["CognitionNode"]
 
+_SESSION_JUMP_M = 0.5  # consecutive samples farther apart than this (0.1 s of driving) belong to two sessions
+
 
 class CognitionNode:
     def __init__(
@@ -101,6 +103,7 @@ class CognitionNode:
         self.new_frames = 0  # how often the places were dropped for a new map frame (new_map_frame)
         self._prior: CognitivePlatform | None = None  # the model as this session started (see _prior_at)
         self._prior_taken = False
+        self._prior_samples: tuple[np.ndarray, float, float] | None = None  # (samples, mass per pass, sigma)
 
     graph_period_s = 1.0
     """How often (session clock) the perceptual GNG goes out on ``cognition/graph``."""
@@ -176,6 +179,7 @@ class CognitionNode:
         self._graph_t = -math.inf
         # the frozen copy of the loaded model (anticipation's prior) holds the same places in the old frame
         self._prior = None
+        self._prior_samples = None
         self._prior_taken = True
         if self.publish is not None:
             detail = f"{dropped} places learnt in the saved map's frame dropped: a fresh perceptual GNG ({why})"
@@ -320,6 +324,27 @@ class CognitionNode:
             meta, arrays = pf.state_dict()
             arrays = {k: np.array(v, copy=True) for k, v in arrays.items()}
             self._prior = CognitivePlatform.from_state(meta, arrays, pf.config)
+            if self.prior_from_samples:
+                self._take_prior_samples(arrays["association_samples"])
+
+    prior_from_samples = False
+    """(b)'s prior from the (place, lean) samples earlier sessions left (``SensitivityConfig.prior_from_samples``,
+    set by ``nodes/assembly.py``) instead of the association's weights; see ``_prior_at``."""
+
+    def _take_prior_samples(self, samples: np.ndarray) -> None:
+        """The earlier sessions' (x, y, nx, ny) samples (every 0.1 s of driving) and the kernel mass
+        one pass over a place leaves: ``sqrt(2 pi) sigma`` over the mean path length between samples."""
+        s = np.asarray(samples, dtype=np.float64).reshape(-1, 4)
+        s = s[np.all(np.isfinite(s), axis=1)]
+        if not len(s):
+            return
+        step = np.hypot(np.diff(s[:, 0]), np.diff(s[:, 1]))
+        step = step[step < _SESSION_JUMP_M]  # (not the jump from one session's end to the next one's start)
+        mean_step = float(step.sum()) / len(s) if len(s) > 1 else 0.0
+        if mean_step <= 0.0:
+            return
+        sigma = self.platform.config.place_sigma_m
+        self._prior_samples = (s, math.sqrt(2.0 * math.pi) * sigma / mean_step, sigma)
 
     def _prior_at(self, xy: np.ndarray) -> LeanPrediction:
         """The association alone at ``xy`` in a frozen copy of the platform as it was loaded: the
@@ -329,7 +354,23 @@ class CognitionNode:
         session, i.e. when the platform starts with no (place, lean) samples."""
         if self._prior is None:
             return LeanPrediction(0.0, 0.0, 0.0)
+        if self._prior_samples is not None:
+            return self._prior_from_samples(xy, *self._prior_samples)
         return self._prior.predict(xy, activity=False)
+
+    @staticmethod
+    def _prior_from_samples(xy: np.ndarray, s: np.ndarray, mass_per_pass: float, sigma: float) -> LeanPrediction:
+        """The lean earlier sessions made around ``xy``: the mean of their samples weighted by the
+        place code's own kernel, ``exp(-d^2 / (2 place_sigma_m^2))``; its confidence from how often
+        they drove there, ``n / (n + 1)`` with ``n`` the kernel mass over one pass's (a place driven
+        over once counts as much as the feedforward's absence, zero; twice, two thirds)."""
+        d2 = (s[:, 0] - xy[0]) ** 2 + (s[:, 1] - xy[1]) ** 2
+        w = np.exp(-d2 / (2.0 * sigma * sigma))
+        mass = float(w.sum())
+        if mass <= 1e-12:
+            return LeanPrediction(0.0, 0.0, 0.0)
+        n = mass / mass_per_pass
+        return LeanPrediction(float(w @ s[:, 2]) / mass, float(w @ s[:, 3]) / mass, n / (n + 1.0))
 
     def prediction_scores(self) -> dict[str, float]:
         """The session's causal, held-out prediction scores (``learn/scoring.py``): keys
