@@ -351,7 +351,8 @@ class CognitionNode:
         lean earlier sessions made there. The live association keeps a place's last few spikes
         (about a second of driving over it), so by the time the robot is there it holds this
         session's lean; the copy keeps what was learnt before. Nothing (confidence 0) in a first
-        session, i.e. when the platform starts with no (place, lean) samples."""
+        session, i.e. when the platform starts with no (place, lean) samples. With
+        ``prior_from_samples``: the (place, lean) samples earlier sessions left (``_prior_from_samples``)."""
         if self._prior is None:
             return LeanPrediction(0.0, 0.0, 0.0)
         if self._prior_samples is not None:
@@ -362,8 +363,10 @@ class CognitionNode:
     def _prior_from_samples(xy: np.ndarray, s: np.ndarray, mass_per_pass: float, sigma: float) -> LeanPrediction:
         """The lean earlier sessions made around ``xy``: the mean of their samples weighted by the
         place code's own kernel, ``exp(-d^2 / (2 place_sigma_m^2))``; its confidence from how often
-        they drove there, ``n / (n + 1)`` with ``n`` the kernel mass over one pass's (a place driven
-        over once counts as much as the feedforward's absence, zero; twice, two thirds)."""
+        they drove there, ``n / (n + 1)`` with ``n`` the kernel mass over one pass's: 1/2 after one
+        pass, 2/3 after two (the habit of a place from n passes shrunk toward no feedforward, each
+        pass counted as uncertain as the habit is large). Cost: one pass over the samples per read
+        (about 440 per minute of driving kept)."""
         d2 = (s[:, 0] - xy[0]) ** 2 + (s[:, 1] - xy[1]) ** 2
         w = np.exp(-d2 / (2.0 * sigma * sigma))
         mass = float(w.sum())
