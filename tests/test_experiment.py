@@ -58,7 +58,9 @@ def test_each_mode_is_the_sensitivity_config_of_interface_2():
     ):
         kw = sensitivity_kwargs(mode)
         assert kw["mode"] == "on" and [s for s in sw if not kw[s]] == [off]
-    assert MODES == ("off", "filter", "full", "lowpass", "no_gate", "no_anticipation", "no_gaze")
+    # full with (b)'s prior from the association instead of the samples
+    assert sensitivity_kwargs("assoc_prior") == {"mode": "on", **dict.fromkeys(sw, True), "prior_from_samples": False}
+    assert MODES == ("off", "filter", "full", "lowpass", "no_gate", "no_anticipation", "no_gaze", "assoc_prior")
 
 
 # -- bad input ----------------------------------------------------------------------------------

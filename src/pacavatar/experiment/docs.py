@@ -41,6 +41,10 @@ MODE_TEXT = {
         "`full` without gaze attention: the feedforward is read straight ahead, not on the way to the attentional "
         "point (`gaze_attention=False`)"
     ),
+    "assoc_prior": (
+        "`full` with the feedforward's prior read from the association's weights, not from the (place, lean) "
+        "samples earlier sessions left (`prior_from_samples=False`)"
+    ),
 }
 
 
@@ -189,7 +193,9 @@ def experiment_md(rows: list[dict[str, Any]], meta: dict[str, Any], summary_text
     abl = a.get("ablation_seeds")
     k = int(a.get("first_seed", 0))
     abl_text = (
-        f" The ablations (`no_gate`, `no_anticipation`, `no_gaze`) ran on seeds {k}..{k + abl - 1} only." if abl else ""
+        f" The ablations (`no_gate`, `no_anticipation`, `no_gaze`, `assoc_prior`) ran on seeds {k}..{k + abl - 1} only."
+        if abl
+        else ""
     )
     budget = f" The run had a time budget of {a['time_budget']:g} min." if a.get("time_budget") else ""
     lines = [
@@ -250,7 +256,9 @@ def ablations_section(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
             "steering-law correction of `docs/experiment.md`). Positive = worse without it, i.e. the switch helps."
         ),
         "",
-        abl if abl else "This run did not include the ablation modes (`no_gate`, `no_anticipation`, `no_gaze`).",
+        abl
+        if abl
+        else "This run did not include the ablation modes (`no_gate`, `no_anticipation`, `no_gaze`, `assoc_prior`).",
         "",
         "The prediction against its two baselines in the same run (mode `full`):",
         "",
