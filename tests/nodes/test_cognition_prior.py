@@ -89,7 +89,7 @@ def test_the_switch_reads_the_prior_from_the_samples_and_the_default_from_the_as
     here = np.array([1.1, 1.0])
     plain = CognitionNode(CognitionConfig(), seed=1, platform=first.platform)
     plain.step(0.0, here, np.array([0.0, 0.5]))
-    assert plain._prior_samples is None  # the default: the association (as measured in docs/experiment.md)
+    assert plain._prior_samples is None  # the node alone (no assembly): the association
     assert plain._prior_at(here) == plain._prior.predict(here, activity=False)
     node = CognitionNode(CognitionConfig(), seed=1, platform=first.platform)
     node.prior_from_samples = True
@@ -107,6 +107,7 @@ def test_the_assembly_passes_the_switch_to_the_cognition_node() -> None:
     from pacavatar.config import SystemConfig
     from pacavatar.nodes.assembly import make_cognition
 
-    assert make_cognition(SystemConfig()).prior_from_samples is False
-    on = SystemConfig(sensitivity=SensitivityConfig(prior_from_samples=True))
-    assert make_cognition(on).prior_from_samples is True
+    assert SensitivityConfig().prior_from_samples is True  # the default, as measured on seeds 5..9
+    assert make_cognition(SystemConfig()).prior_from_samples is True
+    off = SystemConfig(sensitivity=SensitivityConfig(prior_from_samples=False))
+    assert make_cognition(off).prior_from_samples is False

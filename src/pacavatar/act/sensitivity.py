@@ -101,7 +101,7 @@ class SensitivityConfig:
     anticipation_sigma: float = 0.25  # how far the slow lean may be from the habit and still get it
     prior_feedforward: float = 0.7  # (b) fraction of earlier sessions' turn lean ahead added (x its confidence)
     prior_skill: bool = False  # (b) scale that feedforward by the prior's gain measured in this session (PriorSkill)
-    prior_from_samples: bool = False  # (b) that prior from earlier sessions' (place, lean) samples (cognition)
+    prior_from_samples: bool = True  # (b) that prior from earlier sessions' (place, lean) samples (cognition)
     lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
     nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
 
