@@ -134,6 +134,7 @@ ROWS: list[tuple[str, list[str], str]] = [
     ("experiment jobs 0", ["experiment", "--jobs", "0", "--out", "e"], "--jobs"),
     ("experiment out is a file", ["experiment", "--out", "afile"], "afile"),
     ("experiment session noise", ["experiment", "--session-noise", "fresh", "--out", "e"], "--session-noise"),
+    ("experiment session threads", ["experiment", "--session-threads", "4", "--out", "e"], "--session-threads"),
     # -- demo --live -----------------------------------------------------------------------------
     ("live demo duration 1e12", ["demo", "--live", "--duration", "1e12"], "3600"),
     ("live demo unknown profile", ["demo", "--live", "--profile", "nobody"], "nobody"),

@@ -62,6 +62,10 @@ class SessionConfig:
     # the lockstep session makes each camera frame on a worker thread (the second core) and hands it
     # out one frame period after its capture time (devices/camera/pipelined.py); False: inline, no latency
     camera_pipeline: bool = True
+    # the threads the lockstep session computes on: 2 = the pipelined camera's worker makes the frames
+    # meanwhile; 1 = each frame is made on the session's thread at the slot it is handed out (one core:
+    # an experiment whose workers fill the CPUs). The same frames, the same results, either way
+    threads: int = 2
     gaze: str = "sim"  # the eye tracker watching the display: "sim" (the simulated patient) or "none"
     run_slam: bool = True  # SLAM on the lidar stream, on the robot side
     run_cognition: bool = True  # the cognitive platform on the operator side
@@ -99,6 +103,8 @@ class SessionConfig:
             raise ConfigError("session.cognition_map = 'slam' needs session.run_slam = true")
         if self.gaze not in ("sim", "none"):
             raise ConfigError(f"session.gaze = {self.gaze!r} must be 'sim' or 'none'")
+        if isinstance(self.threads, bool) or self.threads not in (1, 2):
+            raise ConfigError(f"session.threads = {self.threads!r} must be 1 or 2")
         if self.devices not in ("emulated", "sim"):
             raise ConfigError(f"session.devices = {self.devices!r} must be 'emulated' or 'sim'")
         if not 1 <= self.jpeg_quality <= 100:

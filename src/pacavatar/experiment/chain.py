@@ -144,6 +144,7 @@ class Chain:
     lowpass_cutoffs_hz: tuple[float, ...] = ()  # mode "lowpass": the cutoff of each session
     model_root: str = ""  # keep the model folder under this folder ("" = a temporary folder)
     session_noise: str = "new"  # SESSION_NOISE: session k draws new noise (repeat = k - 1) or replays session 1's
+    session_threads: int = 2  # SessionConfig.threads (1: one core per session; the same results)
     on_result: Callable[[Any], object] | None = field(default=None, compare=False)  # each SessionResult, in the worker
 
     @property
@@ -261,6 +262,7 @@ def run_chain(chain: Chain) -> list[dict[str, Any]]:
                 devices="sim",
                 scenario=chain.scenario,
                 calib_lean_holds=1,  # the paper's single round of leans (16 s): the experiment compares driving
+                threads=chain.session_threads,
             )
             cfg = SystemConfig(session=sc, sensitivity=SensitivityConfig(**sensitivity_kwargs(chain.mode, cutoff)))
             sens = SensitivityControl(cfg.sensitivity)

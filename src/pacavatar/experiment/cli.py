@@ -39,6 +39,17 @@ __all__ = ["Plan", "code_version", "main", "read_results", "write_results"]
 ABLATIONS = ("no_gate", "no_anticipation", "no_gaze")
 DEFAULT_PROFILES = ("healthy", "essential_tremor", "parkinsonian", "reduced_rom", "hemiparesis", "slow_reaction")
 PROG = "pacavatar experiment"
+SESSION_THREADS = ("auto", "1", "2")
+
+
+def session_threads(asked: str, workers: int, cluster: bool = False) -> int:
+    """``--session-threads``: 1 or 2 as asked; ``auto``: 1 when the ``workers`` take every CPU of
+    this machine (or run on a Ray ``cluster``, whose tasks take a CPU each), since a second thread
+    per session then only competes with the other workers; else 2 (as the demo)."""
+    if asked != "auto":
+        return int(asked)
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 1 if cluster or workers >= cpus else 2
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -86,6 +97,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         metavar="ADDR",
         help="join this Ray cluster (e.g. auto, HOST:6379 or ray://HOST:10001) instead of starting a local Ray",
+    )
+    ap.add_argument(
+        "--session-threads",
+        choices=SESSION_THREADS,
+        default="auto",
+        help="threads per session (SessionConfig.threads; the same results): 2 = the camera's frames on a second "
+        "thread, 1 = one core; auto (default): 1 when the workers fill the CPUs (or join a Ray cluster), else 2",
     )
     ap.add_argument("--scenario", default="", help="scenario TOML file (default: the packaged course)")
     ap.add_argument("--out", default="runs/experiment", help="output folder")
@@ -155,8 +173,10 @@ class Plan:
         on_result: Callable[[Any], object] | None = None,
         session_noise: str = "new",
         first_seed: int = 0,
+        session_threads: int = 2,
     ) -> None:
         self.session_noise = session_noise
+        self.session_threads = session_threads  # SessionConfig.threads of every session
         self.first_seed = first_seed  # the chains run seeds first_seed .. first_seed + seeds - 1
         self.on_result = on_result  # called with each finished session, in its worker (the clinic's --patient)
         self.profiles, self.seeds, self.modes, self.sessions = profiles, seeds, modes, sessions
@@ -176,6 +196,7 @@ class Plan:
             cutoffs,
             self.model_root,
             session_noise=self.session_noise,
+            session_threads=self.session_threads,
             on_result=self.on_result,
         )
 
@@ -491,6 +512,7 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
         on_result,
         args.session_noise,
         args.first_seed,
+        session_threads(args.session_threads, backend.workers, cluster=bool(args.ray_address)),
     )
     progress["total"] = plan.total_sessions
     from tqdm import tqdm
@@ -547,8 +569,10 @@ def _run(args: argparse.Namespace, argv: list[str], progress: dict[str, int], ho
                 "time_budget",
                 "session_noise",
                 "first_seed",
+                "session_threads",
             )
         },
+        "session_threads": plan.session_threads,  # what --session-threads gave each session (SessionConfig.threads)
         "workers": backend.workers,
         "worker_niceness": backend.worker_niceness,  # what the workers ran at (Ray's own default is 15)
         "failures": [

@@ -149,7 +149,8 @@ class Session:
         )
         self.robot = self.robot_side.node
         if sc.camera_pipeline and isinstance(self.robot.camera, SimCamera) and self.robot.camera.prepares:
-            self.robot.camera = PipelinedCamera(self.robot.camera)  # frames made on the second core
+            # frames made on the second core (threads = 2), or one slot late on this thread (1)
+            self.robot.camera = PipelinedCamera(self.robot.camera, threaded=sc.threads > 1)
         self.operator = self.operator_side.node
         self.patient = self.operator_side.patient
         self.cognition = self.operator_side.cognition
@@ -212,7 +213,7 @@ class Session:
         # at the default 5 ms switch interval it waits that long each time behind this loop (a frame then
         # took 15 ms instead of 6, median, measured): a tenth of it while the session runs
         switch_s = sys.getswitchinterval()
-        if isinstance(self.robot.camera, PipelinedCamera):
+        if isinstance(self.robot.camera, PipelinedCamera) and self.robot.camera.threaded:
             sys.setswitchinterval(min(switch_s, PIPELINE_SWITCH_INTERVAL_S))
         try:
             while True:

@@ -13,6 +13,9 @@ out depend only on the simulated clock, never on the threads' speed, so a seed g
 session. A frame the worker has not started on by the time it is due is made by ``read()`` itself
 (``stats()["made_inline"]``: a busy machine; the same bytes either way). The frame still in the
 pipeline at ``disconnect()`` is never handed out (``stats()["dropped_at_disconnect"]``).
+``threaded=False`` (``SessionConfig.threads = 1``) starts no worker: each frame is made by the
+``read()`` that hands it out, one slot after it was taken, so the session runs on one core and
+sees the same frames at the same times.
 
 The live robot has its own wall-clock version (``threaded.py``, the newest frame, no waiting).
 """
@@ -45,14 +48,16 @@ class _Job:
 
 class PipelinedCamera(Camera):
     """``PipelinedCamera(inner)``: ``inner``'s frames (a ``SimCamera`` built with ``prepare``),
-    made on a worker thread and handed out at the next frame slot."""
+    made on a worker thread (none with ``threaded=False``: by ``read()``) and handed out at the next
+    frame slot."""
 
-    def __init__(self, inner: SimCamera) -> None:
+    def __init__(self, inner: SimCamera, threaded: bool = True) -> None:
         super().__init__()
         if not inner.prepares:
             raise ValueError("PipelinedCamera needs a SimCamera built with prepare= (the frame taken at its slot)")
         self.inner = inner
         self.name = inner.name
+        self.threaded = threaded
         self._jobs: queue.SimpleQueue[_Job | None] = queue.SimpleQueue()
         self._claim = threading.Lock()
         self._in_flight: _Job | None = None
@@ -61,7 +66,7 @@ class PipelinedCamera(Camera):
 
     def connect(self) -> None:
         self.inner.connect()
-        if self._thread is None:
+        if self._thread is None and self.threaded:
             # a daemon thread: the report's figure worker forks only when every other thread is one
             self._thread = threading.Thread(target=self._run, name=f"{self.name}-pipeline", daemon=True)
             self._thread.start()
@@ -106,11 +111,13 @@ class PipelinedCamera(Camera):
         if pending is None:
             return None
         previous, self._in_flight = self._in_flight, _Job(pending)
-        self._jobs.put(self._in_flight)  # queued first: the worker may start on it at once
+        if self._thread is not None:
+            self._jobs.put(self._in_flight)  # queued first: the worker may start on it at once
         if previous is None:
             return None
-        if self._take_over(previous):  # the worker never got to it (a busy machine): made here, the same bytes
-            self._stats["made_inline"] += 1
+        if self._take_over(previous):  # no worker, or it never got to it (a busy machine): made here, the same bytes
+            if self._thread is not None:
+                self._stats["made_inline"] += 1
             self._make(previous)
         previous.done.wait()
         got = previous.result
