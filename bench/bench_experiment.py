@@ -3,6 +3,7 @@
 
     python bench/bench_experiment.py [--seeds 6] [--sessions 3] [--duration 60] [--modes full] [--repeat 1]
     python bench/bench_experiment.py --quick          # 4 chains of 2 sessions of 20 s a row, each row twice
+    python bench/bench_experiment.py --session-threads 2,1   # each row with 2 threads per session, then 1
 
 The default sessions are those of the experiment that docs/experiment.md reports (60 s: the 16 s
 calibration, then 44 s of driving); --quick's 20 s sessions are 80 % calibration and ~1.2 s of work
@@ -28,7 +29,10 @@ fastest run, so a burst of load on a shared machine does not land on one backend
 two workers did not each have a core (the scaling then measures the machine, not the backend). The
 load average is printed before each row; the last column checks that every row produced the same
 results.csv apart from the timing columns, and "nice" is the workers' niceness (run.json's
-``worker_niceness``: both backends' workers run at the command's).
+``worker_niceness``: both backends' workers run at the command's). "thr" is the threads each session
+ran on (``--session-threads``, run.json's ``session_threads``): 2 = the camera's frames on a second
+thread, 1 = one core a session, the same results; ``--session-threads 2,1`` runs every row with
+each, taking turns.
 
 A second table says where the chains' time went, from each process of the run's tree sampled every
 0.2 s (``/proc``): the CPU seconds of the workers, the driver and each of Ray's daemons between the
@@ -173,7 +177,9 @@ class _Sampler(threading.Thread):
         return dict(out)
 
 
-def _run_once(args: argparse.Namespace, backend: str, workers: int, out: Path, env: dict) -> dict | str:
+def _run_once(
+    args: argparse.Namespace, backend: str, workers: int, out: Path, env: dict, threads: str = "auto"
+) -> dict | str:
     cmd = [
         sys.executable,
         "-m",
@@ -194,6 +200,8 @@ def _run_once(args: argparse.Namespace, backend: str, workers: int, out: Path, e
         backend,
         "--out",
         str(out),
+        "--session-threads",
+        threads,
         "--no-progress",
     ]
     load = os.getloadavg()[0]
@@ -220,6 +228,7 @@ def _run_once(args: argparse.Namespace, backend: str, workers: int, out: Path, e
         "load": load,
         "csv": _results_without_timing(out / "results.csv"),
         "nice": ",".join(str(n) for n in meta.get("worker_niceness", [])),
+        "threads": meta.get("session_threads", 2),
         "roles": sampler.over(*meta["chains_monotonic_s"]),
     }
 
@@ -227,22 +236,22 @@ def _run_once(args: argparse.Namespace, backend: str, workers: int, out: Path, e
 _ROLES = ("driver", "raylet", "gcs", "agents", "log monitor", "ray other", "other")
 
 
-def _print_accounting(rows: list[tuple[str, int, dict]]) -> None:
+def _print_accounting(rows: list[tuple[str, str, int, dict]]) -> None:
     """CPU seconds of each kind of process over the chains, and the workers' run-queue wait: what
     the chains' time went to, in numbers that a busy machine changes far less than wall times."""
     print("\nover the chains (first chain submitted to last one back), CPU s by process, and the workers' wait s")
-    hdr = f"{'backend':8s} {'workers':>7s} {'chains s':>8s} {'worker cpu':>10s} {'worker wait':>11s} " + " ".join(
-        f"{r:>{max(6, len(r))}s}" for r in _ROLES
-    )
+    hdr = f"{'backend':8s} {'thr':>4s} {'workers':>7s} {'chains s':>8s} {'worker cpu':>10s} {'worker wait':>11s} "
+    hdr += " ".join(f"{r:>{max(6, len(r))}s}" for r in _ROLES)
     print(hdr)
     print("-" * len(hdr))
-    for backend, workers, r in rows:
+    for backend, threads, workers, r in rows:
         roles = r["roles"]
         w = roles.get("worker", [0.0, 0.0, 0.0])
         cells = " ".join(f"{roles.get(x, [0.0])[0]:{max(6, len(x))}.2f}" for x in _ROLES)
-        print(f"{backend:8s} {workers:7d} {r['run_s']:8.1f} {w[0]:10.2f} {w[1]:11.2f} {cells}")
+        print(f"{backend:8s} {threads:>4s} {workers:7d} {r['run_s']:8.1f} {w[0]:10.2f} {w[1]:11.2f} {cells}")
     print(
-        "worker cpu: the workers' CPU (a session renders its camera on two threads: it can exceed workers x chains s);"
+        "worker cpu: the workers' CPU (with thr 2 a session makes its camera frames on a second thread: it can exceed "
+        "workers x chains s);"
     )
     print("worker wait: their threads' time runnable with no free core (/proc/PID/task/*/schedstat);")
     print("agents: Ray's dashboard and runtime-env agents; ray other: its autoscaler monitor and dashboard head;")
@@ -259,16 +268,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backends", default="process,ray", help="comma-separated, of process, ray")
     ap.add_argument("--repeat", type=int, default=None, help="runs per row, alternating 1 and 2 workers; the fastest")
     ap.add_argument("--quick", action="store_true", help="4 chains of 2 sessions of 20 s a row, each row twice")
+    ap.add_argument(
+        "--session-threads", default="auto", help="comma-separated, of auto, 1, 2: the experiment's --session-threads"
+    )
     args = ap.parse_args(argv)
+    thread_list = [t.strip() for t in args.session_threads.split(",") if t.strip()]
     args.seeds = args.seeds if args.seeds is not None else (4 if args.quick else 6)
     args.sessions = args.sessions if args.sessions is not None else (2 if args.quick else 3)
     args.duration = args.duration if args.duration is not None else (20.0 if args.quick else 60.0)
     args.repeat = args.repeat if args.repeat is not None else (2 if args.quick else 1)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
     counts_ok = min(args.seeds, args.sessions, args.repeat) >= 1 and args.duration > 0
-    if not counts_ok or any(b not in ("process", "ray") for b in backends):
+    bad_threads = not thread_list or any(t not in ("auto", "1", "2") for t in thread_list)
+    if not counts_ok or bad_threads or any(b not in ("process", "ray") for b in backends):
         print(
-            "bench_experiment: --seeds, --sessions, --repeat >= 1, --duration > 0, --backends of process, ray",
+            "bench_experiment: --seeds, --sessions, --repeat >= 1, --duration > 0, --backends of process, ray, "
+            "--session-threads of auto, 1, 2",
             file=sys.stderr,
         )
         return 2
@@ -280,49 +295,55 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"load average at start: {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} cores\n")
     hdr = (
-        f"{'backend':8s} {'workers':>7s} {'load':>5s} {'sessions':>8s} {'whole s':>7s} {'start s':>7s} "
+        f"{'backend':8s} {'thr':>4s} {'workers':>7s} {'load':>5s} {'sessions':>8s} {'whole s':>7s} {'start s':>7s} "
         f"{'chains s':>8s} {'sess/min':>8s} {'cpu s/session':>13s} {'scaling':>7s} {'whole x':>7s} "
         f"{'same results':>12s} {'nice':>4s}"
     )
     print(hdr)
     print("-" * len(hdr))
     ref_csv = None
-    rows_done: list[tuple[str, int, dict]] = []
+    rows_done: list[tuple[str, str, int, dict]] = []
     with tempfile.TemporaryDirectory() as d:
         # the backends take turns, run by run, and so do the worker counts: a burst of load on a shared
         # machine lands on both backends and both counts rather than on one row
-        best: dict[tuple[str, int], dict] = {}
+        best: dict[tuple[str, str, int], dict] = {}
         for k in range(args.repeat):
-            for backend in backends if k % 2 == 0 else backends[::-1]:
-                for workers in (1, 2) if k % 2 == 0 else (2, 1):
-                    r = _run_once(args, backend, workers, Path(d) / f"{backend}{workers}-{k}", env)
-                    if isinstance(r, str):
-                        print(f"{backend:8s} {workers:7d} FAILED ({r})")
-                        return 1
-                    if (backend, workers) not in best or r["run_s"] < best[backend, workers]["run_s"]:
-                        best[backend, workers] = r
-        for backend in backends:
-            for workers in (1, 2):
-                r = best[backend, workers]
-                r["rate"] = 60.0 * r["n"] / r["run_s"]
-                ref_csv = ref_csv if ref_csv is not None else r["csv"]
-                scaling = whole = ""
-                if workers == 2:
-                    one = best[backend, 1]
-                    scaling = f"{r['rate'] / one['rate']:.2f}x"
-                    whole = f"{(one['wall'] / one['n']) / (r['wall'] / r['n']):.2f}x"
-                print(
-                    f"{backend:8s} {workers:7d} {r['load']:5.1f} {r['n']:8d} {r['wall']:7.1f} {r['start_s']:7.1f} "
-                    f"{r['run_s']:8.1f} {r['rate']:8.1f} {r['cpu_per_session']:13.2f} {scaling:>7s} {whole:>7s} "
-                    f"{'yes' if r['csv'] == ref_csv else 'NO':>12s} {r['nice']:>4s}"
-                )
-                rows_done.append((backend, workers, r))
+            for threads in thread_list if k % 2 == 0 else thread_list[::-1]:
+                for backend in backends if k % 2 == 0 else backends[::-1]:
+                    for workers in (1, 2) if k % 2 == 0 else (2, 1):
+                        out = Path(d) / f"{backend}{workers}-t{threads}-{k}"
+                        r = _run_once(args, backend, workers, out, env, threads)
+                        if isinstance(r, str):
+                            print(f"{backend:8s} {threads:>4s} {workers:7d} FAILED ({r})")
+                            return 1
+                        key = (threads, backend, workers)
+                        if key not in best or r["run_s"] < best[key]["run_s"]:
+                            best[key] = r
+        for threads in thread_list:
+            for backend in backends:
+                for workers in (1, 2):
+                    r = best[threads, backend, workers]
+                    r["rate"] = 60.0 * r["n"] / r["run_s"]
+                    ref_csv = ref_csv if ref_csv is not None else r["csv"]
+                    scaling = whole = ""
+                    if workers == 2:
+                        one = best[threads, backend, 1]
+                        scaling = f"{r['rate'] / one['rate']:.2f}x"
+                        whole = f"{(one['wall'] / one['n']) / (r['wall'] / r['n']):.2f}x"
+                    print(
+                        f"{backend:8s} {str(r['threads']):>4s} {workers:7d} {r['load']:5.1f} {r['n']:8d} "
+                        f"{r['wall']:7.1f} {r['start_s']:7.1f} "
+                        f"{r['run_s']:8.1f} {r['rate']:8.1f} {r['cpu_per_session']:13.2f} {scaling:>7s} {whole:>7s} "
+                        f"{'yes' if r['csv'] == ref_csv else 'NO':>12s} {r['nice']:>4s}"
+                    )
+                    rows_done.append((backend, str(r["threads"]), workers, r))
     _print_accounting(rows_done)
     print(f"\nload average at end: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     print("sess/min = sessions over the chains' time; scaling = that with 2 workers over 1 worker (goal >= 1.8x);")
     print("whole x = the same over the whole subprocess (start-up, imports, summary, shut-down included);")
     print("load = the 1-minute load average when the row's (fastest) run started: above ~0.5 the second core was busy.")
     print("nice = the workers' niceness (run.json worker_niceness; Ray's own default, 15, is below every process)")
+    print("thr = threads per session (run.json session_threads; 1 = one core a session, the same results)")
     return 0
 
 

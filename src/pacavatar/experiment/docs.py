@@ -174,7 +174,11 @@ workers from it; Ray runs one warm-up task per CPU, and the workers that ran the
 The workers run at the same priority on both backends, the niceness of the command: Ray's own default adds 15 to
 its workers' niceness, so that any other process of the run or of the same session (Ray's daemons, the driver)
 takes a core from a worker whenever it wakes; a local Ray is therefore started with `worker_niceness` 0, and
-`run.json` keeps what the workers ran at (`worker_niceness`).
+`run.json` keeps what the workers ran at (`worker_niceness`). A session makes its camera frames on a second thread
+(`SessionConfig.threads` 2, as the demo); with `--session-threads auto` (the default) each session runs on one
+thread when the workers fill the machine's CPUs or join a Ray cluster (each frame made when it is handed out:
+the same `results.csv`), so that two workers on two cores do not share them with two more threads;
+`run.json` keeps what the sessions ran with (`session_threads`).
 
 **On an existing Ray cluster.** Install the same commit of the project on every node, into the Python the
 cluster runs (`pip install '.[ray]'`; the numba kernels compile once per node on first use, about a minute),
