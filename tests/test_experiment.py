@@ -23,7 +23,7 @@ from pacavatar.act.sensitivity import equivalent_lowpass_cutoff_hz
 from pacavatar.experiment import COLUMNS, MODES, TIMING_COLUMNS, Chain, main, run_chain
 from pacavatar.experiment.backends import ChainFailure, ProcessBackend, RayBackend, run_chains
 from pacavatar.experiment.chain import ExperimentError, sensitivity_kwargs, steering_throughput
-from pacavatar.experiment.cli import Plan, read_results, write_results
+from pacavatar.experiment.cli import Plan, read_results, session_threads, write_results
 from pacavatar.experiment.docs import BEGIN, END, write_docs
 from pacavatar.experiment.summary import compare, goal_verdicts, group, summarise
 
@@ -78,6 +78,7 @@ def test_each_mode_is_the_sensitivity_config_of_interface_2():
         (["--time-budget", "0"], "--time-budget"),
         (["--session-noise", "fresh"], "--session-noise"),
         (["--first-seed", "-1"], "--first-seed"),
+        (["--session-threads", "3"], "--session-threads"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2_and_writes_nothing(tmp_path, capsys, args, word):
@@ -122,6 +123,7 @@ def test_the_options_are_there():
         "--no-progress",
         "--write-docs",
         "--session-noise",
+        "--session-threads",
     ):
         assert opt in p.stdout, opt
 
@@ -799,7 +801,9 @@ def test_ray_gives_the_same_results_as_processes_apart_from_timing(tmp_path):
         "--jobs",
         "2",
     ]
-    assert main([*common, "--no-progress", "--backend", "process", "--out", str(tmp_path / "p")]) == 0
+    # the process run's sessions on 2 threads each, Ray's as auto gives them (1 when 2 workers fill the CPUs)
+    p_args = [*common, "--no-progress", "--backend", "process", "--session-threads", "2", "--out", str(tmp_path / "p")]
+    assert main(p_args) == 0
     env = {**os.environ, "PYTHONPATH": SRC}
     p = subprocess.run(  # with the progress bar (on stderr)
         [sys.executable, "-m", "pacavatar.experiment", *common, "--backend", "ray", "--out", str(tmp_path / "r")],
@@ -816,6 +820,8 @@ def test_ray_gives_the_same_results_as_processes_apart_from_timing(tmp_path):
         t0, t1 = m["chains_monotonic_s"]  # the same span on the machine's monotonic clock (the bench's window)
         assert t1 - t0 == pytest.approx(m["chains_s"]) and 0 < t0 < time.monotonic()
         assert m["worker_niceness"] == [os.nice(0)]  # both backends' workers at the same priority
+        asked = "2" if d == "p" else "auto"
+        assert m["args"]["session_threads"] == asked and m["session_threads"] == session_threads(asked, 2)
     a, b = _csv_without_timing(tmp_path / "p" / "results.csv"), _csv_without_timing(tmp_path / "r" / "results.csv")
     assert len(a.splitlines()) == 4 and a == b  # full and lowpass, sessions 1 and 2
     # and the timing columns are there and do differ (they are measured, not copied)
