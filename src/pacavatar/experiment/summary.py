@@ -327,8 +327,8 @@ def goals_table(verdicts: list[dict[str, Any]]) -> str:
             f"| {v['goal']} | {v['profile']} | {v['session']} | {v['measured']} | {v['needed']} | {v['verdict']} |"
         )
     lines.append(
-        "| cognitive platform ≤ 5 % of a session's CPU | all | all | — | ≤ 5 % | not tested: not measured by the "
-        "experiment |"
+        "| cognitive platform ≤ 5 % of a session's CPU | all | all | — | ≤ 5 % | not counted above: measured by "
+        "bench/bench_cognition.py, not by the experiment |"
     )
     return "\n".join(lines)
 
@@ -369,8 +369,8 @@ def summarise(rows: Rows, profiles: list[str] | None = None, failures: Sequence[
     parts += [
         "",
         (
-            f"## Goals of issue 9: {met} met, {missed} not met, {len(verdicts) - met - missed} not tested or not "
-            "established"
+            f"## Goals of issue 9 the experiment measures: {met} met, {missed} not met, "
+            f"{len(verdicts) - met - missed} not tested or not established (the CPU goal is bench/bench_cognition.py's)"
         ),
         "",
         goals_table(verdicts),
