@@ -851,6 +851,18 @@ def _marked(marker: str, title: str = "") -> list[int]:
     return pids
 
 
+# ``python -c _AS_FROM_A_TERMINAL MODULE ARGS``: runs ``python -m MODULE ARGS`` in the same process
+# (exec) with SIGINT at its default and unblocked, as a terminal starts a program, whatever this
+# test process inherited: a Python started with SIGINT ignored keeps it ignored and never raises
+# KeyboardInterrupt. Seen once, in a full parallel run (both cases below on one xdist worker: the
+# run finished with exit 0 after the SIGINT); which earlier test left that worker so was not found.
+_AS_FROM_A_TERMINAL = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+    "signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
+    "os.execv(sys.executable, [sys.executable, '-m', *sys.argv[1:]])"
+)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", ["process", "ray"])
 def test_ctrl_c_cancels_cleanly_and_writes_nothing(tmp_path, backend):
@@ -860,7 +872,8 @@ def test_ctrl_c_cancels_cleanly_and_writes_nothing(tmp_path, backend):
     p = subprocess.Popen(
         [
             sys.executable,
-            "-m",
+            "-c",
+            _AS_FROM_A_TERMINAL,
             "pacavatar.experiment",
             "--profiles",
             "healthy",

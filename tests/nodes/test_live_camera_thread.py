@@ -18,13 +18,19 @@ def test_the_simulated_camera_renders_on_its_own_thread() -> None:
     cam = r.node.camera
     assert isinstance(cam, ThreadedCamera)
     render_threads: list[str] = []
-    render = cam.inner._render  # the world's renderer, as the SimCamera holds it
+    prepare = cam.inner._prepare  # the world's two-step renderer, as the SimCamera holds it
+    assert prepare is not None
 
-    def traced_render():
-        render_threads.append(threading.current_thread().name)
-        return render()
+    def traced_prepare():
+        make = prepare()  # the frame's pose and noise, taken now
 
-    cam.inner._render = traced_render
+        def traced_make():  # the rendering itself
+            render_threads.append(threading.current_thread().name)
+            return make()
+
+        return traced_make
+
+    cam.inner._prepare = traced_prepare
     frames: list[CameraFrame] = []
     r.node.publish = lambda topic, msg: frames.append(msg) if topic == keys.CAMERA_IMAGE else None
     cam.connect()
