@@ -91,8 +91,7 @@ def test_the_switch_reads_the_prior_from_the_samples_and_the_default_from_the_as
     plain.step(0.0, here, np.array([0.0, 0.5]))
     assert plain._prior_samples is None  # the node alone (no assembly): the association
     assert plain._prior_at(here) == plain._prior.predict(here, activity=False)
-    node = CognitionNode(CognitionConfig(), seed=1, platform=first.platform)
-    node.prior_from_samples = True
+    node = CognitionNode(CognitionConfig(), seed=1, platform=first.platform, prior_from_samples=True)
     node.step(0.0, here, np.array([0.0, 0.5]))
     p = node._prior_at(here)
     assert p.nx == pytest.approx(-0.4, abs=0.01) and p.ny == pytest.approx(0.5, abs=0.01)

@@ -565,7 +565,7 @@ def make_cognition(
     sc = cfg.session
     if sc.cognition_map == "world" and world is None:
         raise ConfigError("session.cognition_map = 'world' needs the simulated world on this side: use 'slam'")
-    node = CognitionNode(
+    return CognitionNode(
         cfg.cognition,
         seed=sc.seed,
         map_source=sc.cognition_map,
@@ -573,9 +573,8 @@ def make_cognition(
         snapshot_times_s=snapshot_times_s,
         platform=platform,
         publish=publish,  # the perceptual GNG on cognition/graph (the display's map, the waypoint planner)
+        prior_from_samples=cfg.sensitivity.prior_from_samples,  # where (b)'s prior is read
     )
-    node.prior_from_samples = cfg.sensitivity.prior_from_samples  # where (b)'s prior is read (cogben)
-    return node
 
 
 def warm_up_cognition(cfg: SystemConfig) -> None:

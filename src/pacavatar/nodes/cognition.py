@@ -65,6 +65,7 @@ class CognitionNode:
         platform: CognitivePlatform | None = None,
         camera: CameraModel | None = None,
         attention_hold_s: float = 1.5,
+        prior_from_samples: bool = False,
     ) -> None:
         if map_source not in ("slam", "world"):
             raise ValueError(f"map_source must be 'slam' or 'world', got {map_source!r}")
@@ -104,6 +105,9 @@ class CognitionNode:
         self._prior: CognitivePlatform | None = None  # the model as this session started (see _prior_at)
         self._prior_taken = False
         self._prior_samples: tuple[np.ndarray, float, float] | None = None  # (samples, mass per pass, sigma)
+        # (b)'s prior from the (place, lean) samples earlier sessions left (SensitivityConfig.prior_from_samples,
+        # passed by nodes/assembly.py) instead of the association's weights; see _prior_at
+        self.prior_from_samples = prior_from_samples
 
     graph_period_s = 1.0
     """How often (session clock) the perceptual GNG goes out on ``cognition/graph``."""
@@ -332,10 +336,6 @@ class CognitionNode:
             self._prior = CognitivePlatform.from_state(meta, arrays, pf.config)
             if self.prior_from_samples:
                 self._take_prior_samples(arrays["association_samples"])
-
-    prior_from_samples = False
-    """(b)'s prior from the (place, lean) samples earlier sessions left (``SensitivityConfig.prior_from_samples``,
-    set by ``nodes/assembly.py``) instead of the association's weights; see ``_prior_at``."""
 
     def _take_prior_samples(self, samples: np.ndarray) -> None:
         """The earlier sessions' (x, y, nx, ny) samples (every 0.1 s of driving) and the kernel mass
