@@ -230,6 +230,24 @@ def test_a_model_from_earlier_sessions_feeds_its_turn_ahead_forward() -> None:
     assert _anticipated_nx(SensitivityConfig(mode="on", gaze_attention=False), 0.4, both) < -0.05
 
 
+def test_the_control_reports_the_turn_lean_it_fed_forward() -> None:
+    """``fed_forward_nx``: what (b) added to the turn axis at the last step (the cognition node keeps it
+    with each sample, ``prior_effective``): the output with the switch minus the output without it."""
+    rng = np.random.default_rng(3)
+    on = SensitivityControl(SensitivityConfig(mode="on"))
+    off = SensitivityControl(SensitivityConfig(mode="on", anticipation=False))
+    fed = []
+    for k, t in enumerate(T[:300]):
+        lean = -0.05 + 0.02 * math.sin(0.2 * k) + 0.01 * float(rng.standard_normal())
+        pred = LeanPrediction(0.0, 0.4, 0.9, prior_ahead_nx=-0.1 if k < 150 else 0.0, prior_ahead_ny=0.4,
+                              prior_ahead_confidence=0.6)  # fmt: skip
+        a, b = on.step(float(t), lean, 0.4, pred), off.step(float(t), lean, 0.4, pred)
+        assert on.fed_forward_nx == pytest.approx(a.nx - b.nx, abs=1e-12)
+        assert off.fed_forward_nx == 0.0
+        fed.append(on.fed_forward_nx)
+    assert min(fed[1:150]) < -0.02 and max(np.abs(fed[150:])) < 1e-12  # toward the prior; none without one
+
+
 def _anticipated_nx(cfg: SensitivityConfig, lean_ny: float, pred: LeanPrediction) -> float:
     s = SensitivityControl(cfg)
     out = None

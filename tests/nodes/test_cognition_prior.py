@@ -62,7 +62,7 @@ def test_the_prior_from_samples_is_the_lean_made_there_with_the_confidence_of_th
     one = np.concatenate([_samples(-0.2, 0.0, 3.0), _samples(0.3, 3.0, 6.0)])
     node._take_prior_samples(one)
     assert node._prior_samples is not None
-    _, mass_per_pass, s = node._prior_samples
+    _, mass_per_pass, s, _ = node._prior_samples
     assert s == sigma and mass_per_pass == pytest.approx(math.sqrt(2 * math.pi) * sigma / 0.008, rel=0.01)
     left = CognitionNode._prior_from_samples(np.array([1.5, 1.0]), *node._prior_samples)
     assert left.nx == pytest.approx(-0.2, abs=1e-3) and left.ny == pytest.approx(0.5, abs=1e-6)
@@ -110,3 +110,78 @@ def test_the_assembly_passes_the_switch_to_the_cognition_node() -> None:
     assert make_cognition(SystemConfig()).prior_from_samples is True
     off = SystemConfig(sensitivity=SensitivityConfig(prior_from_samples=False))
     assert make_cognition(off).prior_from_samples is False
+    node = make_cognition(SystemConfig())
+    assert node.prior_effective is True and node.prior_agreement is True
+    old = SystemConfig(sensitivity=SensitivityConfig(prior_effective=False, prior_agreement=False))
+    node = make_cognition(old)
+    assert node.prior_effective is False and node.prior_agreement is False
+
+
+def test_the_operator_side_wires_the_feedforward_into_the_cognition_node() -> None:
+    from pacavatar.clock import SimClock
+    from pacavatar.config import SystemConfig
+    from pacavatar.nodes.assembly import build_operator
+
+    side = build_operator(SystemConfig(), SimClock(), lambda topic, msg: None)
+    assert side.cognition._feedforward is side.node.sensitivity
+
+
+def _two_sessions(first_nx: float, second_nx: float) -> np.ndarray:
+    """Two sessions over the same 3 m (the second starts back at x = 0: the jump between them)."""
+    return np.concatenate([_samples(first_nx, 0.0, 3.0), _samples(second_nx, 0.0, 3.0)])
+
+
+def test_the_agreement_of_the_sessions_sets_the_prior_s_confidence() -> None:
+    """``prior_agreement``: the shrinkage m^2 / (m^2 + SE^2) with the pass-to-pass variance measured
+    between the sessions; one session keeps n / (n + 1)."""
+    node = CognitionNode(CognitionConfig(), seed=1, prior_from_samples=True, prior_agreement=True)
+    here = np.array([1.5, 1.0])
+    node._take_prior_samples(_samples(-0.2, 0.0, 3.0))
+    assert node._prior_samples is not None and node._prior_samples[3] is None  # one session: the count rule
+    one = CognitionNode._prior_from_samples(here, *node._prior_samples)
+    assert one.confidence == pytest.approx(0.5, abs=0.02)
+    node._take_prior_samples(_two_sessions(-0.2, -0.2))
+    agree = CognitionNode._prior_from_samples(here, *node._prior_samples)
+    # var = m^2 / k with k = 2 sessions, SE^2 = var / n with n = 2 passes: m^2 / (m^2 + m^2 / 4) = 0.8
+    assert agree.nx == pytest.approx(-0.2, abs=1e-3) and agree.confidence == pytest.approx(0.8, abs=0.02)
+    node._take_prior_samples(_two_sessions(-0.3, -0.1))
+    differ = CognitionNode._prior_from_samples(here, *node._prior_samples)
+    # s^2 = 0.01, var = (0.04 + 2 * 0.01) / 2 = 0.03, SE^2 = 0.015: 0.04 / 0.055
+    assert differ.nx == pytest.approx(-0.2, abs=1e-3) and differ.confidence == pytest.approx(0.04 / 0.055, abs=0.02)
+    node._take_prior_samples(_two_sessions(-0.3, 0.3))
+    opposite = CognitionNode._prior_from_samples(here, *node._prior_samples)
+    assert opposite.confidence < 0.01  # the sessions cancel: nothing to feed forward
+    count = CognitionNode(CognitionConfig(), seed=1, prior_from_samples=True)  # the switch off
+    count._take_prior_samples(_two_sessions(-0.3, -0.1))
+    assert CognitionNode._prior_from_samples(here, *count._prior_samples).confidence == pytest.approx(2 / 3, abs=0.03)
+
+
+class _Fed:
+    fed_forward_nx = 0.0
+
+
+def test_the_prior_adds_back_what_was_fed_forward_with_each_sample() -> None:
+    """``prior_effective``: each (place, lean) sample keeps the turn lean (b) fed forward with it
+    (saved in the node's state), and the prior reads the lean plus it: the steering the place took."""
+    first = CognitionNode(CognitionConfig(), seed=1)
+    src = _Fed()
+    src.fed_forward_nx = -0.1
+    first.follow_feedforward(src)
+    _drive(first, (-0.3, 0.5), 0.0, 10.0)
+    n = len(first.platform.association_samples)
+    assert n > 50 and list(first._fed) == [-0.1] * n  # one value per sample
+    state = first.state_dict()
+    here = np.array([1.1, 1.0])
+    for effective, want in ((True, -0.4), (False, -0.3)):
+        node = CognitionNode(CognitionConfig(), seed=1, platform=first.platform, prior_from_samples=True,
+                             prior_effective=effective)  # fmt: skip
+        node.load_state_dict(state)
+        node.step(0.0, here, np.array([0.0, 0.5]))
+        assert node._prior_at(here).nx == pytest.approx(want, abs=0.01)
+    bad = CognitionNode(CognitionConfig(), seed=1)
+    bad.load_state_dict({"fed_forward_nx": [0.1, "x"]})
+    assert not bad._fed  # not a list of numbers: dropped
+    bad.load_state_dict({"fed_forward_nx": [0.1, 0.2]})
+    assert list(bad._fed) == [0.1, 0.2]
+    bad.new_map_frame(1.0, "test")
+    assert not bad._fed  # (with the platform's samples)

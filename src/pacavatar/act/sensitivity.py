@@ -102,6 +102,8 @@ class SensitivityConfig:
     prior_feedforward: float = 0.7  # (b) fraction of earlier sessions' turn lean ahead added (x its confidence)
     prior_skill: bool = False  # (b) scale that feedforward by the prior's gain measured in this session (PriorSkill)
     prior_from_samples: bool = True  # (b) that prior from earlier sessions' (place, lean) samples (cognition)
+    prior_effective: bool = True  # (b) those samples' lean plus what (b) fed forward then: the steering taken there
+    prior_agreement: bool = True  # (b) the prior's confidence from the agreement of the sessions (cognition)
     lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
     nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
 
@@ -248,6 +250,7 @@ class SensitivityControl:
         self._lag_sum_s = 0.0
         self._n = 0
         self.prior_skill = PriorSkill()  # the feedforward's reliability in this session (anticipation)
+        self.fed_forward_nx = 0.0  # the turn lean (b) added at the last step (CognitionNode.follow_feedforward)
 
     @property
     def mean_added_lag_s(self) -> float:
@@ -342,7 +345,10 @@ class SensitivityControl:
             shrink = max(0.0, n - dead_zone) / n if n > 0.0 else 0.0
             o0, o1 = px + shrink * v0, py + shrink * v1
         if c.anticipation and prediction is not None:
-            o0, o1 = self._anticipate(o0, o1, y0, y1, m0, m1, intent, prediction, nx)
+            r0, o1 = self._anticipate(o0, o1, y0, y1, m0, m1, intent, prediction, nx)
+            self.fed_forward_nx, o0 = r0 - o0, r0
+        else:
+            self.fed_forward_nx = 0.0
         gain = 1.0 - (1.0 - c.min_gain) * conf * involuntary
         return SensitivityOutput(o0, o1, gain, dead_zone, 1.0 - a)
 

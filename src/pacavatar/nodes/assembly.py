@@ -574,6 +574,8 @@ def make_cognition(
         platform=platform,
         publish=publish,  # the perceptual GNG on cognition/graph (the display's map, the waypoint planner)
         prior_from_samples=cfg.sensitivity.prior_from_samples,  # where (b)'s prior is read
+        prior_effective=cfg.sensitivity.prior_effective,
+        prior_agreement=cfg.sensitivity.prior_agreement,
     )
 
 
@@ -628,6 +630,8 @@ def build_operator(
         from pacavatar.act.sensitivity import SensitivityControl
 
         sensitivity = SensitivityControl(cfg.sensitivity)
+    if cognition is not None and hasattr(cognition, "follow_feedforward"):
+        cognition.follow_feedforward(sensitivity)  # (b)'s prior keeps what was fed forward (prior_effective)
     person = None
     camera_model = None
     if patient is not None:

@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from typing import Any
@@ -66,6 +67,8 @@ class CognitionNode:
         camera: CameraModel | None = None,
         attention_hold_s: float = 1.5,
         prior_from_samples: bool = False,
+        prior_effective: bool = False,
+        prior_agreement: bool = False,
     ) -> None:
         if map_source not in ("slam", "world"):
             raise ValueError(f"map_source must be 'slam' or 'world', got {map_source!r}")
@@ -104,10 +107,18 @@ class CognitionNode:
         self.new_frames = 0  # how often the places were dropped for a new map frame (new_map_frame)
         self._prior: CognitivePlatform | None = None  # the model as this session started (see _prior_at)
         self._prior_taken = False
-        self._prior_samples: tuple[np.ndarray, float, float] | None = None  # (samples, mass per pass, sigma)
+        # (samples, mass per pass, sigma, each sample's session or None): see _take_prior_samples
+        self._prior_samples: tuple[np.ndarray, float, float, np.ndarray | None] | None = None
         # (b)'s prior from the (place, lean) samples earlier sessions left (SensitivityConfig.prior_from_samples,
         # passed by nodes/assembly.py) instead of the association's weights; see _prior_at
         self.prior_from_samples = prior_from_samples
+        # ... with the turn lean (b) fed forward added back to each sample's lean, and a confidence from
+        # the agreement of the sessions (SensitivityConfig.prior_effective / prior_agreement); see _take_prior_samples
+        self.prior_effective = prior_effective
+        self.prior_agreement = prior_agreement
+        self._feedforward: Any = None  # what reports the turn lean (b) fed forward (follow_feedforward)
+        # that turn lean at each of the platform's (place, lean) samples, the newest last (saved: state_dict)
+        self._fed: deque[float] = deque(maxlen=self.platform.association_samples.maxlen)
 
     graph_period_s = 1.0
     """How often (session clock) the perceptual GNG goes out on ``cognition/graph``."""
@@ -185,6 +196,7 @@ class CognitionNode:
         self._prior = None
         self._prior_samples = None
         self._prior_taken = True
+        self._fed.clear()  # (with the platform's samples)
         if self.publish is not None:
             detail = f"{dropped} places learnt in the saved map's frame dropped: a fresh perceptual GNG ({why})"
             data = {"places_dropped": dropped, "action_nodes": self.platform.action.n_nodes}
@@ -213,7 +225,12 @@ class CognitionNode:
         state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=None if reread else self._ahead)
         p = state.prediction
         lean = np.asarray(cog_nxy, dtype=np.float64)
+        samples = self.platform.association_samples
+        last = samples[-1] if samples else None
         self.scorer.record(t_s, self.place, lean, (p.nx, p.ny))
+        if samples and samples[-1] is not last:  # a new (place, lean) sample: what (b) fed forward with it
+            ff = self._feedforward
+            self._fed.append(0.0 if ff is None else float(ff.fed_forward_nx))
         if reread:
             self._next_ahead_t = t_s + 0.1
             self._ahead = a = self._anticipate(p, self.reaction.reaction_s, attention)
@@ -339,18 +356,27 @@ class CognitionNode:
 
     def _take_prior_samples(self, samples: np.ndarray) -> None:
         """The earlier sessions' (x, y, nx, ny) samples (every 0.1 s of driving) and the kernel mass
-        one pass over a place leaves: ``sqrt(2 pi) sigma`` over the mean path length between samples."""
-        s = np.asarray(samples, dtype=np.float64).reshape(-1, 4)
+        one pass over a place leaves: ``sqrt(2 pi) sigma`` over the mean path length between samples.
+        With ``prior_effective`` each sample's turn lean gets back what (b) fed forward with it (``_fed``,
+        aligned from the newest sample; 0 for samples a model from before kept without it): the steering
+        the place took, not only the operator's share of it, which shrinks where the feedforward already
+        turns. The sessions are told apart by the jump from one's end to the next one's start."""
+        s = np.array(samples, dtype=np.float64).reshape(-1, 4)
+        if self.prior_effective and self._fed and len(s):
+            m = min(len(self._fed), len(s))
+            s[len(s) - m :, 2] += np.fromiter(itertools.islice(reversed(self._fed), m), np.float64, m)[::-1]
         s = s[np.all(np.isfinite(s), axis=1)]
         if not len(s):
             return
         step = np.hypot(np.diff(s[:, 0]), np.diff(s[:, 1]))
+        session = np.concatenate([[0], np.cumsum(step >= _SESSION_JUMP_M)]).astype(np.intp)
         step = step[step < _SESSION_JUMP_M]  # (not the jump from one session's end to the next one's start)
         mean_step = float(step.sum()) / len(s) if len(s) > 1 else 0.0
         if mean_step <= 0.0:
             return
         sigma = self.platform.config.place_sigma_m
-        self._prior_samples = (s, math.sqrt(2.0 * math.pi) * sigma / mean_step, sigma)
+        sessions = session if self.prior_agreement and session[-1] > 0 else None
+        self._prior_samples = (s, math.sqrt(2.0 * math.pi) * sigma / mean_step, sigma, sessions)
 
     def _prior_at(self, xy: np.ndarray) -> LeanPrediction:
         """The association alone at ``xy`` in a frozen copy of the platform as it was loaded: the
@@ -366,20 +392,58 @@ class CognitionNode:
         return self._prior.predict(xy, activity=False)
 
     @staticmethod
-    def _prior_from_samples(xy: np.ndarray, s: np.ndarray, mass_per_pass: float, sigma: float) -> LeanPrediction:
+    def _prior_from_samples(xy: np.ndarray, s: np.ndarray, mass_per_pass: float, sigma: float,
+                            sessions: np.ndarray | None = None) -> LeanPrediction:  # fmt: skip
         """The lean earlier sessions made around ``xy``: the mean of their samples weighted by the
         place code's own kernel, ``exp(-d^2 / (2 place_sigma_m^2))``; its confidence from how often
         they drove there, ``n / (n + 1)`` with ``n`` the kernel mass over one pass's: 1/2 after one
         pass, 2/3 after two (the habit of a place from n passes shrunk toward no feedforward, each
         pass counted as uncertain as the habit is large). Cost: one pass over the samples per read
-        (about 440 per minute of driving kept)."""
+        (about 440 per minute of driving kept).
+
+        With ``sessions`` (each sample's session, ``prior_agreement``): the same shrinkage,
+        ``m^2 / (m^2 + SE^2)`` with ``SE^2 = var / n``, but the pass-to-pass variance ``var`` of the turn
+        lean ``m`` is measured where two or more sessions drove: ``var = (m^2 + k s^2) / k``, ``s^2`` the
+        kernel-mass-weighted spread of the sessions' own means about ``m`` and ``k = (sum M_j)^2 / sum
+        M_j^2`` the effective number of sessions there (``M_j`` session j's kernel mass); the count
+        rule's guess ``m^2`` is one pseudo-pass. One session (``k = 1``, ``s = 0``): ``n / (n + 1)``
+        again; sessions that agree: toward 1; sessions that disagree: toward 0."""
         d2 = (s[:, 0] - xy[0]) ** 2 + (s[:, 1] - xy[1]) ** 2
         w = np.exp(-d2 / (2.0 * sigma * sigma))
         mass = float(w.sum())
         if mass <= 1e-12:
             return LeanPrediction(0.0, 0.0, 0.0)
         n = mass / mass_per_pass
-        return LeanPrediction(float(w @ s[:, 2]) / mass, float(w @ s[:, 3]) / mass, n / (n + 1.0))
+        mx = float(w @ s[:, 2]) / mass
+        conf = n / (n + 1.0)
+        if sessions is not None:
+            mj = np.bincount(sessions, weights=w)
+            used = mj > 1e-12 * mass
+            k = mass * mass / float(mj @ mj)
+            means = np.bincount(sessions, weights=w * s[:, 2])[used] / mj[used]
+            s2 = float(mj[used] @ (means - mx) ** 2) / mass
+            m2 = mx * mx
+            se2 = (m2 + k * s2) / (k * n)
+            conf = m2 / (m2 + se2) if m2 + se2 > 0.0 else 0.0
+        return LeanPrediction(mx, float(w @ s[:, 3]) / mass, conf)
+
+    def follow_feedforward(self, source: Any) -> None:
+        """``source.fed_forward_nx``: the turn lean (b) added at the last control step
+        (``SensitivityControl``); each (place, lean) sample keeps it (``prior_effective``)."""
+        self._feedforward = source
+
+    def state_dict(self) -> dict[str, Any]:
+        """The node's own part of the model folder (``cognition.json``): the turn lean (b) fed
+        forward with each of the platform's (place, lean) samples, the newest last."""
+        return {"fed_forward_nx": [float(v) for v in self._fed]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Takes what ``state_dict`` gave; a value that is not a list of finite numbers is dropped."""
+        fed = state.get("fed_forward_nx", []) if isinstance(state, dict) else []
+        ok = isinstance(fed, list) and all(isinstance(v, (int, float)) and math.isfinite(v) for v in fed)
+        self._fed.clear()
+        if ok:
+            self._fed.extend(float(v) for v in fed)
 
     def prediction_scores(self) -> dict[str, float]:
         """The session's causal, held-out prediction scores (``learn/scoring.py``): keys
