@@ -60,7 +60,11 @@ def test_each_mode_is_the_sensitivity_config_of_interface_2():
         assert kw["mode"] == "on" and [s for s in sw if not kw[s]] == [off]
     # full with (b)'s prior from the association instead of the samples
     assert sensitivity_kwargs("assoc_prior") == {"mode": "on", **dict.fromkeys(sw, True), "prior_from_samples": False}
-    assert MODES == ("off", "filter", "full", "lowpass", "no_gate", "no_anticipation", "no_gaze", "assoc_prior")
+    # full with the samples' prior of the leans alone, confident by count (the behaviour at 544faeb)
+    lean = {"mode": "on", **dict.fromkeys(sw, True), "prior_effective": False, "prior_agreement": False}
+    assert sensitivity_kwargs("lean_prior") == lean
+    assert MODES == ("off", "filter", "full", "lowpass", "no_gate", "no_anticipation", "no_gaze", "assoc_prior",
+                     "lean_prior")  # fmt: skip
 
 
 # -- bad input ----------------------------------------------------------------------------------

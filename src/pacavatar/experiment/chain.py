@@ -50,7 +50,7 @@ __all__ = [
 ]
 
 # Experiment modes (COORDINATION.md interface 2), in table order.
-MODES = ("off", "filter", "full", "lowpass", "no_gate", "no_anticipation", "no_gaze", "assoc_prior")
+MODES = ("off", "filter", "full", "lowpass", "no_gate", "no_anticipation", "no_gaze", "assoc_prior", "lean_prior")
 SESSION_NOISE = ("new", "same")  # each session of a chain draws new noise of the moment / replays the first's
 SWITCHES = ("use_prediction", "anticipation", "gaze_attention")
 _ABLATED = {"no_gate": "use_prediction", "no_anticipation": "anticipation", "no_gaze": "gaze_attention"}
@@ -111,6 +111,8 @@ def sensitivity_kwargs(mode: str, lowpass_cutoff_hz: float | None = None) -> dic
         return {"mode": "on", **{s: s != _ABLATED[mode] for s in SWITCHES}}
     if mode == "assoc_prior":  # (b)'s prior from the association's weights, not the samples earlier sessions left
         return {"mode": "on", **dict.fromkeys(SWITCHES, True), "prior_from_samples": False}
+    if mode == "lean_prior":  # the samples' prior as at 544faeb: the operator's leans alone, confident by count only
+        return {"mode": "on", **dict.fromkeys(SWITCHES, True), "prior_effective": False, "prior_agreement": False}
     raise ExperimentError(f"unknown mode {mode!r} (choose from {', '.join(MODES)})")
 
 

@@ -36,7 +36,7 @@ from pacavatar.experiment.summary import failure_groups, summarise
 
 __all__ = ["Plan", "code_version", "main", "read_results", "write_results"]
 
-ABLATIONS = ("no_gate", "no_anticipation", "no_gaze", "assoc_prior")
+ABLATIONS = ("no_gate", "no_anticipation", "no_gaze", "assoc_prior", "lean_prior")
 DEFAULT_PROFILES = ("healthy", "essential_tremor", "parkinsonian", "reduced_rom", "hemiparesis", "slow_reaction")
 PROG = "pacavatar experiment"
 SESSION_THREADS = ("auto", "1", "2")
@@ -130,7 +130,8 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="run no_gate, no_anticipation, no_gaze and assoc_prior on the first N seeds only (default: every seed)",
+        help="run no_gate, no_anticipation, no_gaze, assoc_prior and lean_prior on the first N seeds only "
+        "(default: every seed)",
     )
     ap.add_argument(
         "--time-budget",

@@ -45,6 +45,11 @@ MODE_TEXT = {
         "`full` with the feedforward's prior read from the association's weights, not from the (place, lean) "
         "samples earlier sessions left (`prior_from_samples=False`)"
     ),
+    "lean_prior": (
+        "`full` with the samples' prior of the operator's leans alone, not adding back what the feedforward "
+        "turned, and confident by the count of passes, not by the agreement of the sessions "
+        "(`prior_effective=False`, `prior_agreement=False`)"
+    ),
 }
 
 
@@ -202,7 +207,8 @@ def experiment_md(rows: list[dict[str, Any]], meta: dict[str, Any], summary_text
     abl = a.get("ablation_seeds")
     k = int(a.get("first_seed", 0))
     abl_text = (
-        f" The ablations (`no_gate`, `no_anticipation`, `no_gaze`, `assoc_prior`) ran on seeds {k}..{k + abl - 1} only."
+        f" The ablations (`no_gate`, `no_anticipation`, `no_gaze`, `assoc_prior`, `lean_prior`) ran on seeds"
+        f" {k}..{k + abl - 1} only."
         if abl
         else ""
     )
@@ -267,7 +273,8 @@ def ablations_section(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         "",
         abl
         if abl
-        else "This run did not include the ablation modes (`no_gate`, `no_anticipation`, `no_gaze`, `assoc_prior`).",
+        else "This run did not include the ablation modes (`no_gate`, `no_anticipation`, `no_gaze`, `assoc_prior`, "
+        "`lean_prior`).",
         "",
         "The prediction against its two baselines in the same run (mode `full`):",
         "",

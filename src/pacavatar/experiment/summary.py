@@ -196,7 +196,7 @@ def ablation_table(rows: Rows, profiles: list[str] | None = None) -> str:
     """What each switch of ``full`` is worth: each mode that removes something, against ``full``."""
     g = group(rows)
     profs, sessions, modes = _order(rows, profiles)
-    others = [m for m in ("no_gate", "no_anticipation", "no_gaze", "assoc_prior", "filter") if m in modes]
+    others = [m for m in ("no_gate", "no_anticipation", "no_gaze", "assoc_prior", "lean_prior", "filter") if m in modes]
     if "full" not in modes or not others:
         return ""
     head = " | ".join(f"{m} vs full: RMS / at matched speed" for m in others)
