@@ -23,7 +23,12 @@ tremor filter; three switches add the uses of the platform's place-specific pred
   With ``prior_from_samples`` that prior is not read from the association's weights but from the
   (place, lean) samples earlier sessions left (their kernel-weighted mean at the place code's width),
   confident ``n / (n + 1)`` after ``n`` passes over the place (``nodes/cognition.py``
-  ``_prior_from_samples``; the cognition node reads the switch, ``nodes/assembly.py``).
+  ``_prior_from_samples``; the cognition node reads the switch, ``nodes/assembly.py``). With
+  ``prior_effective`` each sample's turn lean gets back what the feedforward added then
+  (``SensitivityControl.fed_forward_nx``, kept by the cognition node with the sample): the steering the
+  place took, which does not shrink where the operator lets the feedforward turn; with
+  ``prior_agreement`` the confidence is the shrinkage ``m^2 / (m^2 + SE^2)`` with the pass-to-pass
+  variance measured between the sessions that drove there (``n / (n + 1)`` again after one session).
 * ``gaze_attention`` (c): with an attentional point, the place ahead is taken on the arc toward
   it (``target``, ``prior_target``) instead of straight on.
 
