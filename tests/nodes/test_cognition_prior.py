@@ -111,7 +111,9 @@ def test_the_assembly_passes_the_switch_to_the_cognition_node() -> None:
     off = SystemConfig(sensitivity=SensitivityConfig(prior_from_samples=False))
     assert make_cognition(off).prior_from_samples is False
     node = make_cognition(SystemConfig())
-    assert node.prior_effective is True and node.prior_agreement is True
+    assert node.prior_effective is True and node.prior_agreement is False  # the defaults, as measured on seeds 5..9
+    both = make_cognition(SystemConfig(sensitivity=SensitivityConfig(prior_agreement=True)))
+    assert both.prior_effective is True and both.prior_agreement is True
     old = SystemConfig(sensitivity=SensitivityConfig(prior_effective=False, prior_agreement=False))
     node = make_cognition(old)
     assert node.prior_effective is False and node.prior_agreement is False

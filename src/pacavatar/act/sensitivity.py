@@ -108,7 +108,7 @@ class SensitivityConfig:
     prior_skill: bool = False  # (b) scale that feedforward by the prior's gain measured in this session (PriorSkill)
     prior_from_samples: bool = True  # (b) that prior from earlier sessions' (place, lean) samples (cognition)
     prior_effective: bool = True  # (b) those samples' lean plus what (b) fed forward then: the steering taken there
-    prior_agreement: bool = True  # (b) the prior's confidence from the agreement of the sessions (cognition)
+    prior_agreement: bool = False  # (b) its confidence from the agreement of the sessions (measured, not adopted)
     lowpass_cutoff_hz: float = 1.5  # "lowpass" mode cutoff (set from the "on" mode's lag)
     nominal_dt_s: float = 0.02  # step used when the clock does not advance (50 Hz control)
 
