@@ -172,6 +172,7 @@ def test_operator_program_runs_the_cognitive_platform_on_the_robots_slam_topics(
     try:
         handlers = dict(op.side.inputs())
         assert isinstance(cog, BackgroundCognition) and op.node.cognition is cog
+        assert cog.node._feedforward is op.node.sensitivity  # (b)'s samples keep what was fed forward, live too
         assert keys.SLAM_MAP in handlers and keys.SLAM_POSE in handlers
         assert cog.node.summary()["perceptual_nodes"] <= 2  # nothing of the robot's map learned yet
         cells = np.zeros((40, 40), dtype=np.int8)

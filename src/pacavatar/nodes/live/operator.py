@@ -148,6 +148,12 @@ class BackgroundCognition:
     def prediction(self, state: Any) -> Any:
         return None if state is None else self.node.prediction(state)
 
+    def follow_feedforward(self, source: Any) -> None:
+        """The node keeps what (b) fed forward with each sample (``prior_effective``), as in the
+        lockstep session; the worker reads ``source.fed_forward_nx`` (one float) at its step."""
+        if hasattr(self.node, "follow_feedforward"):
+            self.node.follow_feedforward(source)
+
     def on_message(self, topic: str, msg: Any) -> None:
         with self._lock:
             self._messages.append((topic, msg))
