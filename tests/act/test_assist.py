@@ -175,3 +175,70 @@ def test_bad_config_is_rejected() -> None:
         AssistConfig(level="brake")
     with pytest.raises(ValueError, match="stop_distance_m"):
         AssistConfig(stop_distance_m=0.03)
+
+
+def _free_travel_whole_scan(xs: np.ndarray, ys: np.ndarray, v: float, omega: float, r: float) -> tuple[float, int]:
+    """The closed forms over every point of the scan (free_travel_m before it skipped the points the
+    disc cannot touch): the reference the fast version must equal bit for bit."""
+    if len(xs) == 0 or abs(v) < 1e-4:
+        return math.inf, -1
+    if v < 0:
+        xs, v, omega = -xs, -v, -omega
+    k = omega / v
+    if k < 0:
+        ys, k = -ys, -k
+    if k < 1e-3:
+        with np.errstate(invalid="ignore"):
+            s = xs - np.sqrt(r * r - ys * ys)
+        s = np.where((np.abs(ys) < r) & (xs > -r), np.maximum(s, 0.0), np.inf)
+    else:
+        big_r = 1.0 / k
+        qx, qy = xs, ys - big_r
+        d = np.hypot(qx, qy)
+        alpha = np.mod(np.arctan2(qy, qx) + math.pi / 2.0, 2.0 * math.pi)
+        hit = np.abs(d - big_r) < r
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cos_d = np.clip((big_r * big_r + d * d - r * r) / (2.0 * big_r * np.maximum(d, 1e-9)), -1.0, 1.0)
+        first = np.mod(alpha - np.arccos(cos_d), 2.0 * math.pi)
+        s = np.where(hit, big_r * first, np.inf)
+        s = np.where(np.hypot(xs, ys) < r, 0.0, s)
+    if not np.any(np.isfinite(s)):
+        return math.inf, -1
+    i = int(np.argmin(s))
+    return float(s[i]), i
+
+
+def _random_scan(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Walls, clutter, points inside the footprint, ties (repeated points), and the odd nan/inf."""
+    a = rng.uniform(-math.pi, math.pi, n)
+    rr = rng.choice([rng.uniform(0.0, 0.4), 2.0, 6.0]) * rng.uniform(0.02, 1.0, n)
+    xs, ys = rr * np.cos(a), rr * np.sin(a)
+    if n > 4 and rng.random() < 0.3:
+        xs[: n // 4], ys[: n // 4] = xs[0], ys[0]  # the same point many times: the first index wins
+    if n > 2 and rng.random() < 0.2:
+        xs[rng.integers(n)] = rng.choice([math.nan, math.inf, -math.inf])
+        ys[rng.integers(n)] = math.nan
+    return xs, ys
+
+
+def test_fast_free_travel_equals_the_whole_scan_closed_form_bit_for_bit() -> None:
+    rng = np.random.default_rng(13)
+    speeds = [0.0, 5e-5, 0.01, 0.25, -0.25, 0.5, -0.5]
+    for _ in range(600):
+        xs, ys = _random_scan(rng, int(rng.choice([0, 1, 3, 40, 720])))
+        v = float(rng.choice(speeds)) * rng.uniform(0.5, 1.0)
+        omega = float(rng.choice([0.0, -0.0, 1e-5, rng.normal(0.0, 1.5), rng.normal(0.0, 0.05)]))
+        want = _free_travel_whole_scan(xs, ys, v, omega, R)
+        got = free_travel_m(xs, ys, v, omega, R)
+        assert got[1] == want[1] and (got[0] == want[0] or (math.isinf(got[0]) and math.isinf(want[0])))
+
+
+def test_clearance_is_reused_only_for_the_same_command_on_the_same_scan() -> None:
+    a = ObstacleAssist(AssistConfig(level="stop"))
+    a.scan(scan_of(wall_at_x(1.0)))
+    first = a._clearance(0.25, 0.0)
+    assert a._clearance(0.25, 0.0) == first and len(a._clearances) == 1
+    assert a._clearance(0.25, 0.5) != first  # another command: computed, not the cached one
+    a.scan(scan_of(wall_at_x(0.5), t_s=0.1))  # a new scan: nothing cached from the old one is used
+    assert len(a._clearances) == 0
+    assert a._clearance(0.25, 0.0)[0] == pytest.approx(first[0] - 0.5)

@@ -81,8 +81,14 @@ def free_travel_m(xs: np.ndarray, ys: np.ndarray, v: float, omega: float, radius
     """Travel along the arc (``v``, ``omega``) before a disc of ``radius_m`` touches a point.
 
     Returns (distance, index of the limiting point); (inf, -1) when nothing is in the way.
-    Points already inside the disc give 0 unless the motion is a turn on the spot."""
-    if len(xs) == 0 or abs(v) < 1e-4:
+    Points already inside the disc give 0 unless the motion is a turn on the spot.
+
+    This runs at every control tick on a whole scan: the closed forms are evaluated only on the
+    points the disc can touch at all (inside the band ``|y| < r`` ahead, or the annulus
+    ``|d - R| < r``), element by element the same operations as over the whole scan, so the same
+    bits; the others are ``inf``."""
+    n = len(xs)
+    if n == 0 or abs(v) < 1e-4:
         return math.inf, -1
     r = radius_m
     if v < 0:  # reversing: mirror the frame front to back (the arc's centre stays)
@@ -91,24 +97,29 @@ def free_travel_m(xs: np.ndarray, ys: np.ndarray, v: float, omega: float, radius
     if k < 0:  # a right turn: mirror left to right
         ys, k = -ys, -k
     if k < 1e-3:
-        with np.errstate(invalid="ignore"):
-            s = xs - np.sqrt(r * r - ys * ys)
-        s = np.where((np.abs(ys) < r) & (xs > -r), np.maximum(s, 0.0), np.inf)
-    else:
-        big_r = 1.0 / k
-        qx, qy = xs, ys - big_r
-        d = np.hypot(qx, qy)
-        alpha = np.mod(np.arctan2(qy, qx) + math.pi / 2.0, 2.0 * math.pi)  # travel angle to the point
-        hit = np.abs(d - big_r) < r
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cos_d = np.clip((big_r * big_r + d * d - r * r) / (2.0 * big_r * np.maximum(d, 1e-9)), -1.0, 1.0)
-        delta = np.arccos(cos_d)
-        first = np.mod(alpha - delta, 2.0 * math.pi)
-        s = np.where(hit, big_r * first, np.inf)
-        s = np.where(np.hypot(xs, ys) < r, 0.0, s)
-    if not np.any(np.isfinite(s)):
-        return math.inf, -1
+        idx = np.flatnonzero((np.abs(ys) < r) & (xs > -r))
+        if len(idx) == 0:
+            return math.inf, -1
+        yi = ys[idx]
+        # |y| < r: r^2 - y^2 >= 0 (rounding is monotonic), so no invalid square root
+        si = np.maximum(xs[idx] - np.sqrt(r * r - yi * yi), 0.0)
+        j = int(np.argmin(si))  # the first of the smallest, as over the whole scan
+        return float(si[j]), int(idx[j])
+    big_r = 1.0 / k
+    qy = ys - big_r
+    d = np.hypot(xs, qy)
+    inside = np.hypot(xs, ys) < r
+    idx = np.flatnonzero((np.abs(d - big_r) < r) & ~inside)
+    s = np.full(n, math.inf)
+    if len(idx):
+        di = d[idx]
+        alpha = np.mod(np.arctan2(qy[idx], xs[idx]) + math.pi / 2.0, 2.0 * math.pi)  # travel angle to the point
+        cos_d = np.clip((big_r * big_r + di * di - r * r) / (2.0 * big_r * np.maximum(di, 1e-9)), -1.0, 1.0)
+        s[idx] = big_r * np.mod(alpha - np.arccos(cos_d), 2.0 * math.pi)
+    s[inside] = 0.0
     i = int(np.argmin(s))
+    if s[i] == math.inf:
+        return math.inf, -1
     return float(s[i]), i
 
 
@@ -120,6 +131,9 @@ class ObstacleAssist:
         self.config = config
         self._xy: tuple[np.ndarray, np.ndarray] | None = None
         self._scan_t_s = -math.inf
+        # (v, omega) -> (clearance, bearing) on the current scan: the control runs several times per
+        # scan and a held command repeats, so each is computed once per scan (a pure function of both)
+        self._clearances: dict[tuple[float, float], tuple[float, float]] = {}
         self._events: list[Event] = []
         self._state = "clear"
         self._clear_since_s: float | None = None
@@ -139,6 +153,7 @@ class ObstacleAssist:
         r = r[ok]
         self._xy = (c.lidar_mount_x_m + r * np.cos(a), c.lidar_mount_y_m + r * np.sin(a))
         self._scan_t_s = scan.t_s
+        self._clearances.clear()
 
     def _speeds(self, cmd: WheelCommand) -> tuple[float, float]:
         c = self.config
@@ -178,6 +193,13 @@ class ObstacleAssist:
     def _clearance(self, v: float, w: float) -> tuple[float, float]:
         if self._xy is None:
             return math.inf, math.nan
+        got = self._clearances.get((v, w))
+        if got is None:
+            got = self._clearances[(v, w)] = self._clearance_on_scan(v, w)
+        return got
+
+    def _clearance_on_scan(self, v: float, w: float) -> tuple[float, float]:
+        assert self._xy is not None
         xs, ys = self._xy
         s, i = free_travel_m(xs, ys, v, w, self.config.robot_radius_m)
         if i < 0 or s > self.config.horizon_m:

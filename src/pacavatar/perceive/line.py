@@ -24,6 +24,7 @@ sessions reuse it to score line tracing from the real webcam. Steps:
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numba as nb
@@ -138,6 +139,22 @@ class LineDetector:
         self.camera = camera_model
         self.config = config
         self._v_stop = int(math.ceil(max(0.0, float(camera_model.horizon_v)) + 3))
+        # Step 3 per image row: the ground x and the ray's scale t depend on the row only, so they
+        # are computed once here, as CameraModel.pixel_to_ground does (the same operations, the
+        # same bits); per point only y = t * -(u - cx) / f is left.
+        rows = np.arange(camera_model.height_px, dtype=np.float64)
+        b = (rows - camera_model.cy_px) / camera_model.f_px
+        ct, st = math.cos(camera_model.tilt_rad), math.sin(camera_model.tilt_rad)
+        dx, dz = ct - b * st, -st - b * ct
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self._row_t = np.where(dz < 0.0, camera_model.height_m / -dz, np.nan)
+        self._row_x = camera_model.forward_offset_m + self._row_t * dx
+
+    def _to_ground(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``camera.pixel_to_ground(u, v)`` for tracked pixels (integer rows ``v``), from the row tables."""
+        rows = v.astype(np.intp)
+        cam = self.camera
+        return self._row_x[rows], self._row_t[rows] * -((u - cam.cx_px) / cam.f_px)
 
     def detect(self, rgb: np.ndarray, t_s: float = 0.0) -> LineObservation:
         cfg = self.config
@@ -154,27 +171,30 @@ class LineDetector:
         empty = np.zeros((0, 2))
         if len(u) < cfg.min_points:
             return LineObservation(t_s=t_s, visible=False, points_ground=empty, points_px=empty)
-        gx, gy = self.camera.pixel_to_ground(u, v)
-        gx = np.asarray(gx, dtype=np.float64)
-        gy = np.asarray(gy, dtype=np.float64)
+        gx, gy = self._to_ground(u, v)
         ok = np.isfinite(gx) & np.isfinite(gy)
-        if ok.sum() < cfg.min_points:
+        k = int(np.count_nonzero(ok))
+        if k < cfg.min_points:
             return LineObservation(t_s=t_s, visible=False, points_ground=empty, points_px=empty)
-        pts = np.stack([gx[ok], gy[ok]], axis=1)
-        px = np.stack([u[ok], v[ok]], axis=1)
+        pts = np.empty((k, 2))
+        px = np.empty((k, 2))
+        if k == len(u):
+            pts[:, 0], pts[:, 1], px[:, 0], px[:, 1] = gx, gy, u, v
+        else:
+            pts[:, 0], pts[:, 1], px[:, 0], px[:, 1] = gx[ok], gy[ok], u[ok], v[ok]
         # Line pose from the nearest stretch of the line (step 4).
         near = pts[:, 0] <= pts[0, 0] + cfg.fit_length_m
-        if near.sum() < 3:
+        if np.count_nonzero(near) < 3:
             near[: min(3, len(pts))] = True
         x, y = pts[near, 0], pts[near, 1]
-        span = float(np.ptp(x))
+        span = float(x.max() - x.min())
         quad = 0.0
         if span < 1e-3:
             slope, icpt = 0.0, float(y.mean())
         elif span >= cfg.min_quadratic_span_m and len(x) >= 6:
-            quad, slope, icpt = np.polyfit(x, y, 2)
+            quad, slope, icpt = _polyfit(x, y, 2)
         else:
-            slope, icpt = np.polyfit(x, y, 1)
+            slope, icpt = _polyfit(x, y, 1)
         return LineObservation(
             t_s=t_s,
             visible=True,
@@ -184,3 +204,21 @@ class LineDetector:
             heading_rad=float(math.atan(slope)),
             curvature_1pm=float(2.0 * quad / (1.0 + slope * slope) ** 1.5),
         )
+
+
+def _polyfit(x: np.ndarray, y: np.ndarray, deg: int) -> list[float]:
+    """``np.polyfit(x, y, deg)`` for 1-D float64 ``x``, ``y`` without its checks and options (it
+    runs for every camera frame): the same Vandermonde matrix, column scaling, ``rcond`` and
+    ``lstsq``, so the same bits; the same warning on a rank-deficient fit."""
+    order = deg + 1
+    lhs = np.empty((len(x), order))
+    lhs[:, deg] = 1.0
+    lhs[:, deg - 1] = x
+    if deg == 2:
+        lhs[:, 0] = x * x  # np.vander's x**2, a running product
+    scale = np.sqrt((lhs * lhs).sum(axis=0))
+    lhs /= scale
+    c, _, rank, _ = np.linalg.lstsq(lhs, y, len(x) * np.finfo(np.float64).eps)
+    if rank != order:
+        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+    return (c / scale).tolist()
