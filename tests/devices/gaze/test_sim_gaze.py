@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ import pytest
 from pacavatar.clock import SimClock
 from pacavatar.devices.gaze.check import check_gaze
 from pacavatar.devices.gaze.sim import SimGaze, SimGazeConfig
+from pacavatar.msgs import Fixation, GazeSample
 from pacavatar.perceive.gaze import DisplayGeometry, angle_between_deg, ivt_fixations
 
 
@@ -117,3 +119,65 @@ def test_conformance():
     g = SimGaze(lambda t: (0.3, 0.6), clock, seed=9)
     summary = check_gaze(g, clock.advance, duration_s=2.0)
     assert summary["samples"] >= 170
+
+
+class _VectorGaze(SimGaze):
+    """SimGaze's samples as they were computed on 2-vectors (numpy) before the float shortcut: the
+    reference the fast path must equal bit for bit."""
+
+    def _start_fixation(self, t: float) -> None:
+        super()._start_fixation(t)
+        self._fix_sum = np.zeros(2)  # type: ignore[assignment]
+
+    def _close_fixation(self, t_end: float) -> None:
+        if self._fix_n > 0:
+            c = self._fix_sum / self._fix_n  # type: ignore[operator]
+            self.truth.append(Fixation(self._fix_start, t_end, float(c[0]), float(c[1]), self._fix_n))
+            self._stats["fixations"] += 1
+            self._fix_n = 0
+
+    def _sample(self, t: float) -> GazeSample:
+        cfg = self.config
+        if self._sacc is None and t >= self._fix_end:
+            self._plan_saccade(t)
+        if self._sacc is not None:
+            s0, s1, p0, p1 = self._sacc
+            u = min((t - s0) / (s1 - s0), 1.0)
+            self._eye = p0 + (u - math.sin(2.0 * math.pi * u) / (2.0 * math.pi)) * (p1 - p0)
+            if u >= 1.0:
+                self._sacc = None
+                self._start_fixation(t + self._dt_s)
+        else:
+            step = cfg.drift_deg_per_sqrt_s * math.sqrt(self._dt_s) * self._rng.standard_normal(2)
+            self._eye = self._eye + step * self._norm_per_deg
+            if t >= self._fix_start:
+                self._fix_sum += self._eye  # type: ignore[arg-type]
+                self._fix_n += 1
+        noise = cfg.noise_deg * self._rng.standard_normal(2) * self._norm_per_deg
+        self._stats["samples"] += 1
+        if self._blink_from <= t < self._blink_until:
+            self._stats["invalid_samples"] += 1
+            return GazeSample(t, float("nan"), float("nan"), False)
+        p = self._eye + noise
+        return GazeSample(t, float(p[0]), float(p[1]), True)
+
+
+def test_float_samples_equal_the_vector_computation_bit_for_bit():
+    def bits(g: SimGaze) -> tuple:
+        clock = SimClock()
+        g._clock = clock
+        g.connect()
+        out = []
+        for _ in range(3000):  # 60 s, targets that move, vanish (exploring) and come back
+            clock.advance(0.02)
+            out += [(s.t_s, struct.pack("dd", s.x, s.y), s.valid) for s in g.read()]
+        g.disconnect()
+        return out, g.truth, g.stats()
+
+    def tgt(t: float) -> tuple[float, float] | None:
+        return None if int(t) % 7 == 0 else (0.3 + 0.05 * (int(t) % 5), 0.6)
+
+    fast = bits(SimGaze(tgt, SimClock(), seed=4))
+    ref = bits(_VectorGaze(tgt, SimClock(), seed=4))
+    assert fast == ref
+    assert fast[2]["blinks"] > 0 and fast[2]["saccades"] > 50 and len(fast[0]) > 5000

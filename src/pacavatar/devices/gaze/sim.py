@@ -82,7 +82,9 @@ class SimGaze(GazeSource):
         g = cfg.geometry
         mm_per_deg = g.viewing_distance_mm * math.tan(math.radians(1.0))
         self._norm_per_deg = np.array([mm_per_deg / g.width_mm, mm_per_deg / g.height_mm])  # near the centre
+        self._norm_x, self._norm_y = self._norm_per_deg.tolist()
         self._dt_s = 1.0 / cfg.rate_hz
+        self._drift_step_deg = cfg.drift_deg_per_sqrt_s * math.sqrt(self._dt_s)
         self._k = 0  # index of the next sample
         self._t0 = self._clock.now()
         self._eye = np.array([0.5, 0.5])  # where the eye points (normalised)
@@ -121,7 +123,7 @@ class SimGaze(GazeSource):
         dur_ms = min(max(dur_ms, cfg.fixation_min_ms), cfg.fixation_max_ms)
         self._fix_start = t
         self._fix_end = t + dur_ms * 1e-3
-        self._fix_sum = np.zeros(2)
+        self._fix_sum = [0.0, 0.0]
         self._fix_n = 0
         # a blink during this fixation, with the probability of a Poisson process over it
         if self._rng.random() < 1.0 - math.exp(-cfg.blink_rate_hz * dur_ms * 1e-3):
@@ -135,8 +137,8 @@ class SimGaze(GazeSource):
 
     def _close_fixation(self, t_end: float) -> None:
         if self._fix_n > 0:
-            c = self._fix_sum / self._fix_n
-            self.truth.append(Fixation(self._fix_start, t_end, float(c[0]), float(c[1]), self._fix_n))
+            n = self._fix_n
+            self.truth.append(Fixation(self._fix_start, t_end, self._fix_sum[0] / n, self._fix_sum[1] / n, n))
             self._stats["fixations"] += 1
             self._fix_n = 0
 
@@ -159,6 +161,9 @@ class SimGaze(GazeSource):
         self._stats["saccades"] += 1
 
     def _sample(self, t: float) -> GazeSample:
+        """One sample at ``t``. It runs at 90 Hz: the fixation's drift and the noise are worked on
+        Python floats, element by element the operations of the 2-vectors they stand for (the same
+        bits); the saccades keep their vectors."""
         cfg = self.config
         if self._sacc is None and t >= self._fix_end:
             self._plan_saccade(t)
@@ -171,15 +176,22 @@ class SimGaze(GazeSource):
                 self._sacc = None
                 self._start_fixation(t + self._dt_s)
         else:
-            step = cfg.drift_deg_per_sqrt_s * math.sqrt(self._dt_s) * self._rng.standard_normal(2)
-            self._eye = self._eye + step * self._norm_per_deg
+            zx, zy = self._rng.standard_normal(2).tolist()
+            ex, ey = self._eye.tolist()
+            a = self._drift_step_deg
+            ex += a * zx * self._norm_x
+            ey += a * zy * self._norm_y
+            self._eye = np.array((ex, ey))
             if t >= self._fix_start:
-                self._fix_sum += self._eye
+                fs = self._fix_sum
+                fs[0] += ex
+                fs[1] += ey
                 self._fix_n += 1
-        noise = cfg.noise_deg * self._rng.standard_normal(2) * self._norm_per_deg
+        zx, zy = self._rng.standard_normal(2).tolist()
         self._stats["samples"] += 1
         if self._blink_from <= t < self._blink_until:
             self._stats["invalid_samples"] += 1
             return GazeSample(t, float("nan"), float("nan"), False)
-        p = self._eye + noise
-        return GazeSample(t, float(p[0]), float(p[1]), True)
+        ex, ey = self._eye.tolist()
+        noise = cfg.noise_deg
+        return GazeSample(t, ex + noise * zx * self._norm_x, ey + noise * zy * self._norm_y, True)
