@@ -346,6 +346,23 @@ class PersonAtDisplay:
         self.detector = LineDetector(camera_model, line_cfg)
         self.publish = publish
         self.undecodable = 0
+        # id(frame) -> (frame, tracked centres): tracked where the frame was made (``prepare``)
+        self._tracked: dict[int, tuple[CameraFrame, Any]] = {}
+        self.tracked_ahead = 0
+
+    def prepare(self, frame: CameraFrame) -> None:
+        """The line tracking of ``frame`` (a pure function of its image), done where the frame is
+        made: the pipelined camera's thread (``PipelinedCamera(on_made=...)``), so that the numba
+        step runs on the second core; ``on_message`` then takes it instead of tracking again."""
+        if frame.rgb is None:
+            return
+        try:
+            tracked = self.detector.track(frame.rgb)
+        except Exception:  # noqa: BLE001 - on_message tracks it again and meets the error there
+            return
+        for old in list(self._tracked)[:-3]:  # frames never handed out (at most one in flight)
+            self._tracked.pop(old, None)
+        self._tracked[id(frame)] = (frame, tracked)
 
     def on_message(self, topic: str, frame: Any) -> None:
         if not isinstance(frame, CameraFrame):
@@ -361,7 +378,12 @@ class PersonAtDisplay:
                 return
         if rgb is None:
             return
-        obs = self.detector.detect(rgb, frame.t_s)
+        ahead = self._tracked.pop(id(frame), None)
+        if ahead is not None and ahead[0] is frame:
+            self.tracked_ahead += 1
+            obs = self.detector.from_track(ahead[1], frame.t_s)
+        else:
+            obs = self.detector.detect(rgb, frame.t_s)
         self.patient.see(obs)
         self.publish(
             keys.LINE_OBSERVATION,

@@ -150,7 +150,9 @@ class Session:
         self.robot = self.robot_side.node
         if sc.camera_pipeline and isinstance(self.robot.camera, SimCamera) and self.robot.camera.prepares:
             # frames made on the second core (threads = 2), or one slot late on this thread (1)
-            self.robot.camera = PipelinedCamera(self.robot.camera, threaded=sc.threads > 1)
+            person = self.operator_side.person  # its line tracking goes with the frame, on the camera's thread
+            on_made = person.prepare if person is not None else None
+            self.robot.camera = PipelinedCamera(self.robot.camera, threaded=sc.threads > 1, on_made=on_made)
         self.operator = self.operator_side.node
         self.patient = self.operator_side.patient
         self.cognition = self.operator_side.cognition

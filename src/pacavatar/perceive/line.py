@@ -77,7 +77,7 @@ def red_mask(rgb: np.ndarray, cfg: LineDetectorConfig = LineDetectorConfig()) ->
     return (r >= cfg.min_red) & (r * 100 >= g * int(cfg.ratio * 100)) & (r * 100 >= b * int(cfg.ratio * 100))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)  # nogil: the session may track a frame on the camera's thread
 def _track_rows(  # pragma: no cover - numba
     rgb: npt.NDArray[np.uint8],
     v_stop: int,
@@ -157,8 +157,14 @@ class LineDetector:
         return self._row_x[rows], self._row_t[rows] * -((u - cam.cx_px) / cam.f_px)
 
     def detect(self, rgb: np.ndarray, t_s: float = 0.0) -> LineObservation:
+        return self.from_track(self.track(rgb), t_s)
+
+    def track(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Steps 1-2: the tracked line centres ``(u, v)`` in pixels, bottom row first. The numba
+        kernel releases the GIL, so another thread (the camera's, where the frame is made) can do
+        this while the session steps on."""
         cfg = self.config
-        u, v = _track_rows(
+        return _track_rows(
             np.ascontiguousarray(rgb),
             self._v_stop,
             cfg.min_red,
@@ -168,6 +174,11 @@ class LineDetector:
             cfg.max_jump_px,
             cfg.max_gap_rows,
         )
+
+    def from_track(self, tracked: tuple[np.ndarray, np.ndarray], t_s: float = 0.0) -> LineObservation:
+        """Steps 3-4 on what :meth:`track` returned: ``detect(rgb, t) == from_track(track(rgb), t)``."""
+        cfg = self.config
+        u, v = tracked
         empty = np.zeros((0, 2))
         if len(u) < cfg.min_points:
             return LineObservation(t_s=t_s, visible=False, points_ground=empty, points_px=empty)

@@ -76,3 +76,25 @@ def test_frames_the_worker_never_started_are_made_by_read(monkeypatch):
     piped = [f for _, f in frames(cam, c2) if f is not None]
     assert [(f.t_s, f.jpeg) for f in piped] == [(f.t_s, f.jpeg) for f in inline[:-1]]
     assert cam.stats()["made_inline"] == len(piped) == 17
+
+
+@pytest.mark.parametrize("threaded", [True, False])
+def test_on_made_sees_each_frame_where_it_is_made_before_it_is_handed_out(threaded):
+    import threading
+
+    clock = SimClock()
+    seen = []
+    cam = PipelinedCamera(
+        SimCamera(lambda: None, clock, SimCameraConfig(include_rgb=True), prepare=scene(clock)),
+        threaded=threaded,
+        on_made=lambda f: seen.append((f, threading.current_thread().name)),
+    )
+    out = [f for _, f in frames(cam, clock) if f is not None]
+    made = {id(f) for f, _ in seen}
+    assert len(out) == 17 and all(id(f) in made for f in out)  # every frame handed out was seen first
+    here = sum(name == threading.current_thread().name for _, name in seen)
+    on_worker = sum(name == f"{cam.name}-pipeline" for _, name in seen)
+    if threaded:  # on the worker, but for the frames read() made itself (a busy machine)
+        assert on_worker + here == len(seen) and here == cam.stats()["made_inline"]
+    else:
+        assert here == len(seen)

@@ -15,7 +15,9 @@ session. A frame the worker has not started on by the time it is due is made by 
 pipeline at ``disconnect()`` is never handed out (``stats()["dropped_at_disconnect"]``).
 ``threaded=False`` (``SessionConfig.threads = 1``) starts no worker: each frame is made by the
 ``read()`` that hands it out, one slot after it was taken, so the session runs on one core and
-sees the same frames at the same times.
+sees the same frames at the same times. ``on_made(frame)`` (optional) is called where each frame
+is made, before it is handed out: work that is a pure function of the frame (the simulated person's
+line tracking, ``nodes/assembly.py``) runs there too, on the second core when the worker made it.
 
 The live robot has its own wall-clock version (``threaded.py``, the newest frame, no waiting).
 """
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from pacavatar.devices.camera.base import Camera
 from pacavatar.devices.camera.sim import PendingFrame, SimCamera
@@ -51,13 +53,16 @@ class PipelinedCamera(Camera):
     made on a worker thread (none with ``threaded=False``: by ``read()``) and handed out at the next
     frame slot."""
 
-    def __init__(self, inner: SimCamera, threaded: bool = True) -> None:
+    def __init__(
+        self, inner: SimCamera, threaded: bool = True, on_made: Callable[[CameraFrame], None] | None = None
+    ) -> None:
         super().__init__()
         if not inner.prepares:
             raise ValueError("PipelinedCamera needs a SimCamera built with prepare= (the frame taken at its slot)")
         self.inner = inner
         self.name = inner.name
         self.threaded = threaded
+        self.on_made = on_made
         self._jobs: queue.SimpleQueue[_Job | None] = queue.SimpleQueue()
         self._claim = threading.Lock()
         self._in_flight: _Job | None = None
@@ -93,7 +98,10 @@ class PipelinedCamera(Camera):
 
     def _make(self, job: _Job) -> None:
         try:
-            job.result = self.inner.finish(job.pending)
+            frame = self.inner.finish(job.pending)
+            if self.on_made is not None:
+                self.on_made(frame)
+            job.result = frame
         except BaseException as exc:  # noqa: BLE001 - raised by read(), as the inline camera would
             job.result = exc
         job.done.set()
