@@ -232,4 +232,5 @@ def _polyfit(x: np.ndarray, y: np.ndarray, deg: int) -> list[float]:
     c, _, rank, _ = np.linalg.lstsq(lhs, y, len(x) * np.finfo(np.float64).eps)
     if rank != order:
         warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
-    return (c / scale).tolist()
+    coef: list[float] = (c / scale).tolist()
+    return coef
