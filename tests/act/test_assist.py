@@ -242,3 +242,13 @@ def test_clearance_is_reused_only_for_the_same_command_on_the_same_scan() -> Non
     a.scan(scan_of(wall_at_x(0.5), t_s=0.1))  # a new scan: nothing cached from the old one is used
     assert len(a._clearances) == 0
     assert a._clearance(0.25, 0.0)[0] == pytest.approx(first[0] - 0.5)
+
+
+def test_clearances_kept_for_one_scan_stay_few_when_no_scan_comes() -> None:
+    a = ObstacleAssist(AssistConfig(level="stop"))
+    a.scan(scan_of(wall_at_x(1.0)))
+    for pwm in range(1, 255):
+        for turn in range(-3, 4):
+            a.filter(cmd(pwm + turn, pwm - turn), now_s=0.01)
+    assert 0 < len(a._clearances) <= 256
+    assert a._clearance(0.25, 0.0) == pytest.approx((1.0 - R, 0.0), abs=0.02)

@@ -195,6 +195,8 @@ class ObstacleAssist:
             return math.inf, math.nan
         got = self._clearances.get((v, w))
         if got is None:
+            if len(self._clearances) >= 256:  # no new scan for long (a lost lidar): keep it small
+                self._clearances.clear()
             got = self._clearances[(v, w)] = self._clearance_on_scan(v, w)
         return got
 
