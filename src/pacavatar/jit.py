@@ -62,6 +62,7 @@ log = logging.getLogger(__name__)
 KERNELS_FILE = Path(__file__).with_name("jit_kernels.json")
 _ENV = "PACAVATAR_JIT_WARM"
 _CLAIMS_ENV = "PACAVATAR_JIT_CLAIMS"
+_LOG_ENV = "PACAVATAR_JIT_LOG"  # a file each helper appends ``pid start_s cpu_s key`` to per kernel (benchmarks)
 _WAIT_S = 300.0  # the longest the session waits for one kernel the helper holds
 _started = False
 _helpers: list[subprocess.Popen] = []
@@ -195,10 +196,12 @@ def _next_kernel(entries: list[dict[str, Any]], claims: _Claims, spare: bool, mi
 def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, spare: bool = False) -> None:
     """The helper's loop (``_next_kernel``), until every kernel of the list is taken."""
     mine: set[str] = set()
+    log_path = os.environ.get(_LOG_ENV)
     while (e := _next_kernel(entries, claims, spare, mine)) is not None:
         key = _key(e)
         mine.add(key)
         t0 = time.process_time()
+        w0 = time.time()
         try:
             disp = _dispatcher(e)
             if disp is not None:
@@ -209,6 +212,9 @@ def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, 
             claims.finish(key)
         if verbose:
             print(f"{time.process_time() - t0:7.2f} s  {key}", flush=True)
+        if log_path:
+            with open(log_path, "a") as f:
+                f.write(f"{os.getpid()} {w0:.3f} {time.process_time() - t0:.3f} {key}\n")
 
 
 class _SessionSide:
@@ -229,6 +235,8 @@ class _SessionSide:
         self.waited_s = 0.0  # wall seconds the session waited for kernels the helpers compiled
         self.compiled: list[str] = []  # the listed kernels this process compiled (no helper left)
         self.compile_s = 0.0  # wall seconds this process spent compiling listed kernels
+        self.started = time.time()  # (the helpers' start)
+        self.waits: list[tuple[str, float, float]] = []  # (kernel, first use after `started`, wall s waited)
         self._cls = dispatcher.Dispatcher
         self._orig = dispatcher.Dispatcher.compile
         side = self
@@ -250,6 +258,7 @@ class _SessionSide:
         with self.lock:
             if key not in self.index or self.depth:  # not a listed kernel, or a callee compiled inside another
                 return self._compile(disp, sig)
+            self.waits.append((key, time.time() - self.started, 0.0))  # first use (waited 0: it was done)
             if not self.claims.is_done(key):
                 t0 = time.monotonic()
                 self.claims.want(key)
@@ -259,6 +268,7 @@ class _SessionSide:
                 finally:
                     self.claims.want(None)
                 self.waited_s += time.monotonic() - t0
+                self.waits[-1] = (key, self.waits[-1][1], time.monotonic() - t0)
                 if not self.claims.is_done(key):  # no helper left to compile it (or one ended holding it)
                     self.claims.take(key)
                     t0 = time.monotonic()
@@ -373,6 +383,8 @@ def queue_stats() -> dict[str, Any] | None:
         "compiled_ahead": 0,  # (the session no longer compiles ahead while it waits: a spare helper does)
         "compile_s": q.compile_s,
         "waited_s": q.waited_s,
+        "started": q.started,
+        "waits": list(q.waits),
     }
 
 

@@ -79,3 +79,23 @@ def test_voxel_filter_keeps_one_point_per_cell() -> None:
     pts = np.array([[0.01, 0.01], [0.02, 0.03], [0.31, 0.0], [0.33, 0.04]])
     out = matcher.voxel_filter(pts, 0.1)
     assert out.tolist() == [[0.01, 0.01], [0.31, 0.0]]
+
+
+def test_the_search_orders_candidates_as_numpys_argsort_in_numba_ties_included():
+    """``argsort_int64`` replaces ``np.argsort`` in the branch-and-bound search (a cheaper compile):
+    the same permutation as numba's quicksort argsort, ties included (the DFS explores equal bounds
+    in that order, so a different tie order could pick another equal-score pose)."""
+    import numba
+
+    from pacavatar.perceive.slam import _kernels
+
+    @numba.njit
+    def numba_argsort(a):
+        return np.argsort(a)
+
+    rng = np.random.default_rng(7)
+    for n in [*range(0, 40), 100, 1000, 5000]:
+        for hi in (1, 3, 50, 10**9):
+            a = rng.integers(0, hi, n).astype(np.int64)
+            for arr in (a, np.sort(a), np.sort(a)[::-1].copy()):
+                assert np.array_equal(_kernels.argsort_int64(arr), numba_argsort(arr)), (n, hi)

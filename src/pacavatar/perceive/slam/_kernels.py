@@ -26,6 +26,7 @@ __all__ = [
     "discretise_scan",
     "branch_and_bound_search",
     "branch_and_bound",
+    "argsort_int64",
     "score_pose",
 ]
 
@@ -424,6 +425,90 @@ def _level_score(lvl, cells, a, ox, oy):
     return acc
 
 
+_SMALL_SORT = 15  # under this many items a partition is insertion-sorted (as numba's quicksort)
+_SORT_STACK = 100
+
+
+@numba.njit(cache=True, nogil=True)
+def argsort_int64(a):
+    """``np.argsort(a)`` of a 1-D int64 array, the same permutation as numba's (ties included):
+    numba's quicksort (median-of-three pivot, insertion sort under 15 items, the larger part kept
+    on a stack) written out in one function of plain loops. ``np.argsort`` compiles numba's generic
+    sort (~10 jitted helpers and a list of tuples, ~1.5 s of CPU on a fresh cache); this ~0.3 s."""
+    n = a.shape[0]
+    r = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        r[i] = i
+    if n < 2:
+        return r
+    st_lo = np.empty(_SORT_STACK, dtype=np.int64)
+    st_hi = np.empty(_SORT_STACK, dtype=np.int64)
+    st_lo[0] = 0
+    st_hi[0] = n - 1
+    ns = 1
+    while ns > 0:
+        ns -= 1
+        low = st_lo[ns]
+        high = st_hi[ns]
+        while high - low >= _SMALL_SORT:
+            # partition r[low..high] (numba.misc.quicksort.partition)
+            mid = (low + high) >> 1
+            if a[r[mid]] < a[r[low]]:
+                t = r[low]
+                r[low] = r[mid]
+                r[mid] = t
+            if a[r[high]] < a[r[mid]]:
+                t = r[high]
+                r[high] = r[mid]
+                r[mid] = t
+            if a[r[mid]] < a[r[low]]:
+                t = r[low]
+                r[low] = r[mid]
+                r[mid] = t
+            pivot = a[r[mid]]
+            t = r[high]
+            r[high] = r[mid]
+            r[mid] = t
+            i = low
+            j = high - 1
+            while True:
+                while i < high and a[r[i]] < pivot:
+                    i += 1
+                while j >= low and pivot < a[r[j]]:
+                    j -= 1
+                if i >= j:
+                    break
+                t = r[i]
+                r[i] = r[j]
+                r[j] = t
+                i += 1
+                j -= 1
+            t = r[i]
+            r[i] = r[high]
+            r[high] = t
+            if high - i > i - low:  # keep the larger part on the stack
+                if high > i:
+                    st_lo[ns] = i + 1
+                    st_hi[ns] = high
+                    ns += 1
+                high = i - 1
+            else:
+                if i > low:
+                    st_lo[ns] = low
+                    st_hi[ns] = i - 1
+                    ns += 1
+                low = i + 1
+        for i in range(low + 1, high + 1):  # insertion sort of r[low..high]
+            k = r[i]
+            v = a[k]
+            j = i
+            while j > low and v < a[r[j - 1]]:
+                r[j] = r[j - 1]
+                j -= 1
+            r[j] = k
+    return r
+
+
 @numba.njit(cache=True, nogil=True)  # the live robot relocalises on a thread beside its loop
 def branch_and_bound_search(levels, cells, pad, w, h, min_sum, ex_tx, ex_ty, ex_j, ex_r2, ex_dj):
     """Branch-and-bound search over (heading, cell) candidates (Hess et al. 2016, Algorithm 3, DFS),
@@ -461,7 +546,7 @@ def branch_and_bound_search(levels, cells, pad, w, h, min_sum, ex_tx, ex_ty, ex_
                 cx[q] = bx * s_top
                 cy[q] = by * s_top
                 q += 1
-    order = np.argsort(sc)
+    order = argsort_int64(sc)
     # stack of candidates (level, heading, tx, ty, bound): each expansion pops one and pushes <= 4
     cap = m + 4 * n_levels + 16
     st_l = np.empty(cap, dtype=np.int64)
