@@ -34,6 +34,11 @@ CHILD = textwrap.dedent(
     import json, resource, sys, time
     t0 = time.perf_counter()
     c0 = time.process_time()
+    try:  # as `pacavatar demo` does first: a cold cache's compile helpers start before the imports
+        from pacavatar.jit import start_early
+        start_early()
+    except ImportError:  # (an older checkout, --baseline)
+        pass
     from pacavatar.config import SessionConfig, SystemConfig
     from pacavatar.nodes.session import Session
     from pacavatar.record.report import write_report

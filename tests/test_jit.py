@@ -107,6 +107,44 @@ def test_two_cores_start_a_spare_helper(monkeypatch):
     assert jit.queue_stats()["helpers"] == 2
 
 
+def test_helpers_started_early_are_shared_by_the_session(monkeypatch, tmp_path):
+    """``start_early`` (before the imports, when the cache looks cold) starts the helpers once;
+    the session's ``warm_in_background`` then waits on their queue, starting no others."""
+    from numba.core import dispatcher
+
+    calls = []
+    monkeypatch.setattr(jit, "_started", False)
+    monkeypatch.setattr(jit, "_early", None)
+    monkeypatch.delenv("PACAVATAR_JIT_WARM", raising=False)
+    monkeypatch.setattr(jit.os, "cpu_count", lambda: 2)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "empty-cache"))
+    two = [e for e in jit.load_kernel_list() if e["qualname"] in ("_hash01", "project_on_closed_polyline")]
+    monkeypatch.setattr(jit, "load_kernel_list", lambda path=None: two)
+    monkeypatch.setattr(jit, "cold_kernels", lambda entries=None: two)
+    monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: calls.append((a, k)) or _FakeHelper())
+    monkeypatch.setattr(jit, "_helpers", [])
+    monkeypatch.setattr(jit, "_queue", None)
+    original = dispatcher.Dispatcher.compile
+    try:
+        assert jit.start_early() and not jit.start_early()
+        assert [c[0][0][4:] for c in calls] == [[], ["--spare"]]
+        assert jit.warm_in_background() is not None and len(calls) == 2
+        assert jit._queue is not None and str(jit._queue.claims.folder) == calls[0][1]["env"]["PACAVATAR_JIT_CLAIMS"]
+    finally:
+        if jit._queue is not None:
+            jit._queue.uninstall()
+        dispatcher.Dispatcher.compile = original
+
+
+def test_a_warm_looking_cache_starts_nothing_early(monkeypatch, tmp_path):
+    monkeypatch.setattr(jit, "_started", False)
+    monkeypatch.setattr(jit, "_early", None)
+    monkeypatch.delenv("PACAVATAR_JIT_WARM", raising=False)
+    monkeypatch.setattr(jit, "_looks_cold", lambda entries: False)
+    monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: pytest.fail("a helper started"))
+    assert not jit.start_early()
+
+
 def _entries(*names):
     return [{"module": "m", "qualname": n} for n in names]
 
@@ -201,15 +239,17 @@ def test_compiled_kernels_are_found_in_the_cache_by_another_process(tmp_path):
     (tmp_path / "one.json").write_text(json.dumps({"kernels": [entry]}))
     probe = (
         "from pathlib import Path; from pacavatar import jit; "
-        f"print(len(jit.cold_kernels(jit.load_kernel_list(Path({str(tmp_path / 'one.json')!r})))))"
+        f"e = jit.load_kernel_list(Path({str(tmp_path / 'one.json')!r})); "
+        "print(jit._looks_cold(e), len(jit.cold_kernels(e)))"
     )
-    assert _run(probe, tmp_path / "cache").split() == ["1"]
+    # ``_looks_cold`` (start_early's guess without numba) finds numba's index file where numba puts it
+    assert _run(probe, tmp_path / "cache").split() == ["True", "1"]
     compile_it = (
         "from pathlib import Path; from pacavatar import jit; "
         f"print(len(jit.compile_kernels(jit.load_kernel_list(Path({str(tmp_path / 'one.json')!r})))))"
     )
     assert _run(compile_it, tmp_path / "cache").split() == ["1"]
-    assert _run(probe, tmp_path / "cache").split() == ["0"]
+    assert _run(probe, tmp_path / "cache").split() == ["False", "0"]
 
 
 @pytest.mark.parametrize(

@@ -103,8 +103,12 @@ def _prepare(args: argparse.Namespace):
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from pacavatar import jit
+
+    jit.start_early()  # a cold numba cache: the compile helpers start before the imports below
     cfg, rc = _prepare(args)
     if cfg is None:
+        jit.stop_helper()
         return rc
     if args.model:  # an unusable model folder is bad input: one line, exit 2, nothing written
         from pacavatar.nodes.model_store import ModelError, load_model
@@ -112,6 +116,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         try:
             load_model(args.model)
         except ModelError as exc:
+            jit.stop_helper()
             return _bad(str(exc))
     from pacavatar.config import to_toml
     from pacavatar.nodes.session import Session
@@ -121,6 +126,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         from pacavatar.clinic.cli import check_target
 
         if (err := check_target(args.db, args.patient)) is not None:
+            jit.stop_helper()
             return _bad(err)
     s = cfg.session
     if args.out:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import hashlib
 import importlib
 import json
 import logging
@@ -53,6 +54,7 @@ __all__ = [
     "compile_kernels",
     "load_kernel_list",
     "queue_stats",
+    "start_early",
     "stop_helper",
     "warm_in_background",
 ]
@@ -67,6 +69,7 @@ _WAIT_S = 300.0  # the longest the session waits for one kernel the helper holds
 _started = False
 _helpers: list[subprocess.Popen] = []
 _queue: _SessionSide | None = None  # the session's side of the shared queue while a helper runs
+_early: str | None = None  # the claims folder of helpers ``start_early`` started
 
 
 def load_kernel_list(path: Path = KERNELS_FILE) -> list[dict[str, Any]]:
@@ -333,12 +336,35 @@ def warm_in_background() -> subprocess.Popen | None:
     if not entries:
         return None
     cold = cold_kernels(entries)
-    if not cold:
-        return None
+    if _early is not None:  # started by ``start_early``: the same helpers and folder
+        folder = _early
+        if not cold:
+            return None  # (the helpers find every kernel cached and end)
+    else:
+        if not cold:
+            return None
+        folder = _spawn_helpers(spare=len(cold) >= 2)
+        if folder is None:
+            return None
+    try:
+        side = _SessionSide(cold, _Claims(folder), list(_helpers))
+    except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helpers still fill the cache
+        log.debug("jit warm: no shared queue: %s", exc)
+        return _helpers[0]
+    _queue = side
+    threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
+    # a session that ends before its helpers leaves no claims behind: the first helper, finding no
+    # folder, compiles the rest of the list on its own (``_Claims.take``); the spare one ends
+    atexit.register(_remove, folder)
+    return _helpers[0]
+
+
+def _spawn_helpers(spare: bool) -> str | None:
+    """Start the helpers on a new claims folder (returned; None if none started): the first works
+    through the list, a spare one (with a second core) compiles only while the session waits."""
     folder = tempfile.mkdtemp(prefix="pacavatar-jit-")
     env = dict(os.environ, **{_ENV: "0", _CLAIMS_ENV: folder})
-    # the first helper works through the list; a spare one (with a second core) only while the session waits
-    roles: list[list[str]] = [[]] + ([["--spare"]] if (os.cpu_count() or 1) >= 2 and len(cold) >= 2 else [])
+    roles: list[list[str]] = [[]] + ([["--spare"]] if (os.cpu_count() or 1) >= 2 and spare else [])
     for extra in roles:
         try:
             _helpers.append(
@@ -356,17 +382,59 @@ def warm_in_background() -> subprocess.Popen | None:
     if not _helpers:
         _remove(folder)
         return None
-    try:
-        side = _SessionSide(cold, _Claims(folder), list(_helpers))
-    except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helpers still fill the cache
-        log.debug("jit warm: no shared queue: %s", exc)
-        return _helpers[0]
-    _queue = side
-    threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
-    # a session that ends before its helpers leaves no claims behind: the first helper, finding no
-    # folder, compiles the rest of the list on its own (``_Claims.take``); the spare one ends
-    atexit.register(_remove, folder)
-    return _helpers[0]
+    return folder
+
+
+def _cache_index_glob(entry: dict[str, Any]) -> tuple[Path, str] | None:
+    """Where numba keeps the cache index of a listed kernel and the pattern of its name (any source
+    line), found without importing numba or the kernel's module: numba's own two usual places
+    (``$NUMBA_CACHE_DIR/<folder>_<sha1 of the folder>``, else ``__pycache__`` beside the source);
+    None when the kernel is not a file of this package."""
+    parts = entry["module"].split(".")
+    if parts[0] != __name__.split(".")[0]:
+        return None
+    src = Path(__file__).resolve().parent.joinpath(*parts[1:]).with_suffix(".py")
+    if not src.is_file():
+        return None
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if root:
+        d = str(src.parent)
+        folder = Path(root) / f"{src.parent.name}_{hashlib.sha1(d.encode()).hexdigest()}"
+    else:
+        folder = src.parent / "__pycache__"
+    name = f"{src.stem}.{entry['qualname']}".replace("<", "").replace(">", "")
+    tag = f"py{sys.version_info[0]}{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"
+    return folder, f"{name}-*.{tag}.nbi"
+
+
+def _looks_cold(entries: list[dict[str, Any]]) -> bool:
+    """A cheap guess (no numba): some listed kernel has no cache index at all. A kernel whose index
+    is there but stale looks warm: the session's exact check (``cold_kernels``) then starts the
+    helpers as before."""
+    for e in entries:
+        where = _cache_index_glob(e)
+        if where is not None and not any(where[0].glob(where[1])):
+            return True
+    return False
+
+
+def start_early() -> bool:
+    """Start the helpers before the session's imports (``pacavatar demo``, benchmarks) when the
+    cache looks cold (``_looks_cold``: no numba import, a few milliseconds); ``warm_in_background``
+    then shares their queue. On a fresh clone the helpers get the ~1-2 s the session's imports take.
+    True if they started."""
+    global _early
+    if _early is not None or _started or os.environ.get(_ENV, "1") == "0":
+        return False
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") == "1":
+        return False
+    entries = load_kernel_list()
+    if not entries or not _looks_cold(entries):
+        return False
+    _early = _spawn_helpers(spare=len(entries) >= 2)
+    if _early is not None:
+        atexit.register(_remove, _early)  # (a process that never builds a session)
+    return _early is not None
 
 
 def queue_stats() -> dict[str, Any] | None:
