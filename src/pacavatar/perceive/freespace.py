@@ -14,7 +14,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from pacavatar.perceive.slam.grid import OccupancyGrid
 
@@ -90,6 +89,8 @@ def clearance_map(grid: OccupancyGrid, config: FreeSpaceConfig | None = None, fi
     ``2 * fill_holes_cells + 1`` cells fills count as free: the rays of a scan leave such
     specks unseen in floor that is plainly free around them. Occupied cells (>= 65) never do.
     """
+    from scipy import ndimage  # (here: only the waypoint planner needs it; ~0.2 s of every session's imports)
+
     cfg = config or FreeSpaceConfig()
     d = grid.data
     free = (d >= 0) & (d <= cfg.free_max_percent)
