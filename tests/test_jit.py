@@ -290,3 +290,20 @@ def test_a_helper_process_compiles_the_list_into_the_cache_wanted_kernel_first(t
         f"print(len(jit.cold_kernels(jit.load_kernel_list(Path({str(tmp_path / 'two.json')!r})))))"
     )
     assert _run(probe, tmp_path / "cache").split() == ["0"]
+
+
+def test_a_kernel_sharing_callees_with_the_previous_one_is_compiled_by_the_same_helper(tmp_path):
+    """``_cycle`` and ``_predict_at`` (next in the list) both call ``_readout`` and ``_encode``:
+    the helper taking ``_cycle`` holds ``_predict_at`` too, so those compile in one process only;
+    a neighbour sharing nothing (or already taken) is left to the queue."""
+    entries = jit.load_kernel_list()
+    by_name = {e["qualname"]: e for e in entries}
+    claims = jit._Claims(tmp_path)
+    cycle, predict = by_name["_cycle"], by_name["_predict_at"]
+    assert entries.index(predict) == entries.index(cycle) + 1
+    assert jit._sharing_follower(entries, cycle, claims) is predict
+    assert claims.taken(jit._key(predict))
+    assert jit._sharing_follower(entries, cycle, claims) is None  # (taken now)
+    render = by_name["_render"]
+    assert jit._sharing_follower(entries, render, claims) is None
+    assert not claims.taken(jit._key(entries[entries.index(render) + 1]))

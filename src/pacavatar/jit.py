@@ -200,9 +200,11 @@ def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, 
     """The helper's loop (``_next_kernel``), until every kernel of the list is taken."""
     mine: set[str] = set()
     log_path = os.environ.get(_LOG_ENV)
-    while (e := _next_kernel(entries, claims, spare, mine)) is not None:
+    follow: dict[str, Any] | None = None
+    while (e := follow or _next_kernel(entries, claims, spare, mine)) is not None:
         key = _key(e)
         mine.add(key)
+        follow = _sharing_follower(entries, e, claims)
         t0 = time.process_time()
         w0 = time.time()
         try:
@@ -218,6 +220,38 @@ def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, 
         if log_path:
             with open(log_path, "a") as f:
                 f.write(f"{os.getpid()} {w0:.3f} {time.process_time() - t0:.3f} {key}\n")
+
+
+def _callees(disp: Any) -> set[Any]:
+    """The numba dispatchers a kernel calls, directly or further down (by the global names its
+    code uses): what compiling it compiles too, in this process."""
+    out: set[Any] = set()
+    todo = [disp]
+    while todo:
+        f = todo.pop().py_func
+        for name in f.__code__.co_names:
+            g = f.__globals__.get(name)
+            if g is not None and hasattr(g, "py_func") and hasattr(g, "compile") and g not in out:
+                out.add(g)
+                todo.append(g)
+    return out
+
+
+def _sharing_follower(entries: list[dict[str, Any]], e: dict[str, Any], claims: _Claims) -> dict[str, Any] | None:
+    """The next kernel of the list after ``e``, now held by this helper, if it calls a kernel ``e``
+    calls too (the platform's ``_predict_at`` after ``_cycle``: both call ``_readout``, ~0.8 s
+    of CPU to compile): compiled right after ``e`` in the same process, that callee is compiled
+    once, not again in the other helper. The session uses it right after ``e`` anyway."""
+    keys = [_key(x) for x in entries]
+    i = keys.index(_key(e)) + 1
+    if i >= len(entries) or claims.taken(keys[i]):
+        return None
+    try:
+        a, b = _dispatcher(e), _dispatcher(entries[i])
+        shared = a is not None and b is not None and bool(_callees(a) & _callees(b))
+    except Exception:  # noqa: BLE001 - a stale entry: no pairing
+        return None
+    return entries[i] if shared and claims.take(keys[i]) else None
 
 
 class _SessionSide:
