@@ -239,8 +239,9 @@ def _callees(disp: Any) -> set[Any]:
 
 def _sharing_follower(entries: list[dict[str, Any]], e: dict[str, Any], claims: _Claims) -> dict[str, Any] | None:
     """The next kernel of the list after ``e``, now held by this helper, if it calls a kernel ``e``
-    calls too (the platform's ``_predict_at`` after ``_cycle``: both call ``_readout``, ~0.8 s
-    of CPU to compile): compiled right after ``e`` in the same process, that callee is compiled
+    calls too (the platform's ``_predict_at`` after ``_cycle``: both call ``_encode``, ~0.5 s of
+    CPU to compile, and ``_readout``, compiled twice anyway: ``_predict_at`` gets a read-only ``W``):
+    compiled right after ``e`` in the same process, a callee of the same argument types is compiled
     once, not again in the other helper. The session uses it right after ``e`` anyway."""
     keys = [_key(x) for x in entries]
     i = keys.index(_key(e)) + 1
