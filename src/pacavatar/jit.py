@@ -371,16 +371,12 @@ def warm_in_background() -> subprocess.Popen | None:
     if not entries:
         return None
     cold = cold_kernels(entries)
-    if _early is not None:  # started by ``start_early``: the same helpers and folder
-        folder = _early
-        if not cold:
-            return None  # (the helpers find every kernel cached and end)
-    else:
-        if not cold:
-            return None
-        folder = _spawn_helpers(spare=len(cold) >= 2)
-        if folder is None:
-            return None
+    if not cold:
+        return None  # (helpers ``start_early`` started find every kernel cached and end)
+    # helpers ``start_early`` started: the same helpers and folder (the kernels they have done are not cold)
+    folder = _early if _early is not None else _spawn_helpers(spare=len(cold) >= 2)
+    if folder is None:
+        return None
     try:
         side = _SessionSide(cold, _Claims(folder), list(_helpers))
     except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helpers still fill the cache
