@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numba
 import pytest
 
 from pacavatar import jit
@@ -292,18 +293,39 @@ def test_a_helper_process_compiles_the_list_into_the_cache_wanted_kernel_first(t
     assert _run(probe, tmp_path / "cache").split() == ["0"]
 
 
-def test_a_kernel_sharing_callees_with_the_previous_one_is_compiled_by_the_same_helper(tmp_path):
-    """``_cycle`` and ``_predict_at`` (next in the list) both call ``_readout`` and ``_encode``:
-    the helper taking ``_cycle`` holds ``_predict_at`` too, so those compile in one process only;
-    a neighbour sharing nothing (or already taken) is left to the queue."""
-    entries = jit.load_kernel_list()
-    by_name = {e["qualname"]: e for e in entries}
+@numba.njit
+def _shared_callee(x):
+    return x + 1
+
+
+@numba.njit
+def _calls_shared(x):
+    return _shared_callee(x)
+
+
+@numba.njit
+def _calls_shared_too(x):
+    return 2 * _shared_callee(x)
+
+
+@numba.njit
+def _calls_nothing(x):
+    return x
+
+
+def test_a_kernel_sharing_callees_with_the_previous_one_is_compiled_by_the_same_helper(tmp_path, monkeypatch):
+    """The next kernel of the list that calls a kernel its predecessor calls too (as ``_predict_at``
+    after ``_cycle`` did, sharing ``_encode``) is held by the helper taking the predecessor, so the
+    shared callee compiles in one process; a neighbour sharing nothing (or already taken) is left
+    to the queue."""
+    kernels = {k.__name__: k for k in (_calls_shared, _calls_shared_too, _calls_nothing)}
+    monkeypatch.setattr(jit, "_dispatcher", lambda e: kernels[e["qualname"]])
+    entries = _entries("_calls_shared", "_calls_shared_too", "_calls_nothing")
     claims = jit._Claims(tmp_path)
-    cycle, predict = by_name["_cycle"], by_name["_predict_at"]
-    assert entries.index(predict) == entries.index(cycle) + 1
-    assert jit._sharing_follower(entries, cycle, claims) is predict
-    assert claims.taken(jit._key(predict))
-    assert jit._sharing_follower(entries, cycle, claims) is None  # (taken now)
-    render = by_name["_render"]
-    assert jit._sharing_follower(entries, render, claims) is None
-    assert not claims.taken(jit._key(entries[entries.index(render) + 1]))
+    assert jit._callees(_calls_shared) == {_shared_callee}
+    assert jit._sharing_follower(entries, entries[0], claims) is entries[1]
+    assert claims.taken("m._calls_shared_too")
+    assert jit._sharing_follower(entries, entries[0], claims) is None  # (taken now)
+    assert jit._sharing_follower(entries, entries[1], claims) is None  # shares nothing with the next
+    assert not claims.taken("m._calls_nothing")
+    assert jit._sharing_follower(entries, entries[2], claims) is None  # the last one
