@@ -24,6 +24,12 @@ while the session waits, so both cores compile at the start and the session has 
 once it runs; the session's process never holds LLVM's memory of a compilation (its peak stays that
 of a warm run) and no kernel is compiled twice.
 
+``start_early()`` (``pacavatar demo``, before its imports) starts the same helpers 1-2 s sooner
+when the cache looks cold (no index file of a listed kernel; no numba import); the session's
+``warm_in_background`` then joins their queue. ``PACAVATAR_JIT_LOG=FILE``: each helper appends
+``pid start cpu_s kernel`` per kernel, and ``queue_stats()["waits"]`` has the session's first use of
+each kernel and its wait (to measure a cold run).
+
 Nothing depends on the helpers: if they die or are stopped, the session compiles what is left as
 before; a stale entry in the list (a kernel renamed or a signature changed) is skipped; results
 are the same bit for bit (the same code is compiled either way). ``PACAVATAR_JIT_WARM=0`` turns
