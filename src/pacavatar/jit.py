@@ -24,6 +24,12 @@ while the session waits, so both cores compile at the start and the session has 
 once it runs; the session's process never holds LLVM's memory of a compilation (its peak stays that
 of a warm run) and no kernel is compiled twice.
 
+``start_early()`` (``pacavatar demo``, before its imports) starts the same helpers 1-2 s sooner
+when the cache looks cold (no index file of a listed kernel; no numba import); the session's
+``warm_in_background`` then joins their queue. ``PACAVATAR_JIT_LOG=FILE``: each helper appends
+``pid start cpu_s kernel`` per kernel, and ``queue_stats()["waits"]`` has the session's first use of
+each kernel and its wait (to measure a cold run).
+
 Nothing depends on the helpers: if they die or are stopped, the session compiles what is left as
 before; a stale entry in the list (a kernel renamed or a signature changed) is skipped; results
 are the same bit for bit (the same code is compiled either way). ``PACAVATAR_JIT_WARM=0`` turns
@@ -34,6 +40,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import hashlib
 import importlib
 import json
 import logging
@@ -53,6 +60,7 @@ __all__ = [
     "compile_kernels",
     "load_kernel_list",
     "queue_stats",
+    "start_early",
     "stop_helper",
     "warm_in_background",
 ]
@@ -62,10 +70,12 @@ log = logging.getLogger(__name__)
 KERNELS_FILE = Path(__file__).with_name("jit_kernels.json")
 _ENV = "PACAVATAR_JIT_WARM"
 _CLAIMS_ENV = "PACAVATAR_JIT_CLAIMS"
+_LOG_ENV = "PACAVATAR_JIT_LOG"  # a file each helper appends ``pid start_s cpu_s key`` to per kernel (benchmarks)
 _WAIT_S = 300.0  # the longest the session waits for one kernel the helper holds
 _started = False
 _helpers: list[subprocess.Popen] = []
 _queue: _SessionSide | None = None  # the session's side of the shared queue while a helper runs
+_early: str | None = None  # the claims folder of helpers ``start_early`` started
 
 
 def load_kernel_list(path: Path = KERNELS_FILE) -> list[dict[str, Any]]:
@@ -195,10 +205,14 @@ def _next_kernel(entries: list[dict[str, Any]], claims: _Claims, spare: bool, mi
 def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, spare: bool = False) -> None:
     """The helper's loop (``_next_kernel``), until every kernel of the list is taken."""
     mine: set[str] = set()
-    while (e := _next_kernel(entries, claims, spare, mine)) is not None:
+    log_path = os.environ.get(_LOG_ENV)
+    follow: dict[str, Any] | None = None
+    while (e := follow or _next_kernel(entries, claims, spare, mine)) is not None:
         key = _key(e)
         mine.add(key)
+        follow = _sharing_follower(entries, e, claims)
         t0 = time.process_time()
+        w0 = time.time()
         try:
             disp = _dispatcher(e)
             if disp is not None:
@@ -209,6 +223,42 @@ def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, 
             claims.finish(key)
         if verbose:
             print(f"{time.process_time() - t0:7.2f} s  {key}", flush=True)
+        if log_path:
+            with open(log_path, "a") as f:
+                f.write(f"{os.getpid()} {w0:.3f} {time.process_time() - t0:.3f} {key}\n")
+
+
+def _callees(disp: Any) -> set[Any]:
+    """The numba dispatchers a kernel calls, directly or further down (by the global names its
+    code uses): what compiling it compiles too, in this process."""
+    out: set[Any] = set()
+    todo = [disp]
+    while todo:
+        f = todo.pop().py_func
+        for name in f.__code__.co_names:
+            g = f.__globals__.get(name)
+            if g is not None and hasattr(g, "py_func") and hasattr(g, "compile") and g not in out:
+                out.add(g)
+                todo.append(g)
+    return out
+
+
+def _sharing_follower(entries: list[dict[str, Any]], e: dict[str, Any], claims: _Claims) -> dict[str, Any] | None:
+    """The next kernel of the list after ``e``, now held by this helper, if it calls a kernel ``e``
+    calls too (the platform's ``_predict_at`` after ``_cycle``: both call ``_encode``, ~0.5 s of
+    CPU to compile, and ``_readout``, compiled twice anyway: ``_predict_at`` gets a read-only ``W``):
+    compiled right after ``e`` in the same process, a callee of the same argument types is compiled
+    once, not again in the other helper. The session uses it right after ``e`` anyway."""
+    keys = [_key(x) for x in entries]
+    i = keys.index(_key(e)) + 1
+    if i >= len(entries) or claims.taken(keys[i]):
+        return None
+    try:
+        a, b = _dispatcher(e), _dispatcher(entries[i])
+        shared = a is not None and b is not None and bool(_callees(a) & _callees(b))
+    except Exception:  # noqa: BLE001 - a stale entry: no pairing
+        return None
+    return entries[i] if shared and claims.take(keys[i]) else None
 
 
 class _SessionSide:
@@ -229,6 +279,8 @@ class _SessionSide:
         self.waited_s = 0.0  # wall seconds the session waited for kernels the helpers compiled
         self.compiled: list[str] = []  # the listed kernels this process compiled (no helper left)
         self.compile_s = 0.0  # wall seconds this process spent compiling listed kernels
+        self.started = time.time()  # (the helpers' start)
+        self.waits: list[tuple[str, float, float]] = []  # (kernel, first use after `started`, wall s waited)
         self._cls = dispatcher.Dispatcher
         self._orig = dispatcher.Dispatcher.compile
         side = self
@@ -250,6 +302,7 @@ class _SessionSide:
         with self.lock:
             if key not in self.index or self.depth:  # not a listed kernel, or a callee compiled inside another
                 return self._compile(disp, sig)
+            self.waits.append((key, time.time() - self.started, 0.0))  # first use (waited 0: it was done)
             if not self.claims.is_done(key):
                 t0 = time.monotonic()
                 self.claims.want(key)
@@ -259,6 +312,7 @@ class _SessionSide:
                 finally:
                     self.claims.want(None)
                 self.waited_s += time.monotonic() - t0
+                self.waits[-1] = (key, self.waits[-1][1], time.monotonic() - t0)
                 if not self.claims.is_done(key):  # no helper left to compile it (or one ended holding it)
                     self.claims.take(key)
                     t0 = time.monotonic()
@@ -324,11 +378,30 @@ def warm_in_background() -> subprocess.Popen | None:
         return None
     cold = cold_kernels(entries)
     if not cold:
+        return None  # (helpers ``start_early`` started find every kernel cached and end)
+    # helpers ``start_early`` started: the same helpers and folder (the kernels they have done are not cold)
+    folder = _early if _early is not None else _spawn_helpers(spare=len(cold) >= 2)
+    if folder is None:
         return None
+    try:
+        side = _SessionSide(cold, _Claims(folder), list(_helpers))
+    except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helpers still fill the cache
+        log.debug("jit warm: no shared queue: %s", exc)
+        return _helpers[0]
+    _queue = side
+    threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
+    # a session that ends before its helpers leaves no claims behind: the first helper, finding no
+    # folder, compiles the rest of the list on its own (``_Claims.take``); the spare one ends
+    atexit.register(_remove, folder)
+    return _helpers[0]
+
+
+def _spawn_helpers(spare: bool) -> str | None:
+    """Start the helpers on a new claims folder (returned; None if none started): the first works
+    through the list, a spare one (with a second core) compiles only while the session waits."""
     folder = tempfile.mkdtemp(prefix="pacavatar-jit-")
     env = dict(os.environ, **{_ENV: "0", _CLAIMS_ENV: folder})
-    # the first helper works through the list; a spare one (with a second core) only while the session waits
-    roles: list[list[str]] = [[]] + ([["--spare"]] if (os.cpu_count() or 1) >= 2 and len(cold) >= 2 else [])
+    roles: list[list[str]] = [[]] + ([["--spare"]] if (os.cpu_count() or 1) >= 2 and spare else [])
     for extra in roles:
         try:
             _helpers.append(
@@ -346,17 +419,59 @@ def warm_in_background() -> subprocess.Popen | None:
     if not _helpers:
         _remove(folder)
         return None
-    try:
-        side = _SessionSide(cold, _Claims(folder), list(_helpers))
-    except Exception as exc:  # noqa: BLE001 - numba changed its dispatcher: the helpers still fill the cache
-        log.debug("jit warm: no shared queue: %s", exc)
-        return _helpers[0]
-    _queue = side
-    threading.Thread(target=_unhook_after_helper, args=(side, folder), name="jit-helper-wait", daemon=True).start()
-    # a session that ends before its helpers leaves no claims behind: the first helper, finding no
-    # folder, compiles the rest of the list on its own (``_Claims.take``); the spare one ends
-    atexit.register(_remove, folder)
-    return _helpers[0]
+    return folder
+
+
+def _cache_index_glob(entry: dict[str, Any]) -> tuple[Path, str] | None:
+    """Where numba keeps the cache index of a listed kernel and the pattern of its name (any source
+    line), found without importing numba or the kernel's module: numba's own two usual places
+    (``$NUMBA_CACHE_DIR/<folder>_<sha1 of the folder>``, else ``__pycache__`` beside the source);
+    None when the kernel is not a file of this package."""
+    parts = entry["module"].split(".")
+    if parts[0] != __name__.split(".")[0]:
+        return None
+    src = Path(__file__).resolve().parent.joinpath(*parts[1:]).with_suffix(".py")
+    if not src.is_file():
+        return None
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if root:
+        d = str(src.parent)
+        folder = Path(root) / f"{src.parent.name}_{hashlib.sha1(d.encode()).hexdigest()}"
+    else:
+        folder = src.parent / "__pycache__"
+    name = f"{src.stem}.{entry['qualname']}".replace("<", "").replace(">", "")
+    tag = f"py{sys.version_info[0]}{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"
+    return folder, f"{name}-*.{tag}.nbi"
+
+
+def _looks_cold(entries: list[dict[str, Any]]) -> bool:
+    """A cheap guess (no numba): some listed kernel has no cache index at all. A kernel whose index
+    is there but stale looks warm: the session's exact check (``cold_kernels``) then starts the
+    helpers as before."""
+    for e in entries:
+        where = _cache_index_glob(e)
+        if where is not None and not any(where[0].glob(where[1])):
+            return True
+    return False
+
+
+def start_early() -> bool:
+    """Start the helpers before the session's imports (``pacavatar demo``, benchmarks) when the
+    cache looks cold (``_looks_cold``: no numba import, a few milliseconds); ``warm_in_background``
+    then shares their queue. On a fresh clone the helpers get the ~1-2 s the session's imports take.
+    True if they started."""
+    global _early
+    if _early is not None or _started or os.environ.get(_ENV, "1") == "0":
+        return False
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") == "1":
+        return False
+    entries = load_kernel_list()
+    if not entries or not _looks_cold(entries):
+        return False
+    _early = _spawn_helpers(spare=len(entries) >= 2)
+    if _early is not None:
+        atexit.register(_remove, _early)  # (a process that never builds a session)
+    return _early is not None
 
 
 def queue_stats() -> dict[str, Any] | None:
@@ -373,6 +488,8 @@ def queue_stats() -> dict[str, Any] | None:
         "compiled_ahead": 0,  # (the session no longer compiles ahead while it waits: a spare helper does)
         "compile_s": q.compile_s,
         "waited_s": q.waited_s,
+        "started": q.started,
+        "waits": list(q.waits),
     }
 
 
