@@ -123,3 +123,35 @@ def test_reboot_stops_streaming_and_restarts_seq():
     assert not emu.streaming and emu.rate_hz == 100
     (info,) = talk(emu, GetInfo(2), 0.2)
     assert info.seq == 0
+
+
+def test_sample_payload_fast_path_gives_the_bytes_of_the_adc_path():
+    """The uint16 fast path (the array's own bytes) against ``adc_counts`` + struct, on counts that
+    are in range, at the 4095 edge, above it (the high-byte test must send them to the clip), and
+    sources that are not 16 little-endian uint16 (other dtypes, byte order, strided views)."""
+    import struct
+
+    from pacavatar.devices.pressure_mat.fsr16_emulator import adc_counts, sample_payload
+
+    def reference(t_us, values):
+        return struct.pack("<I16H", t_us, *adc_counts(values))
+
+    rng = np.random.default_rng(13)
+    cases = [rng.integers(0, 4096, 16).astype(np.uint16) for _ in range(200)]
+    cases += [np.full(16, 4095, np.uint16), np.zeros(16, np.uint16), np.arange(16, dtype=np.uint16) * 273]
+    for hi in (4096, 4351, 65535):  # 0x1000: high byte 0x10, the first that must saturate
+        a = rng.integers(0, 4096, 16).astype(np.uint16)
+        a[rng.integers(0, 16)] = hi
+        cases.append(a)
+    cases += [
+        rng.integers(-100, 70000, 16),  # int64, negative and too big
+        rng.uniform(0, 4095, 16),  # floats are truncated by astype, as the ADC path does
+        rng.integers(0, 4096, 16).astype(">u2"),  # big-endian: its bytes are not the wire's
+        rng.integers(0, 4096, 32).astype(np.uint16)[::2],  # a strided view
+        rng.integers(0, 4096, 16).astype(np.uint16).tolist(),  # a plain list
+    ]
+    for k, values in enumerate(cases):
+        t_us = int(rng.integers(0, 2**32))
+        assert sample_payload(t_us, values) == reference(t_us, values), k
+    with pytest.raises(ValueError):
+        sample_payload(0, np.zeros(15, np.uint16))

@@ -32,8 +32,13 @@ from pacavatar.devices.pressure_mat.body import PressureSource
 
 __all__ = ["FSR16Emulator"]
 
+_SAMPLE_TYPE = int(FrameType.SAMPLE)
+
 _SAMPLE = struct.Struct("<I16H")
+_BOARD_TIME = struct.Struct("<I")
+_U16LE = np.dtype("<u2")
 ADC_MAX = 4095  # 12-bit ADC: a count saturates there
+_ADC_MAX_HIGH_BYTE = ADC_MAX >> 8  # a little-endian count <= 4095 has its high byte <= 0x0F
 
 
 def adc_counts(values) -> list[int]:
@@ -46,6 +51,18 @@ def adc_counts(values) -> list[int]:
         if max(counts) <= ADC_MAX:  # the common case, without numpy's slower clip
             return counts
     return np.clip(a, 0, ADC_MAX).astype(np.uint16).tolist()
+
+
+def sample_payload(board_time_us: int, values) -> bytes:
+    """The SAMPLE payload (u32 board time, 16 u16 counts, little-endian) for ``values`` as the
+    ADC reports them (``adc_counts``). The common case, 16 uint16 counts none above 4095, is
+    the array's own bytes after the time (its high bytes tell the saturation, without numpy's
+    ``max``); anything else goes through ``adc_counts``. The same bytes either way."""
+    if type(values) is np.ndarray and values.dtype == _U16LE and values.shape == (16,):
+        counts = values.tobytes()
+        if max(counts[1::2]) <= _ADC_MAX_HIGH_BYTE:
+            return _BOARD_TIME.pack(board_time_us) + counts
+    return _SAMPLE.pack(board_time_us, *adc_counts(values))
 
 
 class FSR16Emulator(BoardEmulator):
@@ -100,11 +117,10 @@ class FSR16Emulator(BoardEmulator):
         if not self.streaming:
             return
         t_us = round(t_s * 1e6)
-        source = self.source
+        counts_at = self.source.counts
         while self._next_us <= t_us:
             sample_us = self._next_us
-            counts = adc_counts(source.counts(sample_us * 1e-6))
-            payload = _SAMPLE.pack((self.board_time0_us + sample_us) % BOARD_TIME_MOD, *counts)
-            self.send_sample_wire(lambda seq, payload=payload: encode_raw(FrameType.SAMPLE, seq, payload))
+            payload = sample_payload((self.board_time0_us + sample_us) % BOARD_TIME_MOD, counts_at(sample_us * 1e-6))
+            self.send_sample_wire(lambda seq, payload=payload: encode_raw(_SAMPLE_TYPE, seq, payload))
             self.samples_sent += 1
             self._next_us = sample_us + self._period_us
