@@ -9,6 +9,7 @@ only while driving.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,28 +109,68 @@ class SessionMetrics:
         self.assist_stops = 0
         self.score: LineScore | None = None
         self.extra: dict[str, Any] = {}
+        self._takers = self._make_takers()
 
     def drive_started(self, t_s: float) -> None:
         self.drive_t0 = t_s
 
     def on_message(self, topic: str, msg: Any) -> None:
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        if topic == keys.WORLD_POSE and isinstance(msg, Pose2D):
+        counts = self.counts
+        counts[topic] = counts.get(topic, 0) + 1
+        take = self._takers.get(topic)
+        if take is not None:
+            take(msg)
+
+    def _make_takers(self) -> dict[str, Callable[[Any], None]]:
+        """What each topic's message adds (one look-up per message: the session's hottest subscriber
+        with the recorder); a message of another type than its topic's is only counted."""
+        return {
+            keys.WORLD_POSE: self._take_pose,
+            keys.OPERATOR_COG: self._take_cog,
+            keys.BASE_CMD: self._take_cmd,
+            keys.BASE_CMD_SENT: self._take_cmd_sent,
+            keys.BELT_PATTERN: self._take_belt,
+            keys.OPERATOR_SENSITIVITY: self._take_sensitivity,
+            keys.EVENTS: self._take_event,
+            keys.ROBOT_ASSIST: self._take_assist,
+            keys.BASE_STATE: self._take_base_state,
+            keys.OPERATOR_GAZE: self._take_gaze,
+            keys.CAMERA_IMAGE: self._take_frame,
+            keys.SLAM_POSE: self._take_slam_pose,
+            keys.SLAM_MAP: self._take_map,
+            keys.BASE_ODOM: self._take_odom,
+            keys.LINE_OBSERVATION: self._take_line_seen,
+        }
+
+    def _take_pose(self, msg: Any) -> None:
+        if isinstance(msg, Pose2D):
             s, lat, _ = self.line.project(msg.x_m, msg.y_m)
             self.pose.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad, lat, s))
-        elif topic == keys.OPERATOR_COG and isinstance(msg, CenterOfGravity):
+
+    def _take_cog(self, msg: Any) -> None:
+        if isinstance(msg, CenterOfGravity):
             self.cog.append((msg.t_s, msg.x_m, msg.y_m, msg.nx, msg.ny, msg.valid))
-        elif topic == keys.BASE_CMD and isinstance(msg, WheelCommand):
+
+    def _take_cmd(self, msg: Any) -> None:
+        if isinstance(msg, WheelCommand):
             self.cmd.append((msg.t_s, msg.right_pwm, msg.left_pwm))
-        elif topic == keys.BASE_CMD_SENT and isinstance(msg, WheelCommand):
+
+    def _take_cmd_sent(self, msg: Any) -> None:
+        if isinstance(msg, WheelCommand):
             self.cmd_sent.append((msg.t_s, msg.right_pwm, msg.left_pwm))
-        elif topic == keys.BELT_PATTERN and isinstance(msg, BeltPattern):
+
+    def _take_belt(self, msg: Any) -> None:
+        if isinstance(msg, BeltPattern):
             self.belt.append((msg.t_s, np.asarray(msg.intensities)))
-        elif topic == keys.OPERATOR_SENSITIVITY and isinstance(msg, dict):
+
+    def _take_sensitivity(self, msg: Any) -> None:
+        if isinstance(msg, dict):
             self.sensitivity.append(
                 (msg["t_s"], msg.get("gain", 1.0), msg.get("dead_zone", 0.0), msg.get("smoothing", 0.0))
             )
-        elif topic == keys.EVENTS and isinstance(msg, Event):
+
+    def _take_event(self, msg: Any) -> None:
+        if isinstance(msg, Event):
             self.events.append(msg)
             if msg.kind == "world.collision":
                 self.collisions += 1
@@ -137,26 +178,38 @@ class SessionMetrics:
                 self.assist_slow_downs += 1
             elif msg.kind == "assist.stop_start":
                 self.assist_stops += 1
-        elif topic == keys.ROBOT_ASSIST and isinstance(msg, dict):
+
+    def _take_assist(self, msg: Any) -> None:
+        if isinstance(msg, dict):
             self.assist_level = msg.get("level")
             m = msg.get("min_clearance_m")
             if m is not None:
                 self.min_clearance_m = min(self.min_clearance_m, float(m))
-        elif topic == keys.BASE_STATE and isinstance(msg, BaseState):
-            if not self.base_modes or self.base_modes[-1][1] != msg.mode:
-                self.base_modes.append((msg.t_s, msg.mode))
-        elif topic == keys.OPERATOR_GAZE and isinstance(msg, GazeSample):
+
+    def _take_base_state(self, msg: Any) -> None:
+        if isinstance(msg, BaseState) and (not self.base_modes or self.base_modes[-1][1] != msg.mode):
+            self.base_modes.append((msg.t_s, msg.mode))
+
+    def _take_gaze(self, msg: Any) -> None:
+        if isinstance(msg, GazeSample):
             self.gaze.append(msg)
-        elif topic == keys.CAMERA_IMAGE:
-            self.last_frame = msg
-        elif topic == keys.SLAM_POSE and isinstance(msg, Pose2D):
+
+    def _take_frame(self, msg: Any) -> None:
+        self.last_frame = msg
+
+    def _take_slam_pose(self, msg: Any) -> None:
+        if isinstance(msg, Pose2D):
             self.slam_pose.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad))
-        elif topic == keys.SLAM_MAP:
-            self.slam_map = msg
-        elif topic == keys.BASE_ODOM and isinstance(msg, Odometry):
-            if not self.odom or msg.t_s - self.odom[-1][0] >= 0.1:
-                self.odom.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad))
-        elif topic == keys.LINE_OBSERVATION and isinstance(msg, dict):
+
+    def _take_map(self, msg: Any) -> None:
+        self.slam_map = msg
+
+    def _take_odom(self, msg: Any) -> None:
+        if isinstance(msg, Odometry) and (not self.odom or msg.t_s - self.odom[-1][0] >= 0.1):
+            self.odom.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad))
+
+    def _take_line_seen(self, msg: Any) -> None:
+        if isinstance(msg, dict):
             self.line_seen.append((msg["t_s"], bool(msg["visible"])))
 
     # -- arrays -----------------------------------------------------------------------------------

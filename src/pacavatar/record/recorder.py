@@ -22,6 +22,7 @@ import json
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -49,6 +50,8 @@ if TYPE_CHECKING:
 __all__ = ["FLUSH_INTERVAL_S", "McapRecorder", "NullRecorder", "part_path", "to_json"]
 
 FLUSH_INTERVAL_S = 1.0  # log time per chunk; the watchdog writes one out after twice this of wall time
+_EMPTY = -math.inf  # ``_due_ns`` while no chunk is in progress: the next message starts one
+_WARNING_KINDS = ("safety.", "world.collision", "base.mode")  # events recorded as foxglove.Log warnings
 
 
 def part_path(path: str | Path) -> Path:
@@ -122,6 +125,7 @@ class McapRecorder:
         self._flush_wall_s = 2.0 * flush_interval_s
         self._flush_lock = threading.Lock()
         self._chunk_t0_ns: int | None = None  # log time of the first message of the chunk in progress
+        self._due_ns: float = _EMPTY  # a message at or after this log time starts or ends a chunk (_roll)
         self._last_flush_wall = time.monotonic()
         self.flushes = 0
         ctx = self._ctx
@@ -143,6 +147,7 @@ class McapRecorder:
                 context=ctx,
             )
         self.counts: dict[str, int] = {}
+        self._writers = self._make_writers()
         self.skip_topics = frozenset(skip_topics)
         self._lidar_offset = self._msgs.Vector3(x=0.0, y=0.0, z=0.2)  # base_link -> lidar, the same every pose
         self._no_rotation = self._msgs.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
@@ -164,15 +169,22 @@ class McapRecorder:
             return
         self._writer.flush()
         self._chunk_t0_ns = None
+        self._due_ns = _EMPTY
         self._last_flush_wall = time.monotonic()
         self.flushes += 1
 
-    def _after_log(self, ns: int) -> None:
+    def _roll(self, ns: int) -> None:
+        """A message at ``ns`` reached ``_due_ns``: it starts the chunk (an empty one), or the chunk
+        spans ``flush_interval_s`` with it and goes out. ``on_message`` compares each message's log
+        time with ``_due_ns`` and takes the lock only here, about twice per flush interval."""
         with self._flush_lock:
             if self._chunk_t0_ns is None:
                 self._chunk_t0_ns = ns
+                self._due_ns = ns + self._flush_ns
             elif ns - self._chunk_t0_ns >= self._flush_ns:
                 self._flush()
+            else:  # the watchdog flushed meanwhile and a newer chunk began
+                self._due_ns = self._chunk_t0_ns + self._flush_ns
 
     def _watch(self) -> None:
         while not self._closed.wait(self._flush_wall_s / 4):
@@ -198,119 +210,194 @@ class McapRecorder:
 
     # -- the sink -------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
+        """Record ``msg``: each topic has its writer (``_writers``), which returns the message's log
+        time, or None when it recorded nothing (a message of another type than its topic's)."""
         if topic in self.skip_topics:
             return
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        ns = (
-            _ns(msg["t_s"] if isinstance(msg, dict) else msg.t_s)
-            if isinstance(msg, dict) and "t_s" in msg or hasattr(msg, "t_s")
-            else 0
-        )
+        counts = self.counts
+        counts[topic] = counts.get(topic, 0) + 1
+        write = self._writers.get(topic)
+        if write is not None:
+            ns = write(msg)
+            if ns is not None and ns >= self._due_ns:
+                self._roll(ns)
+
+    def _make_writers(self) -> dict[str, Callable[[Any], int | None]]:
+        writers: dict[str, Callable[[Any], int | None]] = {
+            keys.LIDAR_SCAN: self._write_scan,
+            keys.CAMERA_IMAGE: self._write_image,
+            keys.BASE_ODOM: self._write_odom,
+            keys.WORLD_POSE: self._write_truth,
+            keys.SLAM_POSE: self._write_slam_pose,
+            keys.SLAM_MAP: self._write_map,
+        }
+        for topic, channel in self._json.items():
+            writers.setdefault(topic, self._json_writer(channel))
+        return writers
+
+    def _json_writer(self, channel: Any) -> Callable[[Any], int | None]:
+        """The writer of a JSON topic: the message's JSON (``_dumps``, its orjson call inlined) straight
+        into the channel's native ``log`` (``foxglove.Channel.log`` in Python only checks the type of
+        what it is given, bytes here), and an ``Event`` also as a ``foxglove.Log``."""
+        log = channel.base.log
+        dumps = orjson.dumps
+        opts = _ORJSON_OPTS
+        on_event = self._write_log
+
+        def write(msg: Any) -> int:
+            if isinstance(msg, dict):
+                ns = _ns(msg["t_s"]) if "t_s" in msg else 0
+            elif hasattr(msg, "t_s"):
+                ns = _ns(msg.t_s)
+                if isinstance(msg, Event):
+                    on_event(msg, ns)
+            else:
+                ns = 0
+            try:
+                data = dumps(msg, option=opts)
+            except TypeError:  # what orjson cannot take: through the schema codec
+                data = _dumps(msg)
+            log(data, ns, None)
+            return ns
+
+        return write
+
+    def _write_log(self, msg: Event, ns: int) -> None:
         m = self._msgs
-        if topic == keys.LIDAR_SCAN and isinstance(msg, LaserScan):
-            n = len(msg.ranges_m)
-            self._scan.log(
-                m.LaserScan(
-                    timestamp=self._stamp(msg.t_s),
-                    frame_id="lidar",
-                    start_angle=msg.angle_min_rad,
-                    end_angle=msg.angle_min_rad + msg.angle_increment_rad * max(0, n - 1),
-                    ranges=np.asarray(msg.ranges_m, dtype=np.float64).tolist(),
-                    intensities=[]
-                    if msg.intensities is None
-                    else np.asarray(msg.intensities, dtype=np.float64).tolist(),
+        level = m.LogLevel.Warning if msg.kind.startswith(_WARNING_KINDS) else m.LogLevel.Info
+        self._log.log(
+            m.Log(
+                timestamp=self._stamp(msg.t_s),
+                level=level,
+                message=f"{msg.kind}: {msg.detail}".rstrip(": "),
+                name=msg.source or "session",
+            ),
+            log_time=ns,
+        )
+
+    def _write_scan(self, msg: Any) -> int | None:
+        if not isinstance(msg, LaserScan):
+            return None
+        m = self._msgs
+        ns = _ns(msg.t_s)
+        n = len(msg.ranges_m)
+        self._scan.log(
+            m.LaserScan(
+                timestamp=self._stamp(msg.t_s),
+                frame_id="lidar",
+                start_angle=msg.angle_min_rad,
+                end_angle=msg.angle_min_rad + msg.angle_increment_rad * max(0, n - 1),
+                ranges=np.asarray(msg.ranges_m, dtype=np.float64).tolist(),
+                intensities=[] if msg.intensities is None else np.asarray(msg.intensities, dtype=np.float64).tolist(),
+            ),
+            log_time=ns,
+        )
+        return ns
+
+    def _write_image(self, msg: Any) -> int | None:
+        if not isinstance(msg, CameraFrame):
+            return None
+        ns = _ns(msg.t_s)
+        if msg.jpeg is not None:  # a frame without JPEG records nothing, but its time still counts for the chunk
+            self._image.log(
+                self._msgs.CompressedImage(
+                    timestamp=self._stamp(msg.t_s), frame_id="camera", data=msg.jpeg, format="jpeg"
                 ),
                 log_time=ns,
             )
-        elif topic == keys.CAMERA_IMAGE and isinstance(msg, CameraFrame):
-            if msg.jpeg is not None:
-                self._image.log(
-                    m.CompressedImage(timestamp=self._stamp(msg.t_s), frame_id="camera", data=msg.jpeg, format="jpeg"),
-                    log_time=ns,
-                )
-        elif topic == keys.BASE_ODOM and isinstance(msg, Odometry):
-            self._odom.log(self._pose(msg.t_s, "odom", msg.x_m, msg.y_m, msg.theta_rad), log_time=ns)
-        elif topic in (keys.WORLD_POSE, keys.SLAM_POSE) and isinstance(msg, Pose2D):
-            # one timestamp and one rotation for the pose and its transform (the SDK copies what a
-            # message is built from, so shared parts give the same bytes for a third of the objects)
-            stamp = self._stamp(msg.t_s)
-            th = msg.theta_rad
-            rot = m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2))
-            where = m.Vector3(x=msg.x_m, y=msg.y_m, z=0.0)
-            ch = self._truth if topic == keys.WORLD_POSE else self._slam_pose
-            ch.log(
-                m.PoseInFrame(
-                    timestamp=stamp,
-                    frame_id="world" if topic == keys.WORLD_POSE else "map",
-                    pose=m.Pose(position=where, orientation=rot),
+        return ns
+
+    def _write_odom(self, msg: Any) -> int | None:
+        if not isinstance(msg, Odometry):
+            return None
+        ns = _ns(msg.t_s)
+        self._odom.log(self._pose(msg.t_s, "odom", msg.x_m, msg.y_m, msg.theta_rad), log_time=ns)
+        return ns
+
+    def _write_truth(self, msg: Any) -> int | None:
+        """Ground truth as a pose and as the transforms world -> base_link -> lidar, with one
+        timestamp and one rotation (the SDK copies what a message is built from, so shared parts
+        give the same bytes for a third of the objects)."""
+        if not isinstance(msg, Pose2D):
+            return None
+        m = self._msgs
+        ns = _ns(msg.t_s)
+        stamp = self._stamp(msg.t_s)
+        th = msg.theta_rad
+        rot = m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2))
+        where = m.Vector3(x=msg.x_m, y=msg.y_m, z=0.0)
+        self._truth.log(
+            m.PoseInFrame(timestamp=stamp, frame_id="world", pose=m.Pose(position=where, orientation=rot)),
+            log_time=ns,
+        )
+        self._tf.log(
+            m.FrameTransforms(
+                transforms=[
+                    m.FrameTransform(
+                        timestamp=stamp,
+                        parent_frame_id="world",
+                        child_frame_id="base_link",
+                        translation=where,
+                        rotation=rot,
+                    ),
+                    m.FrameTransform(
+                        timestamp=stamp,
+                        parent_frame_id="base_link",
+                        child_frame_id="lidar",
+                        translation=self._lidar_offset,
+                        rotation=self._no_rotation,
+                    ),
+                ]
+            ),
+            log_time=ns,
+        )
+        return ns
+
+    def _write_slam_pose(self, msg: Any) -> int | None:
+        if not isinstance(msg, Pose2D):
+            return None
+        m = self._msgs
+        ns = _ns(msg.t_s)
+        th = msg.theta_rad
+        self._slam_pose.log(
+            m.PoseInFrame(
+                timestamp=self._stamp(msg.t_s),
+                frame_id="map",
+                pose=m.Pose(
+                    position=m.Vector3(x=msg.x_m, y=msg.y_m, z=0.0),
+                    orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2)),
                 ),
-                log_time=ns,
-            )
-            if topic == keys.WORLD_POSE:
-                self._tf.log(
-                    m.FrameTransforms(
-                        transforms=[
-                            m.FrameTransform(
-                                timestamp=stamp,
-                                parent_frame_id="world",
-                                child_frame_id="base_link",
-                                translation=where,
-                                rotation=rot,
-                            ),
-                            m.FrameTransform(
-                                timestamp=stamp,
-                                parent_frame_id="base_link",
-                                child_frame_id="lidar",
-                                translation=self._lidar_offset,
-                                rotation=self._no_rotation,
-                            ),
-                        ]
-                    ),
-                    log_time=ns,
-                )
-        elif topic == keys.SLAM_MAP and isinstance(msg, SlamMap):
-            g = msg.grid
-            data = np.ascontiguousarray(g.data, dtype=np.int8)
-            h, w = data.shape
-            self._map.log(
-                m.Grid(
-                    timestamp=self._stamp(msg.t_s),
-                    frame_id="map",
-                    pose=m.Pose(
-                        position=m.Vector3(x=g.origin_xy[0], y=g.origin_xy[1], z=0.0),
-                        orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
-                    ),
-                    column_count=w,
-                    cell_size=m.Vector2(x=g.resolution_m, y=g.resolution_m),
-                    row_stride=w,
-                    cell_stride=1,
-                    fields=[
-                        m.PackedElementField(name="occupancy", offset=0, type=m.PackedElementFieldNumericType.Int8)
-                    ],
-                    data=data.tobytes(),
+            ),
+            log_time=ns,
+        )
+        return ns
+
+    def _write_map(self, msg: Any) -> int | None:
+        if not isinstance(msg, SlamMap):
+            return None
+        m = self._msgs
+        ns = _ns(msg.t_s)
+        g = msg.grid
+        data = np.ascontiguousarray(g.data, dtype=np.int8)
+        h, w = data.shape
+        self._map.log(
+            m.Grid(
+                timestamp=self._stamp(msg.t_s),
+                frame_id="map",
+                pose=m.Pose(
+                    position=m.Vector3(x=g.origin_xy[0], y=g.origin_xy[1], z=0.0),
+                    orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
                 ),
-                log_time=ns,
-            )
-        elif topic in self._json:
-            if isinstance(msg, Event):
-                level = (
-                    m.LogLevel.Warning
-                    if msg.kind.startswith(("safety.", "world.collision", "base.mode"))
-                    else m.LogLevel.Info
-                )
-                self._log.log(
-                    m.Log(
-                        timestamp=self._stamp(msg.t_s),
-                        level=level,
-                        message=f"{msg.kind}: {msg.detail}".rstrip(": "),
-                        name=msg.source or "session",
-                    ),
-                    log_time=ns,
-                )
-            self._json[topic].log(_dumps(msg), log_time=ns)
-        else:
-            return
-        self._after_log(ns)
+                column_count=w,
+                cell_size=m.Vector2(x=g.resolution_m, y=g.resolution_m),
+                row_stride=w,
+                cell_stride=1,
+                fields=[m.PackedElementField(name="occupancy", offset=0, type=m.PackedElementFieldNumericType.Int8)],
+                data=data.tobytes(),
+            ),
+            log_time=ns,
+        )
+        return ns
 
     def close(self) -> None:
         """Finish the file (summary, indexes) and give it its name."""
