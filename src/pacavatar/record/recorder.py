@@ -47,9 +47,15 @@ from pacavatar.msgs import (
 if TYPE_CHECKING:
     from foxglove.mcap import MCAPWriter  # imported for real only when a recording starts
 
-__all__ = ["FLUSH_INTERVAL_S", "McapRecorder", "NullRecorder", "part_path", "to_json"]
+__all__ = ["COMPRESSION", "FLUSH_INTERVAL_S", "McapRecorder", "NullRecorder", "part_path", "to_json"]
 
 FLUSH_INTERVAL_S = 1.0  # log time per chunk; the watchdog writes one out after twice this of wall time
+COMPRESSION = "lz4"
+"""Chunk compression. lz4 rather than the SDK's default zstd: a 200 s default demo's 70 MB of chunks
+(two thirds JPEG, which neither shrinks) compress in 0.07 s of CPU instead of 0.3 s (zstd level 3) to
+a file 10 % larger (52 MB, 47 MB with zstd), and on the recording thread: the SDK's zstd ran on
+threads of its own that each flush, once a second of log time, waited for. Foxglove and the ``mcap``
+reader read both."""
 _EMPTY = -math.inf  # ``_due_ns`` while no chunk is in progress: the next message starts one
 _WARNING_KINDS = ("safety.", "world.collision", "base.mode")  # events recorded as foxglove.Log warnings
 
@@ -107,19 +113,28 @@ class McapRecorder:
         config_toml: str | None = None,
         skip_topics: tuple[str, ...] = (),
         flush_interval_s: float = FLUSH_INTERVAL_S,
+        compression: str = COMPRESSION,
     ) -> None:
         import foxglove
         from foxglove import channels as fch
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         if not flush_interval_s > 0:
             raise ValueError(f"flush_interval_s = {flush_interval_s} must be > 0")
+        codecs = {"lz4": MCAPCompression.Lz4, "zstd": MCAPCompression.Zstd, "none": None}
+        if compression not in codecs:
+            raise ValueError(f"compression = {compression!r} must be one of {', '.join(codecs)}")
         self.path = Path(path)
         self.part_path = part_path(self.path)
         self._fox = foxglove
         self._msgs = __import__("foxglove.messages", fromlist=["LaserScan"])
         self._ctx = foxglove.Context()
         self._writer: MCAPWriter | None = foxglove.open_mcap(
-            str(self.part_path), allow_overwrite=True, context=self._ctx
+            str(self.part_path),
+            allow_overwrite=True,
+            context=self._ctx,
+            # compression_threads=0: with zstd too, the chunk compresses on this thread (no flush waits for others)
+            writer_options=MCAPWriteOptions(compression=codecs[compression], compression_threads=0),
         )
         self._flush_ns = int(round(flush_interval_s * 1e9))
         self._flush_wall_s = 2.0 * flush_interval_s
