@@ -369,3 +369,30 @@ def test_neighbour_rows_are_the_units_edges() -> None:
             assert np.array_equal(gng.neighbour_rows(r), ref)
             pairs += ref.size
     assert pairs > 100
+
+
+def test_live_units_are_found_again_after_learning() -> None:
+    """The live slots (and the buffers' views) are kept between learning steps: ``nodes``,
+    ``node_ids`` and ``neighbour_rows`` equal what the buffers give when read afresh, through
+    growth and unit removal, and ``nodes`` is handed out as a copy."""
+    from pacavatar.learn import _gng_kernels as _k
+
+    rng = np.random.default_rng(5)
+    # (GNG-U on a distribution that jumps: units are removed)
+    gng = GrowingNeuralGas(GNGConfig(max_nodes=25, lambda_steps=10, a_max=8, utility_k=1.5), seed=2)
+    removed = 0
+    for k in range(8):
+        gng.partial_fit(rng.uniform(0, 0.3, size=(120, 2)) + 0.7 * (k % 2))
+        removed += sum(kind == "remove" for kind, _ in gng.drain_events())
+        fresh = _k._views.py_func(gng._F, gng._G, gng._I)  # the kernel's slicing, not the kept views
+        live = np.flatnonzero(fresh[7] >= 0)
+        assert np.array_equal(gng.nodes, fresh[0][:, live].T)
+        assert np.array_equal(gng.node_ids, fresh[7][live])
+        for r in range(gng.n_nodes):
+            joined = fresh[4][live[r], live] >= 0
+            joined[r] = False
+            assert np.array_equal(gng.neighbour_rows(r), np.flatnonzero(joined))
+        got = gng.nodes
+        got[:] = -1.0
+        assert np.array_equal(gng.nodes, fresh[0][:, live].T)
+    assert removed > 0

@@ -350,6 +350,29 @@ def test_inherit_synapses_takes_the_mean_both_ways() -> None:
     np.testing.assert_allclose(got[:3, :3], W[:3, :3])
 
 
+def test_inheriting_a_batch_is_inheriting_pair_by_pair() -> None:
+    """``inherit_synapses_of`` (the new units of one GNG batch) leaves the weights and the synaptic
+    input ``inherit_synapses`` leaves called pair by pair, bit for bit, with the synaptic input
+    recomputed once: a later pair reads what an earlier one wrote (here the first new neuron is
+    a source of the second); a pair with no source other than itself changes nothing."""
+    from pacavatar.learn.snn import SpikeResponseNetwork
+
+    rng = np.random.default_rng(7)
+    W = rng.uniform(0.0, 0.03, (8, 8))
+    np.fill_diagonal(W, 0.0)
+    pairs = [(5, [0, 1]), (6, [5, 2, 3]), (7, [7])]
+    one, batch = (SpikeResponseNetwork(n_neurons=8, weights=W.copy()) for _ in range(2))
+    H = rng.uniform(0.0, 2.0, (5, 8))
+    for net in (one, batch):
+        net.run(H)  # (PSPs, so the synaptic input is not zero)
+    for n, src in pairs:
+        one.inherit_synapses(n, src)
+    batch.inherit_synapses_of(pairs)
+    assert np.array_equal(one.weights, batch.weights)
+    assert np.array_equal(one._S, batch._S) and np.any(batch._S != 0.0)
+    assert not np.array_equal(batch.weights, W)
+
+
 def test_the_raster_keeps_the_last_spikes_in_order_across_the_ring() -> None:
     """The spike raster is a ring of arrays: the snapshot lists the ``raster_capacity`` most recent
     (time, neuron) spikes oldest first, as a deque of the step's spikes would hold them."""

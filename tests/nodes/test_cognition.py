@@ -11,7 +11,7 @@ import pytest
 from pacavatar.bus import keys
 from pacavatar.bus.local import LocalBus
 from pacavatar.config import SessionConfig, SystemConfig
-from pacavatar.msgs import CenterOfGravity, Event, Phase
+from pacavatar.msgs import CenterOfGravity, Event, Phase, Pose2D
 from pacavatar.nodes.assembly import CogGate
 from pacavatar.nodes.cognition import CognitionNode
 from pacavatar.nodes.session import Session
@@ -141,3 +141,29 @@ def test_a_map_equal_to_the_last_one_reuses_its_free_space() -> None:
         m = node._free_mask(g)
         assert m is not first and np.array_equal(m, free_space(g))
     assert not np.array_equal(node._free_mask(OccupancyGrid(d, 0.05, (0.0, 0.0))), first)
+
+
+def test_the_pose_nearest_a_fixation_is_the_one_argmin_picks() -> None:
+    """``_pose_near`` (a bisection of the kept poses' ascending times) returns the pose ``argmin
+    |t - tm|`` over all of them returns, the first of equally near ones: repeated stamps, queries
+    on, between and beyond them, non-finite ones, and poses whose clock went back."""
+    node = CognitionNode()
+    rng = np.random.default_rng(3)
+
+    def by_argmin(tm: float) -> tuple[float, ...]:
+        poses = np.array(node._poses)
+        return tuple(poses[int(np.argmin(np.abs(poses[:, 0] - tm)))].tolist())
+
+    t = np.sort(np.round(rng.uniform(0.0, 5.0, 150), 1))  # repeated stamps; more than the 100 kept
+    for k, tk in enumerate(t):
+        node._pose(Pose2D(t_s=float(tk), x_m=float(k), y_m=0.0, theta_rad=0.0))
+    kept = np.array(node._poses)[:, 0]
+    queries = [*np.round(rng.uniform(-1.0, 6.0, 300), 2), *kept, *(0.5 * (kept[1:] + kept[:-1]))]
+    queries += [math.nan, math.inf, -math.inf]
+    assert node._poses_sorted
+    for tm in queries:
+        assert node._pose_near(float(tm)) == by_argmin(float(tm))
+    node._pose(Pose2D(t_s=1.0, x_m=-1.0, y_m=0.0, theta_rad=0.0))  # the clock went back
+    assert not node._poses_sorted
+    for tm in queries:
+        assert node._pose_near(float(tm)) == by_argmin(float(tm))

@@ -152,6 +152,8 @@ class GrowingNeuralGas:
         self._pending: list[tuple[str, int]] = []
         self._fast_dim = -1  # input dimension once the two initial units exist
         self._edges_of: tuple[tuple[int, int, int], np.ndarray] | None = None  # (_edge_key, edges)
+        self._views_of: tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] | None = None  # ((F, G, I), views)
+        self._live_of: tuple[tuple[int, int, int], np.ndarray] | None = None  # (_edge_key, live slots)
 
     # --- construction --------------------------------------------------------------------
     def _allocate(self, d: int) -> None:
@@ -194,11 +196,15 @@ class GrowingNeuralGas:
         self._pending.append(("insert", node_id))
 
     def _views(self) -> tuple[np.ndarray, ...]:
-        assert self._F is not None and self._G is not None and self._I is not None
+        F, G, I = self._F, self._G, self._I
+        assert F is not None and G is not None and I is not None
         # the kernels' own slicing, run as plain numpy (``py_func``): the same views, without a
-        # compiled call per property read (measured: ~20 us of dispatch, 600 reads a session)
-        views: tuple[np.ndarray, ...] = _VIEWS_PY(self._F, self._G, self._I)
-        return views
+        # compiled call per property read (measured: ~20 us of dispatch, 600 reads a session);
+        # views of the three buffers, made again only when a buffer is replaced (never written)
+        v = self._views_of
+        if v is None or v[0][0] is not F or v[0][1] is not G or v[0][2] is not I:
+            v = self._views_of = ((F, G, I), _VIEWS_PY(F, G, I))
+        return v[1]
 
     @property
     def dim(self) -> int | None:
@@ -301,10 +307,17 @@ class GrowingNeuralGas:
 
     # --- state ---------------------------------------------------------------------------
     def _live_slots(self) -> np.ndarray:
+        """The live units' slots, ascending (read-only; found again only after the network learnt,
+        as ``edges``: ``refresh`` of the platform, the graph and the inheritance read them between
+        two batches)."""
         if self._I is None:
             return np.zeros(0, dtype=np.int64)
-        ids = self._views()[7]
-        return np.flatnonzero(ids >= 0)
+        key = self._edge_key()
+        if self._live_of is None or self._live_of[0] != key:
+            live = np.flatnonzero(self._views()[7] >= 0)
+            live.flags.writeable = False
+            self._live_of = (key, live)
+        return self._live_of[1]
 
     @property
     def n_nodes(self) -> int:

@@ -272,7 +272,8 @@ _C_PLACE_K, _C_LEAN_K, _C_PLACE_SIGMA, _C_LEAN_SIGMA, _C_PLACE_GAIN, _C_LEAN_GAI
 _C_ROBOT, _C_LEAN, _C_ATT, _C_LEARN = range(7, 11)
 _C_Z_WEIGHT, _C_W_MAX, _C_Z_RATE = range(11, 14)  # activity_weight, w_max, this step's trace fold rate
 _C_T = 14  # the step's time (the spike raster's stamp)
-_C_SIZE = 15
+_C_PREDICT = 15  # nonzero: ``CognitivePlatform.predict``'s read-out at x[0:2] only (no step)
+_C_SIZE = 16
 
 
 @njit(cache=True)
@@ -314,9 +315,22 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
     (``raster_n[0]``: spikes written so far). ``x`` = robot xy, lean xy,
     attention xy; ``cp`` the ``_C_*`` scalars; ``rows`` / ``act`` (>= 2 place_k + lean_k) hold the
     place rows, then the lean rows, then the attention rows. ``out[4:7]`` = rows of the place, rows
-    of the lean, spikes."""
+    of the lean, spikes. With ``cp[_C_PREDICT]`` set, only the place encoding at ``x[0:2]`` and the
+    read-out into ``out[0:4]`` (``CognitivePlatform.predict``: nothing else is read or written; one
+    kernel for both, so a session loads one library from numba's cache, not two)."""
     kp = int(cp[_C_PLACE_K])
     kl = int(cp[_C_LEAN_K])
+    if cp[_C_PREDICT] != 0.0:
+        n_q = _encode(perc_nodes, x[0:2], kp, cp[_C_PLACE_SIGMA], rows[0:kp], act[0:kp])
+        place_q = np.empty(n_q, dtype=np.int64)
+        a_q = 0.0
+        for s in range(n_q):
+            place_q[s] = perc_index[rows[s]]
+            a_q += act[s]
+        out[0] = 0.0
+        if n_q > 0 and a_q > 0.0:
+            _readout(W, place_q, act[0:n_q], act_index, act_nodes, z, cp[_C_Z_WEIGHT], cp[_C_W_MAX], out)
+        return
     n_p = 0
     if cp[_C_ROBOT] != 0.0 and perc_nodes.shape[0] > 0:
         n_p = _encode(perc_nodes, x[0:2], kp, cp[_C_PLACE_SIGMA], rows[0:kp], act[0:kp])
@@ -369,21 +383,6 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
     out[4] = n_p
     out[5] = n_a
     out[6] = n_sp
-
-
-@njit(cache=True)
-def _predict_at(perc_nodes, perc_index, act_nodes, act_index, W, z, z_weight, w_max, x, k, sigma, rows, act, out):  # type: ignore[no-untyped-def]  # numba kernel: njit types it at compile time  # pragma: no cover
-    """``CognitivePlatform.predict`` in one call: ``_encode`` at ``x``, then ``_readout`` into
-    ``out`` (``out[0] = 0`` when there is nothing to read)."""
-    n_p = _encode(perc_nodes, x, k, sigma, rows, act)
-    place_idx = np.empty(n_p, dtype=np.int64)
-    a_sum = 0.0
-    for s in range(n_p):
-        place_idx[s] = perc_index[rows[s]]
-        a_sum += act[s]
-    out[0] = 0.0
-    if n_p > 0 and a_sum > 0.0:
-        _readout(W, place_idx, act[0:n_p], act_index, act_nodes, z, z_weight, w_max, out)
 
 
 class _Population:
@@ -441,6 +440,7 @@ class _Population:
         ids = self.gng.node_ids.tolist()
         row_of = {node_id: r for r, node_id in enumerate(ids)}
         new = set(inserted)
+        pairs = []
         for node_id in inserted:
             row = row_of.get(node_id)
             if row is None:
@@ -450,7 +450,9 @@ class _Population:
             nbr = np.concatenate([nb[nb > row], nb[nb < row]]).tolist()
             src = [self.neuron_of[ids[r]] for r in nbr if ids[r] not in new]
             if src:
-                snn.inherit_synapses(self.neuron_of[node_id], src)
+                pairs.append((self.neuron_of[node_id], src))
+        if pairs:  # in the same order, the synaptic input recomputed once
+            snn.inherit_synapses_of(pairs)
 
     def refresh(self, snn: SpikeResponseNetwork, nodes_only: bool = False) -> None:
         """Follow the GNG's reference vectors and, unless ``nodes_only`` (no unit and no neuron
@@ -509,7 +511,10 @@ class CognitivePlatform:
         self._cyc_rows = np.zeros(2 * c.place_k + c.lean_k, dtype=np.int64)
         self._cyc_act = np.zeros(2 * c.place_k + c.lean_k)
         self._cyc_out = np.zeros(7)
+        self._pred_cp = self._cyc_cp.copy()  # (predict's: the same constants, _C_PREDICT set)
+        self._pred_cp[_C_PREDICT] = 1.0
         self._cyc_h = np.zeros(0)
+        self._cyc_spikes = np.zeros(0, dtype=np.bool_)  # (predict passes it; a step makes its own)
         # the standing code: recent places (t, x, y), the standing entries [x, y, n, lean before
         # (x, y), lean to come (x, y), their covariance (x, y), the lean's variance (x, y)] and the
         # standing moments waiting for their horizon (see _stance_*)
@@ -591,7 +596,8 @@ class CognitivePlatform:
             self._perc.refresh(snn, nodes_only=not changed)  # (a batch that moved units only)
         if fed_a or changed:
             self._act.refresh(snn, nodes_only=not changed)
-        if changed or self._groups.size != snn.n_neurons:
+        n = snn.n_neurons
+        if changed or self._groups.size != n:
             self._groups = snn.groups
         # 3.-5. in one kernel call (``_cycle``): the external input h_ext of eq. (15) from the
         # place, lean and attention encodings; the lean the operator usually makes here, read out
@@ -599,14 +605,15 @@ class CognitivePlatform:
         # Hebbian update and fold: the prediction never contains the current lean); the SNN step
         # (eqs. 15-19) with the Hebbian association while teleoperating; the activity count; the
         # fold of this step's PSP traces into the trace
-        self._align_trace(t_s, ids_changed=changed)
+        z_t = self._z_t
+        if changed or self._z.shape[0] != n or (z_t is not None and not 0.0 <= t_s - z_t <= c.activity_gap_s):
+            self._align_trace(t_s, ids_changed=changed)  # (otherwise it has nothing to do)
         x, cp = self._cyc_x, self._cyc_cp
         robot = _put_xy(robot_xy_m, x, 0)  # False: place unknown
         lean = _put_xy(cog_nxy, x, 2)  # False: not teleoperating
         cp[_C_ROBOT], cp[_C_LEAN], cp[_C_ATT] = robot, lean, _put_xy(attention_xy_m, x, 4)
         cp[_C_LEARN] = lean and snn.hebbian is not None
         snn.learning = lean
-        n = snn.n_neurons
         if self._cyc_h.shape[0] != n:
             self._cyc_h = np.zeros(n)
         spikes = np.zeros(n, dtype=np.bool_)
@@ -838,7 +845,7 @@ class CognitivePlatform:
             return _NO_PREDICTION
         c = self.config
         m = mass / c.hebbian.w_max
-        confidence = m / (m + c.mass_half) / (1.0 + out[3] / (c.lean_sigma * c.lean_sigma))
+        confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
         return LeanPrediction(float(out[1]), float(out[2]), float(confidence))
 
     def _lean_prediction_with(self, out: np.ndarray, carry: LeanPrediction) -> LeanPrediction:
@@ -852,7 +859,7 @@ class CognitivePlatform:
                                   a.prior_target_confidence)  # fmt: skip
         c = self.config
         m = mass / c.hebbian.w_max
-        confidence = m / (m + c.mass_half) / (1.0 + out[3] / (c.lean_sigma * c.lean_sigma))
+        confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
         return LeanPrediction(float(out[1]), float(out[2]), float(confidence), a.ahead_nx, a.ahead_ny,
                               a.ahead_confidence, a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
                               a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
@@ -877,10 +884,13 @@ class CognitivePlatform:
         perc, act, out = self._perc, self._act, self._cyc_out
         if perc.nodes.shape[0] == 0 or act.nodes.shape[0] == 0:
             return _NO_PREDICTION
-        c = self.config
-        _predict_at(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, self.snn.weights_view,
-                    self._trace(), c.activity_weight if activity else 0.0, c.hebbian.w_max, x,
-                    c.place_k, c.place_sigma_m, self._cyc_rows, self._cyc_act, out)  # fmt: skip
+        cp = self._pred_cp
+        cp[_C_Z_WEIGHT] = self.config.activity_weight if activity else 0.0
+        snn = self.snn
+        h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()  # (read-only here)
+        _cycle(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, self._cyc_x, cp, h, psp, ref, fired, S, W,
+               groups, plastic, params, self._trace(), self._cyc_h, self._cyc_spikes, self._cyc_rows, self._cyc_act,
+               out, self._activity, snn.ids_view, self._raster_t, self._raster_id, self._raster_count)  # fmt: skip
         return self._lean_prediction(out)
 
     def flush(self) -> None:

@@ -47,7 +47,9 @@ class ReactionTimeEstimator:
     def __init__(self, config: ReactionConfig | None = None) -> None:
         self.config = config if config is not None else ReactionConfig()
         self._t: list[float] = []
-        self._xy: list[tuple[float, float]] = []
+        # the positions as two lists of floats (no tuple per 100 Hz sample for the garbage collector to track)
+        self._x: list[float] = []
+        self._y: list[float] = []
         self._phases: list[tuple[float, str, float]] = []
         self.responses_s: list[float] = []
         self.reaction_s = math.nan
@@ -71,19 +73,21 @@ class ReactionTimeEstimator:
             return  # only the calibration is measured
         if math.isfinite(x_m) and math.isfinite(y_m):
             self._t.append(t_s)
-            self._xy.append((x_m, y_m))
+            self._x.append(x_m)
+            self._y.append(y_m)
 
     def _trim(self, t_min: float) -> None:
         k = 0
         while k < len(self._t) and self._t[k] < t_min:
             k += 1
         del self._t[:k]
-        del self._xy[:k]
+        del self._x[:k]
+        del self._y[:k]
 
     def _measure(self, t0: float, t1: float) -> None:
         c = self.config
         t = np.asarray(self._t)
-        xy = np.asarray(self._xy, dtype=np.float64).reshape(-1, 2)
+        xy = np.column_stack((np.asarray(self._x, dtype=np.float64), np.asarray(self._y, dtype=np.float64)))
         before = (t >= t0 - c.base_s) & (t < t0)
         reached = (t >= t1 - c.reach_s) & (t < t1)
         during = (t >= t0) & (t < t1)

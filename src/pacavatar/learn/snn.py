@@ -33,6 +33,7 @@ Quick use::
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -270,21 +271,31 @@ class SpikeResponseNetwork:
         the self-connection stays 0, so do synapses between the sources and the neuron). The
         platform uses it for a GNG unit inserted between units ``l`` and ``m`` (eq. 10): its
         neuron starts with their association as its reference vector starts between theirs."""
+        self.inherit_synapses_of([(neuron_id, from_ids)])
+
+    def inherit_synapses_of(self, pairs: Sequence[tuple[int, np.ndarray | Sequence[int]]]) -> None:
+        """``inherit_synapses(neuron_id, from_ids)`` for each pair in turn (each reads the weights
+        the earlier ones left), the synaptic input recomputed once after the last (it depends on
+        the final weights only): the neurons of the units one GNG batch inserted."""
         if self._sparse:
             raise TypeError("inherit_synapses needs a dense network")
-        n = self.index_of(int(neuron_id))
-        src = np.array([self.index_of(int(i)) for i in from_ids if int(i) != int(neuron_id)], dtype=np.int64)
-        if src.size == 0:
-            return
         W = self._W
-        row = W[src].mean(axis=0)
-        col = W[:, src].mean(axis=1)
-        W[n] = row
-        W[:, n] = col
-        W[n, n] = 0.0
-        W[n, src] = 0.0
-        W[src, n] = 0.0
-        self._recompute_synaptic_input()
+        changed = False
+        for neuron_id, from_ids in pairs:
+            n = self.index_of(int(neuron_id))
+            src = np.array([self.index_of(int(i)) for i in from_ids if int(i) != int(neuron_id)], dtype=np.int64)
+            if src.size == 0:
+                continue
+            row = W[src].mean(axis=0)
+            col = W[:, src].mean(axis=1)
+            W[n] = row
+            W[:, n] = col
+            W[n, n] = 0.0
+            W[n, src] = 0.0
+            W[src, n] = 0.0
+            changed = True
+        if changed:
+            self._recompute_synaptic_input()
 
     def weight_block(self, pre_index: np.ndarray, post_index: np.ndarray) -> np.ndarray:
         """Dense weights between array indices: rows ``pre_index``, columns ``post_index``."""

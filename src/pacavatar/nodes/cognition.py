@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from typing import Any
@@ -81,6 +82,7 @@ class CognitionNode:
         self._ivt = IVTFilter()
         self._gaze_buf: list[GazeSample] = []
         self._poses: deque[tuple[float, float, float, float]] = deque(maxlen=100)  # t, x, y, theta
+        self._poses_sorted = True  # their times ascending (a session's clock): _pose_near bisects them
         self._next_ahead_t = -math.inf
         self._ahead: LeanPrediction | None = None  # the last predictions ahead (10 Hz)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0xC06]))
@@ -124,6 +126,8 @@ class CognitionNode:
     # -- bus inputs -------------------------------------------------------------------------------
     def _pose(self, msg: Pose2D) -> None:
         self.place = np.array([msg.x_m, msg.y_m])
+        if self._poses and not msg.t_s >= self._poses[-1][0]:
+            self._poses_sorted = False  # (until the poses are cleared: _pose_near searches them all)
         self._poses.append((msg.t_s, msg.x_m, msg.y_m, msg.theta_rad))
 
     def on_message(self, topic: str, msg: Any) -> None:
@@ -177,6 +181,7 @@ class CognitionNode:
         dropped = self.platform.new_perception(seed=int(self.rng.integers(1 << 32)))
         self.place = None
         self._poses.clear()
+        self._poses_sorted = True
         self.attention = None
         self._recent_attention.clear()
         self._last_map = None
@@ -247,15 +252,32 @@ class CognitionNode:
         self._gaze_buf = []
         if not fixations:
             return
-        poses = np.array(self._poses)  # (n, 4) t, x, y, theta
         for f in fixations:
-            tm = 0.5 * (f.start_s + f.end_s)
-            pose = tuple(poses[int(np.argmin(np.abs(poses[:, 0] - tm)))].tolist())  # the robot when it was seen
+            pose = self._pose_near(0.5 * (f.start_s + f.end_s))  # the robot when it was seen
             xy = fixation_to_map(f.x, f.y, self.camera, pose[1:])
             if xy is not None:
                 self.attention = (f.end_s, xy)
                 self.n_attentional_points += 1
                 self._recent_attention.append(xy)
+
+    def _pose_near(self, tm: float) -> tuple[float, float, float, float]:
+        """The kept pose nearest in time to ``tm``, the first of equally near ones (``argmin`` of
+        ``|t - tm|``): with ascending times the nearest is beside the bisection point, found without
+        converting the 100 poses to an array per gaze batch."""
+        q = self._poses
+        if not (self._poses_sorted and math.isfinite(tm)):
+            poses = np.array(q)  # (n, 4) t, x, y, theta
+            return tuple(poses[int(np.argmin(np.abs(poses[:, 0] - tm)))].tolist())
+        ts = [p[0] for p in q]
+        i = bisect.bisect_left(ts, tm)  # ts[i - 1] < tm <= ts[i]
+        if i == len(ts):
+            i = bisect.bisect_left(ts, ts[-1])
+        elif i > 0 and abs(ts[i - 1] - tm) <= abs(ts[i] - tm):
+            i = bisect.bisect_left(ts, ts[i - 1])  # (the first of equal times)
+        d = abs(ts[i] - tm)
+        while i > 0 and abs(ts[i - 1] - tm) == d:  # (earlier times as near once rounded: argmin's first)
+            i -= 1
+        return q[i]
 
     # -- the perceptual GNG on the bus (mapnav: the display's map, the waypoint planner's roadmap) --
     def _publish_graph(self, t_s: float) -> None:

@@ -303,8 +303,10 @@ class _Grouper:
 
     def feed(self, t: np.ndarray, x: np.ndarray, y: np.ndarray, labels: np.ndarray) -> list[Fixation]:
         out: list[Fixation] = []
+        fixation = int(SampleClass.FIXATION)
+        merge_gap_s = self.config.merge_max_gap_ms * 1e-3  # (the same product as per sample before)
         for ti, xi, yi, li in zip(t.tolist(), x.tolist(), y.tolist(), labels.tolist()):
-            if li == SampleClass.FIXATION:
+            if li == fixation:
                 if self._open is None:
                     self._open = _Run(ti, ti, xi, yi, 1)
                 else:
@@ -315,11 +317,7 @@ class _Grouper:
             elif self._open is not None:
                 self._close_open(out)
             # no fixation can start within the merge gap any more: the pending one is final
-            if (
-                self._pending is not None
-                and self._open is None
-                and ti - self._pending.end_s > self.config.merge_max_gap_ms * 1e-3
-            ):
+            if self._pending is not None and self._open is None and ti - self._pending.end_s > merge_gap_s:
                 self._emit(self._pending, out)
                 self._pending = None
         return out
