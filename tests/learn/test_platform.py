@@ -350,6 +350,28 @@ def test_inherit_synapses_takes_the_mean_both_ways() -> None:
     np.testing.assert_allclose(got[:3, :3], W[:3, :3])
 
 
+def test_the_control_rate_prediction_is_the_dataclass_built_by_its_constructor() -> None:
+    """``lean_prediction`` (the slots' setters, not the frozen ``__init__``) gives the object the
+    constructor gives, with three arguments (the defaults) and with all sixteen, and it skips no
+    ``__post_init__``: a field or a check added to ``msgs.LeanPrediction`` fails here first."""
+    import dataclasses
+    import pickle
+
+    from pacavatar.learn.platform import LeanPrediction, lean_prediction
+
+    assert not hasattr(LeanPrediction, "__post_init__")
+    assert len(dataclasses.fields(LeanPrediction)) == 16
+    rng = np.random.default_rng(2)
+    for n in (3, 16):
+        v = [float(x) for x in rng.normal(size=n)]
+        fast, ref = lean_prediction(*v), LeanPrediction(*v)
+        assert type(fast) is LeanPrediction and fast == ref and hash(fast) == hash(ref)
+        assert dataclasses.astuple(fast) == dataclasses.astuple(ref) and repr(fast) == repr(ref)
+        assert pickle.loads(pickle.dumps(fast)) == ref
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            fast.nx = 0.0  # type: ignore[misc]
+
+
 def test_inheriting_a_batch_is_inheriting_pair_by_pair() -> None:
     """``inherit_synapses_of`` (the new units of one GNG batch) leaves the weights and the synaptic
     input ``inherit_synapses`` leaves called pair by pair, bit for bit, with the synaptic input

@@ -60,7 +60,7 @@ from pacavatar.msgs import (
     LeanPrediction,  # defined in msgs (it crosses into act/); re-exported here
 )
 
-__all__ = ["CognitionConfig", "CognitionState", "CognitivePlatform", "LeanPrediction"]
+__all__ = ["CognitionConfig", "CognitionState", "CognitivePlatform", "LeanPrediction", "lean_prediction"]
 
 
 def _perceptual_default() -> GNGConfig:
@@ -148,6 +148,41 @@ class CognitionState(NamedTuple):
 
 
 _NO_PREDICTION = LeanPrediction(0.0, 0.0, 0.0)
+
+# the slots' own setters of LeanPrediction's 16 fields, in order (see lean_prediction)
+_LP_NEW = object.__new__
+(_S0, _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8, _S9, _S10, _S11, _S12, _S13, _S14, _S15) = (
+    LeanPrediction.__dict__[f.name].__set__ for f in dataclasses.fields(LeanPrediction)
+)
+
+
+def lean_prediction(nx: float, ny: float, confidence: float, ahead_nx: float = 0.0, ahead_ny: float = 0.0,
+                    ahead_confidence: float = 0.0, target_nx: float = 0.0, target_ny: float = 0.0,
+                    target_confidence: float = 0.0, reaction_s: float = 0.0, prior_ahead_nx: float = 0.0,
+                    prior_ahead_ny: float = 0.0, prior_ahead_confidence: float = 0.0, prior_target_nx: float = 0.0,
+                    prior_target_ny: float = 0.0, prior_target_confidence: float = 0.0) -> LeanPrediction:  # fmt: skip
+    """``LeanPrediction(...)`` with the same arguments, built at the control rate: the frozen
+    dataclass's ``__init__`` sets each of the 16 fields through ``object.__setattr__`` (measured
+    3-4 us a prediction), the slots' own setters do it in about a third of that. The same object
+    (equal, every field; LeanPrediction has no ``__post_init__`` to skip: tests/learn/test_platform.py)."""
+    p = _LP_NEW(LeanPrediction)
+    _S0(p, nx)
+    _S1(p, ny)
+    _S2(p, confidence)
+    _S3(p, ahead_nx)
+    _S4(p, ahead_ny)
+    _S5(p, ahead_confidence)
+    _S6(p, target_nx)
+    _S7(p, target_ny)
+    _S8(p, target_confidence)
+    _S9(p, reaction_s)
+    _S10(p, prior_ahead_nx)
+    _S11(p, prior_ahead_ny)
+    _S12(p, prior_ahead_confidence)
+    _S13(p, prior_target_nx)
+    _S14(p, prior_target_ny)
+    _S15(p, prior_target_confidence)
+    return p
 
 
 @njit(cache=True)
@@ -846,21 +881,21 @@ class CognitivePlatform:
         c = self.config
         m = mass / c.hebbian.w_max
         confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
-        return LeanPrediction(float(out[1]), float(out[2]), float(confidence))
+        return lean_prediction(float(out[1]), float(out[2]), float(confidence))
 
     def _lean_prediction_with(self, out: np.ndarray, carry: LeanPrediction) -> LeanPrediction:
         """``_lean_prediction(out)`` with the fields after ``confidence`` taken from ``carry``."""
         mass = float(out[0])
         a = carry
         if mass <= 0.0:
-            return LeanPrediction(0.0, 0.0, 0.0, a.ahead_nx, a.ahead_ny, a.ahead_confidence, a.target_nx, a.target_ny,
+            return lean_prediction(0.0, 0.0, 0.0, a.ahead_nx, a.ahead_ny, a.ahead_confidence, a.target_nx, a.target_ny,
                                   a.target_confidence, a.reaction_s, a.prior_ahead_nx, a.prior_ahead_ny,
                                   a.prior_ahead_confidence, a.prior_target_nx, a.prior_target_ny,
                                   a.prior_target_confidence)  # fmt: skip
         c = self.config
         m = mass / c.hebbian.w_max
         confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
-        return LeanPrediction(float(out[1]), float(out[2]), float(confidence), a.ahead_nx, a.ahead_ny,
+        return lean_prediction(float(out[1]), float(out[2]), float(confidence), a.ahead_nx, a.ahead_ny,
                               a.ahead_confidence, a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
                               a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
                               a.prior_target_ny, a.prior_target_confidence)  # fmt: skip

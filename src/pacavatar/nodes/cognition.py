@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from pacavatar.bus import keys
-from pacavatar.learn.platform import CognitionConfig, CognitionState, CognitivePlatform
+from pacavatar.learn.platform import CognitionConfig, CognitionState, CognitivePlatform, lean_prediction
 from pacavatar.learn.reaction import ReactionTimeEstimator
 from pacavatar.learn.scoring import PredictionScorer
 from pacavatar.msgs import (
@@ -227,7 +227,7 @@ class CognitionNode:
                 state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
                                        state.active_action, p)  # fmt: skip
             elif a is not None:
-                p = LeanPrediction(p.nx, p.ny, p.confidence, a.ahead_nx, a.ahead_ny, a.ahead_confidence,
+                p = lean_prediction(p.nx, p.ny, p.confidence, a.ahead_nx, a.ahead_ny, a.ahead_confidence,
                                    a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
                                    a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence,
                                    a.prior_target_nx, a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
