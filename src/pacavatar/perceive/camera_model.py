@@ -75,13 +75,24 @@ class CameraModel:
         st = math.sin(self.tilt_rad)
         return ct - b * st, -a, -st - b * ct
 
+    def ground_rows(self, v: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """What the floor seen at image row ``v`` depends on the row alone: its forward distance
+        ``x_forward_m`` and the viewing ray's scale ``t`` (``nan`` at or above the horizon), so that
+        ``pixel_to_ground(u, v) == (x, t * -(u - cx_px) / f_px)``. A caller projecting many pixels
+        of the same rows (the line detector, every frame) tabulates this once per row."""
+        b = (np.asarray(v, dtype=np.float64) - self.cy_px) / self.f_px
+        ct = math.cos(self.tilt_rad)
+        st = math.sin(self.tilt_rad)
+        dx, dz = ct - b * st, -st - b * ct  # ray_robot's forward and up components
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(dz < 0.0, self.height_m / -dz, np.nan)
+        return self.forward_offset_m + t * dx, t
+
     def pixel_to_ground(self, u: npt.ArrayLike, v: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Floor point ``(x_forward_m, y_left_m)`` in the robot frame seen at pixel ``(u, v)``;
         ``nan`` for pixels at or above the horizon."""
-        dx, dy, dz = self.ray_robot(u, v)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(dz < 0.0, self.height_m / -dz, np.nan)
-        return self.forward_offset_m + t * dx, t * dy
+        x, t = self.ground_rows(v)
+        return x, t * -((np.asarray(u, dtype=np.float64) - self.cx_px) / self.f_px)
 
     def ground_to_pixel(self, x_fwd_m: npt.ArrayLike, y_left_m: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Pixel ``(u, v)`` where floor point ``(x_fwd_m, y_left_m)`` (robot frame) appears;

@@ -139,16 +139,9 @@ class LineDetector:
         self.camera = camera_model
         self.config = config
         self._v_stop = int(math.ceil(max(0.0, float(camera_model.horizon_v)) + 3))
-        # Step 3 per image row: the ground x and the ray's scale t depend on the row only, so they
-        # are computed once here, as CameraModel.pixel_to_ground does (the same operations, the
-        # same bits); per point only y = t * -(u - cx) / f is left.
-        rows = np.arange(camera_model.height_px, dtype=np.float64)
-        b = (rows - camera_model.cy_px) / camera_model.f_px
-        ct, st = math.cos(camera_model.tilt_rad), math.sin(camera_model.tilt_rad)
-        dx, dz = ct - b * st, -st - b * ct
-        with np.errstate(divide="ignore", invalid="ignore"):
-            self._row_t = np.where(dz < 0.0, camera_model.height_m / -dz, np.nan)
-        self._row_x = camera_model.forward_offset_m + self._row_t * dx
+        # Step 3 per image row: the ground x and the ray's scale t depend on the row only
+        # (CameraModel.ground_rows), tabulated once; per point only y = t * -(u - cx) / f is left.
+        self._row_x, self._row_t = camera_model.ground_rows(np.arange(camera_model.height_px, dtype=np.float64))
 
     def _to_ground(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``camera.pixel_to_ground(u, v)`` for tracked pixels (integer rows ``v``), from the row tables."""

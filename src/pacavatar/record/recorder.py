@@ -251,12 +251,10 @@ class McapRecorder:
         return writers
 
     def _json_writer(self, channel: Any) -> Callable[[Any], int | None]:
-        """The writer of a JSON topic: the message's JSON (``_dumps``, its orjson call inlined) straight
-        into the channel's native ``log`` (``foxglove.Channel.log`` in Python only checks the type of
-        what it is given, bytes here), and an ``Event`` also as a ``foxglove.Log``."""
+        """The writer of a JSON topic: the message's JSON (``_dumps``) straight into the channel's
+        native ``log`` (``foxglove.Channel.log`` in Python only checks the type of what it is given,
+        bytes here), and an ``Event`` also as a ``foxglove.Log``."""
         log = channel.base.log
-        dumps = orjson.dumps
-        opts = _ORJSON_OPTS
         on_event = self._write_log
 
         def write(msg: Any) -> int:
@@ -268,11 +266,7 @@ class McapRecorder:
                     on_event(msg, ns)
             else:
                 ns = 0
-            try:
-                data = dumps(msg, option=opts)
-            except TypeError:  # what orjson cannot take: through the schema codec
-                data = _dumps(msg)
-            log(data, ns, None)
+            log(_dumps(msg), ns, None)
             return ns
 
         return write
@@ -371,20 +365,8 @@ class McapRecorder:
     def _write_slam_pose(self, msg: Any) -> int | None:
         if not isinstance(msg, Pose2D):
             return None
-        m = self._msgs
         ns = _ns(msg.t_s)
-        th = msg.theta_rad
-        self._slam_pose.log(
-            m.PoseInFrame(
-                timestamp=self._stamp(msg.t_s),
-                frame_id="map",
-                pose=m.Pose(
-                    position=m.Vector3(x=msg.x_m, y=msg.y_m, z=0.0),
-                    orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(th / 2), w=math.cos(th / 2)),
-                ),
-            ),
-            log_time=ns,
-        )
+        self._slam_pose.log(self._pose(msg.t_s, "map", msg.x_m, msg.y_m, msg.theta_rad), log_time=ns)
         return ns
 
     def _write_map(self, msg: Any) -> int | None:

@@ -53,24 +53,17 @@ class WorldLidar:
         self.angle_increment_rad = 2.0 * math.pi / self.n_per_scan
         self.angle_min_rad = -math.pi
         self.scan_angles_rad = self.angle_min_rad + self.angle_increment_rad * np.arange(self.n_per_scan)
-        # the settings are frozen: what every measure needs, looked up once (the same values)
-        self._mount = (st.mount_x_m, st.mount_y_m, math.radians(st.mount_yaw_deg))
-        self._noise_sigma_m = st.noise_sigma_m
-        self._kernel_consts = (
-            self._cos_glancing,
-            st.dark_reflectivity,
-            st.dark_dropout_probability,
-            st.invalid_probability,
-            st.range_min_m,
-            st.range_max_m,
-        )
 
     def scanner_pose(self, t_s: float) -> tuple[float, float, float]:
         """World pose of the scanner (robot pose composed with the mount) at ``t_s``."""
         x, y, th = self._pose_at(t_s)
-        mx, my, myaw = self._mount
+        st = self.settings
         c, s = math.cos(th), math.sin(th)
-        return (x + mx * c - my * s, y + mx * s + my * c, th + myaw)
+        return (
+            x + st.mount_x_m * c - st.mount_y_m * s,
+            y + st.mount_x_m * s + st.mount_y_m * c,
+            th + math.radians(st.mount_yaw_deg),
+        )
 
     def true_ranges(self, t_s: float, angles_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noise-free ``(range_m (inf = nothing), hit index, cos incidence)`` per bearing."""
@@ -95,18 +88,33 @@ class WorldLidar:
     def _measure(self, t_s: float, angles_rad: np.ndarray, inf_as_nan: bool) -> np.ndarray:
         """Steps 1-7 in one kernel call; the random draws stay those of the Generator, in the
         same order (uniforms, then normals), so a seed gives the same ranges bit for bit."""
+        st = self.settings
         ox, oy, oth = self.scanner_pose(t_s)
         ang = np.ascontiguousarray(angles_rad, dtype=np.float64) + oth
         n = ang.shape[0]
         rng = self.rng
         u = rng.random((2, n))
-        noise = rng.standard_normal(n) * self._noise_sigma_m
+        noise = rng.standard_normal(n) * st.noise_sigma_m
         out = np.empty(n)
-        cos_glancing, dark_reflectivity, dark_p, invalid_p, range_min_m, range_max_m = self._kernel_consts
         _rep117(
-            ox, oy, ang, self._segments, self._circles, range_max_m * 1.5, u, noise, self._prim_reflectivity,
-            cos_glancing, dark_reflectivity, dark_p, invalid_p, range_min_m, range_max_m, inf_as_nan, out,
-        )  # fmt: skip
+            ox,
+            oy,
+            ang,
+            self._segments,
+            self._circles,
+            st.range_max_m * 1.5,
+            u,
+            noise,
+            self._prim_reflectivity,
+            self._cos_glancing,
+            st.dark_reflectivity,
+            st.dark_dropout_probability,
+            st.invalid_probability,
+            st.range_min_m,
+            st.range_max_m,
+            inf_as_nan,
+            out,
+        )
         return out
 
     def scan(self, t_s: float) -> LaserScan:

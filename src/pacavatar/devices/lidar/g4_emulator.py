@@ -317,24 +317,20 @@ class G4Emulator:
         lo_mm4, hi_mm4 = self.min_range_m * 4000.0, self.max_range_m * 4000.0
         warm = self._warm_corr
         iterations = max(self.fixed_point_iterations, 1)
-        measure = self.body.measure
-        t0, fs = self._scan_t0, self._scan_fs
-        empty = np.empty
-        n_all = raw_deg.shape[0]
         parts = []
-        for s in range(0, n_all, g):
-            a = raw_deg[s : s + g] if n_all > g else raw_deg
-            n = a.shape[0]
-            t = t0 + (k0 + s + 0.5 * (n - 1)) / fs  # group mid-time
-            slot = empty(n, np.int64)  # a in [0, 360)
-            bearing = empty(n)
-            rad = empty(n)
+        for s in range(0, len(raw_deg), g):
+            a = raw_deg[s : s + g]
+            n = len(a)
+            t = self._scan_t0 + (k0 + s + 0.5 * (n - 1)) / self._scan_fs  # group mid-time
+            slot = np.empty(n, np.int64)  # a in [0, 360)
+            bearing = np.empty(n)
+            rad = np.empty(n)
             warm_start(a, warm, _WARM_SLOTS_PER_DEG, _CW_DEG_TO_CCW_RAD, slot, bearing, rad)
             for it in range(iterations):
-                r = np.ascontiguousarray(measure(t, rad), np.float64)
-                words = empty(n, np.uint16)
-                new = empty(n)
-                rad = empty(n)
+                r = np.ascontiguousarray(self.body.measure(t, rad), np.float64)
+                words = np.empty(n, np.uint16)
+                new = np.empty(n)
+                rad = np.empty(n)
                 # b = a + c(D(b)); an invalid sample (sent as 0, so never corrected by the driver)
                 # keeps its bearing and does not hold up convergence. Converged when no sample
                 # moves more than the tolerance along its arc (range noise makes c(D) jitter by
