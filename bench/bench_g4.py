@@ -111,7 +111,7 @@ def run_decoder(chunks: list[bytes], lazy: bool):
             revolution_to_ranges(rev, 720, 0.28, 16.0)
     for rev in dec.flush():
         revolution_to_ranges(rev, 720, 0.28, 16.0)
-    return dec.samples_ok, dec.framer.packets_ok
+    return dec.samples_ok, dec.stats()["packets_ok"]
 
 
 PEER_CODE = r"""

@@ -480,8 +480,15 @@ def test_lazy_zero_packet_gate_gives_the_eager_revolutions_in_the_same_reads(see
     out, framings = {}, {}
     for lazy in (False, True):
         dec = c.G4ScanDecoder(lazy=lazy)
-        feed, framings[lazy] = dec.framer.feed, []
-        dec.framer.feed = lambda data, final=False, feed=feed, n=framings[lazy]: n.append(1) or feed(data, final)
+        framings[lazy] = []
+
+        def counted(data, gate, feed=dec._decode, n=framings[lazy]):
+            revs = feed(data, gate)
+            if revs is not None:  # framed (None: the zero-packet check held the bytes)
+                n.append(1)
+            return revs
+
+        dec._decode = counted
         out[lazy] = [(i, r) for i, chunk in enumerate(reads) for r in dec.feed(chunk)]
     assert len(out[True]) >= 20
     assert len(framings[True]) < len(framings[False]) / 5  # a few framings per revolution

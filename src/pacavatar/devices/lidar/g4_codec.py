@@ -31,13 +31,21 @@ reports for a bin.
 from __future__ import annotations
 
 import math
-import re
 import struct
 from dataclasses import dataclass
 
 import numpy as np
 
-from pacavatar.devices.lidar._g4_kernels import frame_packets, sample_angles
+from pacavatar.devices.lidar import _g4_kernels as _k
+from pacavatar.devices.lidar._g4_kernels import (
+    KEY_EMPTY,
+    KEY_NAN,
+    KEY_POS_INF,
+    bin_revolution,
+    decode_revolutions,
+    frame_packets,
+    sample_angles,
+)
 
 __all__ = [
     "ANSWER_SYNC",
@@ -313,10 +321,6 @@ PACKET_HEADER_LEN = 10
 MAX_SAMPLES_PER_PACKET = 80
 """§1: G4 sends up to 80 samples per packet (SDK ``TRI_PACKMAXNODES``)."""
 
-_ZERO_CANDIDATE = re.compile(
-    b"\\xaa\\x55[" + b"".join(re.escape(bytes([c])) for c in range(1, 256, 2)) + b"][\\x01-\\x50]", re.DOTALL
-)
-"""A candidate zero packet's first 4 bytes: PH, a CT with bit 0 set, LSN 1..80 (§4)."""
 _EMPTY_U8 = np.zeros(0, np.uint8)
 _EMPTY_U16 = np.zeros(0, np.uint16)
 
@@ -552,8 +556,12 @@ class G4Revolution:
 
 
 class G4ScanDecoder:
-    """Bytes -> revolutions: :class:`G4PacketFramer` + :func:`packet_angles` + splitting at the
-    zero packet (CT bit 0).
+    """Bytes -> revolutions: framing as :class:`G4PacketFramer`, angles as :func:`packet_angles`
+    and splitting at the zero packet (CT bit 0), fused into one compiled pass per framing
+    (``_g4_kernels.decode_revolutions``) with all state in arrays: no per-packet Python object,
+    one :class:`G4Revolution` per completed revolution. The same revolutions, bit for bit, and
+    the same counters as framing with a :class:`G4PacketFramer` batch by batch and splitting
+    the batches in Python (tests/devices/lidar/test_g4_fused.py).
 
     Samples before the first zero packet belong to no complete revolution and are discarded
     (``partial_revolutions``); an open revolution that reaches ``max_revolution_samples`` without a
@@ -562,13 +570,13 @@ class G4ScanDecoder:
 
     ``lazy=True`` (the default) frames bytes only once a revolution can be complete: after the
     first revolution, bytes are held until ``lazy_fraction`` of the previous revolution's byte
-    length has arrived since it ended (or ``lazy_max_bytes`` are held). A driver reading every
-    10 ms then runs the vectorised framer about once per revolution on ~3 KB instead of every
-    read on ~200 bytes, and no revolution comes out later: framing resumes on every call before
-    the zero packet can arrive (revolution lengths vary by a few packet headers, ~1 %). Only a
-    revolution more than 10 % shorter than the one before (lost packets) comes out late, by the
-    time of the missing bytes. Packet counters lag by at most the hold; :meth:`flush` frames
-    everything held.
+    length has arrived since it ended (or ``lazy_max_bytes`` are held), and then only when a
+    complete zero-packet candidate is there. A driver reading every 10 ms then frames about once
+    per revolution on ~3 KB instead of every read on ~200 bytes, and no revolution comes out
+    later: framing resumes on every call before the zero packet can arrive (revolution lengths
+    vary by a few packet headers, ~1 %). Only a revolution more than 10 % shorter than the one
+    before (lost packets) comes out late, by the time of the missing bytes. Packet counters lag
+    by at most the hold; :meth:`flush` frames everything held.
     """
 
     def __init__(
@@ -578,126 +586,136 @@ class G4ScanDecoder:
         lazy_fraction: float = 0.9,
         lazy_max_bytes: int = 65_536,
     ) -> None:
-        self.framer = G4PacketFramer()
-        self.max_revolution_samples = max_revolution_samples
         self.lazy = lazy
         self.lazy_fraction = lazy_fraction
         self.lazy_max_bytes = lazy_max_bytes
         self._held = bytearray()
         self.bytes_fed = 0
-        self._last_end_byte = -1
+        self._st = np.zeros(_k.ST_SIZE, np.int64)
+        self._st[_k.ST_MAX_REV_SAMPLES] = max_revolution_samples
+        self._open = np.empty((2, max_revolution_samples))
+        self._carry = np.empty(0, np.uint8)
+        self._scratch = np.empty((2, 0))
+        self._pk = np.empty((4, 0), np.int64)
+        self._out = np.empty((2, 0))
+        self._revs = np.empty((0, 5), np.int64)
+        self._last_end_byte = -1  # Python copies of two slots of _st, for the lazy gate
         self._rev_bytes = 0
-        self._open = False
-        self._angles: list[np.ndarray] = []
-        self._dist: list[np.ndarray] = []
-        self._n_open = 0
-        self._packets_open = 0
-        self.revolutions = 0
-        self.revolutions_dropped = 0
-        self.partial_revolutions = 0
-        self.samples_ok = 0
+        self.reset()
+
+    @property
+    def max_revolution_samples(self) -> int:
+        return int(self._st[_k.ST_MAX_REV_SAMPLES])
+
+    @property
+    def revolutions(self) -> int:
+        return int(self._st[_k.ST_REVOLUTIONS])
+
+    @property
+    def revolutions_dropped(self) -> int:
+        return int(self._st[_k.ST_REVOLUTIONS_DROPPED])
+
+    @property
+    def partial_revolutions(self) -> int:
+        return int(self._st[_k.ST_PARTIAL_REVOLUTIONS])
+
+    @property
+    def samples_ok(self) -> int:
+        return int(self._st[_k.ST_SAMPLES_OK])
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes not framed yet: an incomplete packet or header, then the lazy mode's hold."""
+        return int(self._st[_k.ST_PENDING]) + len(self._held)
 
     def stats(self) -> dict[str, int]:
-        s = self.framer.stats()
-        s.update(
-            revolutions=self.revolutions,
-            revolutions_dropped=self.revolutions_dropped,
-            partial_revolutions=self.partial_revolutions,
-            samples_ok=self.samples_ok,
-        )
-        return s
+        """The framer's counters (as :meth:`G4PacketFramer.stats`) and the revolution counters."""
+        st = self._st.tolist()
+        return {
+            "packets_ok": st[_k.ST_PACKETS_OK],
+            "packets_dropped": st[_k.ST_PACKETS_DROPPED],
+            "headers_rejected": st[_k.ST_HEADERS_REJECTED],
+            "bytes_skipped": st[_k.ST_BYTES_SKIPPED],
+            "bytes_in": st[_k.ST_BYTES_IN],
+            "revolutions": st[_k.ST_REVOLUTIONS],
+            "revolutions_dropped": st[_k.ST_REVOLUTIONS_DROPPED],
+            "partial_revolutions": st[_k.ST_PARTIAL_REVOLUTIONS],
+            "samples_ok": st[_k.ST_SAMPLES_OK],
+        }
 
     def reset(self) -> None:
         """Forget buffered bytes and the open revolution (after a reconnect); counters stay."""
-        self.framer.reset()
+        st = self._st
+        st[_k.ST_BASE] += st[_k.ST_PENDING]
+        st[_k.ST_PENDING] = 0
         self._held.clear()
-        self._last_end_byte = -1
-        self._rev_bytes = 0
-        self._clear_open(False)
-
-    def _clear_open(self, still_open: bool) -> None:
-        self._open = still_open
-        self._angles, self._dist = [], []
-        self._n_open = 0
-        self._packets_open = 0
+        st[_k.ST_LAST_END_BYTE] = self._last_end_byte = -1
+        st[_k.ST_REV_BYTES] = self._rev_bytes = 0
+        st[_k.ST_OPEN] = st[_k.ST_N_OPEN] = st[_k.ST_PACKETS_OPEN] = 0
 
     def flush(self) -> list[G4Revolution]:
         """Frame the bytes held by the lazy mode now."""
         data = bytes(self._held)
         self._held.clear()
-        return self._decode(data)
+        return self._decode(data, False) or []
 
     def feed(self, data: bytes) -> list[G4Revolution]:
         """Decode ``data``; return the revolutions it completed, oldest first."""
         self.bytes_fed += len(data)
         if self.lazy and self._rev_bytes:
-            self._held += data
-            if len(self._held) < self.lazy_max_bytes:
-                since_end = self.bytes_fed - self._last_end_byte
-                if since_end < self.lazy_fraction * self._rev_bytes:
+            held = self._held
+            held += data
+            if len(held) >= self.lazy_max_bytes:
+                revs = self._decode(bytes(held), False)
+            elif self.bytes_fed - self._last_end_byte < self.lazy_fraction * self._rev_bytes:
+                return []
+            else:
+                # Only a zero packet completes a revolution: until a complete candidate is there,
+                # framing would return nothing (so the revolutions come out at the same read).
+                revs = self._decode(bytes(held), True)
+                if revs is None:
                     return []
-                if not self._zero_packet_possible():
-                    return []
-            data = bytes(self._held)
-            self._held.clear()
-        return self._decode(data)
+            held.clear()
+            return revs or []
+        return self._decode(data, False) or []
 
-    def _zero_packet_possible(self) -> bool:
-        """Whether the bytes not yet framed (the framer's pending bytes, then the held ones) hold
-        a complete candidate zero packet: ``AA 55``, CT with bit 0 set, LSN 1..80 and all its
-        10 + 2 LSN bytes. Only a zero packet completes a revolution, so until one can be there
-        framing would return nothing (the lazy mode's revolutions come out at the same read)."""
-        pending = self.framer.pending
-        buf = pending + self._held if pending else self._held
-        n = len(buf)
-        return any(m.start() + PACKET_HEADER_LEN + 2 * buf[m.start() + 3] <= n for m in _ZERO_CANDIDATE.finditer(buf))
+    def _decode(self, data: bytes, gate: bool) -> list[G4Revolution] | None:
+        """One fused framing of the kept bytes + ``data``: the revolutions completed, or None
+        when ``gate`` found no complete zero-packet candidate (nothing framed)."""
+        buf = np.frombuffer(data, np.uint8)
+        args = (self._st, self._scratch, self._pk, self._open, self._out, self._revs, SECOND_LEVEL_TABLE_DEG)
+        n_rev = decode_revolutions(buf, gate, self._carry, *args)
+        if n_rev == _k.NEED_SPACE:
+            self._grow(int(self._st[_k.ST_PENDING]) + len(data))
+            args = (self._st, self._scratch, self._pk, self._open, self._out, self._revs, SECOND_LEVEL_TABLE_DEG)
+            n_rev = decode_revolutions(buf, gate, self._carry, *args)
+        if n_rev <= 0:
+            return None if n_rev == _k.NO_ZERO_PACKET else []
+        out, revs = self._out, self._revs[:n_rev].tolist()
+        self._last_end_byte = revs[-1][4]
+        self._rev_bytes = int(self._st[_k.ST_REV_BYTES])
+        return [
+            G4Revolution(
+                angles_deg=out[0, w : w + n].copy(),
+                distances_mm=out[1, w : w + n].copy(),
+                scan_frequency_hz=float(ct >> 1) / 10.0,  # §4: SF = (CT >> 1) / 10
+                n_packets=n_packets,
+                end_byte=end_byte,
+            )
+            for w, n, ct, n_packets, end_byte in revs
+        ]
 
-    def _decode(self, data: bytes) -> list[G4Revolution]:
-        batch = self.framer.feed(data)
-        if len(batch) == 0:
-            return []
-        angles, dist = packet_angles(batch)
-        self.samples_ok += len(dist)
-        zero = np.flatnonzero(batch.ct & 1)
-        out: list[G4Revolution] = []
-        start_pkt = 0
-        for z in zero.tolist():
-            self._append(angles, dist, batch, start_pkt, z)
-            if self._open:
-                freq = float(batch.ct[z] >> 1) / 10.0  # §4: SF = (CT >> 1) / 10
-                out.append(
-                    G4Revolution(
-                        angles_deg=np.concatenate(self._angles) if self._angles else np.zeros(0),
-                        distances_mm=np.concatenate(self._dist) if self._dist else np.zeros(0),
-                        scan_frequency_hz=freq,
-                        n_packets=self._packets_open,
-                        end_byte=int(batch.pos[z]) + PACKET_HEADER_LEN + 2 * int(batch.lsn[z]),
-                    )
-                )
-                self.revolutions += 1
-                end_byte = out[-1].end_byte
-                if self._last_end_byte >= 0:
-                    self._rev_bytes = end_byte - self._last_end_byte
-                self._last_end_byte = end_byte
-            elif self._n_open:
-                self.partial_revolutions += 1
-            self._clear_open(True)  # the zero packet starts the next revolution
-            start_pkt = z
-        self._append(angles, dist, batch, start_pkt, len(batch))
-        return out
-
-    def _append(self, angles: np.ndarray, dist: np.ndarray, batch: PacketBatch, p0: int, p1: int) -> None:
-        if p1 <= p0:
-            return
-        s0, s1 = int(batch.offsets[p0]), int(batch.offsets[p1])
-        self._angles.append(angles[s0:s1])
-        self._dist.append(dist[s0:s1])
-        self._n_open += s1 - s0
-        self._packets_open += p1 - p0
-        if self._n_open > self.max_revolution_samples:
-            if self._open:
-                self.revolutions_dropped += 1
-            self._clear_open(False)
+    def _grow(self, n: int) -> None:
+        """Buffers for a call over ``n`` bytes (kept + new), with room to spare."""
+        n = max(2 * n, 4096)
+        carry = np.empty(n, np.uint8)
+        pend = int(self._st[_k.ST_PENDING])
+        carry[:pend] = self._carry[:pend]
+        self._carry = carry
+        self._scratch = np.empty((2, n // 2 + 1))
+        self._pk = np.empty((4, n // (PACKET_HEADER_LEN + 2) + 1), np.int64)
+        self._revs = np.empty((n // (PACKET_HEADER_LEN + 2) + 1, 5), np.int64)
+        self._out = np.empty((2, self.max_revolution_samples + n // 2 + 1))
 
 
 # --------------------------------------------------------------------------------------------
@@ -720,18 +738,13 @@ def classify_ranges(ranges_m: np.ndarray, range_min_m: float, range_max_m: float
     return out
 
 
-_KEY_POS_INF = 1e30
-_KEY_NAN = 2e30
-_KEY_EMPTY = 3e30
-
-
 def _bin_keys(bins: np.ndarray, key: np.ndarray, n_bins: int) -> np.ndarray:
     """Smallest key per bin (preference: -1 = -inf < finite < +inf < nan < empty) -> ranges."""
-    out = np.full(n_bins, _KEY_EMPTY)
+    out = np.full(n_bins, KEY_EMPTY)
     np.minimum.at(out, bins, key)
     ranges = out.astype(np.float32)
-    ranges[out >= _KEY_NAN] = np.nan
-    ranges[out == _KEY_POS_INF] = np.inf
+    ranges[out >= KEY_NAN] = np.nan
+    ranges[out == KEY_POS_INF] = np.inf
     ranges[out == -1.0] = -np.inf
     return ranges
 
@@ -741,7 +754,7 @@ def bin_ranges(angles_ccw_rad: np.ndarray, ranges_m: np.ndarray, n_bins: int) ->
     angle_min, inc = scan_grid(n_bins)
     bins = np.rint((np.asarray(angles_ccw_rad, np.float64) - angle_min) / inc).astype(np.int64) % n_bins
     r = np.asarray(ranges_m, np.float64)
-    key = np.where(np.isnan(r), _KEY_NAN, np.where(r == np.inf, _KEY_POS_INF, np.where(r == -np.inf, -1.0, r)))
+    key = np.where(np.isnan(r), KEY_NAN, np.where(r == np.inf, KEY_POS_INF, np.where(r == -np.inf, -1.0, r)))
     return _bin_keys(bins, key, n_bins)
 
 
@@ -751,11 +764,9 @@ def revolution_to_ranges(rev: G4Revolution, n_bins: int, range_min_m: float, ran
     The G4 is clockwise positive (§1): the counter-clockwise bearing is -A, so with the grid of
     :func:`scan_grid` the bin of clockwise angle A (deg) is round((180 - A) * n / 360) mod n.
     Distance 0 (invalid) becomes ``nan``, beyond ``range_max_m`` ``+inf``, below ``range_min_m``
-    ``-inf``; the nearest return wins a bin (:func:`bin_ranges`).
+    ``-inf``; the nearest return wins a bin (:func:`bin_ranges`). One compiled pass
+    (``_g4_kernels.bin_revolution``, the numpy arithmetic element by element).
     """
-    bins = np.rint((180.0 - rev.angles_deg) * (n_bins / 360.0)).astype(np.int64) % n_bins
-    d_m = rev.distances_mm * 0.001
-    key = np.where(d_m > range_max_m, _KEY_POS_INF, d_m)
-    key[d_m < range_min_m] = -1.0
-    key[rev.distances_mm == 0] = _KEY_NAN
-    return _bin_keys(bins, key, n_bins)
+    angles = np.ascontiguousarray(rev.angles_deg, np.float64)
+    dist = np.ascontiguousarray(rev.distances_mm, np.float64)
+    return bin_revolution(angles, dist, int(n_bins), n_bins / 360.0, float(range_min_m), float(range_max_m))
