@@ -356,10 +356,14 @@ class G4Lidar(Lidar):
             1.0 / r.scan_frequency_hz if r.scan_frequency_hz > 0 else len(r.distances_mm) / cfg.sample_rate_hz
             for r in revs
         ]
-        # Revolutions completed in one read end one after the other: the last ends now.
-        t_end = t_now - float(np.sum(periods)) + np.cumsum(periods)
+        # Revolutions completed in one read end one after the other: the last ends now. (One
+        # revolution, the usual case: the same two float operations without numpy's overhead.)
+        if len(periods) == 1:
+            t_ends = [(t_now - periods[0]) + periods[0]]
+        else:
+            t_ends = (t_now - float(np.sum(periods)) + np.cumsum(periods)).tolist()
         scans = []
-        for rev, period, t1 in zip(revs, periods, t_end.tolist()):
+        for rev, period, t1 in zip(revs, periods, t_ends):
             t_s = max(t1 - period, np.nextafter(self._last_t_s, np.inf))
             self._last_t_s = t_s
             scans.append(

@@ -160,6 +160,8 @@ class G4Emulator:
 
     def poll(self, t_s: float) -> bytes:
         """Everything the device has sent by ``t_s``: pending answers, then due scan packets."""
+        if not self._out:  # the usual case while scanning: no answer pending
+            return self._scan_bytes(t_s) if self.scanning else b""
         out = bytes(self._out)
         self._out.clear()
         if self.scanning:
@@ -264,6 +266,10 @@ class G4Emulator:
         if t_s < self._scan_t0:
             return b""
         k_due = int(math.floor((t_s - self._scan_t0) * self._scan_fs + 1e-9)) + 1  # samples taken by t_s
+        if self._revs:  # most polls (e.g. the second of a driver's in_waiting + read): no packet complete yet
+            rev = self._revs[0]
+            if k_due < rev.ends_list[rev.sent]:
+                return b""
         out = []
         while True:
             if not self._revs:
