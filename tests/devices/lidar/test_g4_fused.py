@@ -319,3 +319,16 @@ def test_buffers_grow_for_a_big_read_and_keep_the_pending_bytes():
     dec = c.G4ScanDecoder(lazy=False)
     dec.feed(stream[:k])
     assert 0 < dec.pending_bytes < 170
+
+
+def test_bytearray_and_memoryview_reads_use_the_one_compiled_specialisation():
+    from pacavatar.devices.lidar._g4_kernels import decode_revolutions
+
+    stream = emulator_stream(6, 1.0)
+    want = c.G4ScanDecoder(lazy=False).feed(stream)
+    for data in (bytearray(stream), memoryview(stream)):
+        got = c.G4ScanDecoder(lazy=False).feed(data)  # type: ignore[arg-type]
+        assert len(got) == len(want) >= 6
+        for a, b in zip(got, want):
+            same_revolution(a, b)
+    assert len(decode_revolutions.signatures) == 1  # read-only uint8 only: no second compilation

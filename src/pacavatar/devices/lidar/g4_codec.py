@@ -678,6 +678,8 @@ class G4ScanDecoder:
     def _decode(self, data: bytes, gate: bool) -> list[G4Revolution] | None:
         """One fused framing of the kept bytes + ``data``: the revolutions completed, or None
         when ``gate`` found no complete zero-packet candidate (nothing framed)."""
+        if type(data) is not bytes:  # one compiled specialisation: read-only bytes
+            data = bytes(data)
         buf = np.frombuffer(data, np.uint8)
         args = (self._st, self._scratch, self._pk, self._open, self._out, self._revs, SECOND_LEVEL_TABLE_DEG)
         n_rev = decode_revolutions(buf, gate, self._carry, *args)
