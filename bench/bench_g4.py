@@ -277,6 +277,9 @@ def main(argv: list[str] | None = None) -> None:
             f"\nPyLidar3 decodes only CT == 0 packets ({non_zero:,} here) and splits reads on AA 55, so a "
             f"0x55AA sample or a read boundary costs the packet."
         )
+        peer_sps = rows[-1][2]
+        lazy_sps = next(sps for name, reads, sps, _, _ in rows if name.endswith("lazy") and reads.startswith("10 ms"))
+        print(f"pacavatar's lazy 10 ms row / PyLidar3 (6000 B reads), same run: {lazy_sps / peer_sps:.1f}x")
     sim_s = min(args.seconds, 20.0)
     cpu, body_cpu, scans, calls = lockstep_cost(sim_s, args.seed)
     ours = cpu - body_cpu
