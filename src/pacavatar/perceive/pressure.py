@@ -42,6 +42,9 @@ __all__ = [
 ]
 
 ADC_MAX = 4095
+_add_reduce = np.add.reduce  # what ndarray.sum() calls, without its Python-level wrapper
+_subtract = np.subtract
+_divide = np.divide
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +118,24 @@ class CogEstimator:
         self.set_mat_calibration(mat)
         self.operator = operator
 
+    @property
+    def operator(self) -> OperatorCalibration:
+        """The operator's calibration (frozen: its fields are read once, when it is set)."""
+        return self._operator
+
+    @operator.setter
+    def operator(self, operator: OperatorCalibration) -> None:
+        self._operator = operator
+        self._op_k = (
+            operator.neutral_x_m,
+            operator.neutral_y_m,
+            operator.range_right_m,
+            operator.range_left_m,
+            operator.range_forward_m,
+            operator.range_back_m,
+            operator.dead_zone,
+        )
+
     def set_mat_calibration(self, mat: MatCalibration) -> None:
         self.mat = mat
         self._off = np.asarray(mat.offsets, dtype=np.float64)
@@ -127,12 +148,13 @@ class CogEstimator:
 
         ``gain * counts_to_force(max(counts - offset, 0))`` with fewer numpy calls (this runs for
         every frame, 100 times a second): the clip to 0..4094 as two in-place bounds, and the
-        multiplications by a unit ``f_half`` or gain (exact) left out, so the same bits."""
-        c = np.asarray(counts, dtype=np.float64) - self._off
+        multiplications by a unit ``f_half`` or gain (exact) left out, so the same bits; the counts
+        go to float64 inside the subtraction (the same exact cast), the quotient into ``c``."""
+        c = _subtract(counts, self._off)
         np.maximum(c, 0.0, out=c)
         if self._divider:
             np.minimum(c, ADC_MAX - 1.0, out=c)
-            c = c / (ADC_MAX - c)
+            _divide(c, ADC_MAX - c, out=c)
         else:
             c = counts_to_force(c, self.mat.curve)  # linear, or an unknown curve's ValueError
         return c if self._unit_gain else self._gain * c
@@ -147,20 +169,33 @@ class CogEstimator:
         return float(xy[0]), float(xy[1]), total
 
     def estimate(self, frame: PressureFrame) -> CenterOfGravity:
-        x, y, total = self.raw_cog(frame.counts)
-        if not math.isfinite(x):
-            return CenterOfGravity(t_s=frame.t_s, x_m=0.0, y_m=0.0, total_load=total, valid=False)
-        op = self.operator
-        nx, ny = op.normalise(x, y)
-        return CenterOfGravity(
-            t_s=frame.t_s,
-            x_m=x,
-            y_m=y,
-            total_load=total,
-            nx=apply_dead_zone(nx, op.dead_zone),
-            ny=apply_dead_zone(ny, op.dead_zone),
-            valid=True,
-        )
+        """The frame's centre of gravity, normalised by the operator's calibration.
+
+        ``raw_cog``, ``OperatorCalibration.normalise`` and ``apply_dead_zone`` in one function
+        (this runs for every frame, 100 times a second): the same operations on the same floats in
+        the same order, so the same bits (tests/perceive/test_pressure_fast.py checks it against
+        the three), with fewer calls, the sum's ufunc reduce without ``ndarray.sum``'s wrapper,
+        and the division by the total on the two Python floats the product gives."""
+        load = self.loads(frame.counts)
+        total = float(_add_reduce(load))
+        if total >= self.mat.presence_threshold:
+            mx, my = (load @ self._pos).tolist()
+            x = mx / total
+            if math.isfinite(x):
+                y = my / total
+                x0, y0, r_right, r_left, r_fwd, r_back, dz = self._op_k
+                dx = x - x0
+                dy = y - y0
+                nx = dx / (r_right if dx >= 0 else r_left)
+                ny = dy / (r_fwd if dy >= 0 else r_back)
+                nx = min(1.0, max(-1.0, nx))
+                ny = min(1.0, max(-1.0, ny))
+                a = abs(nx)
+                nx = 0.0 if a <= dz else math.copysign((a - dz) / (1.0 - dz), nx)
+                a = abs(ny)
+                ny = 0.0 if a <= dz else math.copysign((a - dz) / (1.0 - dz), ny)
+                return CenterOfGravity(t_s=frame.t_s, x_m=x, y_m=y, total_load=total, nx=nx, ny=ny, valid=True)
+        return CenterOfGravity(t_s=frame.t_s, x_m=0.0, y_m=0.0, total_load=total, valid=False)
 
 
 @dataclass
