@@ -128,3 +128,40 @@ def test_an_unknown_curve_still_raises():
     est = CogEstimator(MatCalibration(curve="cubic"))
     with pytest.raises(ValueError, match="unknown force curve"):
         est.estimate(PressureFrame(t_s=0.0, seq=0, counts=np.full(16, 100, dtype=np.uint16)))
+
+
+def test_estimate_clips_like_min_max_for_every_float_the_lean_can_be():
+    # the clip to -1..1 is written as comparisons: the same value as min(1.0, max(-1.0, n)) for
+    # nan, infinities, signed zeros and the bounds themselves
+    inf = float("inf")
+    for neutral in (0.0, -0.0, 0.1, -0.1, inf, -inf, float("nan"), 1e300, -1e300):
+        op = OperatorCalibration(neutral_x_m=neutral, neutral_y_m=-neutral if neutral == neutral else neutral)
+        est = CogEstimator(MatCalibration(), op)
+        for counts in (np.full(16, 2000, dtype=np.uint16), np.arange(16, dtype=np.uint16) * 200):
+            frame = PressureFrame(t_s=0.5, seq=2, counts=counts)
+            assert _bits(est.estimate(frame)) == _bits(_reference_estimate(est, frame)), neutral
+
+
+@pytest.mark.parametrize("offset_range", [(0.0, 400.0), (-50.0, 10.0), (3000.0, 4098.0), (60000.0, 70000.0)])
+def test_the_lookup_table_gives_the_formula_for_every_uint16_count(offset_range):
+    rng = np.random.default_rng(11)
+    for gains in ((1.0,) * 16, tuple(rng.uniform(0.5, 2.0, 16))):
+        for curve in ("divider", "linear"):
+            est = CogEstimator(MatCalibration(offsets=tuple(rng.uniform(*offset_range, 16)), gains=gains, curve=curve))
+            assert est._table is not None
+            every = np.arange(1 << 16, dtype=np.uint16)
+            for k in range(0, 1 << 16, 4096):  # every count on every channel, 16 frames at a time
+                block = every[k : k + 4096].reshape(-1, 16)
+                for counts in np.concatenate([block, np.roll(block, 5, axis=1)]):
+                    got, want = est.loads(counts), _reference_loads(est, counts)
+                    assert got.tobytes() == want.tobytes(), (counts, est.mat.offsets)
+
+
+def test_loads_without_a_table_for_non_finite_offsets_and_other_inputs():
+    est = CogEstimator(MatCalibration(offsets=(float("inf"),) + (1.0,) * 15))
+    assert est._table is None
+    counts = np.arange(16, dtype=np.uint16) * 300
+    assert est.loads(counts).tobytes() == _reference_loads(est, counts).tobytes()
+    est = CogEstimator(MatCalibration(offsets=tuple(range(16))))
+    for other in (counts.astype(">u2"), counts.astype(np.int64), counts[::-1], counts.reshape(1, 16)):
+        assert est.loads(other).tobytes() == _reference_loads(est, other).tobytes()

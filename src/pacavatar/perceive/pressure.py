@@ -45,6 +45,10 @@ ADC_MAX = 4095
 _add_reduce = np.add.reduce  # what ndarray.sum() calls, without its Python-level wrapper
 _subtract = np.subtract
 _divide = np.divide
+_add = np.add
+_minimum = np.minimum
+_U16 = np.dtype(np.uint16)
+_SHAPE = (N_FSR,)
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,15 +146,27 @@ class CogEstimator:
         self._gain = np.asarray(mat.gains, dtype=np.float64)
         self._unit_gain = bool(np.all(self._gain == 1.0))
         self._divider = mat.curve == "divider"
+        self._table: np.ndarray | None = None
+        self._table_top: int | None = None
+        if mat.curve in ("divider", "linear") and self._off.shape == (N_FSR,) and np.all(np.isfinite(self._off)):
+            self._build_table()
 
-    def loads(self, counts: np.ndarray) -> np.ndarray:
-        """Calibrated load per channel (force units, >= 0).
+    def _build_table(self) -> None:
+        """The load of every count each channel can report, worked out once by :meth:`_formula_loads`
+        (the same operations on the same floats: a count is exactly its float). A count at or above
+        ``top`` loads channel k with the saturated value, ``gain_k * force(4094)``, as ``top`` does:
+        ``top - offset_k >= 4095`` for every k, so the clip to 4094 decides. (16 x ~4,500 floats
+        for offsets of a few hundred counts; uint16 counts above 65535 do not exist.)"""
+        top = ADC_MAX + 1 + max(0, math.ceil(float(self._off.max())))
+        n = min(top + 1, 1 << 16)  # entries 0..top, or one per uint16
+        every = np.broadcast_to(np.arange(n, dtype=np.float64)[:, None], (n, N_FSR))
+        table = np.ascontiguousarray(self._formula_loads(every).T)  # (16, n): channel k's row
+        self._table = table.reshape(-1)
+        self._table_base = np.arange(N_FSR, dtype=np.intp) * n
+        self._table_top = top if top < n else None  # None: every uint16 count has its own entry
 
-        ``gain * counts_to_force(max(counts - offset, 0))`` with fewer numpy calls (this runs for
-        every frame, 100 times a second): the clip to 0..4094 as two in-place bounds, and the
-        multiplications by a unit ``f_half`` or gain (exact) left out, so the same bits; the counts
-        go to float64 inside the subtraction (the same exact cast), the quotient into ``c``."""
-        c = _subtract(counts, self._off)
+    def _formula_loads(self, counts: np.ndarray) -> np.ndarray:
+        c: np.ndarray = _subtract(counts, self._off)  # the counts go to float64 inside the subtraction (an exact cast)
         np.maximum(c, 0.0, out=c)
         if self._divider:
             np.minimum(c, ADC_MAX - 1.0, out=c)
@@ -158,6 +174,21 @@ class CogEstimator:
         else:
             c = counts_to_force(c, self.mat.curve)  # linear, or an unknown curve's ValueError
         return c if self._unit_gain else self._gain * c
+
+    def loads(self, counts: np.ndarray) -> np.ndarray:
+        """Calibrated load per channel (force units, >= 0).
+
+        ``gain * counts_to_force(max(counts - offset, 0))`` with fewer numpy calls (this runs for
+        every frame, 100 times a second): the clip to 0..4094 as two in-place bounds, and the
+        multiplications by a unit ``f_half`` or gain (exact) left out, so the same bits. The
+        FSR16's (16,) uint16 counts are looked up in the table :meth:`_build_table` made of that
+        same formula (one index instead of four ufuncs; tests/perceive/test_pressure_fast.py)."""
+        table = self._table
+        if table is not None and type(counts) is np.ndarray and counts.dtype == _U16 and counts.shape == _SHAPE:
+            top = self._table_top
+            load: np.ndarray = table[_add(counts if top is None else _minimum(counts, top), self._table_base)]
+            return load
+        return self._formula_loads(counts)
 
     def raw_cog(self, counts: np.ndarray) -> tuple[float, float, float]:
         """(x_m, y_m, total_load) before the operator's calibration; x, y are nan when empty."""
@@ -188,8 +219,11 @@ class CogEstimator:
                 dy = y - y0
                 nx = dx / (r_right if dx >= 0 else r_left)
                 ny = dy / (r_fwd if dy >= 0 else r_back)
-                nx = min(1.0, max(-1.0, nx))
-                ny = min(1.0, max(-1.0, ny))
+                # min(1.0, max(-1.0, n)) as the builtins decide it (nan -> -1.0), without their calls
+                nx = nx if nx > -1.0 else -1.0
+                nx = nx if nx < 1.0 else 1.0
+                ny = ny if ny > -1.0 else -1.0
+                ny = ny if ny < 1.0 else 1.0
                 a = abs(nx)
                 nx = 0.0 if a <= dz else math.copysign((a - dz) / (1.0 - dz), nx)
                 a = abs(ny)
