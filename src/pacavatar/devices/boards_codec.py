@@ -163,12 +163,19 @@ def crc16_ccitt_false(data: bytes | bytearray | memoryview, crc: int = CRC16_INI
     return crc
 
 
+_crc_hqx = binascii.crc_hqx
+
+
 def crc16(data: bytes | bytearray | memoryview) -> int:
     """CRC-16/CCITT-FALSE of ``data``, fast path (CPython's table-driven C ``crc_hqx``)."""
-    return binascii.crc_hqx(data, CRC16_INIT)
+    return _crc_hqx(data, CRC16_INIT)
 
 
 # --- COBS --------------------------------------------------------------------------------------
+
+
+_CODE_BYTE: tuple[bytes, ...] = tuple(bytes((code,)) for code in range(256))
+"""``_CODE_BYTE[n]`` is the one-byte ``bytes`` of ``n`` (a COBS code byte, without building it)."""
 
 
 class CobsError(ValueError):
@@ -183,8 +190,11 @@ def cobs_encode(data: bytes | bytearray) -> bytes:
     more is first cut into 0xFF blocks (254 bytes, no zero after them). As in Cheshire & Baker's
     paper, a last run that ends exactly on a 0xFF block gets no empty ``0x01`` block after it.
     """
+    data = bytes(data)
+    if len(data) < 254:  # no run can fill a 0xFF block (every frame of boards.md): one join
+        return b"".join([_CODE_BYTE[len(run) + 1] + run for run in data.split(b"\x00")])
     out = bytearray()
-    runs = bytes(data).split(b"\x00")
+    runs = data.split(b"\x00")
     last = len(runs) - 1
     for i, run in enumerate(runs):
         while len(run) >= 254:
@@ -460,7 +470,8 @@ VIB8_ACCEPTS: frozenset[int] = frozenset({FrameType.GET_INFO, FrameType.START, F
 def encode_raw(frame_type: int, seq: int, payload: bytes = b"") -> bytes:
     """Build the wire bytes of one frame: COBS(type | seq | payload | crc16 LE) + 0x00."""
     body = bytes((frame_type & 0xFF, seq & 0xFF)) + payload
-    body += crc16(body).to_bytes(2, "little")
+    crc = _crc_hqx(body, CRC16_INIT)
+    body += bytes((crc & 0xFF, crc >> 8))  # little-endian
     return cobs_encode(body) + b"\x00"
 
 

@@ -25,6 +25,7 @@ from pacavatar.devices.boards_codec import (
     Info,
     StreamDecoder,
     encode_frame,
+    encode_raw,
 )
 
 __all__ = ["BoardEmulator", "BoardFaults"]
@@ -138,8 +139,9 @@ class BoardEmulator:
             wire = bytes(damaged)
         self._out += wire
 
-    def send_sample_wire(self, wire_of_seq) -> None:
-        """Send a streamed frame built by ``wire_of_seq(seq) -> bytes`` (hot path, faults applied)."""
+    def send_streamed(self, frame_type: int, payload: bytes) -> None:
+        """Send a streamed frame (type and payload bytes) with the board's next seq (hot path:
+        no typed frame is built; faults applied, ``skip_samples`` included)."""
         seq = self._seq
         self._seq = (seq + 1) & 0xFF
         faults = self.faults
@@ -148,7 +150,7 @@ class BoardEmulator:
         if faults.skip_samples > 0:
             faults.skip_samples -= 1
             return
-        wire = wire_of_seq(seq)
+        wire = encode_raw(frame_type, seq, payload)
         if faults.corrupt_frames > 0:
             faults.corrupt_frames -= 1
             damaged = bytearray(wire)

@@ -33,7 +33,7 @@ from pacavatar.devices.boards_codec import (
     StreamDecoder,
     encode_frame,
 )
-from pacavatar.devices.transport import SerialLike, open_port
+from pacavatar.devices.transport import MemoryPort, SerialLike, open_port
 
 __all__ = ["Backoff", "BoardConnection", "BoardLink", "LinkState"]
 
@@ -121,11 +121,16 @@ class BoardLink:
         port = self.port
         if port is None:
             return out
-        n = port.in_waiting
-        if n:
-            data = port.read(n)
-            if data:
+        if type(port) is MemoryPort:  # the lockstep session's port: what in_waiting + read give, in one pump
+            data = port.read_all()
+        else:
+            n = port.in_waiting
+            data = port.read(n) if n else b""
+        if data:
+            if out:
                 out += self.decoder.feed(data)
+            else:
+                out = self.decoder.feed(data)
         return out
 
     def request(self, cls: type[Frame], *fields, name: str | None = None) -> Frame:

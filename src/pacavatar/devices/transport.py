@@ -85,7 +85,8 @@ class MemoryPort:
         self.bytes_to_device = 0
         self.bytes_from_device = 0
 
-    def _pump(self) -> None:
+    def _poll(self) -> bytes:
+        """What the emulator has sent by now (tampered with, counted), not yet buffered."""
         if not self.is_open:
             raise OSError("MemoryPort is closed")
         out = self.emulator.poll(self.clock())
@@ -93,6 +94,11 @@ class MemoryPort:
             if self.tamper is not None:
                 out = self.tamper(out)
             self.bytes_from_device += len(out)
+        return out
+
+    def _pump(self) -> None:
+        out = self._poll()
+        if out:
             self._buf += out
 
     def write(self, data: bytes) -> int:
@@ -104,16 +110,26 @@ class MemoryPort:
         return len(data)
 
     def read(self, size: int = 1) -> bytes:
-        self._pump()
-        n = min(size, len(self._buf))
-        out = bytes(self._buf[:n])
-        del self._buf[:n]
+        out = self._poll()
+        buf = self._buf
+        if not buf and type(out) is bytes and len(out) <= size:
+            return out  # nothing was waiting and all of it fits: the emulator's bytes as they are
+        if out:
+            buf += out
+        n = min(size, len(buf))
+        out = bytes(buf[:n])
+        del buf[:n]
         return out
 
     def read_all(self) -> bytes:
-        self._pump()
-        out = bytes(self._buf)
-        self._buf.clear()
+        out = self._poll()
+        buf = self._buf
+        if not buf and type(out) is bytes:
+            return out
+        if out:
+            buf += out
+        out = bytes(buf)
+        buf.clear()
         return out
 
     @property

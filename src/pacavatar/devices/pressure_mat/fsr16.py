@@ -124,10 +124,11 @@ class FSR16Mat(PressureMat):
     def read(self) -> list[PressureFrame]:
         """PressureFrames received since the last call, oldest first. Non-blocking; never raises."""
         conn = self._conn
-        if conn.state == LinkState.CLOSED:
+        state = conn.state
+        if state == LinkState.CLOSED:
             return []
         now = self.clock.now()
-        if conn.state == LinkState.LOST:
+        if state == LinkState.LOST:
             if conn.due(now) and conn.try_reconnect(now, self._send_handshake):
                 self._rebase(now)
             return []
@@ -136,18 +137,21 @@ class FSR16Mat(PressureMat):
         except OSError as exc:
             conn.lose(now, f"read failed: {exc}")
             return []
+        out: list[PressureFrame] = []
         if frames:
             conn.received(now)
-        samples: list[Sample] = []
-        for f in frames:
-            if type(f) is Sample:
-                samples.append(f)
-            else:
-                self._control_frame(f, now)
-        out = self._to_pressure_frames(samples, now) if samples else []
-        if conn.handshake_overdue(now):
-            conn.lose(now, "no answer to the reconnect handshake")
-        elif conn.up and conn.silent_ms(now) > self.config.silence_timeout_ms:
+            samples = [f for f in frames if type(f) is Sample]
+            if len(samples) != len(frames):  # answers and errors, in the order they came
+                for f in frames:
+                    if type(f) is not Sample:
+                        self._control_frame(f, now)
+            if samples:
+                out = self._to_pressure_frames(samples, now)
+        state = conn.state
+        if state == LinkState.HANDSHAKE:
+            if conn.handshake_overdue(now):
+                conn.lose(now, "no answer to the reconnect handshake")
+        elif state == LinkState.UP and conn.silent_ms(now) > self.config.silence_timeout_ms:
             conn.lose(now, f"no data for {self.config.silence_timeout_ms} ms")
         return out
 
@@ -169,36 +173,40 @@ class FSR16Mat(PressureMat):
 
     def _to_pressure_frames(self, samples: list[Sample], now: float) -> list[PressureFrame]:
         # unwrap the u32 board time and the u8 seq
+        board_us, seq = self._board_us, self._seq
+        raw_board_us, raw_seq = self._raw_board_us, self._raw_seq
         unwrapped: list[int] = []
         seqs: list[int] = []
         for s in samples:
-            if self._raw_board_us is None:  # first frame of this connection
-                self._board_us = max(self._board_us + 1, self._board_epoch_us) if self._samples else s.board_time_us
-                self._seq += 1
+            if raw_board_us is None:  # first frame of this connection
+                board_us = max(board_us + 1, self._board_epoch_us) if self._samples else s.board_time_us
+                seq += 1
             else:
-                self._board_us += (s.board_time_us - self._raw_board_us) % BOARD_TIME_MOD
-                self._seq += (s.seq - self._raw_seq) % SEQ_MOD  # type: ignore[operator]
-            self._raw_board_us = s.board_time_us
-            self._raw_seq = s.seq
-            unwrapped.append(self._board_us)
-            seqs.append(self._seq)
+                board_us += (s.board_time_us - raw_board_us) % BOARD_TIME_MOD
+                seq += (s.seq - raw_seq) % SEQ_MOD  # type: ignore[operator]
+            raw_board_us = s.board_time_us
+            raw_seq = s.seq
+            unwrapped.append(board_us)
+            seqs.append(seq)
+        self._board_us, self._seq = board_us, seq
+        self._raw_board_us, self._raw_seq = raw_board_us, raw_seq
         # offset host - board: the smallest seen, allowed to rise by DRIFT_FOLLOW_PPM
-        last_board_s = unwrapped[-1] * 1e-6
-        candidate = now - last_board_s
-        if self._offset_s is None or candidate < self._offset_s:
-            self._offset_s = candidate
-        out: list[PressureFrame] = []
+        candidate = now - board_us * 1e-6
         offset = self._offset_s
+        if offset is None or candidate < offset:
+            offset = candidate
+        out: list[PressureFrame] = []
         last_t = self._last_t_s
         for s, b_us, seq in zip(samples, unwrapped, seqs):
             t_s = b_us * 1e-6 + offset
             if t_s < last_t:
                 t_s = last_t
             last_t = t_s
-            out.append(PressureFrame(t_s=t_s, seq=seq, counts=s.counts, board_time_us=b_us))
-        if len(samples) and self._samples:
-            span_s = (unwrapped[-1] - unwrapped[0]) * 1e-6 + 1.0 / self.config.rate_hz
-            self._offset_s = offset + span_s * DRIFT_FOLLOW_PPM * 1e-6
+            out.append(PressureFrame(t_s, seq, s.counts, b_us))
+        if self._samples:
+            span_s = (board_us - unwrapped[0]) * 1e-6 + 1.0 / self.config.rate_hz
+            offset = offset + span_s * DRIFT_FOLLOW_PPM * 1e-6
+        self._offset_s = offset
         self._last_t_s = last_t
         self._samples += len(samples)
         return out

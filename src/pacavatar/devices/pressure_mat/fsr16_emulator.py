@@ -25,7 +25,6 @@ from pacavatar.devices.boards_codec import (
     SetRate,
     Start,
     Stop,
-    encode_raw,
 )
 from pacavatar.devices.boards_emulator import BoardEmulator
 from pacavatar.devices.pressure_mat.body import PressureSource
@@ -117,10 +116,14 @@ class FSR16Emulator(BoardEmulator):
         if not self.streaming:
             return
         t_us = round(t_s * 1e6)
+        sample_us = self._next_us
+        if sample_us > t_us:
+            return
         counts_at = self.source.counts
-        while self._next_us <= t_us:
-            sample_us = self._next_us
-            payload = sample_payload((self.board_time0_us + sample_us) % BOARD_TIME_MOD, counts_at(sample_us * 1e-6))
-            self.send_sample_wire(lambda seq, payload=payload: encode_raw(_SAMPLE_TYPE, seq, payload))
+        send = self.send_streamed
+        while sample_us <= t_us:
+            board_us = (self.board_time0_us + sample_us) % BOARD_TIME_MOD
+            send(_SAMPLE_TYPE, sample_payload(board_us, counts_at(sample_us * 1e-6)))
             self.samples_sent += 1
-            self._next_us = sample_us + self._period_us
+            sample_us += self._period_us
+            self._next_us = sample_us
