@@ -92,8 +92,9 @@ class EncoderOdometry:
             self._history.clear()
             self._history.append((t_s, self._path_m, self._heading_rad))
             return self.odometry()
-        d_left_mm = wrap_int16(left_counts - self._left) * self.mm_per_count
-        d_right_mm = wrap_int16(right_counts - self._right) * self.mm_per_count
+        mm_per_count = self.mm_per_count
+        d_left_mm = (((left_counts - self._left + 32768) & 0xFFFF) - 32768) * mm_per_count  # wrap_int16, inline
+        d_right_mm = (((right_counts - self._right + 32768) & 0xFFFF) - 32768) * mm_per_count
         d_m = 0.5 * (d_right_mm + d_left_mm) / 1000.0
         d_theta = (d_right_mm - d_left_mm) / self.wheel_base_mm
         mid = self.theta_rad + 0.5 * d_theta
@@ -116,7 +117,7 @@ class EncoderOdometry:
         if t_s > t0:
             self.v_mps = (self._path_m - s0) / (t_s - t0)
             self.omega_radps = (self._heading_rad - h0) / (t_s - t0)
-        return self.odometry()
+        return Odometry(t_s, self.x_m, self.y_m, theta, self.v_mps, self.omega_radps)  # odometry(), inline
 
     def odometry(self) -> Odometry:
         return Odometry(

@@ -311,7 +311,15 @@ class Create2Base(MobileBase):
         """Events on rising edges and mode changes (the encoder counts go out in the state: the robot
         node integrates them, ``perceive/odometry.py``)."""
         prev = self._last
-        if prev is not None:
+        if prev is not None and (
+            # state_events finds nothing unless something is pressed, off the floor or the mode moved
+            st.mode != prev.mode
+            or st.bump_left
+            or st.bump_right
+            or st.wheel_drop_left
+            or st.wheel_drop_right
+            or any(st.cliffs)
+        ):
             for kind, detail, data in state_events(prev, st, rec.charging_sources or 0, self._initialising):
                 if kind == "base.mode_fell_to_passive":
                     log.warning("%s: %s", self.name, detail)
@@ -329,7 +337,7 @@ class Create2Base(MobileBase):
         """
         right, left = oi.clamp_pwm(cmd.right_pwm), oi.clamp_pwm(cmd.left_pwm)
         sent = cmd if (right, left) == (cmd.right_pwm, cmd.left_pwm) else WheelCommand(cmd.t_s, cmd.seq, right, left)
-        self._send(oi.encode_drive_pwm(right, left), motion=(right, left) != (0, 0))
+        self._send(oi.encode_drive_pwm_clamped(right, left), motion=(right, left) != (0, 0))
         return sent
 
     def drive_direct(self, right_mmps: int, left_mmps: int) -> tuple[int, int]:

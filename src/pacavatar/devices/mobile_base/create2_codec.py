@@ -61,6 +61,7 @@ __all__ = [
     "encode_drive",
     "encode_drive_direct",
     "encode_drive_pwm",
+    "encode_drive_pwm_clamped",
     "encode_frame",
     "encode_leds",
     "encode_motors",
@@ -234,6 +235,7 @@ def clamp_radius(radius_mm: int) -> int:
     return _clamp(radius_mm, -MAX_RADIUS_MM, MAX_RADIUS_MM)
 
 
+_DRIVE_PWM_OP = int(Opcode.DRIVE_PWM)
 _OP_I16_I16 = struct.Struct(">Bhh")  # the drive commands: opcode, two int16 big-endian (one pack per 20 ms command)
 
 
@@ -253,6 +255,11 @@ def encode_drive_direct(right_mmps: int, left_mmps: int) -> bytes:
 def encode_drive_pwm(right_pwm: int, left_pwm: int) -> bytes:
     """Drive PWM (146): RIGHT wheel first, then left, int16 BE, -255..255 (§3, §6)."""
     return _OP_I16_I16.pack(Opcode.DRIVE_PWM, clamp_pwm(right_pwm), clamp_pwm(left_pwm))
+
+
+def encode_drive_pwm_clamped(right_pwm: int, left_pwm: int) -> bytes:
+    """:func:`encode_drive_pwm` of PWMs already clamped (ints in -255..255: the clamp would keep them)."""
+    return _OP_I16_I16.pack(_DRIVE_PWM_OP, right_pwm, left_pwm)
 
 
 def encode_motors(
@@ -692,6 +699,8 @@ def encode_frame(ids: Sequence[int], values: Create2Sensors) -> bytes:
     return bytes(body)
 
 
+_BYTE: tuple[bytes, ...] = tuple(bytes((b,)) for b in range(256))
+
 _TEXT_RUN = re.compile(rb"[\x20-\x7e]{6,}")
 _PRINTABLE = bytes(range(0x20, 0x7F))
 _TEXT_LINE_MAX = 256  # characters kept of one stray text line (a banner line is ~50)
@@ -743,13 +752,33 @@ class FrameEncoder:
                 self._template.append(0)
                 self._positions.append((pos + 2, k))
         self._ranges = [_range(PACKETS[k + 7]) for _, k in self._positions]
+        # group 100 (or one list of 7..58 in order): the record's values follow [19][N][id] as they are
+        self._whole = (
+            len(self.ids) == 1
+            and self._positions == [(3 + k, k) for k in range(52)]
+            and self._template[2] == self.ids[0]
+        )
+        # the low 16 bits of Adler-32 are 1 + the byte sum while 255 * L < 65521 (see StreamDecoder)
+        self._fast_sum = 255 * self._struct.size < 65521
 
     @property
     def frame_len(self) -> int:
         return self._struct.size + 1
 
     def encode(self, values: Sequence[int | None]) -> bytes:
-        """The frame for ``values`` (a :class:`Create2Sensors` or any 52-long sequence)."""
+        """The frame for ``values`` (a :class:`Create2Sensors` or any 52-long sequence).
+
+        For group 100 the values are packed as they are when they all pack (ints in range: the
+        emulator's case); the general path below (``None`` as 0, saturation) gives the same bytes
+        then, and is taken for anything else."""
+        if self._whole and len(values) == 52:
+            try:
+                body = self._struct.pack(FRAME_HEADER, self.n_byte, self.ids[0], *values)
+            except struct.error:
+                pass
+            else:
+                total = (zlib.adler32(body) & 0xFFFF) - 1 if self._fast_sum else sum(body)
+                return body + _BYTE[-total & 0xFF]
         args = self._template[:]
         for pos, k in self._positions:
             args[pos] = values[k] or 0

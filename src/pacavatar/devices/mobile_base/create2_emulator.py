@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -76,6 +77,10 @@ _ACTUATOR_OPCODES = frozenset(
     }
 )
 """Commands that only act in Safe and Full (§3 'modes' column); ignored in Passive and Off."""
+_DRIVE_PWM = int(oi.Opcode.DRIVE_PWM)
+_SAFE_OR_FULL = (BaseMode.SAFE, BaseMode.FULL)
+_new_record = tuple.__new__
+_HH = struct.Struct(">hh")  # two int16 big-endian: the data of Drive, Drive Direct and Drive PWM
 
 
 def safe_mode_trip(phys: Create2Physical, right_cmd: float, left_cmd: float, radius_mm: int | None = None) -> str:
@@ -304,6 +309,13 @@ class Create2Emulator:
         self.commands += 1
         self._dirty = True
         self._last_cmd_t_s = t_s
+        if op == _DRIVE_PWM and self.mode in _SAFE_OR_FULL:  # the 50 Hz command: straight to its branch below
+            right, left = _HH.unpack(data)  # int16s: clamp_pwm's clamp, inline
+            right = -oi.MAX_PWM if right < -oi.MAX_PWM else (oi.MAX_PWM if right > oi.MAX_PWM else right)
+            left = -oi.MAX_PWM if left < -oi.MAX_PWM else (oi.MAX_PWM if left > oi.MAX_PWM else left)
+            self._right_cmd, self._left_cmd, self._radius_mm = right, left, None
+            self.body.drive_pwm(right, left)
+            return
         Op = oi.Opcode
         if op == Op.RESET:  # always: as if the battery were reinserted; goes to Off
             self._stop_motors()
@@ -441,59 +453,62 @@ class Create2Emulator:
         )
         cs = ph.cliff_signals
         lb = ph.light_bump_signals
-        return oi.Create2Sensors(
-            bumps,  # 7
-            int(ph.wall),  # 8
-            int(ph.cliff_left),  # 9
-            int(ph.cliff_front_left),  # 10
-            int(ph.cliff_front_right),  # 11
-            int(ph.cliff_right),  # 12
-            0,  # 13 virtual wall
-            0,  # 14 wheel overcurrents
-            0,  # 15 dirt detect
-            0,  # 16 unused
-            0,  # 17 IR omni
-            0,  # 18 buttons
-            distance,  # 19
-            angle,  # 20
-            ph.charging_state,  # 21
-            ph.voltage_mv,  # 22
-            ph.current_ma,  # 23
-            ph.temperature_c,  # 24
-            ph.battery_charge_mah,  # 25
-            ph.battery_capacity_mah,  # 26
-            ph.wall_signal,  # 27
-            cs[0],  # 28
-            cs[1],  # 29
-            cs[2],  # 30
-            cs[3],  # 31
-            0,  # 32
-            0,  # 33
-            ph.charging_sources,  # 34
-            int(self.mode),  # 35
-            self.song_number,  # 36
-            int(self._t_s < self._song_end_t_s),  # 37
-            len(self._stream_ids) if self._stream_on else 0,  # 38
-            self.requested_velocity_mmps,  # 39
-            self.requested_radius_mm,  # 40
-            self.requested_right_mmps,  # 41
-            self.requested_left_mmps,  # 42
-            oi.wrap_int16(left),  # 43
-            oi.wrap_int16(right),  # 44
-            ph.light_bumper,  # 45
-            lb[0],  # 46
-            lb[1],  # 47
-            lb[2],  # 48
-            lb[3],  # 49
-            lb[4],  # 50
-            lb[5],  # 51
-            0,  # 52 IR left
-            0,  # 53 IR right
-            ph.left_motor_current_ma,  # 54
-            ph.right_motor_current_ma,  # 55
-            0,  # 56 main brush
-            0,  # 57 side brush
-            ph.stasis,  # 58
+        return _new_record(  # Create2Sensors(...) without its keyword-capable __new__: the same tuple
+            oi.Create2Sensors,
+            (
+                bumps,  # 7
+                int(ph.wall),  # 8
+                int(ph.cliff_left),  # 9
+                int(ph.cliff_front_left),  # 10
+                int(ph.cliff_front_right),  # 11
+                int(ph.cliff_right),  # 12
+                0,  # 13 virtual wall
+                0,  # 14 wheel overcurrents
+                0,  # 15 dirt detect
+                0,  # 16 unused
+                0,  # 17 IR omni
+                0,  # 18 buttons
+                distance,  # 19
+                angle,  # 20
+                ph.charging_state,  # 21
+                ph.voltage_mv,  # 22
+                ph.current_ma,  # 23
+                ph.temperature_c,  # 24
+                ph.battery_charge_mah,  # 25
+                ph.battery_capacity_mah,  # 26
+                ph.wall_signal,  # 27
+                cs[0],  # 28
+                cs[1],  # 29
+                cs[2],  # 30
+                cs[3],  # 31
+                0,  # 32
+                0,  # 33
+                ph.charging_sources,  # 34
+                int(self.mode),  # 35
+                self.song_number,  # 36
+                int(self._t_s < self._song_end_t_s),  # 37
+                len(self._stream_ids) if self._stream_on else 0,  # 38
+                self.requested_velocity_mmps,  # 39
+                self.requested_radius_mm,  # 40
+                self.requested_right_mmps,  # 41
+                self.requested_left_mmps,  # 42
+                oi.wrap_int16(left),  # 43
+                oi.wrap_int16(right),  # 44
+                ph.light_bumper,  # 45
+                lb[0],  # 46
+                lb[1],  # 47
+                lb[2],  # 48
+                lb[3],  # 49
+                lb[4],  # 50
+                lb[5],  # 51
+                0,  # 52 IR left
+                0,  # 53 IR right
+                ph.left_motor_current_ma,  # 54
+                ph.right_motor_current_ma,  # 55
+                0,  # 56 main brush
+                0,  # 57 side brush
+                ph.stasis,  # 58
+            ),
         )
 
     def stats(self) -> dict[str, int]:
