@@ -42,6 +42,13 @@ __all__ = [
 ]
 
 ADC_MAX = 4095
+_add_reduce = np.add.reduce  # what ndarray.sum() calls, without its Python-level wrapper
+_subtract = np.subtract
+_divide = np.divide
+_add = np.add
+_minimum = np.minimum
+_U16 = np.dtype(np.uint16)
+_SHAPE = (N_FSR,)
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,27 +122,73 @@ class CogEstimator:
         self.set_mat_calibration(mat)
         self.operator = operator
 
+    @property
+    def operator(self) -> OperatorCalibration:
+        """The operator's calibration (frozen: its fields are read once, when it is set)."""
+        return self._operator
+
+    @operator.setter
+    def operator(self, operator: OperatorCalibration) -> None:
+        self._operator = operator
+        self._op_k = (
+            operator.neutral_x_m,
+            operator.neutral_y_m,
+            operator.range_right_m,
+            operator.range_left_m,
+            operator.range_forward_m,
+            operator.range_back_m,
+            operator.dead_zone,
+        )
+
     def set_mat_calibration(self, mat: MatCalibration) -> None:
         self.mat = mat
         self._off = np.asarray(mat.offsets, dtype=np.float64)
         self._gain = np.asarray(mat.gains, dtype=np.float64)
         self._unit_gain = bool(np.all(self._gain == 1.0))
         self._divider = mat.curve == "divider"
+        self._table: np.ndarray | None = None
+        self._table_top: int | None = None
+        if mat.curve in ("divider", "linear") and self._off.shape == (N_FSR,) and np.all(np.isfinite(self._off)):
+            self._build_table()
+
+    def _build_table(self) -> None:
+        """The load of every count each channel can report, worked out once by :meth:`_formula_loads`
+        (the same operations on the same floats: a count is exactly its float). A count at or above
+        ``top`` loads channel k with the saturated value, ``gain_k * force(4094)``, as ``top`` does:
+        ``top - offset_k >= 4095`` for every k, so the clip to 4094 decides. (16 x ~4,500 floats
+        for offsets of a few hundred counts; uint16 counts above 65535 do not exist.)"""
+        top = ADC_MAX + 1 + max(0, math.ceil(float(self._off.max())))
+        n = min(top + 1, 1 << 16)  # entries 0..top, or one per uint16
+        every = np.broadcast_to(np.arange(n, dtype=np.float64)[:, None], (n, N_FSR))
+        table = np.ascontiguousarray(self._formula_loads(every).T)  # (16, n): channel k's row
+        self._table = table.reshape(-1)
+        self._table_base = np.arange(N_FSR, dtype=np.intp) * n
+        self._table_top = top if top < n else None  # None: every uint16 count has its own entry
+
+    def _formula_loads(self, counts: np.ndarray) -> np.ndarray:
+        c: np.ndarray = _subtract(counts, self._off)  # the counts go to float64 inside the subtraction (an exact cast)
+        np.maximum(c, 0.0, out=c)
+        if self._divider:
+            np.minimum(c, ADC_MAX - 1.0, out=c)
+            _divide(c, ADC_MAX - c, out=c)
+        else:
+            c = counts_to_force(c, self.mat.curve)  # linear, or an unknown curve's ValueError
+        return c if self._unit_gain else self._gain * c
 
     def loads(self, counts: np.ndarray) -> np.ndarray:
         """Calibrated load per channel (force units, >= 0).
 
         ``gain * counts_to_force(max(counts - offset, 0))`` with fewer numpy calls (this runs for
         every frame, 100 times a second): the clip to 0..4094 as two in-place bounds, and the
-        multiplications by a unit ``f_half`` or gain (exact) left out, so the same bits."""
-        c = np.asarray(counts, dtype=np.float64) - self._off
-        np.maximum(c, 0.0, out=c)
-        if self._divider:
-            np.minimum(c, ADC_MAX - 1.0, out=c)
-            c = c / (ADC_MAX - c)
-        else:
-            c = counts_to_force(c, self.mat.curve)  # linear, or an unknown curve's ValueError
-        return c if self._unit_gain else self._gain * c
+        multiplications by a unit ``f_half`` or gain (exact) left out, so the same bits. The
+        FSR16's (16,) uint16 counts are looked up in the table :meth:`_build_table` made of that
+        same formula (one index instead of four ufuncs; tests/perceive/test_pressure_fast.py)."""
+        table = self._table
+        if table is not None and type(counts) is np.ndarray and counts.dtype == _U16 and counts.shape == _SHAPE:
+            top = self._table_top
+            load: np.ndarray = table[_add(counts if top is None else _minimum(counts, top), self._table_base)]
+            return load
+        return self._formula_loads(counts)
 
     def raw_cog(self, counts: np.ndarray) -> tuple[float, float, float]:
         """(x_m, y_m, total_load) before the operator's calibration; x, y are nan when empty."""
@@ -147,20 +200,36 @@ class CogEstimator:
         return float(xy[0]), float(xy[1]), total
 
     def estimate(self, frame: PressureFrame) -> CenterOfGravity:
-        x, y, total = self.raw_cog(frame.counts)
-        if not math.isfinite(x):
-            return CenterOfGravity(t_s=frame.t_s, x_m=0.0, y_m=0.0, total_load=total, valid=False)
-        op = self.operator
-        nx, ny = op.normalise(x, y)
-        return CenterOfGravity(
-            t_s=frame.t_s,
-            x_m=x,
-            y_m=y,
-            total_load=total,
-            nx=apply_dead_zone(nx, op.dead_zone),
-            ny=apply_dead_zone(ny, op.dead_zone),
-            valid=True,
-        )
+        """The frame's centre of gravity, normalised by the operator's calibration.
+
+        ``raw_cog``, ``OperatorCalibration.normalise`` and ``apply_dead_zone`` in one function
+        (this runs for every frame, 100 times a second): the same operations on the same floats in
+        the same order, so the same bits (tests/perceive/test_pressure_fast.py checks it against
+        the three), with fewer calls, the sum's ufunc reduce without ``ndarray.sum``'s wrapper,
+        and the division by the total on the two Python floats the product gives."""
+        load = self.loads(frame.counts)
+        total = float(_add_reduce(load))
+        if total >= self.mat.presence_threshold:
+            mx, my = (load @ self._pos).tolist()
+            x = mx / total
+            if math.isfinite(x):
+                y = my / total
+                x0, y0, r_right, r_left, r_fwd, r_back, dz = self._op_k
+                dx = x - x0
+                dy = y - y0
+                nx = dx / (r_right if dx >= 0 else r_left)
+                ny = dy / (r_fwd if dy >= 0 else r_back)
+                # min(1.0, max(-1.0, n)) as the builtins decide it (nan -> -1.0), without their calls
+                nx = nx if nx > -1.0 else -1.0
+                nx = nx if nx < 1.0 else 1.0
+                ny = ny if ny > -1.0 else -1.0
+                ny = ny if ny < 1.0 else 1.0
+                a = abs(nx)
+                nx = 0.0 if a <= dz else math.copysign((a - dz) / (1.0 - dz), nx)
+                a = abs(ny)
+                ny = 0.0 if a <= dz else math.copysign((a - dz) / (1.0 - dz), ny)
+                return CenterOfGravity(t_s=frame.t_s, x_m=x, y_m=y, total_load=total, nx=nx, ny=ny, valid=True)
+        return CenterOfGravity(t_s=frame.t_s, x_m=0.0, y_m=0.0, total_load=total, valid=False)
 
 
 @dataclass
