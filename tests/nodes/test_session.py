@@ -27,10 +27,14 @@ STREAMS = [
 ]
 
 
-def digest(path):
+def digest(path, until_s=None):
+    """Per topic, a hash of every message (its log time and bytes); only those logged before
+    ``until_s`` if given (the start of a longer recording, to compare with a shorter run)."""
     per = defaultdict(hashlib.sha256)
     with open(path, "rb") as fh:
         for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=True):
+            if until_s is not None and message.log_time >= until_s * 1e9:
+                continue
             h = per[channel.topic]
             h.update(message.log_time.to_bytes(8, "little"))
             h.update(message.data)
@@ -85,10 +89,16 @@ def test_same_seed_same_recording(tmp_path, short_run):
 
 
 def test_other_seed_other_recording(tmp_path, short_run):
+    # the first 6 s of each, so seed 6 needs no 38 s run of its own: a recording's start does not
+    # depend on its length (a 6 s run of seed 5 is the 38 s one's first 6 s, checked here, so
+    # a difference is the seed's)
     _, path_a = short_run
-    _, path_c = run(tmp_path, "c", duration_s=38.0, seed=6)
-    da, dc = digest(path_a), digest(path_c)
-    assert da[keys.mcap_topic(keys.MAT_PRESSURE)] != dc[keys.mcap_topic(keys.MAT_PRESSURE)]
+    _, path_b = run(tmp_path, "b", duration_s=6.0, seed=5)
+    _, path_c = run(tmp_path, "c", duration_s=6.0, seed=6)
+    da, db, dc = (digest(p, until_s=6.0) for p in (path_a, path_b, path_c))
+    assert db == da
+    mat = keys.mcap_topic(keys.MAT_PRESSURE)
+    assert mat in dc and da[mat] != dc[mat]
 
 
 def test_calibration_then_arming_then_motion(short_run):
