@@ -154,16 +154,30 @@ def _ep(scheme: str, port: int) -> str:
     return f"{scheme}/127.0.0.1:{port}"
 
 
-def _cannot_drive(robot: RobotThread, cfg: ZenohBusConfig, what: str) -> None:
-    """A peer connecting with ``cfg`` (``what``: how it is wrong) hears nothing from the robot and
-    cannot move its wheels."""
-    peer = Peer(cfg, "intruder")
-    try:
-        assert not peer.sync(1.5), f"the robot answered a peer with {what}"
-        peer.drive(1.0)
-    finally:
-        peer.close()
-    assert not robot.wheels.moved.is_set(), what
+def _none_can_drive(robot: RobotThread, attempts: list[tuple[ZenohBusConfig, str]]) -> None:
+    """A peer connecting with each ``cfg`` of ``attempts`` (``what``: how it is wrong) hears nothing
+    from the robot and cannot move its wheels. The peers try side by side: each gets its whole
+    1.5 s to hear the robot and then tries to drive for 1 s (each one's window, not their sum)."""
+    answered: dict[str, bool] = {}
+
+    def attempt(cfg: ZenohBusConfig, what: str) -> None:
+        peer = Peer(cfg, "intruder")
+        try:
+            answered[what] = peer.sync(1.5)
+            peer.drive(1.0)
+        finally:
+            peer.close()
+
+    threads = [threading.Thread(target=attempt, args=a, daemon=True) for a in attempts]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert all(not t.is_alive() for t in threads), "an intruder's peer did not finish"
+    assert sorted(answered) == sorted(what for _, what in attempts), answered  # each one tried
+    for what, heard in answered.items():
+        assert not heard, f"the robot answered a peer with {what}"
+    assert not robot.wheels.moved.is_set(), " or ".join(answered)
 
 
 def _drives(robot: RobotThread, cfg: ZenohBusConfig, name: str = "operator@test") -> None:
@@ -202,13 +216,13 @@ def test_usrpwd_only_the_operator_identity_can_drive(tmp_path: Path) -> None:
     robot, users = _usrpwd_robot(tmp_path, port)
     ep = (_ep("tcp", port),)
     try:
-        for kw, what in [
+        attempts = [
             ({}, "no credentials"),
             ({"user": "operator", "password": "wrong"}, "a wrong password"),
             ({"user": "robot", "password": users["robot"]}, "the robot's own credentials"),
             ({"user": "clinician", "password": users["clinician"]}, "a user not among the robot's peers"),
-        ]:
-            _cannot_drive(robot, ZenohBusConfig(connect=ep, **kw), what)
+        ]
+        _none_can_drive(robot, [(ZenohBusConfig(connect=ep, **kw), what) for kw, what in attempts])
         assert robot.runner.counters["commands_rx"] == 0 and robot.lease()["counters"]["granted"] == 0
         # the right password does drive it (the test could fail)
         _drives(robot, ZenohBusConfig(connect=ep, user="operator", password=users["operator"]))
@@ -248,8 +262,7 @@ def test_mutual_tls_only_the_operator_certificate_can_drive(tmp_path: Path) -> N
                 "the robot's own key",
             ),
         ]
-        for cfg, what in attempts:
-            _cannot_drive(robot, cfg, what)
+        _none_can_drive(robot, attempts)
         assert robot.runner.counters["commands_rx"] == 0
         cert, key = paths.certs["operator"]
         _drives(robot, ZenohBusConfig(connect=ep, tls_root_ca_path=ca, tls_cert_path=str(cert), tls_key_path=str(key)))
