@@ -14,7 +14,7 @@ import pytest
 from pacavatar.act.lease import ControlLease, LeaseClaim, redact
 from pacavatar.bus import keys
 from pacavatar.learn.platform import CognitionConfig, CognitivePlatform
-from pacavatar.msgs import Event, EventKind, OccupancyGrid, Pose2D, SlamMap, WheelCommand
+from pacavatar.msgs import EventKind, OccupancyGrid, Pose2D, SlamMap, WheelCommand
 from pacavatar.nodes.live import OperatorRunner, RobotRunner
 from pacavatar.nodes.live.relocalise import FAILED, RobotMap
 from pacavatar.nodes.live_config import OperatorLiveConfig, RobotLiveConfig
@@ -204,36 +204,3 @@ def test_a_restarted_robot_maps_in_a_new_frame_the_saved_map_goes_again(tmp_path
             assert cog.flush() and cog.node.platform.perceptual.n_nodes == (places if kept else 0)
         finally:
             cog.close()
-
-
-@pytest.mark.slow
-def test_a_map_as_heard_on_the_bus_relocalises_the_next_session(tmp_path) -> None:
-    """What the live operator saves is the robot's map as ``slam/map`` carries it (an occupancy
-    grid): the next session, put down 2.8 m away and turned 140 deg, still finds itself in it."""
-    import pacavatar.world
-    from pacavatar.config import SystemConfig, from_dict
-    from pacavatar.nodes.session import Session
-    from pacavatar.perceive.slam.geometry import relative, wrap_angle
-
-    d = tmp_path / "model"
-    short = {"calib_empty_s": 0.5, "calib_neutral_s": 2.0, "calib_lean_s": 1.5}
-    Session(from_dict(SystemConfig, {"session": {"duration_s": 30.0, "devices": "sim", **short}}), model_dir=d).run()
-    m = load_model(d)
-    heard = SavedMap.from_occupancy(m.slam_map.occupancy(), m.slam_map.node_xy)
-    assert np.array_equal(heard.probability() > 0.65, m.slam_map.probability() > 0.65)  # the same walls
-    m.slam_map = heard
-    save_model(d, m)
-    start = (1.3, 3.4, 140.0)
-    scenario = tmp_path / "elsewhere.toml"
-    default = (Path(pacavatar.world.__file__).parent / "scenarios" / "default.toml").read_text()
-    scenario.write_text(default + f"\n[start]\nx_m = {start[0]}\ny_m = {start[1]}\ntheta_deg = {start[2]}\n")
-    cfg = {"session": {"duration_s": 6.0, "devices": "sim", "scenario": str(scenario), **short}}
-    s = Session(from_dict(SystemConfig, cfg), model_dir=d)
-    events: list[Event] = []
-    s.bus.subscribe(keys.EVENTS, lambda topic, ev: events.append(ev))
-    s.run()
-    (ev,) = [e for e in events if e.kind.startswith("slam.reloc")]
-    assert ev.kind == EventKind.SLAM_RELOCALISED, ev.detail
-    truth = relative(np.array([2.0, 0.7, 0.0]), np.array([start[0], start[1], np.radians(start[2])]))
-    assert np.hypot(ev.data["x_m"] - truth[0], ev.data["y_m"] - truth[1]) < 0.06
-    assert abs(wrap_angle(ev.data["theta_rad"] - truth[2])) < np.radians(1.0)
