@@ -217,7 +217,7 @@ class FakeTobiiSdk(types.ModuleType):
         return int(time.monotonic() * 1e6)
 
 
-@pytest.mark.slow  # a short run of the program per source, ~4 s each
+@pytest.mark.slow  # a short run of the program per source, ~2 s each (~150 samples of the 20 asked)
 @pytest.mark.parametrize("kind", ["sim", "mouse", "websocket", "tobii"])
 def test_each_gaze_source_reaches_the_bus(kind: str, monkeypatch) -> None:
     display = "127.0.0.1:0" if kind == "mouse" else ""  # the pointer is on the display's page
@@ -252,7 +252,7 @@ def test_each_gaze_source_reaches_the_bus(kind: str, monkeypatch) -> None:
         monkeypatch.setitem(sys.modules, "tobii_research", FakeTobiiSdk())
         expect = (0.25, 0.75)
     try:
-        op, seen = run_for(cfg, 4.0, during)
+        op, seen = run_for(cfg, 2.0, during)
     finally:
         if server is not None:
             server.shutdown()
