@@ -35,18 +35,27 @@ SRC = str(Path(__file__).resolve().parents[2] / "src")
 QUICK = SessionConfig(run_cognition=False, calib_script="adaptive")
 
 
-def run_for(cfg: OperatorLiveConfig, seconds: float, during: Callable[[OperatorRunner], None] | None = None):
+def run_for(
+    cfg: OperatorLiveConfig,
+    seconds: float,
+    during: Callable[[OperatorRunner], None] | None = None,
+    stop_after_during: bool = False,
+):
     """Build and run the operator program for ``seconds`` (its own thread); the runner and what
-    it published or received (``_seen``)."""
+    it published or received (``_seen``). ``stop_after_during``: stop it (as Ctrl-C does) once
+    ``during`` has returned, ``seconds`` being then only the longest it may take."""
     op = OperatorRunner(replace(cfg, duration_s=seconds))
     op.build()
     seen: list[tuple[str, object]] = []
     inner = op._seen
     op._seen = lambda topic, msg: (seen.append((topic, msg)), inner(topic, msg))[-1]  # type: ignore[method-assign]
-    t = threading.Thread(target=op.run, daemon=True)
+    stop = threading.Event()
+    t = threading.Thread(target=op.run, args=(stop,), daemon=True)
     t.start()
     if during is not None:
         during(op)
+        if stop_after_during:
+            stop.set()
     t.join(timeout=seconds + 120)  # start-up and shut-down are slow on a loaded machine
     assert not t.is_alive(), "the operator program did not finish"
     return op, seen
@@ -141,7 +150,7 @@ def test_a_bad_zero_file_is_refused_before_anything_starts(tmp_path: Path) -> No
         check_files(OperatorLiveConfig(http="", mattress_zero_redo=True))
 
 
-@pytest.mark.slow  # the calibration advanced by "next" on the wall clock, ~6 s
+@pytest.mark.slow  # the calibration advanced by "next" on the wall clock, ~4 s
 def test_next_from_the_display_ends_each_phase(tmp_path: Path) -> None:
     token = tmp_path / "token"
     cfg = OperatorLiveConfig(
@@ -171,7 +180,7 @@ def test_next_from_the_display_ends_each_phase(tmp_path: Path) -> None:
             assert op.hub.request_next("test")  # the display's "ready/next" (the hub's on_next)
         wait_for(lambda: op.node.calibration is not None, 10.0, "the calibration")
 
-    op, _ = run_for(cfg, 8.0, during=press_next)
+    op, _ = run_for(cfg, 30.0, during=press_next, stop_after_during=True)  # ~4 s: stopped once calibrated
     assert op.side.script.ended_by == [(p, "next") for p in ("neutral", "forward", "back", "left", "right")]
     assert op.next_requests["accepted"] == 5
 
