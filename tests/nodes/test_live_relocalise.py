@@ -25,7 +25,7 @@ from pacavatar.nodes.session import Session
 from pacavatar.perceive.slam.mapfile import SavedMap
 from pacavatar.perceive.slam.relocalise import GlobalLocaliser, RelocaliseConfig
 
-SHORT_CALIBRATION = (  # the live operator's calibration in one short round (~10 s), so an 18 s run drives
+SHORT_CALIBRATION = (  # the live operator's calibration in one short round (~10 s), so a 15 s run drives
     "[operator.session]\ncalib_empty_s = 0.5\ncalib_neutral_s = 2.0\ncalib_lean_s = 2.0\ncalib_lean_holds = 1\n"
 )
 
@@ -169,7 +169,7 @@ def test_live_operator_with_a_model_relocalises_the_robot_and_its_cognition_hear
     out = tmp_path / "run"
     res = run_live_demo(
         out,
-        duration_s=18.0,
+        duration_s=15.0,
         extra_operator=("--config", str(cfg), "--model", str(d), "--gaze", "sim"),
         extra_robot=("--camera", "none"),
     )
@@ -250,7 +250,7 @@ def test_live_robot_not_localised_gives_the_operators_cognition_a_fresh_perceptu
     out = tmp_path / "run"
     res = run_live_demo(
         out,
-        duration_s=18.0,
+        duration_s=15.0,
         extra_operator=("--config", str(cfg), "--model", str(d)),
         extra_robot=("--camera", "none"),
     )
