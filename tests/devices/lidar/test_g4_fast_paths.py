@@ -49,3 +49,49 @@ def test_driver_scans_are_stamped_one_period_before_the_read():
     assert len(stamps) >= 6
     for t_read, t_s, period in stamps[1:]:
         assert t_s == (t_read - period) + period - period
+
+
+class _PlainPort:
+    """A serial-like wrapper of a MemoryPort that is not one: the driver's general in_waiting + read."""
+
+    def __init__(self, port: MemoryPort) -> None:
+        self._p = port
+        self.is_open = True
+
+    @property
+    def in_waiting(self) -> int:
+        return self._p.in_waiting
+
+    def read(self, size: int = 1) -> bytes:
+        return self._p.read(size)
+
+    def write(self, data: bytes) -> int:
+        return self._p.write(data)
+
+
+class _CountingEmulator(G4Emulator):
+    polls = 0
+
+    def poll(self, t_s: float) -> bytes:
+        self.polls += 1
+        return super().poll(t_s)
+
+
+def test_memory_port_read_all_gives_the_scans_of_in_waiting_and_read_with_one_poll():
+    runs = {}
+    for plain in (False, True):
+        clock = SimClock()
+        em = _CountingEmulator(StaticRoomBody(noise_std_m=0.003, seed=4), seed=4)
+        em.faults.drop_packet_every = 41
+        port = MemoryPort(em, clock.now)
+        lidar = G4Lidar(_PlainPort(port) if plain else port, G4Config(stop_settle_ms=1), clock=clock.now)
+        lidar.connect()
+        polls0, scans = em.polls, []
+        for _ in range(150):
+            clock.advance(0.02)
+            scans += lidar.read()
+        runs[plain] = scans, lidar.stats(), em.polls - polls0
+    (a, sa, pa), (b, sb, pb) = runs[False], runs[True]
+    assert len(a) == len(b) >= 18 and sa == sb and sa["packets_ok"] > 0
+    assert [(s.t_s, s.ranges_m.tobytes()) for s in a] == [(s.t_s, s.ranges_m.tobytes()) for s in b]
+    assert (pa, pb) == (150, 300)

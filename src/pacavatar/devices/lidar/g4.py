@@ -48,7 +48,7 @@ from pacavatar.devices.lidar.g4_codec import (
     revolution_to_ranges,
     scan_grid,
 )
-from pacavatar.devices.transport import SerialLike, open_port
+from pacavatar.devices.transport import MemoryPort, SerialLike, open_port
 from pacavatar.msgs import LaserScan
 
 __all__ = ["G4Config", "G4Lidar"]
@@ -232,8 +232,10 @@ class G4Lidar(Lidar):
     def _read_available(self) -> bytes:
         port = self._port
         assert port is not None
+        if isinstance(port, MemoryPort):  # the same bytes with one poll of the emulator instead of two
+            return port.read_all()
         n = port.in_waiting
-        return port.read(n if n > 0 else 1)
+        return port.read(n if n > 0 else 1)  # read(1) on an empty line: how pyserial notices a vanished port
 
     def _write(self, cmd: int | str) -> None:
         assert self._port is not None
