@@ -1,4 +1,4 @@
-"""The fused G4 decoder (``_g4_kernels.decode_revolutions``) and the binning against the
+"""The fused G4 decoder (``_g4_kernels.decode_revolutions``) and the compiled binning against the
 decoder and binning of 3c207df (kept here verbatim as the reference): the same revolutions bit
 for bit, in the same reads, and the same counters after every read, on the emulator's stream and
 on corrupted streams (byte flips, truncations, 0x55AA inside samples, inserted garbage, dropped
@@ -155,9 +155,9 @@ def old_ranges(rev: c.G4Revolution, n_bins: int, range_min_m: float, range_max_m
     """The numpy binning of 3c207df."""
     bins = np.rint((180.0 - rev.angles_deg) * (n_bins / 360.0)).astype(np.int64) % n_bins
     d_m = rev.distances_mm * 0.001
-    key = np.where(d_m > range_max_m, c._KEY_POS_INF, d_m)
+    key = np.where(d_m > range_max_m, c.KEY_POS_INF, d_m)
     key[d_m < range_min_m] = -1.0
-    key[rev.distances_mm == 0] = c._KEY_NAN
+    key[rev.distances_mm == 0] = c.KEY_NAN
     return c._bin_keys(bins, key, n_bins)
 
 

@@ -1,4 +1,4 @@
-"""Numba kernels of the G4 host side (framer, fused decoder) and of its emulator.
+"""Numba kernels of the G4 host side (framer, fused decoder, binning) and of its emulator.
 
 The numpy framer finds every candidate header at once and resolves their acceptance with about
 twenty array operations per call; on the few hundred bytes a 10 ms driver read brings, their fixed
@@ -15,6 +15,10 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "KEY_EMPTY",
+    "KEY_NAN",
+    "KEY_POS_INF",
+    "bin_revolution",
     "decode_revolutions",
     "fixed_point_step",
     "frame_packets",
@@ -338,6 +342,45 @@ def decode_revolutions(data, gate, carry, st, scratch, pk, opn, out, revs, secon
     if m > start:
         _append_open(st, opn, scratch, pk[3, start], ns, m - start)
     return n_rev
+
+
+KEY_POS_INF = 1e30
+KEY_NAN = 2e30
+KEY_EMPTY = 3e30
+"""Bin keys of ``g4_codec``'s nearest-return rule: -1 = -inf < finite < +inf < nan < empty."""
+
+
+@njit(cache=True, nogil=True)
+def bin_revolution(angles_deg, distances_mm, n_bins, bins_per_deg, range_min_m, range_max_m):  # pragma: no cover
+    """``g4_codec.revolution_to_ranges`` in one pass, its numpy arithmetic element by element:
+    bin ``rint((180 - A) * bins_per_deg) mod n_bins``; key ``D * 0.001`` m, ``KEY_POS_INF``
+    beyond ``range_max_m``, -1 below ``range_min_m``, ``KEY_NAN`` for D = 0; the smallest key per
+    bin, as float32 with the keys turned into nan / +inf / -inf (an empty bin is nan)."""
+    keys = np.full(n_bins, KEY_EMPTY)
+    for k in range(angles_deg.shape[0]):
+        b = np.int64(np.rint((180.0 - angles_deg[k]) * bins_per_deg)) % n_bins
+        d = distances_mm[k]
+        key = d * 0.001
+        if key > range_max_m:
+            key = KEY_POS_INF
+        if d * 0.001 < range_min_m:
+            key = -1.0
+        if d == 0:
+            key = KEY_NAN
+        if key < keys[b]:
+            keys[b] = key
+    ranges = np.empty(n_bins, np.float32)
+    for b in range(n_bins):
+        key = keys[b]
+        if key >= KEY_NAN:
+            ranges[b] = np.nan
+        elif key == KEY_POS_INF:
+            ranges[b] = np.inf
+        elif key == -1.0:
+            ranges[b] = -np.inf
+        else:
+            ranges[b] = np.float32(key)
+    return ranges
 
 
 @njit(cache=True, nogil=True)

@@ -38,6 +38,10 @@ import numpy as np
 
 from pacavatar.devices.lidar import _g4_kernels as _k
 from pacavatar.devices.lidar._g4_kernels import (
+    KEY_EMPTY,
+    KEY_NAN,
+    KEY_POS_INF,
+    bin_revolution,
     decode_revolutions,
     frame_packets,
     sample_angles,
@@ -736,18 +740,13 @@ def classify_ranges(ranges_m: np.ndarray, range_min_m: float, range_max_m: float
     return out
 
 
-_KEY_POS_INF = 1e30
-_KEY_NAN = 2e30
-_KEY_EMPTY = 3e30
-
-
 def _bin_keys(bins: np.ndarray, key: np.ndarray, n_bins: int) -> np.ndarray:
     """Smallest key per bin (preference: -1 = -inf < finite < +inf < nan < empty) -> ranges."""
-    out = np.full(n_bins, _KEY_EMPTY)
+    out = np.full(n_bins, KEY_EMPTY)
     np.minimum.at(out, bins, key)
     ranges = out.astype(np.float32)
-    ranges[out >= _KEY_NAN] = np.nan
-    ranges[out == _KEY_POS_INF] = np.inf
+    ranges[out >= KEY_NAN] = np.nan
+    ranges[out == KEY_POS_INF] = np.inf
     ranges[out == -1.0] = -np.inf
     return ranges
 
@@ -757,7 +756,7 @@ def bin_ranges(angles_ccw_rad: np.ndarray, ranges_m: np.ndarray, n_bins: int) ->
     angle_min, inc = scan_grid(n_bins)
     bins = np.rint((np.asarray(angles_ccw_rad, np.float64) - angle_min) / inc).astype(np.int64) % n_bins
     r = np.asarray(ranges_m, np.float64)
-    key = np.where(np.isnan(r), _KEY_NAN, np.where(r == np.inf, _KEY_POS_INF, np.where(r == -np.inf, -1.0, r)))
+    key = np.where(np.isnan(r), KEY_NAN, np.where(r == np.inf, KEY_POS_INF, np.where(r == -np.inf, -1.0, r)))
     return _bin_keys(bins, key, n_bins)
 
 
@@ -767,11 +766,9 @@ def revolution_to_ranges(rev: G4Revolution, n_bins: int, range_min_m: float, ran
     The G4 is clockwise positive (§1): the counter-clockwise bearing is -A, so with the grid of
     :func:`scan_grid` the bin of clockwise angle A (deg) is round((180 - A) * n / 360) mod n.
     Distance 0 (invalid) becomes ``nan``, beyond ``range_max_m`` ``+inf``, below ``range_min_m``
-    ``-inf``; the nearest return wins a bin (:func:`bin_ranges`).
+    ``-inf``; the nearest return wins a bin (:func:`bin_ranges`). One compiled pass
+    (``_g4_kernels.bin_revolution``, the numpy arithmetic element by element).
     """
-    bins = np.rint((180.0 - rev.angles_deg) * (n_bins / 360.0)).astype(np.int64) % n_bins
-    d_m = rev.distances_mm * 0.001
-    key = np.where(d_m > range_max_m, _KEY_POS_INF, d_m)
-    key[d_m < range_min_m] = -1.0
-    key[rev.distances_mm == 0] = _KEY_NAN
-    return _bin_keys(bins, key, n_bins)
+    angles = np.ascontiguousarray(rev.angles_deg, np.float64)
+    dist = np.ascontiguousarray(rev.distances_mm, np.float64)
+    return bin_revolution(angles, dist, int(n_bins), n_bins / 360.0, float(range_min_m), float(range_max_m))
