@@ -7,6 +7,11 @@ right, exactly as §5's reference decoder with the checklist's change does: at `
 (1..80) and the FSA/LSA check bits, wait for 10 + 2 LSN bytes, verify the XOR; accept and jump
 past the packet, or on any failure skip one byte. Same packets, same counters, same bytes kept
 for the next call as the numpy version (tests/devices/lidar compare them on corrupted streams).
+
+``decode_revolutions`` is what ``G4ScanDecoder`` runs: the same framing fused with the angles of
+``sample_angles`` and the split into revolutions, its state in arrays, so a driver's read costs
+one compiled call and no Python object per packet; ``bin_revolution`` is ``revolution_to_ranges``.
+Both keep the numpy versions' arithmetic (tests/devices/lidar/test_g4_fused.py: bit for bit).
 """
 
 from __future__ import annotations
