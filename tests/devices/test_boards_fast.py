@@ -354,3 +354,27 @@ def test_memory_port_reads_give_the_old_bytes():
     new.close()
     with pytest.raises(OSError, match="closed"):
         new.read_all()
+
+
+def test_set_vibration_payload_gives_the_old_bytes():
+    def old_payload(f: bc.SetVibration) -> bytes:
+        return bytes(int(v) & 0xFF for v in f.intensities) + (f.ttl_ms & 0xFFFF).to_bytes(2, "little")
+
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        levels = rng.integers(-300, 600, 8)
+        for intensities in (
+            tuple(int(v) for v in np.clip(levels, 0, 255)),
+            tuple(int(v) for v in levels),  # out of 0..255: masked as before
+            tuple(float(v) + 0.7 for v in levels),
+            tuple(np.clip(levels, 0, 255).astype(np.uint8)),
+            tuple(bool(v % 2) for v in levels),
+            np.clip(levels, 0, 255).astype(np.uint8),
+            levels.astype(np.int64),  # an array: its values, not its raw bytes
+            [int(v) for v in np.clip(levels, 0, 255)],
+            bytes(np.clip(levels, 0, 255).astype(np.uint8)),
+        ):
+            f = bc.SetVibration(1, intensities, int(rng.integers(0, 70000)))  # type: ignore[arg-type]
+            assert f.payload() == old_payload(f)
+    with pytest.raises(ValueError):
+        bc.SetVibration(1, ("a",) * 8).payload()

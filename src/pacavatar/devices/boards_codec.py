@@ -406,7 +406,15 @@ class SetVibration(Frame):
     def payload(self) -> bytes:
         if len(self.intensities) != N_BELT_MOTORS:
             raise ValueError(f"SET_VIBRATION needs {N_BELT_MOTORS} intensities")
-        return bytes(int(v) & 0xFF for v in self.intensities) + (self.ttl_ms & 0xFFFF).to_bytes(2, "little")
+        levels = None
+        if type(self.intensities) is tuple:  # of ints in 0..255 (the driver's clipped pattern): bytes() as they are
+            try:
+                levels = bytes(self.intensities)
+            except (TypeError, ValueError):
+                pass
+        if levels is None:
+            levels = bytes(int(v) & 0xFF for v in self.intensities)
+        return levels + (self.ttl_ms & 0xFFFF).to_bytes(2, "little")
 
     @classmethod
     def from_payload(cls, seq: int, payload: bytes) -> SetVibration:
