@@ -430,7 +430,10 @@ class Patient:
         ts = p.sway_time_constant_s
         a = math.exp(-dt / ts)
         sx, sy = self._sway.tolist()
-        nsx, nsy = (p.sway_rms_m * math.sqrt(1 - a * a) * self.rng.standard_normal(2)).tolist()
+        # (the scale times each of the two normals, on Python floats: the same two products as the array's)
+        scale = p.sway_rms_m * math.sqrt(1 - a * a)
+        z0, z1 = self.rng.standard_normal(2).tolist()
+        nsx, nsy = scale * z0, scale * z1
         self._sway = np.array((a * sx + nsx, a * sy + nsy))
         # Tremor: narrow-band oscillation in its frequency band.
         if p.tremor_amp_m > 0 and p.tremor_freq_hz > 0:
