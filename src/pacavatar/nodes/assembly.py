@@ -346,23 +346,24 @@ class PersonAtDisplay:
         self.detector = LineDetector(camera_model, line_cfg)
         self.publish = publish
         self.undecodable = 0
-        # id(frame) -> (frame, tracked centres): tracked where the frame was made (``prepare``)
+        # id(frame) -> (frame, its LineObservation): detected where the frame was made (``prepare``)
         self._tracked: dict[int, tuple[CameraFrame, Any]] = {}
         self.tracked_ahead = 0
 
     def prepare(self, frame: CameraFrame) -> None:
-        """The line tracking of ``frame`` (a pure function of its image), done where the frame is
-        made: the pipelined camera's thread (``PipelinedCamera(on_made=...)``), so that the numba
-        step runs on the second core; ``on_message`` then takes it instead of tracking again."""
+        """The line detection of ``frame`` (a pure function of its image and time), done where the
+        frame is made: the pipelined camera's thread (``PipelinedCamera(on_made=...)``), so that the
+        numba tracking runs on the second core and the fit's Python and LAPACK call leave the main
+        thread; ``on_message`` then takes the observation instead of detecting again."""
         if frame.rgb is None:
             return
         try:
-            tracked = self.detector.track(frame.rgb)
-        except Exception:  # noqa: BLE001 - on_message tracks it again and meets the error there
+            obs = self.detector.detect(frame.rgb, frame.t_s)
+        except Exception:  # noqa: BLE001 - on_message detects it again and meets the error there
             return
         for old in list(self._tracked)[:-3]:  # frames never handed out (at most one in flight)
             self._tracked.pop(old, None)
-        self._tracked[id(frame)] = (frame, tracked)
+        self._tracked[id(frame)] = (frame, obs)
 
     def on_message(self, topic: str, frame: Any) -> None:
         if not isinstance(frame, CameraFrame):
@@ -381,7 +382,7 @@ class PersonAtDisplay:
         ahead = self._tracked.pop(id(frame), None)
         if ahead is not None and ahead[0] is frame:
             self.tracked_ahead += 1
-            obs = self.detector.from_track(ahead[1], frame.t_s)
+            obs = ahead[1]
         else:
             obs = self.detector.detect(rgb, frame.t_s)
         self.patient.see(obs)
