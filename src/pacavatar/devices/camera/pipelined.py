@@ -37,15 +37,19 @@ __all__ = ["PipelinedCamera"]
 
 class _Job:
     """One frame in the pipeline: made by whoever claims it first (the worker, or ``read()`` when
-    the worker has not started on it by the time it is due)."""
+    the worker has not started on it by the time it is due). Two plain locks per frame instead of an
+    ``Event`` and a shared claim lock (the ``Event`` and its ``Condition`` cost the session's thread
+    more Python per frame): ``claim`` is taken, never released, by the one who makes it; ``done`` is
+    held from the start and released once ``result`` is set."""
 
-    __slots__ = ("pending", "claimed", "result", "done")
+    __slots__ = ("pending", "claim", "result", "done")
 
     def __init__(self, pending: PendingFrame) -> None:
         self.pending = pending
-        self.claimed = False
+        self.claim = threading.Lock()
         self.result: CameraFrame | BaseException | None = None
-        self.done = threading.Event()
+        self.done = threading.Lock()
+        self.done.acquire()
 
 
 class PipelinedCamera(Camera):
@@ -64,7 +68,6 @@ class PipelinedCamera(Camera):
         self.threaded = threaded
         self.on_made = on_made
         self._jobs: queue.SimpleQueue[_Job | None] = queue.SimpleQueue()
-        self._claim = threading.Lock()
         self._in_flight: _Job | None = None
         self._thread: threading.Thread | None = None
         self._stats = {"made_inline": 0, "dropped_at_disconnect": 0}
@@ -78,9 +81,8 @@ class PipelinedCamera(Camera):
 
     def disconnect(self) -> None:
         if self._in_flight is not None:  # never handed out
-            if self._take_over(self._in_flight):
-                self._in_flight.done.set()
-            self._in_flight.done.wait()
+            if not self._in_flight.claim.acquire(blocking=False):  # the worker is making it: wait for it
+                self._in_flight.done.acquire()
             self._in_flight = None
             self._stats["dropped_at_disconnect"] += 1
         if self._thread is not None:
@@ -88,13 +90,6 @@ class PipelinedCamera(Camera):
             self._thread.join(timeout=5.0)
             self._thread = None
         self.inner.disconnect()
-
-    def _take_over(self, job: _Job) -> bool:
-        with self._claim:
-            if job.claimed:
-                return False
-            job.claimed = True
-            return True
 
     def _make(self, job: _Job) -> None:
         try:
@@ -104,14 +99,14 @@ class PipelinedCamera(Camera):
             job.result = frame
         except BaseException as exc:  # noqa: BLE001 - raised by read(), as the inline camera would
             job.result = exc
-        job.done.set()
+        job.done.release()
 
     def _run(self) -> None:
         while True:
             job = self._jobs.get()
             if job is None:
                 return
-            if self._take_over(job):
+            if job.claim.acquire(blocking=False):
                 self._make(job)
 
     def read(self) -> CameraFrame | None:
@@ -123,11 +118,11 @@ class PipelinedCamera(Camera):
             self._jobs.put(self._in_flight)  # queued first: the worker may start on it at once
         if previous is None:
             return None
-        if self._take_over(previous):  # no worker, or it never got to it (a busy machine): made here, the same bytes
+        if previous.claim.acquire(blocking=False):  # no worker, or it never got to it (a busy machine): made here
             if self._thread is not None:
                 self._stats["made_inline"] += 1
-            self._make(previous)
-        previous.done.wait()
+            self._make(previous)  # the same bytes
+        previous.done.acquire()
         got = previous.result
         if isinstance(got, BaseException):
             raise got
