@@ -19,11 +19,11 @@ def test_live_demo_runs_both_programs_and_merges_their_recordings(tmp_path: Path
         "calib_lean_holds = 1\n"
     )
     out = tmp_path / "run"
-    res = run_live_demo(out, duration_s=11.0, extra_operator=("--config", str(cfg)), extra_robot=("--lidar", "none"))
+    res = run_live_demo(out, duration_s=9.0, extra_operator=("--config", str(cfg)), extra_robot=("--lidar", "none"))
     assert res["ok"], (out / "operator.log").read_text()[-2000:] + (out / "robot.log").read_text()[-2000:]
     counts = res["counts"]
     # each side recorded what it published and what it received
-    assert counts["operator"]["/" + keys.MAT_PRESSURE] > 500  # 100 Hz for ~10 s
+    assert counts["operator"]["/" + keys.MAT_PRESSURE] > 500  # 100 Hz for ~8 s (~900 in a 9 s run)
     assert counts["robot"]["/" + keys.BASE_CMD] > 100  # the commands the robot received
     assert counts["robot"]["/" + keys.CAMERA_IMAGE] > 50
     assert counts["operator"]["/" + keys.CAMERA_IMAGE] > 50
