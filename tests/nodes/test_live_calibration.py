@@ -106,22 +106,41 @@ def test_headless_operator_prints_and_speaks_each_prompt_and_saves_the_zero(tmp_
     assert [h for _, h in summary["calibration"]["ended_by"]] == ["hold"] * 10
 
 
-@pytest.mark.slow  # three short runs of the program, ~10 s
+@pytest.mark.slow  # three short runs of the program, each stopped once the neutral phase starts, ~4 s
 def test_a_saved_zero_is_reused_and_redo_measures_it_again(tmp_path: Path, capsys) -> None:
     path = tmp_path / "zero.json"
     cfg = OperatorLiveConfig(http="", speech="off", session=QUICK, mattress_zero=str(path))
-    op, _ = run_for(cfg, 2.5)  # the empty phase (1 s), then it is saved
+    printed: list[str] = []
+
+    def until(cond: Callable[[], object], what: str) -> Callable[[OperatorRunner], None]:
+        """A ``during`` for ``run_for``: until ``cond()`` (the program's stdout so far in ``printed``)."""
+
+        def during(op: OperatorRunner) -> None:
+            wait_for(lambda: (printed.append(capsys.readouterr().out), cond())[1], 20.0, what)
+
+        return during
+
+    def out() -> str:
+        text = "".join(printed) + capsys.readouterr().out
+        printed.clear()
+        return text
+
+    # the empty phase (1 s), then it is saved as the neutral phase starts (after its prompt)
+    op, _ = run_for(cfg, 30.0, until(path.exists, "the zero saved"), stop_after_during=True)
     first = read_mattress_zero(path)
     assert first.offsets == op.node.cog.mat.offsets and op.side.script.steps[0].phase == Phase.EMPTY
-    assert "calibration 1/11: Keep the mattress empty" in capsys.readouterr().out
+    assert "calibration 1/11: Keep the mattress empty" in out()
     saved = path.read_bytes()
-    op, _ = run_for(cfg, 2.0)  # the second run: no empty phase, the same zero
+    # the second run: no empty phase, the same zero (nothing written when its neutral phase starts)
+    prompted = until(lambda: "Sit relaxed" in "".join(printed), "the neutral prompt")
+    op, _ = run_for(cfg, 30.0, prompted, stop_after_during=True)
     assert op.side.script.steps[0].phase == Phase.NEUTRAL and op.node.cog.mat.offsets == first.offsets
     assert path.read_bytes() == saved
-    out = capsys.readouterr().out
-    assert "mattress empty" not in out and "calibration 1/10: Sit relaxed" in out  # only the postures it asks for
+    text = out()
+    assert "mattress empty" not in text and "calibration 1/10: Sit relaxed" in text  # only the postures it asks for
     write_mattress_zero(path, MatCalibration(offsets=(100.0,) * 16))  # another mattress's zero
-    op, _ = run_for(replace(cfg, mattress_zero_redo=True), 2.5)
+    measured = until(lambda: read_mattress_zero(path).offsets != (100.0,) * 16, "the zero measured again")
+    op, _ = run_for(replace(cfg, mattress_zero_redo=True), 30.0, measured, stop_after_during=True)
     again = read_mattress_zero(path)
     assert op.side.script.steps[0].phase == Phase.EMPTY
     assert again.offsets != (100.0,) * 16 and np.allclose(again.offsets, first.offsets, atol=30)
