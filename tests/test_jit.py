@@ -102,6 +102,25 @@ def test_two_cores_start_a_spare_helper(monkeypatch):
     monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: calls.append((a, k)) or _FakeHelper())
     monkeypatch.setattr(jit, "_helpers", [])
     monkeypatch.setattr(jit, "_queue", None)
+    monkeypatch.setattr(jit, "_forked_spares", 0)
+    assert jit.warm_in_background() is not None
+    # one process, which forks the spare after its first kernel (where the OS can fork)
+    assert [c[0][0][4:] for c in calls] == [["--fork-spare"]]
+    assert jit.queue_stats()["helpers"] == 2
+
+
+def test_without_fork_the_spare_is_a_process_of_its_own(monkeypatch):
+    calls = []
+    monkeypatch.setattr(jit, "_started", False)
+    monkeypatch.delenv("PACAVATAR_JIT_WARM", raising=False)
+    two = [{"module": "m", "qualname": "q"}, {"module": "m", "qualname": "r"}]
+    monkeypatch.setattr(jit, "cold_kernels", lambda entries=None: two)
+    monkeypatch.setattr(jit.os, "cpu_count", lambda: 2)
+    monkeypatch.delattr(jit.os, "fork")
+    monkeypatch.setattr(jit.subprocess, "Popen", lambda *a, **k: calls.append((a, k)) or _FakeHelper())
+    monkeypatch.setattr(jit, "_helpers", [])
+    monkeypatch.setattr(jit, "_queue", None)
+    monkeypatch.setattr(jit, "_forked_spares", 0)
     assert jit.warm_in_background() is not None
     assert [c[0][0][4:] for c in calls] == [[], ["--spare"]]
     assert calls[0][1]["env"]["PACAVATAR_JIT_CLAIMS"] == calls[1][1]["env"]["PACAVATAR_JIT_CLAIMS"]
@@ -128,8 +147,8 @@ def test_helpers_started_early_are_shared_by_the_session(monkeypatch, tmp_path):
     original = dispatcher.Dispatcher.compile
     try:
         assert jit.start_early() and not jit.start_early()
-        assert [c[0][0][4:] for c in calls] == [[], ["--spare"]]
-        assert jit.warm_in_background() is not None and len(calls) == 2
+        assert [c[0][0][4:] for c in calls] == [["--fork-spare"]]
+        assert jit.warm_in_background() is not None and len(calls) == 1
         assert jit._queue is not None and str(jit._queue.claims.folder) == calls[0][1]["env"]["PACAVATAR_JIT_CLAIMS"]
     finally:
         if jit._queue is not None:

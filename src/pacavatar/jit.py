@@ -21,7 +21,9 @@ then): when it first calls a kernel that is not done, it names it in the folder'
 next free helper takes that one first), waits, and loads it from the cache (numba reads a kernel's
 cache index at its first call). With two cores a second, spare helper (``--spare``) compiles only
 while the session waits, so both cores compile at the start and the session has a core of its own
-once it runs; the session's process never holds LLVM's memory of a compilation (its peak stays that
+once it runs; the first helper forks it after its own first kernel (``--fork-spare``, where the OS
+can fork), so numba's import and set-up (~1.3 s of CPU) are paid once, not twice on the cores the
+session imports on; the session's process never holds LLVM's memory of a compilation (its peak stays that
 of a warm run) and no kernel is compiled twice.
 
 ``start_early()`` (``pacavatar demo``, before its imports) starts the same helpers 1-2 s sooner
@@ -46,6 +48,7 @@ import json
 import logging
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import tempfile
@@ -76,6 +79,7 @@ _started = False
 _helpers: list[subprocess.Popen] = []
 _queue: _SessionSide | None = None  # the session's side of the shared queue while a helper runs
 _early: str | None = None  # the claims folder of helpers ``start_early`` started
+_forked_spares = 0  # spare helpers the helpers this process started fork themselves
 
 
 def load_kernel_list(path: Path = KERNELS_FILE) -> list[dict[str, Any]]:
@@ -202,11 +206,16 @@ def _next_kernel(entries: list[dict[str, Any]], claims: _Claims, spare: bool, mi
         return None
 
 
-def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, spare: bool = False) -> None:
-    """The helper's loop (``_next_kernel``), until every kernel of the list is taken."""
+def _helper_main(
+    entries: list[dict[str, Any]], claims: _Claims, verbose: bool, spare: bool = False, fork_spare: bool = False
+) -> None:
+    """The helper's loop (``_next_kernel``), until every kernel of the list is taken. With
+    ``fork_spare`` it forks the spare helper after its first kernel (``_fork_spare``) and ends only
+    when that one has."""
     mine: set[str] = set()
     log_path = os.environ.get(_LOG_ENV)
     follow: dict[str, Any] | None = None
+    child = 0
     while (e := follow or _next_kernel(entries, claims, spare, mine)) is not None:
         key = _key(e)
         mine.add(key)
@@ -226,6 +235,38 @@ def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, 
         if log_path:
             with open(log_path, "a") as f:
                 f.write(f"{os.getpid()} {w0:.3f} {time.process_time() - t0:.3f} {key}\n")
+        if fork_spare and not child:
+            fork_spare = False
+            child = _fork_spare(entries, claims, verbose)
+    if child:
+        # (the session waits while this process lives: it must not compile what the spare still holds)
+        os.waitpid(child, 0)
+
+
+def _fork_spare(entries: list[dict[str, Any]], claims: _Claims, verbose: bool) -> int:
+    """Fork the spare helper from the first one once that has compiled a kernel (its pid; 0 when
+    it cannot fork). A spare started as a process of its own paid ~1.3 s of CPU for numba's import
+    and its first compilation (numba's own set-up) while the session imported on the same two
+    cores; forked, it shares those with the first helper, and the callees the first has compiled.
+    The first helper is the only process on the session's second core meanwhile."""
+    if not hasattr(os, "fork"):
+        return 0
+    sys.stdout.flush()
+    try:
+        pid = os.fork()
+    except OSError as exc:
+        log.debug("jit helper: cannot fork a spare: %s", exc)
+        return 0
+    if pid == 0:  # the spare: its own loop, then out without the parent's exit handlers
+        code = 0
+        try:
+            _helper_main(entries, claims, verbose, spare=True)
+        except BaseException:  # noqa: BLE001 - the first helper goes on with the list
+            code = 1
+        finally:
+            sys.stdout.flush()
+            os._exit(code)
+    return pid
 
 
 def _callees(disp: Any) -> set[Any]:
@@ -399,9 +440,14 @@ def warm_in_background() -> subprocess.Popen | None:
 def _spawn_helpers(spare: bool) -> str | None:
     """Start the helpers on a new claims folder (returned; None if none started): the first works
     through the list, a spare one (with a second core) compiles only while the session waits."""
+    global _forked_spares
     folder = tempfile.mkdtemp(prefix="pacavatar-jit-")
     env = dict(os.environ, **{_ENV: "0", _CLAIMS_ENV: folder})
-    roles: list[list[str]] = [[]] + ([["--spare"]] if (os.cpu_count() or 1) >= 2 and spare else [])
+    two = (os.cpu_count() or 1) >= 2 and spare
+    # the spare is forked by the first helper (``_fork_spare``) where the OS can fork, else its own process
+    roles: list[list[str]] = [["--fork-spare"] if two and hasattr(os, "fork") else []]
+    roles += [["--spare"]] if two and not hasattr(os, "fork") else []
+    _forked_spares += 1 if two and hasattr(os, "fork") else 0
     for extra in roles:
         try:
             _helpers.append(
@@ -483,7 +529,7 @@ def queue_stats() -> dict[str, Any] | None:
     q = _queue
     return {
         "listed": len(q.entries),
-        "helpers": len(q.helpers),
+        "helpers": len(q.helpers) + _forked_spares,
         "compiled_here": len(q.compiled),
         "compiled_ahead": 0,  # (the session no longer compiles ahead while it waits: a spare helper does)
         "compile_s": q.compile_s,
@@ -512,11 +558,19 @@ def stop_helper() -> None:
     """Stop this process's helpers that still run (benchmarks; a user's helper may finish)."""
     for h in _helpers:
         if h.poll() is None:
-            h.terminate()
+            _signal_group(h, signal.SIGTERM)  # (a forked spare is in the helper's process group)
             try:
                 h.wait(timeout=5)
             except subprocess.TimeoutExpired:
-                h.kill()
+                _signal_group(h, signal.SIGKILL)
+
+
+def _signal_group(h: subprocess.Popen, sig: int) -> None:
+    """``sig`` to the helper and the spare it forked (it leads its own process group)."""
+    try:
+        os.killpg(h.pid, sig)
+    except (OSError, AttributeError):
+        h.send_signal(sig)
 
 
 def _record(duration_s: float | None) -> list[dict[str, Any]]:
@@ -574,6 +628,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reverse", action="store_true", help="last-used kernels first")
     ap.add_argument("--helper", action="store_true", help=f"share the list through ${_CLAIMS_ENV}")
     ap.add_argument("--spare", action="store_true", help="with --helper: compile only while the session waits")
+    ap.add_argument("--fork-spare", action="store_true", help="with --helper: fork a --spare after the first kernel")
     ap.add_argument("--record", action="store_true", help=f"rewrite {KERNELS_FILE.name} from a default demo")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds of the recorded demo (default's)")
     ap.add_argument("--kernels", default=None, metavar="FILE", help=f"not {KERNELS_FILE.name}")
@@ -591,7 +646,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.helper and claims:
         # each kernel's module is imported when its turn comes (a cached one is skipped then), not all
         # first: the session waits for the first kernel, and all of them take ~0.7 s more to import
-        _helper_main(listed, _Claims(claims), args.verbose, spare=args.spare)
+        _helper_main(listed, _Claims(claims), args.verbose, spare=args.spare, fork_spare=args.fork_spare)
         return 0
     entries = cold_kernels(listed)
     if args.reverse:

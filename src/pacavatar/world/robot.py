@@ -196,8 +196,9 @@ def advance(s, p, mode, cmd_r, cmd_l, steps_h, noise, segments, circles, spots, 
         h = steps_h[k]
         v_batt = s[V_TERM]
         # 1-2. wheel commands -> PWM -> lagged wheel speed and exact travel over the step
-        pwm_l = _wheel_pwm(mode, cmd_l, s[VL], INT_L, h, s, p)
-        pwm_r = _wheel_pwm(mode, cmd_r, s[VR], INT_R, h, s, p)
+        # (the integrator slots as int64, not the constants: one compilation of _wheel_pwm, not two)
+        pwm_l = _wheel_pwm(mode, cmd_l, s[VL], np.int64(INT_L), h, s, p)
+        pwm_r = _wheel_pwm(mode, cmd_r, s[VR], np.int64(INT_R), h, s, p)
         a = math.exp(-h / p[P_TAU])
         vss_l = _steady_speed(pwm_l, v_batt, p)
         vss_r = _steady_speed(pwm_r, v_batt, p)
