@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import gc
 import hashlib
 import importlib
 import json
@@ -644,6 +645,10 @@ def main(argv: list[str] | None = None) -> int:
     listed = load_kernel_list(Path(args.kernels)) if args.kernels else load_kernel_list()
     claims = os.environ.get(_CLAIMS_ENV)
     if args.helper and claims:
+        # numba's compiler makes millions of short-lived objects: with CPython's default thresholds
+        # (700, 10, 10) the cycle collector takes ~8 % of a helper's CPU (the default demo's list in
+        # one process: 28.5 s of CPU, 26.3 s with these, peak 328 -> 366 MB; gc off: 25.6 s, 512 MB)
+        gc.set_threshold(50_000, 20, 100)
         # each kernel's module is imported when its turn comes (a cached one is skipped then), not all
         # first: the session waits for the first kernel, and all of them take ~0.7 s more to import
         _helper_main(listed, _Claims(claims), args.verbose, spare=args.spare, fork_spare=args.fork_spare)

@@ -257,12 +257,16 @@ def _keep_two_best(di, i, b1, b2, s1, s2):
 
 
 @njit(cache=True)
-def fit_batch(X, F, G, I):
+def fit_batch(X, F, G, I, gng_u=None):
     """Steps 1-9 for each row of ``X`` (n x d) in order; returns how many rows were processed.
 
     Stops early (``I[I_STOP]`` says why) when the event buffer could overflow on the next
     sample, or at a non-finite sample (which is not processed). Parameters and the decay scale
     are held in locals for the loop and written back at the end.
+
+    ``gng_u``: ``True`` when ``FLAG_UTILITY`` is set (GNG-U). Omitted (None), numba prunes the
+    GNG-U removal at compile time (``if gng_u is not None``), so a plain GNG's kernel does not
+    compile ``_utility_removal`` (~0.8 s of CPU on a fresh cache); FLAG_UTILITY without it raises.
     """
     posT, err, util, dist, age, nbr, deg, ids, events = _views(F, G, I)
     d = posT.shape[0]
@@ -271,6 +275,8 @@ def fit_batch(X, F, G, I):
     paper_order = (flags & FLAG_PAPER_ORDER) != 0
     printed = (flags & FLAG_PRINTED_NEIGHBOUR_RULE) != 0
     utility = (flags & FLAG_UTILITY) != 0
+    if gng_u is None and utility:
+        raise ValueError("fit_batch: FLAG_UTILITY (GNG-U) needs gng_u=True")
     eta1 = F[F_ETA1]
     eta2 = F[F_ETA2]
     threshold = F[F_ERR_THRESHOLD]
@@ -401,7 +407,7 @@ def fit_batch(X, F, G, I):
             countdown = lam
             F[F_ERR_SCALE] = scale
             F[F_UTIL_SCALE] = scale
-            if utility:
+            if gng_u is not None and utility:  # (pruned at compile time when gng_u is None)
                 _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
             q = np.int64(-1)
             for i in range(I[I_HI]):
@@ -411,7 +417,7 @@ def fit_batch(X, F, G, I):
         elif ids[s1] >= 0 and err[s1] * scale > threshold:
             F[F_ERR_SCALE] = scale
             F[F_UTIL_SCALE] = scale
-            if utility:
+            if gng_u is not None and utility:  # (pruned at compile time when gng_u is None)
                 _utility_removal(F, I, posT, err, util, age, nbr, deg, ids, events)
             if ids[s1] >= 0:
                 _insert(F, I, posT, err, util, age, nbr, deg, ids, events, s1)
@@ -431,9 +437,9 @@ def fit_batch(X, F, G, I):
 
 
 @njit(cache=True)
-def fit_one(x, F, G, I):
+def fit_one(x, F, G, I, gng_u=None):
     """Process one sample ``x`` (d,). Returns 1 if processed, 0 if not (see ``I[I_STOP]``)."""
-    return fit_batch(x.reshape((1, x.shape[0])), F, G, I)
+    return fit_batch(x.reshape((1, x.shape[0])), F, G, I, gng_u)
 
 
 @njit(cache=True)

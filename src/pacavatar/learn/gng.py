@@ -145,6 +145,8 @@ class GrowingNeuralGas:
 
     def __init__(self, config: GNGConfig | None = None, seed: int | None = 0) -> None:
         self.config = config if config is not None else GNGConfig()
+        # the kernels' gng_u: None compiles the GNG-U removal out of a plain GNG's kernel
+        self._gng_u: bool | None = True if self.config.utility_k is not None else None
         self._rng = np.random.default_rng(seed)
         self._F: np.ndarray | None = None
         self._G: np.ndarray | None = None
@@ -221,9 +223,9 @@ class GrowingNeuralGas:
         if X.ndim == 1:
             if self._fast_dim == X.shape[0] and X.flags.c_contiguous:
                 # per-sample fast path: one small numba entry point
-                if _k.fit_one(X, self._F, self._G, self._I) == 0:
+                if _k.fit_one(X, self._F, self._G, self._I, self._gng_u) == 0:
                     self._after_stop(X[None, :], 0)  # drains the event buffer, or raises
-                    if _k.fit_one(X, self._F, self._G, self._I) == 0:
+                    if _k.fit_one(X, self._F, self._G, self._I, self._gng_u) == 0:
                         raise RuntimeError("GNG kernel refused a sample with an empty event buffer")
                 return self
             X = X.reshape(1, -1)
@@ -243,7 +245,7 @@ class GrowingNeuralGas:
             self._fast_dim = int(self._I[_k.I_DIM])
         done = 0
         while done < X.shape[0]:
-            n = int(_k.fit_batch(X[done:], self._F, self._G, self._I))
+            n = int(_k.fit_batch(X[done:], self._F, self._G, self._I, self._gng_u))
             done += n
             if done < X.shape[0]:
                 done += self._after_stop(X, done)
