@@ -2,11 +2,16 @@
 
 Every kernel is ``@njit(cache=True)``: compiled on first use, then loaded from the cache beside the
 sources (``__pycache__``) by later runs. A fresh clone has no cache, and a default session uses 28
-top-level kernels (~30 s of CPU on this machine, ``python -m pacavatar.jit --verbose``; the largest:
-the GNG's ``fit_batch`` 4.1 s, SLAM's ``branch_and_bound`` 3.7 s, the platform's ``_cycle`` 3.6 s,
-the camera's ``_render`` 2.2 s, the robot's ``advance`` 2.0 s, ``gauss_newton_refine`` 1.7 s),
-first needed in this order: the world, the devices and SLAM within the first second of session CPU
-(~14 s of compilation), the cognitive platform at ~4.5 s, loop closure at ~15 s, the report's last.
+top-level kernels (~24 s of CPU in the helpers below, ``PACAVATAR_JIT_LOG``; the largest: the
+platform's ``_cycle`` 3.5 s, the GNG's ``fit_batch`` 3.0 s, SLAM's ``branch_and_bound`` 2.8 s, the
+camera's ``_render`` 1.8 s, the robot's ``advance`` 1.7 s, ``gauss_newton_refine`` 1.3 s, the gaze
+filter's ``classify`` 1.2 s), first needed in this order: the world, the devices and SLAM within
+the first second of session CPU, the cognitive platform at ~4.5 s, loop closure at ~15 s, the
+report's last. Every kernel up to ``_cycle`` is on the first run's critical path (the session waits
+for what is not compiled when it gets there); loop closure's usually is done by then. The cost is
+numba's own (typing and lowering, ~2/3; LLVM ~1/3, so ``NUMBA_OPT=2`` saves ~2 %), ~0.1 s per
+compiled function and roughly proportional to the code: what a run never executes but a kernel
+contains is compiled all the same (``fit_batch``'s ``gng_u`` prunes the GNG-U removal instead).
 A helper function compiles once per distinct argument types: pass it int64, not a literal constant,
 a ``-1`` start value or an int32 element, or it compiles again (``learn/_gng_kernels.py``).
 

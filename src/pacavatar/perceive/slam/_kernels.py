@@ -171,13 +171,15 @@ def correlative_search(prob, pts, x_c, y_c, theta, lin_cells, ang_step, n_ang, w
     best_dy = 0
     best_da = 0.0
     side = 2 * lin_cells + 1
-    acc = np.zeros((side, side))
+    acc = np.empty((side, side))  # (zeroed at each angle below before any read)
     h, w = prob.shape
     for j in range(-n_ang, n_ang + 1):
         a = theta + j * ang_step
         c = math.cos(a)
         s = math.sin(a)
-        acc[:, :] = 0.0
+        for dy in range(side):
+            for dx in range(side):
+                acc[dy, dx] = 0.0
         for k in range(n):
             u = x_c + c * pts[k, 0] - s * pts[k, 1]
             v = y_c + s * pts[k, 0] + c * pts[k, 1]
@@ -289,15 +291,17 @@ def gauss_newton_refine(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, iters, 
     """
     n = pts.shape[0]
     inv_n = 1.0 / max(n, 1)
-    H = np.zeros((3, 3))
-    A = np.zeros((3, 3))
-    g = np.zeros(3)
-    step = np.zeros(3)
+    H = np.empty((3, 3))  # (H and g are zeroed at each iteration, A and step written before any read)
+    A = np.empty((3, 3))
+    g = np.empty(3)
+    step = np.empty(3)
     lam = 1e-3
     cost = _gn_cost(prob, pts, x_c, y_c, theta, tx_c, ty_c, t_theta, w_lin, w_ang)
     for _ in range(iters):
-        H[:, :] = 0.0
-        g[:] = 0.0
+        for i in range(3):
+            g[i] = 0.0
+            for j in range(3):
+                H[i, j] = 0.0
         c = math.cos(theta)
         s = math.sin(theta)
         for k in range(n):
