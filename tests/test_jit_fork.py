@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -55,3 +56,34 @@ def test_a_forked_spare_shares_the_list_and_the_helper_ends_after_it(tmp_path):
         timeout=300,
     ).stdout
     assert out.split() == ["0"]
+
+
+class _FakeKernel:
+    def __init__(self, name: str) -> None:
+        self.py_func = SimpleNamespace(__module__="pacavatar.fake", __qualname__=name)
+
+
+def test_a_kernel_first_called_on_another_thread_during_a_compilation_is_recorded():
+    """``--record``'s wrapper counts nesting per thread: a kernel the camera's thread first calls
+    while the main thread compiles is a top-level one (a shared counter took it for a callee)."""
+    import threading
+    import time
+
+    inner = _FakeKernel("callee")
+    started = threading.Event()
+
+    def orig(disp, sig):
+        if disp.py_func.__qualname__ == "slow":
+            started.set()
+            hook(inner, sig)  # a callee compiled inside: not listed
+            time.sleep(0.3)
+        return None
+
+    hook, order = jit._first_use_recorder(orig)
+    slow, other = _FakeKernel("slow"), _FakeKernel("other")
+    t = threading.Thread(target=hook, args=(slow, ()))
+    t.start()
+    assert started.wait(5)
+    hook(other, ())  # on this thread, while "slow" compiles on the other
+    t.join()
+    assert order == [slow, other]

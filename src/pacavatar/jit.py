@@ -579,6 +579,28 @@ def _signal_group(h: subprocess.Popen, sig: int) -> None:
         h.send_signal(sig)
 
 
+def _first_use_recorder(orig: Any) -> tuple[Any, list[Any]]:
+    """A wrapper of ``Dispatcher.compile`` (``orig``) and the list it appends the package's
+    top-level kernels to, in order of first use. Whether a compilation is a callee's (inside
+    another) is counted per thread: the session calls kernels from several threads (the camera's
+    rows, the robot's loop), and a kernel first called on one thread while another compiles is a
+    top-level one all the same (a shared counter dropped four such kernels from the list)."""
+    order: list[Any] = []
+    local = threading.local()
+
+    def compile_hook(self: Any, sig: Any) -> Any:
+        depth = getattr(local, "depth", 0)
+        if depth == 0 and self.py_func.__module__.startswith("pacavatar.") and self not in order:
+            order.append(self)
+        local.depth = depth + 1
+        try:
+            return orig(self, sig)
+        finally:
+            local.depth = depth
+
+    return compile_hook, order
+
+
 def _record(duration_s: float | None) -> list[dict[str, Any]]:
     """Run a default demo (recording and report included; ``duration_s`` None: the default's) and
     list the top-level kernels it compiles or loads, in order of first use, with their signatures
@@ -587,19 +609,8 @@ def _record(duration_s: float | None) -> list[dict[str, Any]]:
 
     from numba.core import dispatcher
 
-    order: list[Any] = []
-    depth = [0]
     orig = dispatcher.Dispatcher.compile
-
-    def compile_hook(self: Any, sig: Any) -> Any:
-        if depth[0] == 0 and self.py_func.__module__.startswith("pacavatar.") and self not in order:
-            order.append(self)
-        depth[0] += 1
-        try:
-            return orig(self, sig)
-        finally:
-            depth[0] -= 1
-
+    compile_hook, order = _first_use_recorder(orig)
     # numba has no hook for "a kernel is being compiled": its method is wrapped for this one run
     dispatcher.Dispatcher.compile = compile_hook  # type: ignore[method-assign]
     try:
