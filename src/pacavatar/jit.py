@@ -2,11 +2,16 @@
 
 Every kernel is ``@njit(cache=True)``: compiled on first use, then loaded from the cache beside the
 sources (``__pycache__``) by later runs. A fresh clone has no cache, and a default session uses 28
-top-level kernels (~30 s of CPU on this machine, ``python -m pacavatar.jit --verbose``; the largest:
-the GNG's ``fit_batch`` 4.1 s, SLAM's ``branch_and_bound`` 3.7 s, the platform's ``_cycle`` 3.6 s,
-the camera's ``_render`` 2.2 s, the robot's ``advance`` 2.0 s, ``gauss_newton_refine`` 1.7 s),
-first needed in this order: the world, the devices and SLAM within the first second of session CPU
-(~14 s of compilation), the cognitive platform at ~4.5 s, loop closure at ~15 s, the report's last.
+top-level kernels (~24 s of CPU in the helpers below, ``PACAVATAR_JIT_LOG``; the largest: the
+platform's ``_cycle`` 3.5 s, the GNG's ``fit_batch`` 3.0 s, SLAM's ``branch_and_bound`` 2.8 s, the
+camera's ``_render`` 1.8 s, the robot's ``advance`` 1.7 s, ``gauss_newton_refine`` 1.3 s, the gaze
+filter's ``classify`` 1.2 s), first needed in this order: the world, the devices and SLAM within
+the first second of session CPU, the cognitive platform at ~4.5 s, loop closure at ~15 s, the
+report's last. Every kernel up to ``_cycle`` is on the first run's critical path (the session waits
+for what is not compiled when it gets there); loop closure's usually is done by then. The cost is
+numba's own (typing and lowering, ~2/3; LLVM ~1/3, so ``NUMBA_OPT=2`` saves ~2 %), ~0.1 s per
+compiled function and roughly proportional to the code: what a run never executes but a kernel
+contains is compiled all the same (``fit_batch``'s ``gng_u`` prunes the GNG-U removal instead).
 A helper function compiles once per distinct argument types: pass it int64, not a literal constant,
 a ``-1`` start value or an int32 element, or it compiles again (``learn/_gng_kernels.py``).
 
@@ -21,7 +26,9 @@ then): when it first calls a kernel that is not done, it names it in the folder'
 next free helper takes that one first), waits, and loads it from the cache (numba reads a kernel's
 cache index at its first call). With two cores a second, spare helper (``--spare``) compiles only
 while the session waits, so both cores compile at the start and the session has a core of its own
-once it runs; the session's process never holds LLVM's memory of a compilation (its peak stays that
+once it runs; the first helper forks it after its own first kernel (``--fork-spare``, where the OS
+can fork), so numba's import and set-up (~1.3 s of CPU) are paid once, not twice on the cores the
+session imports on; the session's process never holds LLVM's memory of a compilation (its peak stays that
 of a warm run) and no kernel is compiled twice.
 
 ``start_early()`` (``pacavatar demo``, before its imports) starts the same helpers 1-2 s sooner
@@ -40,12 +47,14 @@ from __future__ import annotations
 
 import atexit
 import base64
+import gc
 import hashlib
 import importlib
 import json
 import logging
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import tempfile
@@ -76,6 +85,7 @@ _started = False
 _helpers: list[subprocess.Popen] = []
 _queue: _SessionSide | None = None  # the session's side of the shared queue while a helper runs
 _early: str | None = None  # the claims folder of helpers ``start_early`` started
+_forked_spares = 0  # spare helpers the helpers this process started fork themselves
 
 
 def load_kernel_list(path: Path = KERNELS_FILE) -> list[dict[str, Any]]:
@@ -202,11 +212,16 @@ def _next_kernel(entries: list[dict[str, Any]], claims: _Claims, spare: bool, mi
         return None
 
 
-def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, spare: bool = False) -> None:
-    """The helper's loop (``_next_kernel``), until every kernel of the list is taken."""
+def _helper_main(
+    entries: list[dict[str, Any]], claims: _Claims, verbose: bool, spare: bool = False, fork_spare: bool = False
+) -> None:
+    """The helper's loop (``_next_kernel``), until every kernel of the list is taken. With
+    ``fork_spare`` it forks the spare helper after its first kernel (``_fork_spare``) and ends only
+    when that one has."""
     mine: set[str] = set()
     log_path = os.environ.get(_LOG_ENV)
     follow: dict[str, Any] | None = None
+    child = 0
     while (e := follow or _next_kernel(entries, claims, spare, mine)) is not None:
         key = _key(e)
         mine.add(key)
@@ -226,6 +241,38 @@ def _helper_main(entries: list[dict[str, Any]], claims: _Claims, verbose: bool, 
         if log_path:
             with open(log_path, "a") as f:
                 f.write(f"{os.getpid()} {w0:.3f} {time.process_time() - t0:.3f} {key}\n")
+        if fork_spare and not child:
+            fork_spare = False
+            child = _fork_spare(entries, claims, verbose)
+    if child:
+        # (the session waits while this process lives: it must not compile what the spare still holds)
+        os.waitpid(child, 0)
+
+
+def _fork_spare(entries: list[dict[str, Any]], claims: _Claims, verbose: bool) -> int:
+    """Fork the spare helper from the first one once that has compiled a kernel (its pid; 0 when
+    it cannot fork). A spare started as a process of its own paid ~1.3 s of CPU for numba's import
+    and its first compilation (numba's own set-up) while the session imported on the same two
+    cores; forked, it shares those with the first helper, and the callees the first has compiled.
+    The first helper is the only process on the session's second core meanwhile."""
+    if not hasattr(os, "fork"):
+        return 0
+    sys.stdout.flush()
+    try:
+        pid = os.fork()
+    except OSError as exc:
+        log.debug("jit helper: cannot fork a spare: %s", exc)
+        return 0
+    if pid == 0:  # the spare: its own loop, then out without the parent's exit handlers
+        code = 0
+        try:
+            _helper_main(entries, claims, verbose, spare=True)
+        except BaseException:  # noqa: BLE001 - the first helper goes on with the list
+            code = 1
+        finally:
+            sys.stdout.flush()
+            os._exit(code)
+    return pid
 
 
 def _callees(disp: Any) -> set[Any]:
@@ -399,9 +446,14 @@ def warm_in_background() -> subprocess.Popen | None:
 def _spawn_helpers(spare: bool) -> str | None:
     """Start the helpers on a new claims folder (returned; None if none started): the first works
     through the list, a spare one (with a second core) compiles only while the session waits."""
+    global _forked_spares
     folder = tempfile.mkdtemp(prefix="pacavatar-jit-")
     env = dict(os.environ, **{_ENV: "0", _CLAIMS_ENV: folder})
-    roles: list[list[str]] = [[]] + ([["--spare"]] if (os.cpu_count() or 1) >= 2 and spare else [])
+    two = (os.cpu_count() or 1) >= 2 and spare
+    # the spare is forked by the first helper (``_fork_spare``) where the OS can fork, else its own process
+    roles: list[list[str]] = [["--fork-spare"] if two and hasattr(os, "fork") else []]
+    roles += [["--spare"]] if two and not hasattr(os, "fork") else []
+    _forked_spares += 1 if two and hasattr(os, "fork") else 0
     for extra in roles:
         try:
             _helpers.append(
@@ -483,7 +535,7 @@ def queue_stats() -> dict[str, Any] | None:
     q = _queue
     return {
         "listed": len(q.entries),
-        "helpers": len(q.helpers),
+        "helpers": len(q.helpers) + _forked_spares,
         "compiled_here": len(q.compiled),
         "compiled_ahead": 0,  # (the session no longer compiles ahead while it waits: a spare helper does)
         "compile_s": q.compile_s,
@@ -512,11 +564,41 @@ def stop_helper() -> None:
     """Stop this process's helpers that still run (benchmarks; a user's helper may finish)."""
     for h in _helpers:
         if h.poll() is None:
-            h.terminate()
+            _signal_group(h, signal.SIGTERM)  # (a forked spare is in the helper's process group)
             try:
                 h.wait(timeout=5)
             except subprocess.TimeoutExpired:
-                h.kill()
+                _signal_group(h, signal.SIGKILL)
+
+
+def _signal_group(h: subprocess.Popen, sig: int) -> None:
+    """``sig`` to the helper and the spare it forked (it leads its own process group)."""
+    try:
+        os.killpg(h.pid, sig)
+    except (OSError, AttributeError):
+        h.send_signal(sig)
+
+
+def _first_use_recorder(orig: Any) -> tuple[Any, list[Any]]:
+    """A wrapper of ``Dispatcher.compile`` (``orig``) and the list it appends the package's
+    top-level kernels to, in order of first use. Whether a compilation is a callee's (inside
+    another) is counted per thread: the session calls kernels from several threads (the camera's
+    rows, the robot's loop), and a kernel first called on one thread while another compiles is a
+    top-level one all the same (a shared counter dropped four such kernels from the list)."""
+    order: list[Any] = []
+    local = threading.local()
+
+    def compile_hook(self: Any, sig: Any) -> Any:
+        depth = getattr(local, "depth", 0)
+        if depth == 0 and self.py_func.__module__.startswith("pacavatar.") and self not in order:
+            order.append(self)
+        local.depth = depth + 1
+        try:
+            return orig(self, sig)
+        finally:
+            local.depth = depth
+
+    return compile_hook, order
 
 
 def _record(duration_s: float | None) -> list[dict[str, Any]]:
@@ -527,19 +609,8 @@ def _record(duration_s: float | None) -> list[dict[str, Any]]:
 
     from numba.core import dispatcher
 
-    order: list[Any] = []
-    depth = [0]
     orig = dispatcher.Dispatcher.compile
-
-    def compile_hook(self: Any, sig: Any) -> Any:
-        if depth[0] == 0 and self.py_func.__module__.startswith("pacavatar.") and self not in order:
-            order.append(self)
-        depth[0] += 1
-        try:
-            return orig(self, sig)
-        finally:
-            depth[0] -= 1
-
+    compile_hook, order = _first_use_recorder(orig)
     # numba has no hook for "a kernel is being compiled": its method is wrapped for this one run
     dispatcher.Dispatcher.compile = compile_hook  # type: ignore[method-assign]
     try:
@@ -574,6 +645,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reverse", action="store_true", help="last-used kernels first")
     ap.add_argument("--helper", action="store_true", help=f"share the list through ${_CLAIMS_ENV}")
     ap.add_argument("--spare", action="store_true", help="with --helper: compile only while the session waits")
+    ap.add_argument("--fork-spare", action="store_true", help="with --helper: fork a --spare after the first kernel")
     ap.add_argument("--record", action="store_true", help=f"rewrite {KERNELS_FILE.name} from a default demo")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds of the recorded demo (default's)")
     ap.add_argument("--kernels", default=None, metavar="FILE", help=f"not {KERNELS_FILE.name}")
@@ -589,9 +661,13 @@ def main(argv: list[str] | None = None) -> int:
     listed = load_kernel_list(Path(args.kernels)) if args.kernels else load_kernel_list()
     claims = os.environ.get(_CLAIMS_ENV)
     if args.helper and claims:
+        # numba's compiler makes millions of short-lived objects: with CPython's default thresholds
+        # (700, 10, 10) the cycle collector takes ~8 % of a helper's CPU (the default demo's list in
+        # one process: 28.5 s of CPU, 26.3 s with these, peak 328 -> 366 MB; gc off: 25.6 s, 512 MB)
+        gc.set_threshold(50_000, 20, 100)
         # each kernel's module is imported when its turn comes (a cached one is skipped then), not all
         # first: the session waits for the first kernel, and all of them take ~0.7 s more to import
-        _helper_main(listed, _Claims(claims), args.verbose, spare=args.spare)
+        _helper_main(listed, _Claims(claims), args.verbose, spare=args.spare, fork_spare=args.fork_spare)
         return 0
     entries = cold_kernels(listed)
     if args.reverse:
