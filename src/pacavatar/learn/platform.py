@@ -148,6 +148,7 @@ class CognitionState(NamedTuple):
 
 
 _NO_PREDICTION = LeanPrediction(0.0, 0.0, 0.0)
+_TUPLE_NEW = tuple.__new__  # (a CognitionState from its fields' tuple: CognitivePlatform.step)
 
 # the slots' own setters of LeanPrediction's 16 fields, in order (see lean_prediction)
 _LP_NEW = object.__new__
@@ -619,19 +620,23 @@ class CognitivePlatform:
         """
         c = self.config
         snn = self.snn
+        perc, act = self._perc, self._act
         # 1. the GNGs learn from what was observed (in batches)
         bs = c.batch_size  # (a batch is due at one step in batch_size: the call only then)
-        fed_p = self._perc.n_buffered >= bs and self._perc.feed(False, bs)
-        fed_a = self._act.n_buffered >= bs and self._act.feed(False, bs)
-        # 2. one SNN neuron per GNG node (nodes come and go only while a GNG learns: after a feed)
         first = self._n_steps == 0  # (and whatever a loaded or new platform has pending)
-        changed = (fed_p or first) and self._perc.sync(snn)
-        changed = ((fed_a or first) and self._act.sync(snn)) or changed
-        if fed_p or changed:
-            self._perc.refresh(snn, nodes_only=not changed)  # (a batch that moved units only)
-        if fed_a or changed:
-            self._act.refresh(snn, nodes_only=not changed)
-        n = snn.n_neurons
+        changed = False
+        if first or perc.n_buffered >= bs or act.n_buffered >= bs:
+            fed_p = perc.n_buffered >= bs and perc.feed(False, bs)
+            fed_a = act.n_buffered >= bs and act.feed(False, bs)
+            # 2. one SNN neuron per GNG node (nodes come and go only while a GNG learns: after a feed)
+            changed = (fed_p or first) and perc.sync(snn)
+            changed = ((fed_a or first) and act.sync(snn)) or changed
+            if fed_p or changed:
+                perc.refresh(snn, nodes_only=not changed)  # (a batch that moved units only)
+            if fed_a or changed:
+                act.refresh(snn, nodes_only=not changed)
+        h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()
+        n = h.shape[0]  # (the neurons: their arrays' length)
         if changed or self._groups.size != n:
             self._groups = snn.groups
         # 3.-5. in one kernel call (``_cycle``): the external input h_ext of eq. (15) from the
@@ -652,31 +657,49 @@ class CognitivePlatform:
         if self._cyc_h.shape[0] != n:
             self._cyc_h = np.zeros(n)
         spikes = np.zeros(n, dtype=np.bool_)
-        cp[_C_Z_RATE] = self._trace_rate(t_s)
+        # the fold rate 1 - exp(-dt / activity_tau_s) (after ``_align_trace``, which may forget z_t)
+        z_t = self._z_t
+        dt = t_s - z_t if z_t is not None else 0.0
+        if dt <= 0.0:
+            dt = 0.02  # the first step, or a clock that did not advance: one control period
+        cp[_C_Z_RATE] = 1.0 - math.exp(-dt / c.activity_tau_s)
         cp[_C_T] = t_s
         out, rows = self._cyc_out, self._cyc_rows
-        perc, act = self._perc, self._act
-        standing = robot and self._standing(t_s, x[0], x[1])
-        h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()
+        rx, ry, lx, ly = x[:4].tolist()  # (the inputs as floats: the standing code's arithmetic)
+        standing = robot and self._standing(t_s, rx, ry)
         ids = snn.ids_view
         _cycle(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, x, cp, h, psp, ref, fired, S, W,
                groups, plastic, params, self._z, self._cyc_h, spikes, rows, self._cyc_act, out,
                self._activity, ids, self._raster_t, self._raster_id, self._raster_count)  # fmt: skip
         self._z_t = t_s
-        n_p, n_a = int(out[4]), int(out[5])
         if standing and self._stance:
             self._stance_read(out, x[0:2], self._last_lean(t_s))
-        prediction = self._lean_prediction(out) if carry is None else self._lean_prediction_with(out, carry)
+        mass, pnx, pny, spread2, n_p, n_a, _ = out.tolist()
+        if mass <= 0.0:
+            conf = pnx = pny = 0.0
+        else:  # (``_lean_prediction``'s arithmetic)
+            m = mass / c.hebbian.w_max
+            conf = m / (m + c.mass_half) / (1.0 + spread2 / (c.lean_sigma * c.lean_sigma))
+        if carry is None:
+            prediction = _NO_PREDICTION if mass <= 0.0 else lean_prediction(pnx, pny, conf)
+        else:
+            a = carry
+            prediction = lean_prediction(pnx, pny, conf, a.ahead_nx, a.ahead_ny, a.ahead_confidence, a.target_nx,
+                                         a.target_ny, a.target_confidence, a.reaction_s, a.prior_ahead_nx,
+                                         a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
+                                         a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
         if lean:
             if standing or self._stance_pending:
                 self._stance_learn(t_s, x[2], x[3], x[0:2] if standing else None)
             else:
-                self._stance_lean = (t_s, x[2], x[3])
+                self._stance_lean = (t_s, lx, ly)
         self._n_steps += 1
         kp = c.place_k
-        # (t_s, neuron_ids, spikes, active_perceptual, active_action, prediction) by position: 50 Hz
-        return CognitionState(t_s, ids, spikes, perc.node_ids[rows[:n_p]], act.node_ids[rows[kp : kp + n_a]],
-                              prediction)  # fmt: skip
+        n_p, n_a = int(n_p), int(n_a)
+        # (t_s, neuron_ids, spikes, active_perceptual, active_action, prediction) by position, built as
+        # the tuple it is (the named tuple's ``__new__`` is one more Python call): 50 Hz
+        return _TUPLE_NEW(CognitionState, (t_s, ids, spikes, perc.node_ids[rows[:n_p]],
+                                           act.node_ids[rows[kp : kp + n_a]], prediction))  # fmt: skip
 
     @property
     def _raster_n(self) -> int:
@@ -821,14 +844,6 @@ class CognitivePlatform:
                 z[known] = self._z[pos[known]]
             self._z, self._z_ids = z, ids.copy()
 
-    def _trace_rate(self, t_s: float) -> float:
-        """The fold rate of this step, ``1 - exp(-dt / activity_tau_s)``: the fused step (``_cycle``)
-        then folds ``z += rate (psp - z)`` with this step's PSP traces (after the read-out)."""
-        dt = t_s - self._z_t if self._z_t is not None else 0.0
-        if dt <= 0.0:
-            dt = 0.02  # the first step, or a clock that did not advance: one control period
-        return 1.0 - math.exp(-dt / self.config.activity_tau_s)
-
     def activity(self, dt_s: float = 0.02) -> dict[str, float]:
         """The coding regime while teleoperating, averaged over every step with a place and a lean.
 
@@ -882,23 +897,6 @@ class CognitivePlatform:
         m = mass / c.hebbian.w_max
         confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
         return lean_prediction(float(out[1]), float(out[2]), float(confidence))
-
-    def _lean_prediction_with(self, out: np.ndarray, carry: LeanPrediction) -> LeanPrediction:
-        """``_lean_prediction(out)`` with the fields after ``confidence`` taken from ``carry``."""
-        mass = float(out[0])
-        a = carry
-        if mass <= 0.0:
-            return lean_prediction(0.0, 0.0, 0.0, a.ahead_nx, a.ahead_ny, a.ahead_confidence, a.target_nx, a.target_ny,
-                                  a.target_confidence, a.reaction_s, a.prior_ahead_nx, a.prior_ahead_ny,
-                                  a.prior_ahead_confidence, a.prior_target_nx, a.prior_target_ny,
-                                  a.prior_target_confidence)  # fmt: skip
-        c = self.config
-        m = mass / c.hebbian.w_max
-        confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
-        return lean_prediction(float(out[1]), float(out[2]), float(confidence), a.ahead_nx, a.ahead_ny,
-                              a.ahead_confidence, a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
-                              a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
-                              a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
 
     @staticmethod
     def prediction(state: CognitionState | None) -> LeanPrediction | None:

@@ -51,6 +51,7 @@ from pacavatar.perceive.gaze import IVTFilter
 
 __all__ = ["CognitionNode"]
 
+_NO_PREDICTION = LeanPrediction(0.0, 0.0, 0.0)  # (immutable: one object for every "nothing known")
 _SESSION_JUMP_M = 0.5  # consecutive samples farther apart than this (0.1 s of driving) belong to two sessions
 
 
@@ -333,17 +334,15 @@ class CognitionNode:
         th, v, w = self._motion()
         s = max(0.0, v) * tau  # path length the robot covers within the reaction time
         x, y = self.place
+        # (the places as tuples and the prediction built once by ``lean_prediction``: at 10 Hz, a
+        # frozen dataclass's keyword ``__init__`` and two small arrays cost more than the read-outs)
         if abs(w * tau) > 1e-6:
             r = v / w
-            ahead = np.array(
-                [x + r * (math.sin(th + w * tau) - math.sin(th)), y - r * (math.cos(th + w * tau) - math.cos(th))]
-            )
+            ahead = (x + r * (math.sin(th + w * tau) - math.sin(th)), y - r * (math.cos(th + w * tau) - math.cos(th)))
         else:
-            ahead = np.array([x + s * math.cos(th), y + s * math.sin(th)])
+            ahead = (x + s * math.cos(th), y + s * math.sin(th))
         a = self.platform.predict(ahead)
         pa = self._prior_at(ahead)
-        out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, reaction_s=tau, prior_ahead_nx=pa.nx,
-                             prior_ahead_ny=pa.ny, prior_ahead_confidence=pa.confidence)  # fmt: skip
         if attention is not None:
             # pure-pursuit arc toward the attended point, followed for the same path length
             c, sn = math.cos(th), math.sin(th)
@@ -357,12 +356,13 @@ class CognitionNode:
                     lx, ly = math.sin(phi) / k, (1.0 - math.cos(phi)) / k
                 else:
                     lx, ly = s, 0.0
-                tgt = np.array([x + c * lx - sn * ly, y + sn * lx + c * ly])
+                tgt = (x + c * lx - sn * ly, y + sn * lx + c * ly)
                 g = self.platform.predict(tgt)
                 pg = self._prior_at(tgt)
-                out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence, tau,
-                                     pa.nx, pa.ny, pa.confidence, pg.nx, pg.ny, pg.confidence)  # fmt: skip
-        return out
+                return lean_prediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence,
+                                       tau, pa.nx, pa.ny, pa.confidence, pg.nx, pg.ny, pg.confidence)  # fmt: skip
+        return lean_prediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, 0.0, 0.0, 0.0, tau, pa.nx, pa.ny,
+                               pa.confidence)  # fmt: skip
 
     # -- the model as the session started (cogbenefit: the anticipation's feedforward) -------------
     def _take_prior(self) -> None:
@@ -400,7 +400,7 @@ class CognitionNode:
         sessions = session if self.prior_agreement and session[-1] > 0 else None
         self._prior_samples = (s, math.sqrt(2.0 * math.pi) * sigma / mean_step, sigma, sessions)
 
-    def _prior_at(self, xy: np.ndarray) -> LeanPrediction:
+    def _prior_at(self, xy: np.ndarray | tuple[float, float]) -> LeanPrediction:
         """The association alone at ``xy`` in a frozen copy of the platform as it was loaded: the
         lean earlier sessions made there. The live association keeps a place's last few spikes
         (about a second of driving over it), so by the time the robot is there it holds this
@@ -408,13 +408,13 @@ class CognitionNode:
         session, i.e. when the platform starts with no (place, lean) samples. With
         ``prior_from_samples``: the (place, lean) samples earlier sessions left (``_prior_from_samples``)."""
         if self._prior is None:
-            return LeanPrediction(0.0, 0.0, 0.0)
+            return _NO_PREDICTION
         if self._prior_samples is not None:
             return self._prior_from_samples(xy, *self._prior_samples)
         return self._prior.predict(xy, activity=False)
 
     @staticmethod
-    def _prior_from_samples(xy: np.ndarray, s: np.ndarray, mass_per_pass: float, sigma: float,
+    def _prior_from_samples(xy: np.ndarray | tuple[float, float], s: np.ndarray, mass_per_pass: float, sigma: float,
                             sessions: np.ndarray | None = None) -> LeanPrediction:  # fmt: skip
         """The lean earlier sessions made around ``xy``: the mean of their samples weighted by the
         place code's own kernel, ``exp(-d^2 / (2 place_sigma_m^2))``; its confidence from how often
