@@ -309,7 +309,9 @@ _C_ROBOT, _C_LEAN, _C_ATT, _C_LEARN = range(7, 11)
 _C_Z_WEIGHT, _C_W_MAX, _C_Z_RATE = range(11, 14)  # activity_weight, w_max, this step's trace fold rate
 _C_T = 14  # the step's time (the spike raster's stamp)
 _C_PREDICT = 15  # nonzero: ``CognitivePlatform.predict``'s read-out at x[0:2] only (no step)
-_C_SIZE = 16
+_C_READ = 16  # after the step: ``predict``'s read-out at this many (0-2) places x[6:8], x[8:10] (``read_at``)
+_C_SIZE = 17
+_MAX_READ = 2  # places a step reads the prediction at after it (``CognitivePlatform.step``'s ``read_at``)
 
 
 @njit(cache=True)
@@ -348,11 +350,13 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
     step with Hebbian learning (``_snn_kernels._dense_step``), ``_count``, and only then the fold
     of this step's PSP traces into ``z``: ``z += rate (psp - z)``; last, the spikes' neuron ``ids``
     (ascending) into the raster ring ``raster_t``/``raster_id`` from slot ``raster_n[0] % size``
-    (``raster_n[0]``: spikes written so far). ``x`` = robot xy, lean xy,
-    attention xy; ``cp`` the ``_C_*`` scalars; ``rows`` / ``act`` (>= 2 place_k + lean_k) hold the
-    place rows, then the lean rows, then the attention rows. ``out[4:7]`` = rows of the place, rows
-    of the lean, spikes. With ``cp[_C_PREDICT]`` set, only the place encoding at ``x[0:2]`` and the
-    read-out into ``out[0:4]`` (``CognitivePlatform.predict``: nothing else is read or written; one
+    (``raster_n[0]``: spikes written so far). ``x`` = robot xy, lean xy, attention xy, then up to
+    ``_MAX_READ`` places to read the prediction at after the step (``cp[_C_READ]`` of them:
+    ``predict``'s read-out, into ``out[7 + 4q : 11 + 4q]``, the attention rows as scratch); ``cp`` the
+    ``_C_*`` scalars; ``rows`` / ``act`` (>= 2 place_k + lean_k) hold the place rows, then the lean
+    rows, then the attention rows. ``out[4:7]`` = rows of the place, rows of the lean, spikes. With
+    ``cp[_C_PREDICT]`` set, only the place encoding at ``x[0:2]`` and the read-out into ``out[0:4]``
+    (``CognitivePlatform.predict``: nothing else is read or written; one
     kernel for both, so a session loads one library from numba's cache, not two)."""
     kp = int(cp[_C_PLACE_K])
     kl = int(cp[_C_LEAN_K])
@@ -419,6 +423,19 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
     out[4] = n_p
     out[5] = n_a
     out[6] = n_sp
+    # ``predict(x[6 + 2q : 8 + 2q])`` after the step (the weights and the trace as it left them), into
+    # out[7 + 4q : 11 + 4q], with the attention's rows as scratch (the step's place and lean rows stay)
+    for q in range(int(cp[_C_READ])):
+        oq = out[7 + 4 * q : 11 + 4 * q]
+        n_q = _encode(perc_nodes, x[6 + 2 * q : 8 + 2 * q], kp, cp[_C_PLACE_SIGMA], rows[o : o + kp], act[o : o + kp])
+        place_q = np.empty(n_q, dtype=np.int64)
+        a_q = 0.0
+        for s in range(n_q):
+            place_q[s] = perc_index[rows[o + s]]
+            a_q += act[o + s]
+        oq[0] = 0.0
+        if n_q > 0 and a_q > 0.0:
+            _readout(W, place_q, act[o : o + n_q], act_index, act_nodes, z, cp[_C_Z_WEIGHT], cp[_C_W_MAX], oq)
 
 
 class _Population:
@@ -457,10 +474,13 @@ class _Population:
         their mixture at every place, and the place-specificity test fails with it."""
         events = self.gng.drain_events()
         removed = []
-        inserted = []
+        inserted: list[int] = []
+        # the batch's new neurons in one call (ids in the inserts' order, as one call per insert gives
+        # them; one reallocation of the weight matrix instead of one per insert)
+        new_ids = snn.add_neurons(sum(kind == "insert" for kind, _ in events), self.group).tolist()
         for kind, node_id in events:
             if kind == "insert":
-                self.neuron_of[node_id] = snn.add_neuron(self.group)
+                self.neuron_of[node_id] = new_ids[len(inserted)]
                 inserted.append(node_id)
             else:
                 removed.append(self.neuron_of.pop(node_id))
@@ -538,7 +558,7 @@ class CognitivePlatform:
         self._z_ids = np.zeros(0, dtype=np.int64)
         self._z_t: float | None = None
         # the fused step's buffers (``_cycle``)
-        self._cyc_x = np.zeros(6)
+        self._cyc_x = np.zeros(6 + 2 * _MAX_READ)
         self._cyc_cp = np.zeros(_C_SIZE)
         self._cyc_cp[[_C_PLACE_K, _C_LEAN_K]] = c.place_k, c.lean_k
         self._cyc_cp[[_C_PLACE_SIGMA, _C_LEAN_SIGMA]] = c.place_sigma_m, c.lean_sigma
@@ -546,9 +566,11 @@ class CognitivePlatform:
         self._cyc_cp[[_C_Z_WEIGHT, _C_W_MAX]] = c.activity_weight, c.hebbian.w_max
         self._cyc_rows = np.zeros(2 * c.place_k + c.lean_k, dtype=np.int64)
         self._cyc_act = np.zeros(2 * c.place_k + c.lean_k)
-        self._cyc_out = np.zeros(7)
+        self._cyc_out = np.zeros(7 + 4 * _MAX_READ)
         self._pred_cp = self._cyc_cp.copy()  # (predict's: the same constants, _C_PREDICT set)
         self._pred_cp[_C_PREDICT] = 1.0
+        self.read_out: tuple[LeanPrediction, ...] = ()
+        """``predict`` at the places of the last ``step``'s ``read_at``, read after that step."""
         self._cyc_h = np.zeros(0)
         self._cyc_spikes = np.zeros(0, dtype=np.bool_)  # (predict passes it; a step makes its own)
         # the standing code: recent places (t, x, y), the standing entries [x, y, n, lean before
@@ -605,6 +627,7 @@ class CognitivePlatform:
         cog_nxy: np.ndarray | tuple[float, float] | None,
         attention_xy_m: np.ndarray | tuple[float, float] | None = None,
         carry: LeanPrediction | None = None,
+        read_at: tuple[tuple[float, float], ...] = (),
     ) -> CognitionState:
         """One control period: learn, follow the GNGs, predict the lean, drive the SNN.
 
@@ -616,7 +639,9 @@ class CognitivePlatform:
         is learned, so it never contains the lean it is compared with. ``carry``: a prediction
         whose fields after ``confidence`` (ahead, target, reaction time, prior) the returned one
         takes over, as the cognition node would copy them in (it saves building a second
-        ``LeanPrediction`` and ``CognitionState`` at the control rate).
+        ``LeanPrediction`` and ``CognitionState`` at the control rate). ``read_at``: up to two places
+        at which the prediction is read right after this step, in the same kernel call; ``read_out``
+        then holds them, each what ``predict(xy)`` would return after the step.
         """
         c = self.config
         snn = self.snn
@@ -664,6 +689,14 @@ class CognitivePlatform:
             dt = 0.02  # the first step, or a clock that did not advance: one control period
         cp[_C_Z_RATE] = 1.0 - math.exp(-dt / c.activity_tau_s)
         cp[_C_T] = t_s
+        n_read = len(read_at)
+        if n_read:
+            if n_read > _MAX_READ:
+                raise ValueError(f"read_at takes at most {_MAX_READ} places, got {n_read}")
+            for q, (qx, qy) in enumerate(read_at):
+                x[6 + 2 * q] = qx
+                x[7 + 2 * q] = qy
+        cp[_C_READ] = n_read
         out, rows = self._cyc_out, self._cyc_rows
         rx, ry, lx, ly = x[:4].tolist()  # (the inputs as floats: the standing code's arithmetic)
         standing = robot and self._standing(t_s, rx, ry)
@@ -674,7 +707,7 @@ class CognitivePlatform:
         self._z_t = t_s
         if standing and self._stance:
             self._stance_read(out, x[0:2], self._last_lean(t_s))
-        mass, pnx, pny, spread2, n_p, n_a, _ = out.tolist()
+        mass, pnx, pny, spread2, n_p, n_a = out[:6].tolist()
         if mass <= 0.0:
             conf = pnx = pny = 0.0
         else:  # (``_lean_prediction``'s arithmetic)
@@ -688,6 +721,9 @@ class CognitivePlatform:
                                          a.target_ny, a.target_confidence, a.reaction_s, a.prior_ahead_nx,
                                          a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
                                          a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
+        self.read_out = (
+            tuple(self._lean_prediction(out[7 + 4 * q : 11 + 4 * q]) for q in range(n_read)) if n_read else ()
+        )
         if lean:
             if standing or self._stance_pending:
                 self._stance_learn(t_s, x[2], x[3], x[0:2] if standing else None)

@@ -227,8 +227,14 @@ class CognitionNode:
         self.platform.observe_action(cog_nxy)
         reread = t_s >= self._next_ahead_t  # the places ahead move slowly: re-read them at 10 Hz
         # between re-reads the platform builds the prediction with the last ones in (one LeanPrediction
-        # and one CognitionState a step, not two of each); a re-read needs the stepped platform first
-        state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=None if reread else self._ahead)
+        # and one CognitionState a step, not two of each); a re-read needs the stepped platform, which
+        # reads the prediction at the places ahead right after the step, in the same kernel call
+        if reread:
+            tau = self.reaction.reaction_s
+            places = self._places_ahead(tau, attention)
+            state = self.platform.step(t_s, self.place, cog_nxy, attention, read_at=places)
+        else:
+            state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=self._ahead)
         p = state.prediction
         lean = np.asarray(cog_nxy, dtype=np.float64)
         samples = self.platform.association_samples
@@ -239,7 +245,7 @@ class CognitionNode:
             self._fed.append(0.0 if ff is None else float(ff.fed_forward_nx))
         if reread:
             self._next_ahead_t = t_s + 0.1
-            self._ahead = a = self._anticipate(p, self.reaction.reaction_s, attention)
+            self._ahead = a = self._anticipate(p, tau, places, self.platform.read_out)
             if a is not None and a.nx is p.nx and a.ny is p.ny and a.confidence is p.confidence:
                 p = a  # (the anticipation already holds this step's prediction in front: it is the merge)
                 state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
@@ -326,25 +332,22 @@ class CognitionNode:
         dth = math.atan2(math.sin(th1 - th0), math.cos(th1 - th0))
         return th1, v, dth / dt
 
-    def _anticipate(self, p: LeanPrediction, tau: float, attention: np.ndarray | None) -> LeanPrediction | None:
-        """The predictions after the response time: straight on the current motion (ahead) and
-        along the arc toward the attentional point (target); None without a response time."""
+    def _places_ahead(self, tau: float, attention: np.ndarray | None) -> tuple[tuple[float, float], ...]:
+        """Where the robot will be after the response time ``tau``: straight on along its current
+        motion (ahead), then, with an attentional point in front, at the same path length along the
+        pure-pursuit arc toward it (target); nothing without a response time or a place."""
         if not (math.isfinite(tau) and self._poses and self.place is not None):
-            return None
+            return ()
         th, v, w = self._motion()
         s = max(0.0, v) * tau  # path length the robot covers within the reaction time
         x, y = self.place
-        # (the places as tuples and the prediction built once by ``lean_prediction``: at 10 Hz, a
-        # frozen dataclass's keyword ``__init__`` and two small arrays cost more than the read-outs)
+        # (the places as tuples: at 10 Hz two small arrays cost more than the arithmetic)
         if abs(w * tau) > 1e-6:
             r = v / w
             ahead = (x + r * (math.sin(th + w * tau) - math.sin(th)), y - r * (math.cos(th + w * tau) - math.cos(th)))
         else:
             ahead = (x + s * math.cos(th), y + s * math.sin(th))
-        a = self.platform.predict(ahead)
-        pa = self._prior_at(ahead)
         if attention is not None:
-            # pure-pursuit arc toward the attended point, followed for the same path length
             c, sn = math.cos(th), math.sin(th)
             dx, dy = attention[0] - x, attention[1] - y
             fx, fy = c * dx + sn * dy, -sn * dx + c * dy  # attended point in the robot frame
@@ -356,11 +359,23 @@ class CognitionNode:
                     lx, ly = math.sin(phi) / k, (1.0 - math.cos(phi)) / k
                 else:
                     lx, ly = s, 0.0
-                tgt = (x + c * lx - sn * ly, y + sn * lx + c * ly)
-                g = self.platform.predict(tgt)
-                pg = self._prior_at(tgt)
-                return lean_prediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence,
-                                       tau, pa.nx, pa.ny, pa.confidence, pg.nx, pg.ny, pg.confidence)  # fmt: skip
+                return ahead, (x + c * lx - sn * ly, y + sn * lx + c * ly)
+        return (ahead,)
+
+    def _anticipate(self, p: LeanPrediction, tau: float, places: tuple[tuple[float, float], ...],
+                    read: tuple[LeanPrediction, ...]) -> LeanPrediction | None:  # fmt: skip
+        """The predictions after the response time at ``_places_ahead``'s places (``read``: the
+        platform's at them, read after this step), with the loaded model's there (``_prior_at``),
+        built once (``lean_prediction``); None without a place ahead."""
+        if not places:
+            return None
+        a = read[0]
+        pa = self._prior_at(places[0])
+        if len(places) > 1:
+            g = read[1]
+            pg = self._prior_at(places[1])
+            return lean_prediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence,
+                                   tau, pa.nx, pa.ny, pa.confidence, pg.nx, pg.ny, pg.confidence)  # fmt: skip
         return lean_prediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, 0.0, 0.0, 0.0, tau, pa.nx, pa.ny,
                                pa.confidence)  # fmt: skip
 

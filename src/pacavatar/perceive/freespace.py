@@ -124,7 +124,9 @@ def sample_free(
     traversable cell, then a uniform position inside it. ``mask`` defaults to
     :func:`free_space`; raises ``ValueError`` if no cell is traversable."""
     m = free_space(grid, config) if mask is None else mask
-    iy, ix = np.nonzero(m)
+    # ``np.nonzero(m)``'s two index arrays from the flat indices (row-major: the same order), cheaper
+    # on a map's grid than nonzero's own per-dimension pass (~0.1 ms a map)
+    iy, ix = np.divmod(np.flatnonzero(m), m.shape[1])
     if len(ix) == 0:
         raise ValueError("no traversable cell in the grid")
     k = rng.integers(0, len(ix), size=n)
