@@ -693,9 +693,9 @@ class CognitivePlatform:
         if n_read:
             if n_read > _MAX_READ:
                 raise ValueError(f"read_at takes at most {_MAX_READ} places, got {n_read}")
-            for q, (qx, qy) in enumerate(read_at):
-                x[6 + 2 * q] = qx
-                x[7 + 2 * q] = qy
+            x[6:8] = read_at[0]
+            if n_read > 1:
+                x[8:10] = read_at[1]
         cp[_C_READ] = n_read
         out, rows = self._cyc_out, self._cyc_rows
         rx, ry, lx, ly = x[:4].tolist()  # (the inputs as floats: the standing code's arithmetic)
@@ -721,9 +721,20 @@ class CognitivePlatform:
                                          a.target_ny, a.target_confidence, a.reaction_s, a.prior_ahead_nx,
                                          a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
                                          a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
-        self.read_out = (
-            tuple(self._lean_prediction(out[7 + 4 * q : 11 + 4 * q]) for q in range(n_read)) if n_read else ()
-        )
+        if n_read:  # (``_lean_prediction`` of each place's out[7 + 4q : 11 + 4q], from one list)
+            r = out[7 : 7 + 4 * n_read].tolist()
+            read = []
+            for q in range(0, 4 * n_read, 4):
+                rm = r[q]
+                if rm <= 0.0:
+                    read.append(_NO_PREDICTION)
+                else:
+                    m = rm / c.hebbian.w_max
+                    rc = m / (m + c.mass_half) / (1.0 + r[q + 3] / (c.lean_sigma * c.lean_sigma))
+                    read.append(lean_prediction(r[q + 1], r[q + 2], rc))
+            self.read_out = tuple(read)
+        else:
+            self.read_out = ()
         if lean:
             if standing or self._stance_pending:
                 self._stance_learn(t_s, x[2], x[3], x[0:2] if standing else None)

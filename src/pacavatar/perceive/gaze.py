@@ -223,26 +223,38 @@ def classify_samples(
     """
     if config.noise_window_samples > 3:
         return _classify_numpy(t, x, y, valid, config)
-    t = np.ascontiguousarray(t, dtype=np.float64)
-    n = t.shape[0]
-    labels = np.empty(n, dtype=np.int8)
-    xf, yf, vel = np.empty(n), np.empty(n), np.empty(n)
-    g = config.geometry
-    _gk.classify(
-        t,
+    return _classify_kernel(
+        np.ascontiguousarray(t, dtype=np.float64),
         np.ascontiguousarray(x, dtype=np.float64),
         np.ascontiguousarray(y, dtype=np.float64),
         np.ascontiguousarray(valid, dtype=np.bool_),
-        config.gap_fill_max_ms * 1e-3,
-        config.noise_window_samples,
-        config.velocity_half_window_samples,
-        np.array([g.width_mm, g.height_mm, g.viewing_distance_mm], dtype=np.float64),
-        float(config.velocity_threshold_degps),
-        labels,
-        xf,
-        yf,
-        vel,
+        _KernelArgs(config),
     )
+
+
+class _KernelArgs:
+    """The kernel's constant arguments of one ``IVTConfig`` (an ``IVTFilter`` builds them once, not
+    per batch)."""
+
+    __slots__ = ("geo", "h", "max_gap_s", "threshold", "window")
+
+    def __init__(self, config: IVTConfig) -> None:
+        g = config.geometry
+        self.max_gap_s = config.gap_fill_max_ms * 1e-3
+        self.window = config.noise_window_samples
+        self.h = config.velocity_half_window_samples
+        self.geo = np.array([g.width_mm, g.height_mm, g.viewing_distance_mm], dtype=np.float64)
+        self.threshold = float(config.velocity_threshold_degps)
+
+
+def _classify_kernel(
+    t: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray, k: _KernelArgs
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``classify_samples``' kernel path on contiguous float64 ``t``, ``x``, ``y`` and bool ``valid``."""
+    n = t.shape[0]
+    labels = np.empty(n, dtype=np.int8)
+    xf, yf, vel = np.empty(n), np.empty(n), np.empty(n)
+    _gk.classify(t, x, y, valid, k.max_gap_s, k.window, k.h, k.geo, k.threshold, labels, xf, yf, vel)
     return labels, xf, yf, vel
 
 
@@ -384,15 +396,21 @@ class IVTFilter:
         self._n_settled = 0  # samples at the head of _buf already fed to the grouper
         self.fixations: list[Fixation] = []
         self.samples_seen = 0
+        # the config's derived constants, once (it is frozen): the kernel's arguments (None: the numpy
+        # path of a wider median window) and the settle time
+        self._kernel = _KernelArgs(self.config) if self.config.noise_window_samples <= 3 else None
+        self._settle_s = self.config.settle_s
 
     def push(self, samples: Iterable[GazeSample]) -> list[Fixation]:
         new = list(samples)
         self.samples_seen += len(new)
         if new:
-            self._buf = tuple(np.concatenate([a, b]) for a, b in zip(self._buf, _as_arrays(new), strict=True))
+            (bt, bx, by, bv), (nt, nx, ny, nv) = self._buf, _as_arrays(new)
+            self._buf = (np.concatenate([bt, nt]), np.concatenate([bx, nx]), np.concatenate([by, ny]),
+                         np.concatenate([bv, nv]))  # fmt: skip
         if not len(self._buf[0]):
             return []
-        out = self._settle(float(self._buf[0][-1]) - self.config.settle_s)
+        out = self._settle(float(self._buf[0][-1]) - self._settle_s)
         self.fixations.extend(out)
         return out
 
@@ -405,8 +423,11 @@ class IVTFilter:
     def _settle(self, settled_until_s: float | None) -> list[Fixation]:
         """Feed the grouper the samples from the first unsettled one up to (not including) the
         first later one not stamped at or before ``settled_until_s`` (None: every sample)."""
-        t, x, y, valid = self._buf
-        labels, xf, yf, _ = classify_samples(t, x, y, valid, self.config)
+        t, x, y, valid = self._buf  # (contiguous float64 and bool: _as_arrays' and their concatenations)
+        k = self._kernel
+        labels, xf, yf, _ = (
+            classify_samples(t, x, y, valid, self.config) if k is None else _classify_kernel(t, x, y, valid, k)
+        )
         end = len(t)
         if settled_until_s is not None:  # one array pass, not a Python call per sample
             late = np.flatnonzero(~(t[self._n_settled :] <= settled_until_s))  # (a NaN stamp is late)
@@ -420,13 +441,13 @@ class IVTFilter:
         )
         self._n_settled = end
         # keep enough settled history for the windows of the samples still to settle
-        keep_s = 2.0 * self.config.settle_s
+        keep_s = 2.0 * self._settle_s
         drop = 0
         if self._n_settled:
             kept = np.flatnonzero(~(t[: self._n_settled] < t[self._n_settled - 1] - keep_s))
             drop = int(kept[0]) if kept.size else self._n_settled
         if drop:
-            self._buf = tuple(a[drop:] for a in self._buf)
+            self._buf = (t[drop:], x[drop:], y[drop:], valid[drop:])
             self._n_settled -= drop
         return out
 
