@@ -141,3 +141,25 @@ def test_sampling_the_free_space_draws_the_cells_nonzero_finds() -> None:
         u = r.random((60, 2))
         want = np.stack([-1.0 + (ix[j] + u[:, 0]) * 0.05, 2.0 + (iy[j] + u[:, 1]) * 0.05], axis=1)
         assert np.array_equal(got, want)
+
+
+def test_observing_the_lean_in_the_step_is_observe_action_before_it() -> None:
+    """``step(..., observe_lean=True)`` queues the lean as ``observe_action`` right before the step
+    would: the same GNG batches, neurons, predictions and state, for arrays, tuples and non-finite
+    leans (queued by neither) alike."""
+    base = _trained(steps=80)
+    folded, plain = _copy(base), _copy(base)
+    rng = np.random.default_rng(4)
+    for k in range(120):
+        t = 3.0 + 0.02 * k
+        xy = np.array([1.5 * np.cos(0.4 * t), 1.5 * np.sin(0.4 * t)])
+        v = rng.uniform(-0.7, 0.7, 2)
+        lean = (float(v[0]), float(v[1])) if k % 3 == 0 else (np.array([np.nan, v[1]]) if k % 17 == 0 else v)
+        plain.observe_action(np.asarray(lean, dtype=np.float64))
+        ref = plain.step(t, xy, lean)
+        st = folded.step(t, xy, lean, observe_lean=True)
+        assert st.prediction == ref.prediction and np.array_equal(st.spikes, ref.spikes)
+        assert folded._act.n_buffered == plain._act.n_buffered
+    (m1, a1), (m2, a2) = folded.state_dict(), plain.state_dict()
+    assert m1 == m2 and a1.keys() == a2.keys() and all(np.array_equal(a1[k], a2[k]) for k in a1)
+    assert folded.action.n_nodes > base.action.n_nodes or folded.action.n_samples_seen > base.action.n_samples_seen

@@ -628,6 +628,7 @@ class CognitivePlatform:
         attention_xy_m: np.ndarray | tuple[float, float] | None = None,
         carry: LeanPrediction | None = None,
         read_at: tuple[tuple[float, float], ...] = (),
+        observe_lean: bool = False,
     ) -> CognitionState:
         """One control period: learn, follow the GNGs, predict the lean, drive the SNN.
 
@@ -641,12 +642,20 @@ class CognitivePlatform:
         takes over, as the cognition node would copy them in (it saves building a second
         ``LeanPrediction`` and ``CognitionState`` at the control rate). ``read_at``: up to two places
         at which the prediction is read right after this step, in the same kernel call; ``read_out``
-        then holds them, each what ``predict(xy)`` would return after the step.
+        then holds them, each what ``predict(xy)`` would return after the step. ``observe_lean``: the
+        lean (one, finite) is also queued for the action GNG first, as ``observe_action(cog_nxy)``
+        right before the step would (the cognition node's 50 Hz call, folded in).
         """
         c = self.config
         snn = self.snn
         perc, act = self._perc, self._act
         # 1. the GNGs learn from what was observed (in batches)
+        x, cp = self._cyc_x, self._cyc_cp
+        robot = _put_xy(robot_xy_m, x, 0)  # False: place unknown
+        lean = _put_xy(cog_nxy, x, 2)  # False: not teleoperating
+        if observe_lean and lean:  # (observe_action's one lean: a (1, 2) row of its float64 values)
+            act.buffer.append(x[2:4].reshape(1, 2).copy())
+            act.n_buffered += 1
         bs = c.batch_size  # (a batch is due at one step in batch_size: the call only then)
         first = self._n_steps == 0  # (and whatever a loaded or new platform has pending)
         changed = False
@@ -673,9 +682,6 @@ class CognitivePlatform:
         z_t = self._z_t
         if changed or self._z.shape[0] != n or (z_t is not None and not 0.0 <= t_s - z_t <= c.activity_gap_s):
             self._align_trace(t_s, ids_changed=changed)  # (otherwise it has nothing to do)
-        x, cp = self._cyc_x, self._cyc_cp
-        robot = _put_xy(robot_xy_m, x, 0)  # False: place unknown
-        lean = _put_xy(cog_nxy, x, 2)  # False: not teleoperating
         cp[_C_ROBOT], cp[_C_LEAN], cp[_C_ATT] = robot, lean, _put_xy(attention_xy_m, x, 4)
         cp[_C_LEARN] = lean and snn.hebbian is not None
         snn.learning = lean

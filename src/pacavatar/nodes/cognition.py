@@ -224,7 +224,6 @@ class CognitionNode:
         )
         if not self._prior_taken:
             self._take_prior()
-        self.platform.observe_action(cog_nxy)
         reread = t_s >= self._next_ahead_t  # the places ahead move slowly: re-read them at 10 Hz
         # between re-reads the platform builds the prediction with the last ones in (one LeanPrediction
         # and one CognitionState a step, not two of each); a re-read needs the stepped platform, which
@@ -232,14 +231,13 @@ class CognitionNode:
         if reread:
             tau = self.reaction.reaction_s
             places = self._places_ahead(tau, attention)
-            state = self.platform.step(t_s, self.place, cog_nxy, attention, read_at=places)
+            state = self.platform.step(t_s, self.place, cog_nxy, attention, read_at=places, observe_lean=True)
         else:
-            state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=self._ahead)
+            state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=self._ahead, observe_lean=True)
         p = state.prediction
-        lean = np.asarray(cog_nxy, dtype=np.float64)
         samples = self.platform.association_samples
         last = samples[-1] if samples else None
-        self.scorer.record(t_s, self.place, lean, (p.nx, p.ny))
+        self.scorer.record(t_s, self.place, cog_nxy, (p.nx, p.ny))  # (it takes the lean's two values as floats)
         if samples and samples[-1] is not last:  # a new (place, lean) sample: what (b) fed forward with it
             ff = self._feedforward
             self._fed.append(0.0 if ff is None else float(ff.fed_forward_nx))
