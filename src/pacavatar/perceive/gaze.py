@@ -30,6 +30,8 @@ the same code, so they give the same fixations for the same samples.
 
 from __future__ import annotations
 
+import itertools
+import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -115,12 +117,17 @@ def angle_between_deg(
     return geometry.angle_between_deg(x0, y0, x1, y1)
 
 
+_FIELDS = operator.attrgetter("t_s", "x", "y", "valid")  # a GazeSample's (t_s, x, y, valid)
+
+
 def _as_arrays(samples: Sequence[GazeSample]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     n = len(samples)
     if n == 0:
         return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
-    # one pass over the samples (not one per field): columns of a (4, n) float64 array
-    a = np.array([(s.t_s, s.x, s.y, s.valid) for s in samples], dtype=np.float64).T.copy()
+    # one pass over the samples (not one per field): columns of a (4, n) float64 array, filled from a
+    # flat stream of the fields (a list of tuples costs numpy a sequence each)
+    flat = np.fromiter(itertools.chain.from_iterable(map(_FIELDS, samples)), np.float64, 4 * n)
+    a = flat.reshape(n, 4).T.copy()
     return a[0], a[1], a[2], a[3] != 0.0
 
 
