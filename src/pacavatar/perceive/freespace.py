@@ -65,7 +65,9 @@ def free_space(grid: OccupancyGrid, config: FreeSpaceConfig | None = None) -> np
         k2 += 1
     r = math.isqrt(k2 - 1)  # the largest |dy| with dy^2 < k2
     box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    f = np.pad(free[box], ((r + 1, r + 1), (1, 1)), constant_values=False)  # outside: not free
+    sub = free[box]  # (padded into zeros: np.pad's general machinery cost a tenth of the whole)
+    f = np.zeros((sub.shape[0] + 2 * (r + 1), sub.shape[1] + 2), dtype=bool)  # outside: not free
+    f[r + 1 : r + 1 + sub.shape[0], 1:-1] = sub
     x = np.arange(f.shape[1])
     last = np.maximum.accumulate(np.where(f, -1, x), axis=1)  # nearest non-free at or left of x
     first = np.minimum.accumulate(np.where(f, f.shape[1], x)[:, ::-1], axis=1)[:, ::-1]  # ... right
