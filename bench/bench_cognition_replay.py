@@ -136,7 +136,7 @@ def replay(path: str, repeat: int) -> int:
     calls = [pickle.loads(c) for c in rec["calls"]]
     cpus = [_run(rec, calls, False)[0] for _ in range(max(1, repeat + 1))]
     _, digest, node = _run(rec, calls, True)
-    first, rest = cpus[0], sorted(cpus[1:])
+    first, rest = cpus[0], sorted(cpus[1:]) or [cpus[0]]  # (--repeat 0: the first run is all there is)
     steps = sum(k == "s" for k, _ in calls)
     print(json.dumps({"digest": digest, "steps": steps, "calls": len(calls), "first_s": round(first, 4),
                       "min_s": round(rest[0], 4), "median_s": round(rest[len(rest) // 2], 4),
