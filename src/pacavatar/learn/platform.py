@@ -559,6 +559,7 @@ class CognitivePlatform:
         self._z_t: float | None = None
         # the fused step's buffers (``_cycle``)
         self._cyc_x = np.zeros(6 + 2 * _MAX_READ)
+        self._cyc_lean_row = self._cyc_x[2:4].reshape(1, 2)  # (a view: the step's lean as a (1, 2) row)
         self._cyc_cp = np.zeros(_C_SIZE)
         self._cyc_cp[[_C_PLACE_K, _C_LEAN_K]] = c.place_k, c.lean_k
         self._cyc_cp[[_C_PLACE_SIGMA, _C_LEAN_SIGMA]] = c.place_sigma_m, c.lean_sigma
@@ -654,7 +655,7 @@ class CognitivePlatform:
         robot = _put_xy(robot_xy_m, x, 0)  # False: place unknown
         lean = _put_xy(cog_nxy, x, 2)  # False: not teleoperating
         if observe_lean and lean:  # (observe_action's one lean: a (1, 2) row of its float64 values)
-            act.buffer.append(x[2:4].reshape(1, 2).copy())
+            act.buffer.append(self._cyc_lean_row.copy())
             act.n_buffered += 1
         bs = c.batch_size  # (a batch is due at one step in batch_size: the call only then)
         first = self._n_steps == 0  # (and whatever a loaded or new platform has pending)
