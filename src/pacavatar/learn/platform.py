@@ -148,6 +148,7 @@ class CognitionState(NamedTuple):
 
 
 _NO_PREDICTION = LeanPrediction(0.0, 0.0, 0.0)
+_TUPLE_NEW = tuple.__new__  # (a CognitionState from its fields' tuple: CognitivePlatform.step)
 
 # the slots' own setters of LeanPrediction's 16 fields, in order (see lean_prediction)
 _LP_NEW = object.__new__
@@ -308,7 +309,9 @@ _C_ROBOT, _C_LEAN, _C_ATT, _C_LEARN = range(7, 11)
 _C_Z_WEIGHT, _C_W_MAX, _C_Z_RATE = range(11, 14)  # activity_weight, w_max, this step's trace fold rate
 _C_T = 14  # the step's time (the spike raster's stamp)
 _C_PREDICT = 15  # nonzero: ``CognitivePlatform.predict``'s read-out at x[0:2] only (no step)
-_C_SIZE = 16
+_C_READ = 16  # after the step: ``predict``'s read-out at this many (0-2) places x[6:8], x[8:10] (``read_at``)
+_C_SIZE = 17
+_MAX_READ = 2  # places a step reads the prediction at after it (``CognitivePlatform.step``'s ``read_at``)
 
 
 @njit(cache=True)
@@ -347,11 +350,13 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
     step with Hebbian learning (``_snn_kernels._dense_step``), ``_count``, and only then the fold
     of this step's PSP traces into ``z``: ``z += rate (psp - z)``; last, the spikes' neuron ``ids``
     (ascending) into the raster ring ``raster_t``/``raster_id`` from slot ``raster_n[0] % size``
-    (``raster_n[0]``: spikes written so far). ``x`` = robot xy, lean xy,
-    attention xy; ``cp`` the ``_C_*`` scalars; ``rows`` / ``act`` (>= 2 place_k + lean_k) hold the
-    place rows, then the lean rows, then the attention rows. ``out[4:7]`` = rows of the place, rows
-    of the lean, spikes. With ``cp[_C_PREDICT]`` set, only the place encoding at ``x[0:2]`` and the
-    read-out into ``out[0:4]`` (``CognitivePlatform.predict``: nothing else is read or written; one
+    (``raster_n[0]``: spikes written so far). ``x`` = robot xy, lean xy, attention xy, then up to
+    ``_MAX_READ`` places to read the prediction at after the step (``cp[_C_READ]`` of them:
+    ``predict``'s read-out, into ``out[7 + 4q : 11 + 4q]``, the attention rows as scratch); ``cp`` the
+    ``_C_*`` scalars; ``rows`` / ``act`` (>= 2 place_k + lean_k) hold the place rows, then the lean
+    rows, then the attention rows. ``out[4:7]`` = rows of the place, rows of the lean, spikes. With
+    ``cp[_C_PREDICT]`` set, only the place encoding at ``x[0:2]`` and the read-out into ``out[0:4]``
+    (``CognitivePlatform.predict``: nothing else is read or written; one
     kernel for both, so a session loads one library from numba's cache, not two)."""
     kp = int(cp[_C_PLACE_K])
     kl = int(cp[_C_LEAN_K])
@@ -418,6 +423,19 @@ def _cycle(  # type: ignore[no-untyped-def]  # numba kernel: njit types it at co
     out[4] = n_p
     out[5] = n_a
     out[6] = n_sp
+    # ``predict(x[6 + 2q : 8 + 2q])`` after the step (the weights and the trace as it left them), into
+    # out[7 + 4q : 11 + 4q], with the attention's rows as scratch (the step's place and lean rows stay)
+    for q in range(int(cp[_C_READ])):
+        oq = out[7 + 4 * q : 11 + 4 * q]
+        n_q = _encode(perc_nodes, x[6 + 2 * q : 8 + 2 * q], kp, cp[_C_PLACE_SIGMA], rows[o : o + kp], act[o : o + kp])
+        place_q = np.empty(n_q, dtype=np.int64)
+        a_q = 0.0
+        for s in range(n_q):
+            place_q[s] = perc_index[rows[o + s]]
+            a_q += act[o + s]
+        oq[0] = 0.0
+        if n_q > 0 and a_q > 0.0:
+            _readout(W, place_q, act[o : o + n_q], act_index, act_nodes, z, cp[_C_Z_WEIGHT], cp[_C_W_MAX], oq)
 
 
 class _Population:
@@ -456,10 +474,13 @@ class _Population:
         their mixture at every place, and the place-specificity test fails with it."""
         events = self.gng.drain_events()
         removed = []
-        inserted = []
+        inserted: list[int] = []
+        # the batch's new neurons in one call (ids in the inserts' order, as one call per insert gives
+        # them; one reallocation of the weight matrix instead of one per insert)
+        new_ids = snn.add_neurons(sum(kind == "insert" for kind, _ in events), self.group).tolist()
         for kind, node_id in events:
             if kind == "insert":
-                self.neuron_of[node_id] = snn.add_neuron(self.group)
+                self.neuron_of[node_id] = new_ids[len(inserted)]
                 inserted.append(node_id)
             else:
                 removed.append(self.neuron_of.pop(node_id))
@@ -537,7 +558,8 @@ class CognitivePlatform:
         self._z_ids = np.zeros(0, dtype=np.int64)
         self._z_t: float | None = None
         # the fused step's buffers (``_cycle``)
-        self._cyc_x = np.zeros(6)
+        self._cyc_x = np.zeros(6 + 2 * _MAX_READ)
+        self._cyc_lean_row = self._cyc_x[2:4].reshape(1, 2)  # (a view: the step's lean as a (1, 2) row)
         self._cyc_cp = np.zeros(_C_SIZE)
         self._cyc_cp[[_C_PLACE_K, _C_LEAN_K]] = c.place_k, c.lean_k
         self._cyc_cp[[_C_PLACE_SIGMA, _C_LEAN_SIGMA]] = c.place_sigma_m, c.lean_sigma
@@ -545,9 +567,11 @@ class CognitivePlatform:
         self._cyc_cp[[_C_Z_WEIGHT, _C_W_MAX]] = c.activity_weight, c.hebbian.w_max
         self._cyc_rows = np.zeros(2 * c.place_k + c.lean_k, dtype=np.int64)
         self._cyc_act = np.zeros(2 * c.place_k + c.lean_k)
-        self._cyc_out = np.zeros(7)
+        self._cyc_out = np.zeros(7 + 4 * _MAX_READ)
         self._pred_cp = self._cyc_cp.copy()  # (predict's: the same constants, _C_PREDICT set)
         self._pred_cp[_C_PREDICT] = 1.0
+        self.read_out: tuple[LeanPrediction, ...] = ()
+        """``predict`` at the places of the last ``step``'s ``read_at``, read after that step."""
         self._cyc_h = np.zeros(0)
         self._cyc_spikes = np.zeros(0, dtype=np.bool_)  # (predict passes it; a step makes its own)
         # the standing code: recent places (t, x, y), the standing entries [x, y, n, lean before
@@ -604,6 +628,8 @@ class CognitivePlatform:
         cog_nxy: np.ndarray | tuple[float, float] | None,
         attention_xy_m: np.ndarray | tuple[float, float] | None = None,
         carry: LeanPrediction | None = None,
+        read_at: tuple[tuple[float, float], ...] = (),
+        observe_lean: bool = False,
     ) -> CognitionState:
         """One control period: learn, follow the GNGs, predict the lean, drive the SNN.
 
@@ -615,23 +641,37 @@ class CognitivePlatform:
         is learned, so it never contains the lean it is compared with. ``carry``: a prediction
         whose fields after ``confidence`` (ahead, target, reaction time, prior) the returned one
         takes over, as the cognition node would copy them in (it saves building a second
-        ``LeanPrediction`` and ``CognitionState`` at the control rate).
+        ``LeanPrediction`` and ``CognitionState`` at the control rate). ``read_at``: up to two places
+        at which the prediction is read right after this step, in the same kernel call; ``read_out``
+        then holds them, each what ``predict(xy)`` would return after the step. ``observe_lean``: the
+        lean (one, finite) is also queued for the action GNG first, as ``observe_action(cog_nxy)``
+        right before the step would (the cognition node's 50 Hz call, folded in).
         """
         c = self.config
         snn = self.snn
+        perc, act = self._perc, self._act
         # 1. the GNGs learn from what was observed (in batches)
+        x, cp = self._cyc_x, self._cyc_cp
+        robot = _put_xy(robot_xy_m, x, 0)  # False: place unknown
+        lean = _put_xy(cog_nxy, x, 2)  # False: not teleoperating
+        if observe_lean and lean:  # (observe_action's one lean: a (1, 2) row of its float64 values)
+            act.buffer.append(self._cyc_lean_row.copy())
+            act.n_buffered += 1
         bs = c.batch_size  # (a batch is due at one step in batch_size: the call only then)
-        fed_p = self._perc.n_buffered >= bs and self._perc.feed(False, bs)
-        fed_a = self._act.n_buffered >= bs and self._act.feed(False, bs)
-        # 2. one SNN neuron per GNG node (nodes come and go only while a GNG learns: after a feed)
         first = self._n_steps == 0  # (and whatever a loaded or new platform has pending)
-        changed = (fed_p or first) and self._perc.sync(snn)
-        changed = ((fed_a or first) and self._act.sync(snn)) or changed
-        if fed_p or changed:
-            self._perc.refresh(snn, nodes_only=not changed)  # (a batch that moved units only)
-        if fed_a or changed:
-            self._act.refresh(snn, nodes_only=not changed)
-        n = snn.n_neurons
+        changed = False
+        if first or perc.n_buffered >= bs or act.n_buffered >= bs:
+            fed_p = perc.n_buffered >= bs and perc.feed(False, bs)
+            fed_a = act.n_buffered >= bs and act.feed(False, bs)
+            # 2. one SNN neuron per GNG node (nodes come and go only while a GNG learns: after a feed)
+            changed = (fed_p or first) and perc.sync(snn)
+            changed = ((fed_a or first) and act.sync(snn)) or changed
+            if fed_p or changed:
+                perc.refresh(snn, nodes_only=not changed)  # (a batch that moved units only)
+            if fed_a or changed:
+                act.refresh(snn, nodes_only=not changed)
+        h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()
+        n = h.shape[0]  # (the neurons: their arrays' length)
         if changed or self._groups.size != n:
             self._groups = snn.groups
         # 3.-5. in one kernel call (``_cycle``): the external input h_ext of eq. (15) from the
@@ -643,40 +683,77 @@ class CognitivePlatform:
         z_t = self._z_t
         if changed or self._z.shape[0] != n or (z_t is not None and not 0.0 <= t_s - z_t <= c.activity_gap_s):
             self._align_trace(t_s, ids_changed=changed)  # (otherwise it has nothing to do)
-        x, cp = self._cyc_x, self._cyc_cp
-        robot = _put_xy(robot_xy_m, x, 0)  # False: place unknown
-        lean = _put_xy(cog_nxy, x, 2)  # False: not teleoperating
         cp[_C_ROBOT], cp[_C_LEAN], cp[_C_ATT] = robot, lean, _put_xy(attention_xy_m, x, 4)
         cp[_C_LEARN] = lean and snn.hebbian is not None
         snn.learning = lean
         if self._cyc_h.shape[0] != n:
             self._cyc_h = np.zeros(n)
         spikes = np.zeros(n, dtype=np.bool_)
-        cp[_C_Z_RATE] = self._trace_rate(t_s)
+        # the fold rate 1 - exp(-dt / activity_tau_s) (after ``_align_trace``, which may forget z_t)
+        z_t = self._z_t
+        dt = t_s - z_t if z_t is not None else 0.0
+        if dt <= 0.0:
+            dt = 0.02  # the first step, or a clock that did not advance: one control period
+        cp[_C_Z_RATE] = 1.0 - math.exp(-dt / c.activity_tau_s)
         cp[_C_T] = t_s
+        n_read = len(read_at)
+        if n_read:
+            if n_read > _MAX_READ:
+                raise ValueError(f"read_at takes at most {_MAX_READ} places, got {n_read}")
+            x[6:8] = read_at[0]
+            if n_read > 1:
+                x[8:10] = read_at[1]
+        cp[_C_READ] = n_read
         out, rows = self._cyc_out, self._cyc_rows
-        perc, act = self._perc, self._act
-        standing = robot and self._standing(t_s, x[0], x[1])
-        h, psp, ref, fired, S, W, groups, plastic, params = snn.dense_kernel_state()
+        rx, ry, lx, ly = x[:4].tolist()  # (the inputs as floats: the standing code's arithmetic)
+        standing = robot and self._standing(t_s, rx, ry)
         ids = snn.ids_view
         _cycle(perc.nodes, perc.neuron_index, act.nodes, act.neuron_index, x, cp, h, psp, ref, fired, S, W,
                groups, plastic, params, self._z, self._cyc_h, spikes, rows, self._cyc_act, out,
                self._activity, ids, self._raster_t, self._raster_id, self._raster_count)  # fmt: skip
         self._z_t = t_s
-        n_p, n_a = int(out[4]), int(out[5])
         if standing and self._stance:
             self._stance_read(out, x[0:2], self._last_lean(t_s))
-        prediction = self._lean_prediction(out) if carry is None else self._lean_prediction_with(out, carry)
+        mass, pnx, pny, spread2, n_p, n_a = out[:6].tolist()
+        if mass <= 0.0:
+            conf = pnx = pny = 0.0
+        else:  # (``_lean_prediction``'s arithmetic)
+            m = mass / c.hebbian.w_max
+            conf = m / (m + c.mass_half) / (1.0 + spread2 / (c.lean_sigma * c.lean_sigma))
+        if carry is None:
+            prediction = _NO_PREDICTION if mass <= 0.0 else lean_prediction(pnx, pny, conf)
+        else:
+            a = carry
+            prediction = lean_prediction(pnx, pny, conf, a.ahead_nx, a.ahead_ny, a.ahead_confidence, a.target_nx,
+                                         a.target_ny, a.target_confidence, a.reaction_s, a.prior_ahead_nx,
+                                         a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
+                                         a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
+        if n_read:  # (``_lean_prediction`` of each place's out[7 + 4q : 11 + 4q], from one list)
+            r = out[7 : 7 + 4 * n_read].tolist()
+            read = []
+            for q in range(0, 4 * n_read, 4):
+                rm = r[q]
+                if rm <= 0.0:
+                    read.append(_NO_PREDICTION)
+                else:
+                    m = rm / c.hebbian.w_max
+                    rc = m / (m + c.mass_half) / (1.0 + r[q + 3] / (c.lean_sigma * c.lean_sigma))
+                    read.append(lean_prediction(r[q + 1], r[q + 2], rc))
+            self.read_out = tuple(read)
+        else:
+            self.read_out = ()
         if lean:
             if standing or self._stance_pending:
                 self._stance_learn(t_s, x[2], x[3], x[0:2] if standing else None)
             else:
-                self._stance_lean = (t_s, x[2], x[3])
+                self._stance_lean = (t_s, lx, ly)
         self._n_steps += 1
         kp = c.place_k
-        # (t_s, neuron_ids, spikes, active_perceptual, active_action, prediction) by position: 50 Hz
-        return CognitionState(t_s, ids, spikes, perc.node_ids[rows[:n_p]], act.node_ids[rows[kp : kp + n_a]],
-                              prediction)  # fmt: skip
+        n_p, n_a = int(n_p), int(n_a)
+        # (t_s, neuron_ids, spikes, active_perceptual, active_action, prediction) by position, built as
+        # the tuple it is (the named tuple's ``__new__`` is one more Python call): 50 Hz
+        return _TUPLE_NEW(CognitionState, (t_s, ids, spikes, perc.node_ids[rows[:n_p]],
+                                           act.node_ids[rows[kp : kp + n_a]], prediction))  # fmt: skip
 
     @property
     def _raster_n(self) -> int:
@@ -821,14 +898,6 @@ class CognitivePlatform:
                 z[known] = self._z[pos[known]]
             self._z, self._z_ids = z, ids.copy()
 
-    def _trace_rate(self, t_s: float) -> float:
-        """The fold rate of this step, ``1 - exp(-dt / activity_tau_s)``: the fused step (``_cycle``)
-        then folds ``z += rate (psp - z)`` with this step's PSP traces (after the read-out)."""
-        dt = t_s - self._z_t if self._z_t is not None else 0.0
-        if dt <= 0.0:
-            dt = 0.02  # the first step, or a clock that did not advance: one control period
-        return 1.0 - math.exp(-dt / self.config.activity_tau_s)
-
     def activity(self, dt_s: float = 0.02) -> dict[str, float]:
         """The coding regime while teleoperating, averaged over every step with a place and a lean.
 
@@ -882,23 +951,6 @@ class CognitivePlatform:
         m = mass / c.hebbian.w_max
         confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
         return lean_prediction(float(out[1]), float(out[2]), float(confidence))
-
-    def _lean_prediction_with(self, out: np.ndarray, carry: LeanPrediction) -> LeanPrediction:
-        """``_lean_prediction(out)`` with the fields after ``confidence`` taken from ``carry``."""
-        mass = float(out[0])
-        a = carry
-        if mass <= 0.0:
-            return lean_prediction(0.0, 0.0, 0.0, a.ahead_nx, a.ahead_ny, a.ahead_confidence, a.target_nx, a.target_ny,
-                                  a.target_confidence, a.reaction_s, a.prior_ahead_nx, a.prior_ahead_ny,
-                                  a.prior_ahead_confidence, a.prior_target_nx, a.prior_target_ny,
-                                  a.prior_target_confidence)  # fmt: skip
-        c = self.config
-        m = mass / c.hebbian.w_max
-        confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
-        return lean_prediction(float(out[1]), float(out[2]), float(confidence), a.ahead_nx, a.ahead_ny,
-                              a.ahead_confidence, a.target_nx, a.target_ny, a.target_confidence, a.reaction_s,
-                              a.prior_ahead_nx, a.prior_ahead_ny, a.prior_ahead_confidence, a.prior_target_nx,
-                              a.prior_target_ny, a.prior_target_confidence)  # fmt: skip
 
     @staticmethod
     def prediction(state: CognitionState | None) -> LeanPrediction | None:

@@ -51,6 +51,7 @@ from pacavatar.perceive.gaze import IVTFilter
 
 __all__ = ["CognitionNode"]
 
+_NO_PREDICTION = LeanPrediction(0.0, 0.0, 0.0)  # (immutable: one object for every "nothing known")
 _SESSION_JUMP_M = 0.5  # consecutive samples farther apart than this (0.1 s of driving) belong to two sessions
 
 
@@ -223,22 +224,26 @@ class CognitionNode:
         )
         if not self._prior_taken:
             self._take_prior()
-        self.platform.observe_action(cog_nxy)
         reread = t_s >= self._next_ahead_t  # the places ahead move slowly: re-read them at 10 Hz
         # between re-reads the platform builds the prediction with the last ones in (one LeanPrediction
-        # and one CognitionState a step, not two of each); a re-read needs the stepped platform first
-        state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=None if reread else self._ahead)
+        # and one CognitionState a step, not two of each); a re-read needs the stepped platform, which
+        # reads the prediction at the places ahead right after the step, in the same kernel call
+        if reread:
+            tau = self.reaction.reaction_s
+            places = self._places_ahead(tau, attention)
+            state = self.platform.step(t_s, self.place, cog_nxy, attention, read_at=places, observe_lean=True)
+        else:
+            state = self.platform.step(t_s, self.place, cog_nxy, attention, carry=self._ahead, observe_lean=True)
         p = state.prediction
-        lean = np.asarray(cog_nxy, dtype=np.float64)
         samples = self.platform.association_samples
         last = samples[-1] if samples else None
-        self.scorer.record(t_s, self.place, lean, (p.nx, p.ny))
+        self.scorer.record(t_s, self.place, cog_nxy, (p.nx, p.ny))  # (it takes the lean's two values as floats)
         if samples and samples[-1] is not last:  # a new (place, lean) sample: what (b) fed forward with it
             ff = self._feedforward
             self._fed.append(0.0 if ff is None else float(ff.fed_forward_nx))
         if reread:
             self._next_ahead_t = t_s + 0.1
-            self._ahead = a = self._anticipate(p, self.reaction.reaction_s, attention)
+            self._ahead = a = self._anticipate(p, tau, places, self.platform.read_out)
             if a is not None and a.nx is p.nx and a.ny is p.ny and a.confidence is p.confidence:
                 p = a  # (the anticipation already holds this step's prediction in front: it is the merge)
                 state = CognitionState(state.t_s, state.neuron_ids, state.spikes, state.active_perceptual,
@@ -325,27 +330,22 @@ class CognitionNode:
         dth = math.atan2(math.sin(th1 - th0), math.cos(th1 - th0))
         return th1, v, dth / dt
 
-    def _anticipate(self, p: LeanPrediction, tau: float, attention: np.ndarray | None) -> LeanPrediction | None:
-        """The predictions after the response time: straight on the current motion (ahead) and
-        along the arc toward the attentional point (target); None without a response time."""
+    def _places_ahead(self, tau: float, attention: np.ndarray | None) -> tuple[tuple[float, float], ...]:
+        """Where the robot will be after the response time ``tau``: straight on along its current
+        motion (ahead), then, with an attentional point in front, at the same path length along the
+        pure-pursuit arc toward it (target); nothing without a response time or a place."""
         if not (math.isfinite(tau) and self._poses and self.place is not None):
-            return None
+            return ()
         th, v, w = self._motion()
         s = max(0.0, v) * tau  # path length the robot covers within the reaction time
         x, y = self.place
+        # (the places as tuples: at 10 Hz two small arrays cost more than the arithmetic)
         if abs(w * tau) > 1e-6:
             r = v / w
-            ahead = np.array(
-                [x + r * (math.sin(th + w * tau) - math.sin(th)), y - r * (math.cos(th + w * tau) - math.cos(th))]
-            )
+            ahead = (x + r * (math.sin(th + w * tau) - math.sin(th)), y - r * (math.cos(th + w * tau) - math.cos(th)))
         else:
-            ahead = np.array([x + s * math.cos(th), y + s * math.sin(th)])
-        a = self.platform.predict(ahead)
-        pa = self._prior_at(ahead)
-        out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, reaction_s=tau, prior_ahead_nx=pa.nx,
-                             prior_ahead_ny=pa.ny, prior_ahead_confidence=pa.confidence)  # fmt: skip
+            ahead = (x + s * math.cos(th), y + s * math.sin(th))
         if attention is not None:
-            # pure-pursuit arc toward the attended point, followed for the same path length
             c, sn = math.cos(th), math.sin(th)
             dx, dy = attention[0] - x, attention[1] - y
             fx, fy = c * dx + sn * dy, -sn * dx + c * dy  # attended point in the robot frame
@@ -357,12 +357,25 @@ class CognitionNode:
                     lx, ly = math.sin(phi) / k, (1.0 - math.cos(phi)) / k
                 else:
                     lx, ly = s, 0.0
-                tgt = np.array([x + c * lx - sn * ly, y + sn * lx + c * ly])
-                g = self.platform.predict(tgt)
-                pg = self._prior_at(tgt)
-                out = LeanPrediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence, tau,
-                                     pa.nx, pa.ny, pa.confidence, pg.nx, pg.ny, pg.confidence)  # fmt: skip
-        return out
+                return ahead, (x + c * lx - sn * ly, y + sn * lx + c * ly)
+        return (ahead,)
+
+    def _anticipate(self, p: LeanPrediction, tau: float, places: tuple[tuple[float, float], ...],
+                    read: tuple[LeanPrediction, ...]) -> LeanPrediction | None:  # fmt: skip
+        """The predictions after the response time at ``_places_ahead``'s places (``read``: the
+        platform's at them, read after this step), with the loaded model's there (``_prior_at``),
+        built once (``lean_prediction``); None without a place ahead."""
+        if not places:
+            return None
+        a = read[0]
+        pa = self._prior_at(places[0])
+        if len(places) > 1:
+            g = read[1]
+            pg = self._prior_at(places[1])
+            return lean_prediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, g.nx, g.ny, g.confidence,
+                                   tau, pa.nx, pa.ny, pa.confidence, pg.nx, pg.ny, pg.confidence)  # fmt: skip
+        return lean_prediction(p.nx, p.ny, p.confidence, a.nx, a.ny, a.confidence, 0.0, 0.0, 0.0, tau, pa.nx, pa.ny,
+                               pa.confidence)  # fmt: skip
 
     # -- the model as the session started (cogbenefit: the anticipation's feedforward) -------------
     def _take_prior(self) -> None:
@@ -400,7 +413,7 @@ class CognitionNode:
         sessions = session if self.prior_agreement and session[-1] > 0 else None
         self._prior_samples = (s, math.sqrt(2.0 * math.pi) * sigma / mean_step, sigma, sessions)
 
-    def _prior_at(self, xy: np.ndarray) -> LeanPrediction:
+    def _prior_at(self, xy: np.ndarray | tuple[float, float]) -> LeanPrediction:
         """The association alone at ``xy`` in a frozen copy of the platform as it was loaded: the
         lean earlier sessions made there. The live association keeps a place's last few spikes
         (about a second of driving over it), so by the time the robot is there it holds this
@@ -408,13 +421,13 @@ class CognitionNode:
         session, i.e. when the platform starts with no (place, lean) samples. With
         ``prior_from_samples``: the (place, lean) samples earlier sessions left (``_prior_from_samples``)."""
         if self._prior is None:
-            return LeanPrediction(0.0, 0.0, 0.0)
+            return _NO_PREDICTION
         if self._prior_samples is not None:
             return self._prior_from_samples(xy, *self._prior_samples)
         return self._prior.predict(xy, activity=False)
 
     @staticmethod
-    def _prior_from_samples(xy: np.ndarray, s: np.ndarray, mass_per_pass: float, sigma: float,
+    def _prior_from_samples(xy: np.ndarray | tuple[float, float], s: np.ndarray, mass_per_pass: float, sigma: float,
                             sessions: np.ndarray | None = None) -> LeanPrediction:  # fmt: skip
         """The lean earlier sessions made around ``xy``: the mean of their samples weighted by the
         place code's own kernel, ``exp(-d^2 / (2 place_sigma_m^2))``; its confidence from how often
