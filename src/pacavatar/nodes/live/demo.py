@@ -93,7 +93,7 @@ def run_live_demo(
             procs.append(subprocess.Popen(op_cmd, stdout=ol, stderr=subprocess.STDOUT))
             rc_op = procs[1].wait(timeout=duration_s + 60)
             procs[0].send_signal(signal.SIGTERM)
-            rc_robot = procs[0].wait(timeout=15)
+            rc_robot = _wait_or_dump(procs[0], 15.0)
         ok = rc_op == 0 and rc_robot == 0
     finally:
         for p in procs:
@@ -118,6 +118,18 @@ def run_live_demo(
         "summaries": summaries,
         "counts": counts,
     }
+
+
+def _wait_or_dump(proc: subprocess.Popen[bytes], timeout_s: float) -> int:
+    """``proc.wait(timeout_s)``; a program that has not ended by then is asked for every thread's
+    stack (SIGUSR1: ``faulthandler``, into its log) before the timeout is raised."""
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        if hasattr(signal, "SIGUSR1"):
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(1.0)
+        raise
 
 
 def live_demo_main(argv: list[str] | None = None) -> int:

@@ -10,6 +10,7 @@ side; ``demo.py`` runs both as processes on loopback.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import logging
 import math
@@ -259,6 +260,8 @@ def _install_signals(stop: threading.Event) -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
+        if hasattr(signal, "SIGUSR1"):  # every thread's stack to stderr (the log), for a program that will not stop
+            faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
 def _link_args(p: argparse.ArgumentParser) -> None:
