@@ -13,9 +13,10 @@ share a readers-writer lock (two ``flock`` files in the run's temporary folder):
 holds it shared, a realtime one exclusively, and a waiting realtime test holds the turnstile so
 that no new ordinary test starts before it; a worker whose next test is realtime too keeps the lock
 (a block of them runs as one, without the other worker's tests each slipping in between and this
-worker idling while they run). Under ``-n`` the realtime tests are collected last (in their order):
-one block at the end of the run, so the lock changes hands about once. In one process (no ``-n``)
-nothing changes.
+worker idling while they run). The tests run in file order, realtime ones among the rest: collected
+last as one block, the live programs' tests ran back to back and a fresh clone's run twice had the
+live demo's robot program not end within 15 s of its SIGTERM (its loop still running; never seen in
+file order, nor in 115 runs of that test alone), so the block is not worth the ~12 s it saves.
 
 On a cold numba cache (a fresh clone) each worker would compile the same kernels on first use
 (~35 s of CPU each, and a live test's programs too if they come first, alone). So the controller
@@ -134,15 +135,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if _realtime_file(item.path.name):
             item.add_marker(pytest.mark.realtime)
-    if "PYTEST_XDIST_WORKER" in os.environ:
-        # the realtime tests last, in their order: xdist hands them out as one block at the end, so the
-        # run lock changes hands about once instead of at every realtime file (each time the realtime
-        # worker idled until the other's current test, up to a 20 s session, had ended); the same on
-        # every worker (xdist checks that the collections are equal), and kernels beyond the warm-up's
-        # list are compiled by the ordinary tests before the live programs need them
-        ordinary = [i for i in items if not _is_realtime(i)]
-        if len(ordinary) < len(items):
-            items[:] = ordinary + [i for i in items if _is_realtime(i)]
 
 
 class _RunLock:
