@@ -261,7 +261,10 @@ def _install_signals(stop: threading.Event) -> None:
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
         if hasattr(signal, "SIGUSR1"):  # every thread's stack to stderr (the log), for a program that will not stop
-            faulthandler.register(signal.SIGUSR1, all_threads=True)
+            try:
+                faulthandler.register(signal.SIGUSR1, file=sys.__stderr__ or sys.stderr, all_threads=True)
+            except (AttributeError, OSError, ValueError):  # no stderr with a file descriptor (embedded, captured)
+                pass
 
 
 def _link_args(p: argparse.ArgumentParser) -> None:
