@@ -15,8 +15,8 @@ that no new ordinary test starts before it; a worker whose next test is realtime
 (a block of them runs as one, without the other worker's tests each slipping in between and this
 worker idling while they run). The tests run in file order, realtime ones among the rest: collected
 last as one block, the live programs' tests ran back to back and a fresh clone's run twice had the
-live demo's robot program not end within 15 s of its SIGTERM (its loop still running; never seen in
-file order, nor in 115 runs of that test alone), so the block is not worth the ~12 s it saves.
+live demo's robot program not end within 15 s of its SIGTERM (its loop still running; CI never saw
+it in file order; alone under a CPU hog, 3 times in ~110 runs), so the block is not worth its ~12 s.
 
 On a cold numba cache (a fresh clone) each worker would compile the same kernels on first use
 (~35 s of CPU each, and a live test's programs too if they come first, alone). So the controller
