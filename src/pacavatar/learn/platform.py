@@ -717,9 +717,8 @@ class CognitivePlatform:
         mass, pnx, pny, spread2, n_p, n_a = out[:6].tolist()
         if mass <= 0.0:
             conf = pnx = pny = 0.0
-        else:  # (``_lean_prediction``'s arithmetic)
-            m = mass / c.hebbian.w_max
-            conf = m / (m + c.mass_half) / (1.0 + spread2 / (c.lean_sigma * c.lean_sigma))
+        else:
+            conf = self._confidence(mass, spread2)
         if carry is None:
             prediction = _NO_PREDICTION if mass <= 0.0 else lean_prediction(pnx, pny, conf)
         else:
@@ -736,9 +735,7 @@ class CognitivePlatform:
                 if rm <= 0.0:
                     read.append(_NO_PREDICTION)
                 else:
-                    m = rm / c.hebbian.w_max
-                    rc = m / (m + c.mass_half) / (1.0 + r[q + 3] / (c.lean_sigma * c.lean_sigma))
-                    read.append(lean_prediction(r[q + 1], r[q + 2], rc))
+                    read.append(lean_prediction(r[q + 1], r[q + 2], self._confidence(rm, r[q + 3])))
             self.read_out = tuple(read)
         else:
             self.read_out = ()
@@ -947,10 +944,14 @@ class CognitivePlatform:
         mass = float(out[0])
         if mass <= 0.0:
             return _NO_PREDICTION
+        return lean_prediction(float(out[1]), float(out[2]), self._confidence(mass, float(out[3])))
+
+    def _confidence(self, mass: float, spread2: float) -> float:
+        """The read-out's confidence from its mass (> 0) and the leans' spread^2 (module docstring):
+        ``m / (m + mass_half) / (1 + spread^2 / lean_sigma^2)``, ``m = mass / w_max``."""
         c = self.config
         m = mass / c.hebbian.w_max
-        confidence = m / (m + c.mass_half) / (1.0 + float(out[3]) / (c.lean_sigma * c.lean_sigma))
-        return lean_prediction(float(out[1]), float(out[2]), float(confidence))
+        return m / (m + c.mass_half) / (1.0 + spread2 / (c.lean_sigma * c.lean_sigma))
 
     @staticmethod
     def prediction(state: CognitionState | None) -> LeanPrediction | None:
