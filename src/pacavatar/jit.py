@@ -451,9 +451,10 @@ def _spawn_helpers(spare: bool) -> str | None:
     env = dict(os.environ, **{_ENV: "0", _CLAIMS_ENV: folder})
     two = (os.cpu_count() or 1) >= 2 and spare
     # the spare is forked by the first helper (``_fork_spare``) where the OS can fork, else its own process
-    roles: list[list[str]] = [["--fork-spare"] if two and hasattr(os, "fork") else []]
-    roles += [["--spare"]] if two and not hasattr(os, "fork") else []
-    _forked_spares += 1 if two and hasattr(os, "fork") else 0
+    if two and hasattr(os, "fork"):
+        roles: list[list[str]] = [["--fork-spare"]]
+    else:
+        roles = [[], ["--spare"]] if two else [[]]
     for extra in roles:
         try:
             _helpers.append(
@@ -466,6 +467,7 @@ def _spawn_helpers(spare: bool) -> str | None:
                     start_new_session=True,
                 )
             )
+            _forked_spares += "--fork-spare" in extra  # (counted once its helper runs)
         except OSError as exc:
             log.debug("jit warm: cannot start a helper: %s", exc)
     if not _helpers:
