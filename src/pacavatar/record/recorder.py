@@ -43,6 +43,7 @@ from pacavatar.msgs import (
     SlamMap,
     WheelCommand,
 )
+from pacavatar.record import protobuf as pb
 
 if TYPE_CHECKING:
     from foxglove.mcap import MCAPWriter  # imported for real only when a recording starts
@@ -57,6 +58,8 @@ a file 10 % larger (52 MB, 47 MB with zstd), and on the recording thread: the SD
 threads of its own that each flush, once a second of log time, waited for. Foxglove and the ``mcap``
 reader read both."""
 _EMPTY = -math.inf  # ``_due_ns`` while no chunk is in progress: the next message starts one
+_NO_INTENSITIES = np.zeros(0)
+_MISSING = object()
 _WARNING_KINDS = ("safety.", "world.collision", "base.mode")  # events recorded as foxglove.Log warnings
 
 
@@ -145,7 +148,15 @@ class McapRecorder:
         self.flushes = 0
         ctx = self._ctx
         t = keys.mcap_topic
-        self._scan = fch.LaserScanChannel(t(keys.LIDAR_SCAN), context=ctx)
+        # scans as bytes made by record/protobuf.py on a plain channel with the SDK's own schema (the
+        # same schema and channel records as its LaserScanChannel writes, the same message bytes)
+        self._scan = foxglove.Channel(
+            t(keys.LIDAR_SCAN),
+            schema=self._msgs.LaserScan.get_schema(),
+            message_encoding="protobuf",
+            context=ctx,
+        ).base.log
+        self._lidar_frame = pb.string(2, "lidar")
         self._image = fch.CompressedImageChannel(t(keys.CAMERA_IMAGE), context=ctx)
         self._odom = fch.PoseInFrameChannel(t(keys.BASE_ODOM), context=ctx)
         self._truth = fch.PoseInFrameChannel(t(keys.WORLD_POSE), context=ctx)
@@ -256,17 +267,25 @@ class McapRecorder:
         bytes here), and an ``Event`` also as a ``foxglove.Log``."""
         log = channel.base.log
         on_event = self._write_log
+        dumps, opts = orjson.dumps, _ORJSON_OPTS
+        missing = _MISSING
 
-        def write(msg: Any) -> int:
+        def write(msg: Any) -> int:  # (hot: most of a session's messages; _ns and _dumps inlined)
             if isinstance(msg, dict):
                 ns = _ns(msg["t_s"]) if "t_s" in msg else 0
-            elif hasattr(msg, "t_s"):
-                ns = _ns(msg.t_s)
-                if isinstance(msg, Event):
-                    on_event(msg, ns)
             else:
-                ns = 0
-            log(_dumps(msg), ns, None)
+                t_s: Any = getattr(msg, "t_s", missing)
+                if t_s is missing:
+                    ns = 0
+                else:
+                    ns = int(round(t_s * 1e9))
+                    if isinstance(msg, Event):
+                        on_event(msg, ns)
+            try:
+                data = dumps(msg, option=opts)
+            except TypeError:
+                data = _dumps(msg)
+            log(data, ns, None)
             return ns
 
         return write
@@ -287,20 +306,18 @@ class McapRecorder:
     def _write_scan(self, msg: Any) -> int | None:
         if not isinstance(msg, LaserScan):
             return None
-        m = self._msgs
         ns = _ns(msg.t_s)
         n = len(msg.ranges_m)
-        self._scan.log(
-            m.LaserScan(
-                timestamp=self._stamp(msg.t_s),
-                frame_id="lidar",
-                start_angle=msg.angle_min_rad,
-                end_angle=msg.angle_min_rad + msg.angle_increment_rad * max(0, n - 1),
-                ranges=np.asarray(msg.ranges_m, dtype=np.float64).tolist(),
-                intensities=[] if msg.intensities is None else np.asarray(msg.intensities, dtype=np.float64).tolist(),
-            ),
-            log_time=ns,
+        sec = math.floor(msg.t_s)  # the Timestamp of _stamp
+        data = pb.laser_scan(
+            pb.timestamp(int(sec), int(round((msg.t_s - sec) * 1e9)) % 1_000_000_000),
+            self._lidar_frame,
+            msg.angle_min_rad,
+            msg.angle_min_rad + msg.angle_increment_rad * max(0, n - 1),
+            msg.ranges_m,
+            _NO_INTENSITIES if msg.intensities is None else msg.intensities,
         )
+        self._scan(data, ns, None)
         return ns
 
     def _write_image(self, msg: Any) -> int | None:
