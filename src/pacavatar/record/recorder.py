@@ -75,11 +75,16 @@ _ORJSON_OPTS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
 def _dumps(msg: Any) -> bytes:
     """JSON bytes of a message. orjson serialises dataclasses and numpy arrays itself (about 6x
     faster than ``json.dumps(schemas.encode(msg))`` and the same JSON, non-finite floats as null);
-    messages it cannot take go through the schema codec."""
+    messages it cannot take go through the schema codec (``_codec_json``)."""
     try:
         return orjson.dumps(msg, option=_ORJSON_OPTS)
     except TypeError:
-        return json.dumps(schemas.encode(msg), separators=(",", ":")).encode()
+        return _codec_json(msg)
+
+
+def _codec_json(msg: Any) -> bytes:
+    """JSON bytes of a message through the schema codec (what orjson cannot take)."""
+    return json.dumps(schemas.encode(msg), separators=(",", ":")).encode()
 
 
 def _ns(t_s: float) -> int:
@@ -281,10 +286,10 @@ class McapRecorder:
                     ns = int(round(t_s * 1e9))
                     if isinstance(msg, Event):
                         on_event(msg, ns)
-            try:
+            try:  # (_dumps, inlined)
                 data = dumps(msg, option=opts)
             except TypeError:
-                data = _dumps(msg)
+                data = _codec_json(msg)
             log(data, ns, None)
             return ns
 
