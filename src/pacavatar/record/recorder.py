@@ -91,6 +91,12 @@ def _ns(t_s: float) -> int:
     return int(round(t_s * 1e9))
 
 
+def _sec_nsec(t_s: float) -> tuple[int, int]:
+    """A log time's ``Timestamp`` fields: whole seconds and nanoseconds (what every writer stamps)."""
+    sec = math.floor(t_s)
+    return int(sec), int(round((t_s - sec) * 1e9)) % 1_000_000_000
+
+
 def to_json(msg: Any) -> dict:
     """A JSON-able dict of a message (arrays as lists) — the bus codec's JSON form too."""
     return schemas.encode(msg)
@@ -225,8 +231,8 @@ class McapRecorder:
 
     # -- helpers --------------------------------------------------------------------------------
     def _stamp(self, t_s: float):
-        sec = math.floor(t_s)
-        return self._msgs.Timestamp(sec=int(sec), nsec=int(round((t_s - sec) * 1e9)) % 1_000_000_000)
+        sec, nsec = _sec_nsec(t_s)
+        return self._msgs.Timestamp(sec=sec, nsec=nsec)
 
     def _pose(self, t_s: float, frame: str, x: float, y: float, th: float):
         m = self._msgs
@@ -313,9 +319,8 @@ class McapRecorder:
             return None
         ns = _ns(msg.t_s)
         n = len(msg.ranges_m)
-        sec = math.floor(msg.t_s)  # the Timestamp of _stamp
         data = pb.laser_scan(
-            pb.timestamp(int(sec), int(round((msg.t_s - sec) * 1e9)) % 1_000_000_000),
+            pb.timestamp(*_sec_nsec(msg.t_s)),
             self._lidar_frame,
             msg.angle_min_rad,
             msg.angle_min_rad + msg.angle_increment_rad * max(0, n - 1),
