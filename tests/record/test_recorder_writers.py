@@ -23,7 +23,7 @@ from pacavatar import msgs
 from pacavatar.bus import keys, schemas
 from pacavatar.config import SessionConfig, SystemConfig
 from pacavatar.nodes.session import Session
-from pacavatar.record.recorder import McapRecorder
+from pacavatar.record.recorder import BATCH, McapRecorder
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
 
@@ -274,3 +274,21 @@ def test_compression_is_a_choice_and_a_bad_one_is_refused(tmp_path: Path) -> Non
     assert recorded(paths["lz4"]) == recorded(paths["zstd"]) == recorded(paths["none"])
     with pytest.raises(ValueError, match="compression"):
         McapRecorder(tmp_path / "bad.mcap", compression="gzip")
+
+
+def test_batching_does_not_change_a_byte(session_recording, tmp_path: Path) -> None:
+    """Messages are encoded in batches (``McapRecorder.batch``): the same stream gives the same file,
+    byte for byte, encoded one at a time, in batches of 7 or of the default size, or all at close."""
+    heard, _path = session_recording
+    files = []
+    for batch in (1, 7, BATCH, len(heard) + 1):
+        path = tmp_path / f"b{batch}.mcap"
+        rec = McapRecorder(path, batch=batch)
+        for topic, msg in heard:
+            rec.on_message(topic, msg)
+        rec.close()
+        assert sum(rec.counts.values()) == len(heard)
+        files.append(path.read_bytes())
+    assert len(heard) > 3 * BATCH and len(set(files)) == 1
+    with pytest.raises(ValueError, match="batch"):
+        McapRecorder(tmp_path / "bad.mcap", batch=0)

@@ -25,7 +25,7 @@ from pacavatar import msgs
 from pacavatar.bus import keys
 from pacavatar.cli import main
 from pacavatar.record.reader import PartialRecordingError, read_messages
-from pacavatar.record.recorder import McapRecorder, part_path
+from pacavatar.record.recorder import BATCH, McapRecorder, part_path
 from pacavatar.record.recover import RecoverError, recover
 
 SRC = str(Path(__file__).resolve().parents[2] / "src")
@@ -60,7 +60,7 @@ def test_a_recording_is_a_part_until_closed(tmp_path: Path) -> None:
 
 
 def test_a_chunk_goes_out_every_second_of_log_time(tmp_path: Path) -> None:
-    rec = McapRecorder(tmp_path / "s.mcap")
+    rec = McapRecorder(tmp_path / "s.mcap", batch=1)  # each message encoded as heard: the chunk rule alone
     for k in range(501):  # 5 s at 100 Hz
         rec.on_message(keys.BASE_ODOM, _odom(0.01 * k))
     snap = tmp_path / "snap.mcap.part"
@@ -73,6 +73,23 @@ def test_a_chunk_goes_out_every_second_of_log_time(tmp_path: Path) -> None:
     assert len(got) == rep.messages and [round(m.t_s, 2) for _t, m in got] == [
         round(0.01 * k, 2) for k in range(rep.messages)
     ]
+
+
+@pytest.mark.parametrize("batch", [BATCH, 100])
+def test_a_killed_recording_loses_at_most_its_chunk_and_a_batch(tmp_path: Path, batch: int) -> None:
+    """Queued messages are encoded every ``batch`` of them: a SIGKILL loses the chunk in progress
+    (under ``flush_interval_s`` of log time) and at most one batch not yet encoded."""
+    rec = McapRecorder(tmp_path / "s.mcap", batch=batch)
+    n = 1001  # 10 s at 100 Hz
+    for k in range(n):
+        rec.on_message(keys.BASE_ODOM, _odom(0.01 * k))
+    snap = tmp_path / "snap.mcap.part"
+    shutil.copy(rec.part_path, snap)
+    rec.close()
+    rep = recover(snap)
+    assert rep.t_last_s is not None and rep.t_last_s >= 0.01 * (n - 1) - 1.0 - 0.01 * batch - 0.011
+    assert rep.t_last_s <= 0.01 * (n - 1 - n % batch)  # nothing of the batch still queued reached the file
+    assert [round(m.t_s, 2) for _t, m in read_messages(rep.out)] == [round(0.01 * k, 2) for k in range(rep.messages)]
 
 
 def test_a_quiet_recorder_still_writes_its_chunk_out_within_2_s(tmp_path: Path) -> None:
@@ -173,7 +190,7 @@ def test_finish_unfinished_only_touches_a_killed_recording(tmp_path: Path) -> No
 
     path = tmp_path / "robot.mcap"
     assert finish_unfinished(path) is None  # nothing there
-    rec = McapRecorder(path, flush_interval_s=0.01)
+    rec = McapRecorder(path, flush_interval_s=0.01, batch=1)  # each message encoded as heard
     for k in range(5):
         rec.on_message(keys.BASE_ODOM, _odom(0.02 * k))
     rep = finish_unfinished(path)

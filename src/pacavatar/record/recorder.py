@@ -12,7 +12,15 @@ A recording survives a crash: it is written as ``NAME.mcap.part`` and renamed to
 when closed, and the chunk in progress is written out whenever it spans ``flush_interval_s`` of
 log time (deterministic: the same chunks for the same seed) and, by a watchdog thread, whenever
 nothing was written for ``2 * flush_interval_s`` of wall time (a live program that goes quiet, or
-a session slower than real time). A process killed at any moment leaves a ``.part`` whose
+a session slower than real time).
+
+Messages are encoded in batches (``BATCH`` of them, or what the watchdog finds every
+``flush_interval_s / 2`` of wall time): ``on_message`` only queues a message. The file is the same
+bytes; a message just reaches the writer a little later, and the writer keeps the chunk in
+progress in memory until it goes out anyway. Encoding one message between every two steps of the
+session cost about twice the CPU of encoding them in a run (2.1 against 1.0 s for the default 180-s
+demo, measured in the session), since each encoding ran with the caches and branch history of the
+rest of the loop. A process killed at any moment leaves a ``.part`` whose
 complete chunks ``pacavatar recover`` turns into a finished, indexed MCAP (``record/recover.py``).
 """
 
@@ -22,6 +30,7 @@ import json
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -48,9 +57,13 @@ from pacavatar.record import protobuf as pb
 if TYPE_CHECKING:
     from foxglove.mcap import MCAPWriter  # imported for real only when a recording starts
 
-__all__ = ["COMPRESSION", "FLUSH_INTERVAL_S", "McapRecorder", "NullRecorder", "part_path", "to_json"]
+__all__ = ["BATCH", "COMPRESSION", "FLUSH_INTERVAL_S", "McapRecorder", "NullRecorder", "part_path", "to_json"]
 
 FLUSH_INTERVAL_S = 1.0  # log time per chunk; the watchdog writes one out after twice this of wall time
+BATCH = 256
+"""Messages queued before they are encoded: about 0.4 s of a default session's log time (650 a second),
+so a killed session loses at most that more than its chunk in progress. Measured in the default 180-s
+demo: the recorder's CPU 2.1 s one at a time, 1.0 s in batches of 64, 0.9 of 256, 0.85 of 1,000."""
 COMPRESSION = "lz4"
 """Chunk compression. lz4 rather than the SDK's default zstd: a 200 s default demo's 70 MB of chunks
 (two thirds JPEG, which neither shrinks) compress in 0.07 s of CPU instead of 0.3 s (zstd level 3) to
@@ -128,6 +141,7 @@ class McapRecorder:
         skip_topics: tuple[str, ...] = (),
         flush_interval_s: float = FLUSH_INTERVAL_S,
         compression: str = COMPRESSION,
+        batch: int = BATCH,
     ) -> None:
         import foxglove
         from foxglove import channels as fch
@@ -138,6 +152,8 @@ class McapRecorder:
         codecs = {"lz4": MCAPCompression.Lz4, "zstd": MCAPCompression.Zstd, "none": None}
         if compression not in codecs:
             raise ValueError(f"compression = {compression!r} must be one of {', '.join(codecs)}")
+        if not batch >= 1:
+            raise ValueError(f"batch = {batch} must be >= 1")
         self.path = Path(path)
         self.part_path = part_path(self.path)
         self._fox = foxglove
@@ -153,6 +169,9 @@ class McapRecorder:
         self._flush_ns = int(round(flush_interval_s * 1e9))
         self._flush_wall_s = 2.0 * flush_interval_s
         self._flush_lock = threading.Lock()
+        self._batch = batch
+        self._queue: deque[tuple[str, Any]] = deque()  # heard, not yet encoded (``_drain``)
+        self._drain_lock = threading.Lock()  # one drainer at a time: the messages go out in the order heard
         self._chunk_t0_ns: int | None = None  # log time of the first message of the chunk in progress
         self._due_ns: float = _EMPTY  # a message at or after this log time starts or ends a chunk (_roll)
         self._last_flush_wall = time.monotonic()
@@ -225,6 +244,7 @@ class McapRecorder:
 
     def _watch(self) -> None:
         while not self._closed.wait(self._flush_wall_s / 4):
+            self._drain()
             with self._flush_lock:
                 if self._chunk_t0_ns is not None and time.monotonic() - self._last_flush_wall >= self._flush_wall_s:
                     self._flush()
@@ -247,17 +267,29 @@ class McapRecorder:
 
     # -- the sink -------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
-        """Record ``msg``: each topic has its writer (``_writers``), which returns the message's log
-        time, or None when it recorded nothing (a message of another type than its topic's)."""
+        """Record ``msg``: queue it; every ``batch`` messages the queue is encoded (``_drain``)."""
         if topic in self.skip_topics:
             return
-        counts = self.counts
-        counts[topic] = counts.get(topic, 0) + 1
-        write = self._writers.get(topic)
-        if write is not None:
-            ns = write(msg)
-            if ns is not None and ns >= self._due_ns:
-                self._roll(ns)
+        queue = self._queue
+        queue.append((topic, msg))
+        if len(queue) >= self._batch:
+            self._drain()
+
+    def _drain(self) -> None:
+        """Encode the queued messages, in the order heard: each topic has its writer (``_writers``),
+        which returns the message's log time, or None when it recorded nothing (a message of another
+        type than its topic's). ``counts`` counts what was drained (all of it after ``close()``)."""
+        with self._drain_lock:
+            queue, counts, writers = self._queue, self.counts, self._writers
+            pop = queue.popleft
+            while queue:  # (deque: a thread may append meanwhile; this takes it too)
+                topic, msg = pop()
+                counts[topic] = counts.get(topic, 0) + 1
+                write = writers.get(topic)
+                if write is not None:
+                    ns = write(msg)
+                    if ns is not None and ns >= self._due_ns:
+                        self._roll(ns)
 
     def _make_writers(self) -> dict[str, Callable[[Any], int | None]]:
         writers: dict[str, Callable[[Any], int | None]] = {
@@ -426,6 +458,7 @@ class McapRecorder:
     def close(self) -> None:
         """Finish the file (summary, indexes) and give it its name."""
         self._closed.set()
+        self._drain()
         with self._flush_lock:
             if self._writer is None:
                 return
