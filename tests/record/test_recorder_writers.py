@@ -292,3 +292,22 @@ def test_batching_does_not_change_a_byte(session_recording, tmp_path: Path) -> N
     assert len(heard) > 3 * BATCH and len(set(files)) == 1
     with pytest.raises(ValueError, match="batch"):
         McapRecorder(tmp_path / "bad.mcap", batch=0)
+
+
+def test_a_message_that_cannot_be_encoded_loses_only_itself(tmp_path: Path, caplog) -> None:
+    """Encoded in a batch, a message whose encoding raises is logged and counted (``errors``), as the
+    bus does with a failing subscriber; the messages around it are recorded."""
+    bad = {"t_s": 0.5, "gain": object()}  # neither orjson nor the schema codec takes it
+    heard: list[tuple[str, Any]] = [
+        (keys.BASE_ODOM, msgs.Odometry(0.01 * k, 0.0, 0.0, 0.0, 0.0, 0.0)) for k in range(100)
+    ]
+    heard.insert(50, (keys.OPERATOR_SENSITIVITY, bad))
+    path = tmp_path / "bad.mcap"
+    rec = McapRecorder(path, batch=64)
+    with caplog.at_level("ERROR", logger="pacavatar.record.recorder"):
+        for topic, msg in heard:
+            rec.on_message(topic, msg)
+        rec.close()
+    assert rec.errors == 1 and "operator/sensitivity" in caplog.text
+    good = [(t, m) for t, m in heard if m is not bad]
+    assert recorded(path) == expected(good)

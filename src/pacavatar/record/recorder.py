@@ -27,6 +27,7 @@ complete chunks ``pacavatar recover`` turns into a finished, indexed MCAP (``rec
 from __future__ import annotations
 
 import json
+import logging
 import math
 import threading
 import time
@@ -70,6 +71,7 @@ COMPRESSION = "lz4"
 a file 10 % larger (52 MB, 47 MB with zstd), and on the recording thread: the SDK's zstd ran on
 threads of its own that each flush, once a second of log time, waited for. Foxglove and the ``mcap``
 reader read both."""
+log = logging.getLogger(__name__)
 _EMPTY = -math.inf  # ``_due_ns`` while no chunk is in progress: the next message starts one
 _NO_INTENSITIES = np.zeros(0)
 _MISSING = object()
@@ -176,6 +178,7 @@ class McapRecorder:
         self._due_ns: float = _EMPTY  # a message at or after this log time starts or ends a chunk (_roll)
         self._last_flush_wall = time.monotonic()
         self.flushes = 0
+        self.errors = 0  # messages whose encoding raised (logged; the others of their batch are recorded)
         ctx = self._ctx
         t = keys.mcap_topic
         # scans as bytes made by record/protobuf.py on a plain channel with the SDK's own schema (the
@@ -287,7 +290,12 @@ class McapRecorder:
                 counts[topic] = counts.get(topic, 0) + 1
                 write = writers.get(topic)
                 if write is not None:
-                    ns = write(msg)
+                    try:
+                        ns = write(msg)
+                    except Exception:  # as the bus does with a failing subscriber: logged, counted, go on
+                        self.errors += 1
+                        log.exception("recorder: %s message %r not recorded", topic, type(msg).__name__)
+                        continue
                     if ns is not None and ns >= self._due_ns:
                         self._roll(ns)
 
