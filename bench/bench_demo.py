@@ -44,9 +44,31 @@ CHILD = textwrap.dedent(
     from pacavatar.record.report import write_report
     dur, seed, devices, record, out = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4] == "1", sys.argv[5]
     cfg = SystemConfig(session=SessionConfig(duration_s=dur, seed=seed, devices=devices))
+    cam = {"wait_s": 0.0, "busy_s": 0.0}  # the loop's waits for camera frames; the frames' making, any thread
+    try:  # the two halves of the loop's critical path: its own thread, and the camera frames it waits for
+        from pacavatar.devices.camera.pipelined import PipelinedCamera as _PC
+        _read, _make = _PC.read, _PC._make
+        def _timed_read(self):
+            w, c = time.perf_counter(), time.thread_time()
+            try:
+                return _read(self)
+            finally:
+                cam["wait_s"] += (time.perf_counter() - w) - (time.thread_time() - c)
+        def _timed_make(self, job):
+            w = time.perf_counter()
+            try:
+                return _make(self, job)
+            finally:
+                cam["busy_s"] += time.perf_counter() - w
+        _PC.read, _PC._make = _timed_read, _timed_make
+    except (ImportError, AttributeError):  # (an older checkout, --baseline)
+        pass
     t1 = time.perf_counter()
-    r = Session(cfg, mcap_path=(out + "/s.mcap") if record else None).run()
+    s = Session(cfg, mcap_path=(out + "/s.mcap") if record else None)
+    l0, m0 = time.perf_counter(), time.thread_time()
+    r = s.run()
     t2 = time.perf_counter()
+    loop_cpu_s, loop_s = time.thread_time() - m0, t2 - l0
     if record:
         write_report(out + "/r.html", r)
     t3 = time.perf_counter()
@@ -63,7 +85,7 @@ CHILD = textwrap.dedent(
                       "cpu_s": time.process_time() - c0, "child_cpu_s": ch.ru_utime + ch.ru_stime,
                       "child_mb": ch.ru_maxrss / 1024.0,
                       "rms_cm": r.metrics.score.rms_m * 100, "within10": r.metrics.score.within_10cm_pct,
-                      "jit": jit}))
+                      "jit": jit, "loop_s": loop_s, "loop_cpu_s": loop_cpu_s, **cam}))
     """
 )
 
@@ -102,6 +124,7 @@ def main() -> int:
         f"{'RTF run':>8s} {'cpu s':>7s} {'+child s':>8s} {'peak MB':>8s} {'child MB':>8s} {'RMS cm':>7s}"
     )
     notes: list[str] = []
+    paths: list[str] = []
     for key in names:
         name, devices, record, cold = ROWS[key]
         for tag, src in trees:
@@ -115,6 +138,11 @@ def main() -> int:
                 f"{r['cpu_s']:7.1f} {r.get('child_cpu_s', 0.0):8.1f} {r['rss_mb']:8.0f} "
                 f"{r.get('child_mb', 0.0):8.0f} {r['rms_cm']:7.2f}"
             )
+            if "loop_cpu_s" in r:
+                paths.append(
+                    f"{name + tag:62s} {r['loop_s']:7.1f} {r['loop_cpu_s']:9.1f} {r['wait_s']:9.2f} "
+                    f"{r['loop_s'] - r['loop_cpu_s'] - r['wait_s']:9.2f} {r['busy_s']:10.1f}"
+                )
             if r.get("jit"):
                 j = r["jit"]
                 notes.append(
@@ -124,6 +152,19 @@ def main() -> int:
                 )
     for line in notes:
         print(line)
+    if paths:
+        print(
+            f"\nthe loop's critical path\n{'configuration':62s} {'loop s':>7s} {'thread s':>9s} {'frames s':>9s} "
+            f"{'other s':>9s} {'camera s':>10s}"
+        )
+        for line in paths:
+            print(line)
+        print(
+            "loop s = the session loop's wall time (after the session was built); thread s = its thread's CPU;\n"
+            "frames s = its waits for camera frames; other s = the rest (the GIL, the OS); camera s = wall time spent\n"
+            "making frames, "
+            "on the camera's thread (one frame period each at most, or the loop waits)."
+        )
     print("\nRTF = simulated seconds / wall seconds of the whole process (imports, JIT cache, report included);")
     print("import s = the imports of the session and the report's modules; report s = write_report (figures, HTML);")
     print(
