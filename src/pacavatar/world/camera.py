@@ -104,7 +104,12 @@ def _row_tone(gx, gy, x, y, c, s, texture, tone_tab, wx_out, wy_out, tone_out):
         tone_out[i] = _floor_tone(wx, wy, texture, tone_tab)
 
 
-@njit(cache=True, fastmath=True, nogil=True)
+# Not nogil: it takes 70 us. On the camera's thread, giving the GIL up for that long cost more than
+# it saved: taking it back meant waiting for the session's thread to yield it (up to the 0.5-ms switch
+# interval). Holding it, that thread waits at most 70 us, while the frame is made sooner. Measured with
+# the frame's array kept without a copy (devices/camera/sim.py): the camera's wall time per 180-s
+# session 6.1-6.3 s against 7.0-7.5 s, the loop's waits for frames 1.0 s against 1.4-1.55 s.
+@njit(cache=True, fastmath=True)
 def _ray_table(x, y, th, cam_fwd_m, table_az, segments, circles, d_tab, hit_tab, cos_tab):
     """Step 2: the first wall along each table azimuth from the camera's floor position."""
     ox = x + cam_fwd_m * math.cos(th)

@@ -55,6 +55,30 @@ def test_jpeg_round_trip_and_rgb():
     assert cam.read() is None  # nothing new without time passing
 
 
+def test_a_prepared_frame_keeps_the_array_made_for_it_and_a_rendered_one_a_copy():
+    """``prepare``'s functions make a new array each (``CameraRenderer.prepare``): the frame keeps it
+    (no 1-MB copy on the camera's thread); ``render`` may hand out a buffer it reuses: copied."""
+    clock = SimClock()
+    made: list[np.ndarray] = []
+
+    def prepare():
+        def make():
+            made.append(gradient())
+            return made[-1]
+
+        return make
+
+    img = gradient()
+    for cam, owned in ((SimCamera(lambda: img, clock, prepare=prepare), True), (SimCamera(lambda: img, clock), False)):
+        cam.connect()
+        pending = cam.take()
+        assert pending is not None and pending.owned is owned
+        f = cam.finish(pending)
+        assert f.rgb is not None and np.array_equal(f.rgb, img)
+        assert (f.rgb is made[-1]) if owned else (f.rgb is not img)
+    assert len(made) == 1
+
+
 def test_slow_reader_gets_the_newest_frame_and_skips_are_counted():
     clock = SimClock()
     cam = SimCamera(gradient, clock)

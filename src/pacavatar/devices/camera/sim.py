@@ -36,11 +36,13 @@ class SimCameraConfig:
 
 @dataclass(frozen=True, slots=True)
 class PendingFrame:
-    """A frame that is due (``SimCamera.take``): its time and number, and ``make()`` -> the RGB image."""
+    """A frame that is due (``SimCamera.take``): its time and number, and ``make()`` -> the RGB image;
+    ``owned``: ``make()`` returns a new array, which the frame keeps as it is (no copy)."""
 
     t_s: float
     seq: int
     make: Callable[[], np.ndarray]
+    owned: bool = False
 
 
 class SimCamera(Camera):
@@ -59,7 +61,9 @@ class SimCamera(Camera):
         if self.config.rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
         self._render = render
-        self._prepare = prepare  # render in two steps (World.prepare_camera): see take()
+        # render in two steps (World.prepare_camera): see take(); each function prepare() returns makes
+        # a new array, which the frame keeps (render()'s image is copied: it may be a buffer reused)
+        self._prepare = prepare
         self._clock = clock
         self._connected = False
         self._seq = 0
@@ -105,8 +109,9 @@ class SimCamera(Camera):
         self._next_slot = slot + 1
         self._seq += 1
         self._stats["frames"] += 1
-        make = self._prepare() if self._prepare is not None else self._render
-        return PendingFrame(t_s=now, seq=self._seq, make=make)
+        if self._prepare is not None:  # (prepare's functions make a new array each: the frame keeps it)
+            return PendingFrame(t_s=now, seq=self._seq, make=self._prepare(), owned=True)
+        return PendingFrame(t_s=now, seq=self._seq, make=self._render)
 
     def finish(self, pending: PendingFrame) -> CameraFrame:
         """``read()``'s second half: render and encode the frame ``take()`` returned (thread-safe:
@@ -123,6 +128,6 @@ class SimCamera(Camera):
             width=w,
             height=h,
             jpeg=encode_rgb_jpeg(rgb, self.config.jpeg_quality, self.config.jpeg_subsampling),
-            rgb=rgb.copy() if self.config.include_rgb else None,
+            rgb=(rgb if pending.owned else rgb.copy()) if self.config.include_rgb else None,
             seq=pending.seq,
         )
