@@ -17,6 +17,11 @@ excluded), the fairer comparison when other jobs share the cores; ``+child s`` i
 its child processes (the report's figure worker, the cold cache's compile helper) and ``child MB``
 the largest child's peak RSS (a forked child shares most of its pages with the parent).
 Goals: >= 20x real time for the default session, <= 30 s for the first run, peak < 400 MB.
+
+A second table splits each row's loop on its critical path: the session thread's CPU, its waits for
+the camera's frames (made on the camera's thread, one frame period each at most), the rest (waiting
+for the GIL, the OS), and the wall time the camera's thread spent making frames (``PipelinedCamera``,
+timed from outside in the child; a tree without it leaves the row out).
 """
 
 from __future__ import annotations

@@ -12,16 +12,16 @@ A recording survives a crash: it is written as ``NAME.mcap.part`` and renamed to
 when closed, and the chunk in progress is written out whenever it spans ``flush_interval_s`` of
 log time (deterministic: the same chunks for the same seed) and, by a watchdog thread, whenever
 nothing was written for ``2 * flush_interval_s`` of wall time (a live program that goes quiet, or
-a session slower than real time).
+a session slower than real time). A process killed at any moment leaves a ``.part`` whose
+complete chunks ``pacavatar recover`` turns into a finished, indexed MCAP (``record/recover.py``).
 
 Messages are encoded in batches (``BATCH`` of them, or what the watchdog finds every
 ``flush_interval_s / 2`` of wall time): ``on_message`` only queues a message. The file is the same
-bytes; a message just reaches the writer a little later, and the writer keeps the chunk in
-progress in memory until it goes out anyway. Encoding one message between every two steps of the
-session cost about twice the CPU of encoding them in a run (2.1 against 1.0 s for the default 180-s
-demo, measured in the session), since each encoding ran with the caches and branch history of the
-rest of the loop. A process killed at any moment leaves a ``.part`` whose
-complete chunks ``pacavatar recover`` turns into a finished, indexed MCAP (``record/recover.py``).
+bytes; a message reaches the writer a little later (the writer held the chunk in progress in memory
+anyway), so a killed process loses at most the queued messages on top of that chunk. Encoding one
+message between every two steps of the session cost about twice the CPU of encoding them in a run
+(2.1 against 1.0 s of the default 180-s demo, measured in the session), most likely because each
+encoding ran with the caches the rest of the loop had left (warm, one at a time, it costs as little).
 """
 
 from __future__ import annotations
