@@ -78,18 +78,20 @@ def test_a_chunk_goes_out_every_second_of_log_time(tmp_path: Path) -> None:
 @pytest.mark.parametrize("batch", [BATCH, 100])
 def test_a_killed_recording_loses_at_most_its_chunk_and_a_batch(tmp_path: Path, batch: int) -> None:
     """Queued messages are encoded every ``batch`` of them: a SIGKILL loses the chunk in progress
-    (under ``flush_interval_s`` of log time) and at most one batch not yet encoded."""
-    rec = McapRecorder(tmp_path / "s.mcap", batch=batch)
-    n = 1001  # 10 s at 100 Hz
+    (under ``flush_interval_s`` of log time) and at most one batch not yet encoded. (Log time in
+    steps of 1 s and chunks of 10 s: the watchdog, which drains the queue every 5 s of wall time
+    here, never runs within the test.)"""
+    rec = McapRecorder(tmp_path / "s.mcap", batch=batch, flush_interval_s=10.0)
+    n = 1001  # 1000 s of log time at 1 Hz
     for k in range(n):
-        rec.on_message(keys.BASE_ODOM, _odom(0.01 * k))
+        rec.on_message(keys.BASE_ODOM, _odom(float(k)))
     snap = tmp_path / "snap.mcap.part"
     shutil.copy(rec.part_path, snap)
     rec.close()
     rep = recover(snap)
-    assert rep.t_last_s is not None and rep.t_last_s >= 0.01 * (n - 1) - 1.0 - 0.01 * batch - 0.011
-    assert rep.t_last_s <= 0.01 * (n - 1 - n % batch)  # nothing of the batch still queued reached the file
-    assert [round(m.t_s, 2) for _t, m in read_messages(rep.out)] == [round(0.01 * k, 2) for k in range(rep.messages)]
+    assert rep.t_last_s is not None and rep.t_last_s >= (n - 1) - 10.0 - batch - 1.0
+    assert rep.t_last_s <= n - 1 - n % batch  # nothing of the batch still queued reached the file
+    assert [m.t_s for _t, m in read_messages(rep.out)] == [float(k) for k in range(rep.messages)]
 
 
 def test_a_quiet_recorder_still_writes_its_chunk_out_within_2_s(tmp_path: Path) -> None:
