@@ -167,8 +167,7 @@ def main() -> int:
         print(
             "loop s = the session loop's wall time (after the session was built); thread s = its thread's CPU;\n"
             "frames s = its waits for camera frames; other s = the rest (the GIL, the OS); camera s = wall time spent\n"
-            "making frames, "
-            "on the camera's thread (one frame period each at most, or the loop waits)."
+            "making frames, on the camera's thread (one frame period each at most, or the loop waits)."
         )
     print("\nRTF = simulated seconds / wall seconds of the whole process (imports, JIT cache, report included);")
     print("import s = the imports of the session and the report's modules; report s = write_report (figures, HTML);")

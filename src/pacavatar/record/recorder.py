@@ -64,7 +64,8 @@ FLUSH_INTERVAL_S = 1.0  # log time per chunk; the watchdog writes one out after 
 BATCH = 256
 """Messages queued before they are encoded: about 0.4 s of a default session's log time (650 a second),
 so a killed session loses at most that more than its chunk in progress. Measured in the default 180-s
-demo: the recorder's CPU 2.1 s one at a time, 1.0 s in batches of 64, 0.9 of 256, 0.85 of 1,000."""
+demo: the recorder's CPU 2.1-2.3 s one at a time, 1.0-1.1 s in batches of 64, 0.9-1.0 of 256, 0.8-1.0 of
+1,000."""
 COMPRESSION = "lz4"
 """Chunk compression. lz4 rather than the SDK's default zstd: a 200 s default demo's 70 MB of chunks
 (two thirds JPEG, which neither shrinks) compress in 0.07 s of CPU instead of 0.3 s (zstd level 3) to
@@ -84,17 +85,10 @@ def part_path(path: str | Path) -> Path:
     return p.with_name(p.name + ".part")
 
 
+# JSON messages through orjson, which serialises dataclasses and numpy arrays itself: about 6x faster
+# than ``json.dumps(schemas.encode(msg))`` and the same JSON (non-finite floats as null); what orjson
+# cannot take goes through the schema codec (``_codec_json``)
 _ORJSON_OPTS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
-
-
-def _dumps(msg: Any) -> bytes:
-    """JSON bytes of a message. orjson serialises dataclasses and numpy arrays itself (about 6x
-    faster than ``json.dumps(schemas.encode(msg))`` and the same JSON, non-finite floats as null);
-    messages it cannot take go through the schema codec (``_codec_json``)."""
-    try:
-        return orjson.dumps(msg, option=_ORJSON_OPTS)
-    except TypeError:
-        return _codec_json(msg)
 
 
 def _codec_json(msg: Any) -> bytes:
@@ -313,7 +307,7 @@ class McapRecorder:
         return writers
 
     def _json_writer(self, channel: Any) -> Callable[[Any], int | None]:
-        """The writer of a JSON topic: the message's JSON (``_dumps``) straight into the channel's
+        """The writer of a JSON topic: the message's JSON (orjson, else ``_codec_json``) straight into the channel's
         native ``log`` (``foxglove.Channel.log`` in Python only checks the type of what it is given,
         bytes here), and an ``Event`` also as a ``foxglove.Log``."""
         log = channel.base.log
@@ -321,7 +315,7 @@ class McapRecorder:
         dumps, opts = orjson.dumps, _ORJSON_OPTS
         missing = _MISSING
 
-        def write(msg: Any) -> int:  # (hot: most of a session's messages; _ns and _dumps inlined)
+        def write(msg: Any) -> int:  # (hot: most of a session's messages; _ns inlined)
             if isinstance(msg, dict):
                 ns = _ns(msg["t_s"]) if "t_s" in msg else 0
             else:
@@ -332,7 +326,7 @@ class McapRecorder:
                     ns = int(round(t_s * 1e9))
                     if isinstance(msg, Event):
                         on_event(msg, ns)
-            try:  # (_dumps, inlined)
+            try:
                 data = dumps(msg, option=opts)
             except TypeError:
                 data = _codec_json(msg)
